@@ -1,1 +1,38 @@
-fn main() {}
+//! `rigcal`: the command line of the rigcal camera calibration product.
+//!
+//! Each subcommand lives in its own module with an `Args` struct and a
+//! `run(args) -> anyhow::Result<ExitCode>`; `main` only parses and maps
+//! errors to an exit code.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod calibrate;
+
+#[derive(Parser)]
+#[command(name = "rigcal", version, about = "Calibrate the cameras of a mobile robot")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Calibrate one camera from images or a corners.json file.
+    Calibrate(calibrate::CalibrateArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Calibrate(args) => calibrate::run(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("rigcal: error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
