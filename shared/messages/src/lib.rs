@@ -1,0 +1,710 @@
+//! Every wire type of the rigcal pipeline, in one crate.
+//!
+//! Contract: each type is `#[repr(C)]`, implements iceoryx2's `ZeroCopySend`
+//! (so it can live in shared memory and be read by another process without
+//! serialization), carries an explicit iceoryx2 type name that includes its
+//! version (`rigcal/Corners/v1`), and a `version` field that receivers check
+//! with [`WireType::check_version`]. A schema skew therefore fails when a port
+//! opens (iceoryx2 refuses a service whose type name, size or alignment
+//! differs) and, should a message still get through, when it is read — never
+//! as garbage.
+//!
+//! Key design decision: enums are carried as raw `u32` codes and converted
+//! with `TryFrom` on read. A `#[repr(u32)]` Rust enum in shared memory would be
+//! undefined behaviour the moment another process writes an unknown value.
+//!
+//! Frames are the one variable-size type: the pixels travel as a loaned
+//! `[u8]` slice and [`FrameHeader`] rides in the iceoryx2 user header, so the
+//! only copy is driver buffer -> shared memory.
+//!
+//! ```
+//! use rigcal_messages::{FrameHeader, PixelFormat, WireType, CameraId};
+//! let header = FrameHeader::new(7, 1_000, CameraId::new("left").unwrap(), 640, 480, PixelFormat::Gray8);
+//! assert_eq!(header.stride, 640);
+//! assert_eq!(header.payload_len(), 640 * 480);
+//! assert!(header.check_version().is_ok());
+//! assert_eq!(FrameHeader::TYPE_NAME, "rigcal/FrameHeader/v1");
+//! ```
+
+use core::fmt;
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// The largest board a [`Corners`] message holds (e.g. 16 x 16 inner corners).
+pub const MAX_CORNERS: usize = 256;
+/// Bytes available for a camera or frame id (UTF-8, no terminator).
+pub const ID_CAPACITY: usize = 32;
+/// Bytes available for a human-readable error text in [`LiftState`].
+pub const TEXT_CAPACITY: usize = 120;
+
+/// Set on the last message of a stream: the source has nothing more to send.
+/// Downstream nodes forward it so the solver knows when a recording ended.
+pub const FLAG_END_OF_STREAM: u32 = 1;
+
+/// What every wire type declares about itself.
+pub trait WireType {
+    /// The iceoryx2 type name; includes the version so services of two
+    /// different versions never connect.
+    const TYPE_NAME: &'static str;
+    /// The layout version; bump it on any change of fields or meaning.
+    const VERSION: u32;
+    /// The version field of this value.
+    fn version(&self) -> u32;
+    /// Fails when a message of another layout version arrived.
+    fn check_version(&self) -> Result<(), VersionMismatch> {
+        if self.version() == Self::VERSION {
+            Ok(())
+        } else {
+            Err(VersionMismatch {
+                type_name: Self::TYPE_NAME,
+                expected: Self::VERSION,
+                got: self.version(),
+            })
+        }
+    }
+}
+
+/// A message carried another layout version than this build knows.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct VersionMismatch {
+    pub type_name: &'static str,
+    pub expected: u32,
+    pub got: u32,
+}
+
+impl fmt::Display for VersionMismatch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "a {} message has layout version {}, but this build reads version {}",
+            self.type_name, self.got, self.expected
+        )
+    }
+}
+
+impl std::error::Error for VersionMismatch {}
+
+/// A raw enum code that this build does not know.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnknownCode {
+    pub what: &'static str,
+    pub code: u32,
+}
+
+impl fmt::Display for UnknownCode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "unknown {} code {}", self.what, self.code)
+    }
+}
+
+impl std::error::Error for UnknownCode {}
+
+macro_rules! wire_type {
+    ($ty:ty, $name:literal, $version:literal) => {
+        impl WireType for $ty {
+            const TYPE_NAME: &'static str = $name;
+            const VERSION: u32 = $version;
+            fn version(&self) -> u32 {
+                self.version
+            }
+        }
+    };
+}
+
+macro_rules! code_enum {
+    ($(#[$meta:meta])* $name:ident, $what:literal { $($(#[$vmeta:meta])* $variant:ident = $code:literal),+ $(,)? }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        pub enum $name { $($(#[$vmeta])* $variant),+ }
+        impl $name {
+            /// The code written on the wire.
+            pub const fn code(self) -> u32 { match self { $(Self::$variant => $code),+ } }
+        }
+        impl TryFrom<u32> for $name {
+            type Error = UnknownCode;
+            fn try_from(code: u32) -> Result<Self, UnknownCode> {
+                match code { $($code => Ok(Self::$variant),)+ _ => Err(UnknownCode { what: $what, code }) }
+            }
+        }
+    };
+}
+
+/// A short fixed-capacity UTF-8 id (camera id, frame id) that can live in
+/// shared memory.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, ZeroCopySend)]
+#[type_name("rigcal/ShortId/v1")]
+#[repr(C)]
+pub struct CameraId {
+    len: u32,
+    bytes: [u8; ID_CAPACITY],
+}
+
+/// An id did not fit or was empty.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadId(pub String);
+
+impl fmt::Display for BadId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "id {:?} must be 1 to {ID_CAPACITY} bytes of UTF-8",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for BadId {}
+
+impl CameraId {
+    pub fn new(id: &str) -> Result<Self, BadId> {
+        if id.is_empty() || id.len() > ID_CAPACITY {
+            return Err(BadId(id.to_string()));
+        }
+        let mut bytes = [0u8; ID_CAPACITY];
+        bytes[..id.len()].copy_from_slice(id.as_bytes());
+        Ok(Self {
+            len: id.len() as u32,
+            bytes,
+        })
+    }
+
+    /// The id as text; bytes that another process wrote out of range or as
+    /// invalid UTF-8 read as `"?"` rather than panicking.
+    pub fn as_str(&self) -> &str {
+        let len = (self.len as usize).min(ID_CAPACITY);
+        core::str::from_utf8(&self.bytes[..len]).unwrap_or("?")
+    }
+}
+
+impl Default for CameraId {
+    fn default() -> Self {
+        Self {
+            len: 0,
+            bytes: [0; ID_CAPACITY],
+        }
+    }
+}
+
+impl fmt::Debug for CameraId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{:?}", self.as_str())
+    }
+}
+
+impl fmt::Display for CameraId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+code_enum!(
+    /// Pixel layout of a [`FrameHeader`]'s payload.
+    PixelFormat, "pixel format" {
+        /// 8-bit grayscale, one byte per pixel.
+        Gray8 = 1,
+        /// 8-bit RGB, three bytes per pixel.
+        Rgb8 = 2,
+        /// 8-bit BGR, three bytes per pixel (OpenCV order).
+        Bgr8 = 3,
+        /// YUV 4:2:2 packed (Y0 U Y1 V), two bytes per pixel.
+        Yuyv = 4,
+        /// 16-bit little-endian depth in millimetres, 0 = no measurement.
+        Depth16 = 5,
+    }
+);
+
+impl PixelFormat {
+    pub const fn bytes_per_pixel(self) -> u32 {
+        match self {
+            Self::Gray8 => 1,
+            Self::Rgb8 | Self::Bgr8 => 3,
+            Self::Yuyv | Self::Depth16 => 2,
+        }
+    }
+
+    /// The ROS 2 `sensor_msgs/Image` encoding string.
+    pub const fn ros_encoding(self) -> &'static str {
+        match self {
+            Self::Gray8 => "mono8",
+            Self::Rgb8 => "rgb8",
+            Self::Bgr8 => "bgr8",
+            Self::Yuyv => "yuv422_yuy2",
+            Self::Depth16 => "16UC1",
+        }
+    }
+
+    pub fn from_ros_encoding(encoding: &str) -> Option<Self> {
+        Some(match encoding {
+            "mono8" | "8UC1" => Self::Gray8,
+            "rgb8" => Self::Rgb8,
+            "bgr8" => Self::Bgr8,
+            "yuv422_yuy2" | "yuyv" => Self::Yuyv,
+            "16UC1" | "mono16" => Self::Depth16,
+            _ => return None,
+        })
+    }
+}
+
+/// The header of one camera frame. It travels as the iceoryx2 user header;
+/// the pixels are the sample's `[u8]` payload of `stride * height` bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rigcal/FrameHeader/v1")]
+#[repr(C)]
+pub struct FrameHeader {
+    pub version: u32,
+    /// Raw [`PixelFormat`] code; read it with [`FrameHeader::pixel_format`].
+    pub pixel_format: u32,
+    /// Per-camera sequence number, starting at 0.
+    pub seq: u64,
+    /// Capture time, nanoseconds (recorded time in replay).
+    pub stamp_ns: u64,
+    pub camera_id: CameraId,
+    pub width: u32,
+    pub height: u32,
+    /// Bytes per row.
+    pub stride: u32,
+    /// [`FLAG_END_OF_STREAM`] and future flags.
+    pub flags: u32,
+}
+wire_type!(FrameHeader, "rigcal/FrameHeader/v1", 1);
+
+impl FrameHeader {
+    pub fn new(
+        seq: u64,
+        stamp_ns: u64,
+        camera_id: CameraId,
+        width: u32,
+        height: u32,
+        format: PixelFormat,
+    ) -> Self {
+        Self {
+            version: Self::VERSION,
+            pixel_format: format.code(),
+            seq,
+            stamp_ns,
+            camera_id,
+            width,
+            height,
+            stride: width * format.bytes_per_pixel(),
+            flags: 0,
+        }
+    }
+
+    /// The end-of-stream marker of a camera: no pixels.
+    pub fn end_of_stream(seq: u64, stamp_ns: u64, camera_id: CameraId) -> Self {
+        Self {
+            version: Self::VERSION,
+            pixel_format: PixelFormat::Gray8.code(),
+            seq,
+            stamp_ns,
+            camera_id,
+            width: 0,
+            height: 0,
+            stride: 0,
+            flags: FLAG_END_OF_STREAM,
+        }
+    }
+
+    pub fn pixel_format(&self) -> Result<PixelFormat, UnknownCode> {
+        PixelFormat::try_from(self.pixel_format)
+    }
+
+    pub fn is_end_of_stream(&self) -> bool {
+        self.flags & FLAG_END_OF_STREAM != 0
+    }
+
+    /// Bytes of pixel payload this header describes.
+    pub fn payload_len(&self) -> usize {
+        self.stride as usize * self.height as usize
+    }
+}
+
+/// One detected corner. `valid == 0` means the corner was not seen.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("rigcal/Corner/v1")]
+#[repr(C)]
+pub struct Corner {
+    /// Pixel coordinates, OpenCV convention (centre of the top-left pixel is (0, 0)).
+    pub x: f64,
+    pub y: f64,
+    /// Detector's quality score in [0, 1].
+    pub quality: f32,
+    pub valid: u32,
+}
+
+/// The corners the detector found in one frame, row-major over the board's
+/// inner corners (index = row * cols + col).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("rigcal/Corners/v1")]
+#[repr(C)]
+pub struct Corners {
+    pub version: u32,
+    pub flags: u32,
+    /// Sequence number and stamp of the frame the corners came from.
+    pub frame_seq: u64,
+    pub stamp_ns: u64,
+    pub camera_id: CameraId,
+    pub image_width: u32,
+    pub image_height: u32,
+    pub board_cols: u32,
+    pub board_rows: u32,
+    /// 1 when the whole board was found, 0 otherwise.
+    pub found: u32,
+    /// 1 when only part of the board was labelled.
+    pub partial: u32,
+    /// Number of valid corners.
+    pub count: u32,
+    pub sharpness: f32,
+    pub corners: [Corner; MAX_CORNERS],
+}
+wire_type!(Corners, "rigcal/Corners/v1", 1);
+
+impl Corners {
+    /// An empty (board not found) message for the given frame.
+    pub fn empty(frame: &FrameHeader, board_cols: u32, board_rows: u32) -> Self {
+        Self {
+            version: Self::VERSION,
+            flags: frame.flags,
+            frame_seq: frame.seq,
+            stamp_ns: frame.stamp_ns,
+            camera_id: frame.camera_id,
+            image_width: frame.width,
+            image_height: frame.height,
+            board_cols,
+            board_rows,
+            found: 0,
+            partial: 0,
+            count: 0,
+            sharpness: 0.0,
+            corners: [Corner::default(); MAX_CORNERS],
+        }
+    }
+
+    pub fn is_end_of_stream(&self) -> bool {
+        self.flags & FLAG_END_OF_STREAM != 0
+    }
+
+    /// The board's corners, `None` where not seen; empty when the board size
+    /// is out of range (a corrupt message reads as "nothing", never panics).
+    pub fn points(&self) -> Vec<Option<(f64, f64)>> {
+        let n = (self.board_cols as usize).saturating_mul(self.board_rows as usize);
+        if n > MAX_CORNERS {
+            return Vec::new();
+        }
+        self.corners[..n]
+            .iter()
+            .map(|c| (c.valid != 0).then_some((c.x, c.y)))
+            .collect()
+    }
+}
+
+code_enum!(
+    /// The frame a [`Pose`] is expressed in.
+    PoseFrame, "pose frame" {
+        Map = 1,
+        Odom = 2,
+    }
+);
+
+/// A robot base pose: `frame_from_base`, position in metres, quaternion
+/// (x, y, z, w), 6x6 row-major covariance over (x, y, z, roll, pitch, yaw).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("rigcal/Pose/v1")]
+#[repr(C)]
+pub struct Pose {
+    pub version: u32,
+    /// Raw [`PoseFrame`] code.
+    pub frame: u32,
+    pub seq: u64,
+    pub stamp_ns: u64,
+    pub position: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+    pub covariance: [f64; 36],
+}
+wire_type!(Pose, "rigcal/Pose/v1", 1);
+
+impl Pose {
+    pub fn frame(&self) -> Result<PoseFrame, UnknownCode> {
+        PoseFrame::try_from(self.frame)
+    }
+}
+
+code_enum!(
+    /// What the lift is doing.
+    LiftMotion, "lift motion" {
+        Idle = 1,
+        Moving = 2,
+        Fault = 3,
+    }
+);
+
+/// State of the calibration rig's lift.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("rigcal/LiftState/v1")]
+#[repr(C)]
+pub struct LiftState {
+    pub version: u32,
+    /// Raw [`LiftMotion`] code.
+    pub motion: u32,
+    pub seq: u64,
+    pub stamp_ns: u64,
+    pub height_mm: f64,
+    /// Length of `last_error` in bytes; 0 when there is none.
+    pub last_error_len: u32,
+    pub last_error: [u8; TEXT_CAPACITY],
+}
+wire_type!(LiftState, "rigcal/LiftState/v1", 1);
+
+impl LiftState {
+    pub fn motion(&self) -> Result<LiftMotion, UnknownCode> {
+        LiftMotion::try_from(self.motion)
+    }
+
+    pub fn last_error(&self) -> Option<&str> {
+        let len = (self.last_error_len as usize).min(TEXT_CAPACITY);
+        (len > 0).then(|| core::str::from_utf8(&self.last_error[..len]).unwrap_or("?"))
+    }
+}
+
+code_enum!(
+    /// What a [`Command`] asks for.
+    CommandKind, "command kind" {
+        /// Take the next frame of every camera as a calibration view.
+        CaptureNow = 1,
+        /// Move the lift to `lift_height_mm`.
+        LiftTo = 2,
+        /// Drive to waypoint `waypoint` at (`x`, `y`, `yaw`) in the map.
+        GoToWaypoint = 3,
+    }
+);
+
+/// A command of the sequencer.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("rigcal/Command/v1")]
+#[repr(C)]
+pub struct Command {
+    pub version: u32,
+    /// Raw [`CommandKind`] code.
+    pub kind: u32,
+    pub seq: u64,
+    pub stamp_ns: u64,
+    pub lift_height_mm: f64,
+    pub waypoint: u32,
+    pub _reserved: u32,
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+}
+wire_type!(Command, "rigcal/Command/v1", 1);
+
+impl Command {
+    pub fn kind(&self) -> Result<CommandKind, UnknownCode> {
+        CommandKind::try_from(self.kind)
+    }
+}
+
+code_enum!(
+    /// Encoding of a [`ResultHeader`]'s payload.
+    ResultEncoding, "result encoding" {
+        Json = 1,
+        Cdr = 2,
+    }
+);
+
+/// Header of a calibration result. The structured result (the
+/// `calibration.json` document) is serialized once, at the solver, into the
+/// sample's `[u8]` payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rigcal/ResultHeader/v1")]
+#[repr(C)]
+pub struct ResultHeader {
+    pub version: u32,
+    /// Raw [`ResultEncoding`] code.
+    pub encoding: u32,
+    pub seq: u64,
+    /// Stamp of the last input that went into the result.
+    pub stamp_ns: u64,
+    pub camera_id: CameraId,
+    pub flags: u32,
+    /// 1 when the solve succeeded; 0 when the payload holds the error text.
+    pub ok: u32,
+}
+wire_type!(ResultHeader, "rigcal/ResultHeader/v1", 1);
+
+impl ResultHeader {
+    pub fn encoding(&self) -> Result<ResultEncoding, UnknownCode> {
+        ResultEncoding::try_from(self.encoding)
+    }
+    pub fn is_end_of_stream(&self) -> bool {
+        self.flags & FLAG_END_OF_STREAM != 0
+    }
+}
+
+/// A consumer's acknowledgement that it has durably handled the message
+/// `seq` of `camera_id` (the solver sends it after journaling a view). Replay
+/// in lockstep mode waits for it before sending the next frame, which makes a
+/// run deterministic and lets a restarted stage lose nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rigcal/Ack/v1")]
+#[repr(C)]
+pub struct Ack {
+    pub version: u32,
+    pub flags: u32,
+    pub seq: u64,
+    pub camera_id: CameraId,
+}
+wire_type!(Ack, "rigcal/Ack/v1", 1);
+
+/// The wire types by the name `pipeline.toml` uses for them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MessageKind {
+    Frame,
+    Corners,
+    Pose,
+    LiftState,
+    Command,
+    CalibrationResult,
+    Ack,
+}
+
+impl MessageKind {
+    pub const ALL: [MessageKind; 7] = [
+        Self::Frame,
+        Self::Corners,
+        Self::Pose,
+        Self::LiftState,
+        Self::Command,
+        Self::CalibrationResult,
+        Self::Ack,
+    ];
+
+    /// The name used in `pipeline.toml` (`type = "Frame"`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Frame => "Frame",
+            Self::Corners => "Corners",
+            Self::Pose => "Pose",
+            Self::LiftState => "LiftState",
+            Self::Command => "Command",
+            Self::CalibrationResult => "CalibrationResult",
+            Self::Ack => "Ack",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// True when the payload is a variable-size byte slice (frames, results).
+    pub const fn is_slice(self) -> bool {
+        matches!(self, Self::Frame | Self::CalibrationResult)
+    }
+
+    /// The versioned wire name, as iceoryx2 sees it.
+    pub const fn wire_name(self) -> &'static str {
+        match self {
+            Self::Frame => FrameHeader::TYPE_NAME,
+            Self::Corners => Corners::TYPE_NAME,
+            Self::Pose => Pose::TYPE_NAME,
+            Self::LiftState => LiftState::TYPE_NAME,
+            Self::Command => Command::TYPE_NAME,
+            Self::CalibrationResult => ResultHeader::TYPE_NAME,
+            Self::Ack => Ack::TYPE_NAME,
+        }
+    }
+}
+
+impl fmt::Display for MessageKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use iceoryx2::prelude::ZeroCopySend;
+
+    #[test]
+    fn type_names_carry_versions() {
+        assert_eq!(unsafe { Corners::type_name() }, Corners::TYPE_NAME);
+        assert_eq!(unsafe { FrameHeader::type_name() }, FrameHeader::TYPE_NAME);
+        assert_eq!(unsafe { Pose::type_name() }, Pose::TYPE_NAME);
+        assert_eq!(unsafe { LiftState::type_name() }, LiftState::TYPE_NAME);
+        assert_eq!(unsafe { Command::type_name() }, Command::TYPE_NAME);
+        assert_eq!(
+            unsafe { ResultHeader::type_name() },
+            ResultHeader::TYPE_NAME
+        );
+        assert_eq!(unsafe { Ack::type_name() }, Ack::TYPE_NAME);
+        for kind in MessageKind::ALL {
+            assert!(kind.wire_name().ends_with("/v1"), "{kind}");
+            assert_eq!(MessageKind::from_name(kind.name()), Some(kind));
+        }
+    }
+
+    #[test]
+    fn version_skew_is_an_error_not_garbage() {
+        let mut h = FrameHeader::new(
+            0,
+            0,
+            CameraId::new("c").unwrap(),
+            4,
+            2,
+            PixelFormat::Depth16,
+        );
+        assert_eq!(h.payload_len(), 16);
+        h.version = 2;
+        let err = h.check_version().unwrap_err();
+        assert!(err.to_string().contains("rigcal/FrameHeader/v1"));
+        h.pixel_format = 99;
+        assert!(h.pixel_format().is_err());
+    }
+
+    #[test]
+    fn ids_are_bounded_and_never_panic() {
+        assert!(CameraId::new("").is_err());
+        assert!(CameraId::new(&"x".repeat(33)).is_err());
+        let mut id = CameraId::new("left").unwrap();
+        assert_eq!(id.as_str(), "left");
+        id.len = 1000; // as if another process wrote garbage
+        assert_eq!(id.as_str().len(), ID_CAPACITY.min(id.as_str().len()));
+    }
+
+    #[test]
+    fn corrupt_board_size_reads_as_nothing() {
+        let h = FrameHeader::new(
+            3,
+            9,
+            CameraId::new("c").unwrap(),
+            10,
+            10,
+            PixelFormat::Gray8,
+        );
+        let mut c = Corners::empty(&h, 9, 6);
+        c.corners[0] = Corner {
+            x: 1.0,
+            y: 2.0,
+            quality: 1.0,
+            valid: 1,
+        };
+        assert_eq!(c.points().len(), 54);
+        assert_eq!(c.points()[0], Some((1.0, 2.0)));
+        c.board_cols = u32::MAX;
+        assert!(c.points().is_empty());
+    }
+
+    #[test]
+    fn pixel_formats_round_trip_through_ros_encodings() {
+        for f in [
+            PixelFormat::Gray8,
+            PixelFormat::Rgb8,
+            PixelFormat::Bgr8,
+            PixelFormat::Yuyv,
+            PixelFormat::Depth16,
+        ] {
+            assert_eq!(PixelFormat::from_ros_encoding(f.ros_encoding()), Some(f));
+            assert_eq!(PixelFormat::try_from(f.code()), Ok(f));
+        }
+    }
+}
