@@ -359,7 +359,8 @@ impl Camera {
         for _ in 0..UNDISTORT_MAX_ITERATIONS {
             let t2 = theta * theta;
             let f = theta * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])))) - theta_d;
-            let df = 1.0 + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])));
+            let df =
+                1.0 + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])));
             if f.abs() < UNDISTORT_TOLERANCE * (1.0 + theta_d) {
                 if !(0.0..std::f64::consts::PI).contains(&theta) || df <= 0.0 {
                     return None;
@@ -385,7 +386,13 @@ struct Distorted {
     d_coeffs: SMatrix<f64, 2, 8>,
 }
 
-fn distort_with_jacobian(model: CameraModel, k: &[f64; 8], x: f64, y: f64, coeffs: bool) -> Distorted {
+fn distort_with_jacobian(
+    model: CameraModel,
+    k: &[f64; 8],
+    x: f64,
+    y: f64,
+    coeffs: bool,
+) -> Distorted {
     let mut d_coeffs = SMatrix::<f64, 2, 8>::zeros();
     match model {
         CameraModel::Brown5 | CameraModel::Brown8 => {
@@ -430,7 +437,12 @@ fn distort_with_jacobian(model: CameraModel, k: &[f64; 8], x: f64, y: f64, coeff
                     }
                 }
             }
-            Distorted { xd, yd, d_xy, d_coeffs }
+            Distorted {
+                xd,
+                yd,
+                d_xy,
+                d_coeffs,
+            }
         }
         CameraModel::KannalaBrandt4 => {
             let r2 = x * x + y * y;
@@ -448,7 +460,8 @@ fn distort_with_jacobian(model: CameraModel, k: &[f64; 8], x: f64, y: f64, coeff
             let t2 = theta * theta;
             let poly = 1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])));
             let theta_d = theta * poly;
-            let dtheta_d = 1.0 + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])));
+            let dtheta_d =
+                1.0 + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])));
             let s = theta_d / r;
             // ds/dr = (theta_d' * theta'(r) * r - theta_d) / r^2, theta'(r) = 1 / (1 + r^2)
             let ds_dr = (dtheta_d / (1.0 + r2) * r - theta_d) / r2;
@@ -483,7 +496,13 @@ mod tests {
 
     fn cameras() -> Vec<Camera> {
         vec![
-            Camera::brown5(900.0, 905.0, 641.0, 359.0, [-0.28, 0.09, 0.001, -0.0005, -0.01]),
+            Camera::brown5(
+                900.0,
+                905.0,
+                641.0,
+                359.0,
+                [-0.28, 0.09, 0.001, -0.0005, -0.01],
+            ),
             Camera::brown8(
                 900.0,
                 905.0,
@@ -554,7 +573,11 @@ mod tests {
                 let px = cam.project(&p).unwrap();
                 let ray = cam.unproject(&px).unwrap();
                 let expect = p.normalize();
-                assert!((ray - expect).norm() < 1e-10, "{}: {ray:?} vs {expect:?}", cam.model);
+                assert!(
+                    (ray - expect).norm() < 1e-10,
+                    "{}: {ray:?} vs {expect:?}",
+                    cam.model
+                );
             }
         }
     }
@@ -574,7 +597,10 @@ mod tests {
         // point maps to the pixel, and we must say so.
         let cam = Camera::brown5(900.0, 900.0, 640.0, 360.0, [-0.9, 0.0, 0.0, 0.0, 0.0]);
         let err = cam.unproject(&Vector2::new(640.0 + 900.0 * 1.5, 360.0));
-        assert!(matches!(err, Err(MathError::UnprojectDiverged { .. })), "{err:?}");
+        assert!(
+            matches!(err, Err(MathError::UnprojectDiverged { .. })),
+            "{err:?}"
+        );
     }
 
     #[test]
@@ -588,6 +614,9 @@ mod tests {
     fn pixel_convention_principal_point_is_the_optical_axis() {
         let cam = Camera::brown5(500.0, 500.0, 0.0, 0.0, [0.0; 5]);
         // The centre of the top-left pixel is (0, 0).
-        assert_eq!(cam.project(&Vector3::new(0.0, 0.0, 2.0)).unwrap(), Vector2::zeros());
+        assert_eq!(
+            cam.project(&Vector3::new(0.0, 0.0, 2.0)).unwrap(),
+            Vector2::zeros()
+        );
     }
 }

@@ -9,7 +9,10 @@
 
 pub mod board;
 pub mod camera;
+pub mod homography;
+pub mod pnp;
 pub mod so3;
+pub mod zhang;
 
 pub use board::Board;
 pub use camera::{Camera, CameraModel};
@@ -21,6 +24,8 @@ pub enum MathError {
     InvalidBoard(String),
     #[error("invalid camera: {0}")]
     InvalidCamera(String),
-    #[error("undistortion did not converge at pixel ({u:.3}, {v:.3}) after {iterations} iterations")]
+    #[error(
+        "undistortion did not converge at pixel ({u:.3}, {v:.3}) after {iterations} iterations"
+    )]
     UnprojectDiverged { u: f64, v: f64, iterations: usize },
 }

@@ -67,7 +67,10 @@ mod tests {
             } else {
                 Matrix3::identity().column(k - 3).into_owned()
             };
-            assert!((fd - analytic).norm() < 1e-7, "column {k}: {fd} vs {analytic}");
+            assert!(
+                (fd - analytic).norm() < 1e-7,
+                "column {k}: {fd} vs {analytic}"
+            );
         }
     }
 
