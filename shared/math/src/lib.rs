@@ -8,13 +8,18 @@
 //! `CONVENTIONS.md` beside this crate's `Cargo.toml`.
 
 pub mod board;
+pub mod calibrate;
 pub mod camera;
 pub mod homography;
 pub mod pnp;
 pub mod so3;
+pub mod synth;
 pub mod zhang;
 
 pub use board::Board;
+pub use calibrate::{
+    calibrate, Calibration, CalibrationError, CalibrationOptions, ViewObservation,
+};
 pub use camera::{Camera, CameraModel};
 
 /// Errors of the math crate. Each reads as a sentence.

@@ -44,6 +44,10 @@ pub enum InitMethod {
     /// Principal point at the image centre, focal lengths by least squares
     /// (used when Zhang's closed form is not physical).
     CentredPrincipalPoint,
+    /// Principal point at the image centre, the focal length chosen from a
+    /// logarithmic sweep by reprojection error (used when neither closed
+    /// form is physical, e.g. with fronto-parallel views).
+    FocalSweep,
 }
 
 fn v_row(h: &Matrix3<f64>, i: usize, j: usize) -> SVector<f64, 6> {
@@ -168,8 +172,62 @@ pub fn initial_intrinsics(
             return Some((k, InitMethod::Zhang));
         }
     }
-    centred_principal_point(homographies, image_size)
-        .map(|k| (k, InitMethod::CentredPrincipalPoint))
+    if let Some(k) = centred_principal_point(homographies, image_size) {
+        if k.fx > 0.05 * w && k.fx < 100.0 * w && (1.0 / 3.0..3.0).contains(&(k.fx / k.fy)) {
+            return Some((k, InitMethod::CentredPrincipalPoint));
+        }
+    }
+    None
+}
+
+/// The focal length (square pixels, principal point at the image centre)
+/// that minimizes the total reprojection error of planar poses, searched
+/// over `[0.2, 20] * width` on a logarithmic grid and then refined by a
+/// golden-section search. `views` pairs board-plane points with pixels.
+pub fn focal_sweep(
+    views: &[(Vec<nalgebra::Point3<f64>>, Vec<Vector2<f64>>)],
+    image_size: [u32; 2],
+) -> Option<PinholeIntrinsics> {
+    let w = image_size[0] as f64;
+    let cx = (image_size[0] as f64 - 1.0) * 0.5;
+    let cy = (image_size[1] as f64 - 1.0) * 0.5;
+    let cost = |f: f64| -> f64 {
+        let cam = crate::Camera::brown5(f, f, cx, cy, [0.0; 5]);
+        views
+            .iter()
+            .map(|(obj, px)| match crate::pnp::planar_pose(&cam, obj, px) {
+                Ok(p) => p.rms_px * p.rms_px * obj.len() as f64,
+                Err(_) => f64::INFINITY,
+            })
+            .sum()
+    };
+    let grid: Vec<f64> = (0..=40)
+        .map(|i| w * 0.2 * 100f64.powf(i as f64 / 40.0))
+        .collect();
+    let costs: Vec<f64> = grid.iter().map(|&f| cost(f)).collect();
+    let best = (0..grid.len())
+        .filter(|&i| costs[i].is_finite())
+        .min_by(|&a, &b| costs[a].total_cmp(&costs[b]))?;
+    let mut lo = grid[best.saturating_sub(1)].ln();
+    let mut hi = grid[(best + 1).min(grid.len() - 1)].ln();
+    let phi = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..30 {
+        let a = hi - phi * (hi - lo);
+        let b = lo + phi * (hi - lo);
+        if cost(a.exp()) < cost(b.exp()) {
+            hi = b;
+        } else {
+            lo = a;
+        }
+    }
+    let f = (0.5 * (lo + hi)).exp();
+    Some(PinholeIntrinsics {
+        fx: f,
+        fy: f,
+        cx,
+        cy,
+        skew: 0.0,
+    })
 }
 
 /// The pose `camera_from_board` from a homography `H ~ K [r1 r2 t]`; the
