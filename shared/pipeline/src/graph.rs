@@ -1,0 +1,787 @@
+//! Graph validation: the one function that decides whether a pipeline is
+//! sound. It collects every error it finds instead of stopping at the first,
+//! so `rigcal check` shows a whole miswiring at once.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::path::Path;
+
+use toml::Spanned;
+
+use crate::line_col;
+use crate::model::*;
+use crate::params::{NodeParams, Pace};
+
+/// One thing wrong with the graph, at `line` of the file, about `subject`
+/// (`node.port`, `node` or a top-level key).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraphError {
+    pub subject: String,
+    pub line: usize,
+    pub kind: GraphErrorKind,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum GraphErrorKind {
+    BadInputRef {
+        value: String,
+    },
+    UnknownNode {
+        node: String,
+        known: Vec<String>,
+    },
+    UnknownOutput {
+        node: String,
+        output: String,
+        known: Vec<String>,
+    },
+    TypeMismatch {
+        expected: Vec<PortType>,
+        got: PortType,
+        producer: String,
+    },
+    ModeMismatch {
+        producer: String,
+        mode: Mode,
+    },
+    KindNotInMode {
+        kind: NodeKind,
+        mode: Mode,
+    },
+    NodeNotInMode {
+        mode: Mode,
+    },
+    Dangling,
+    TooFewSubscribers {
+        declared: usize,
+        consumers: usize,
+    },
+    BadQos {
+        what: &'static str,
+    },
+    MissingMaxBytes {
+        ty: PortType,
+    },
+    UnneededMaxBytes {
+        ty: PortType,
+    },
+    MissingPort {
+        port: &'static str,
+        ty: PortType,
+    },
+    UnexpectedPort {
+        accepts: &'static str,
+    },
+    BadParams {
+        message: String,
+    },
+    BadBoard {
+        message: String,
+    },
+    BadCamera {
+        message: String,
+    },
+    UnknownCamera {
+        camera: String,
+        known: Vec<String>,
+    },
+    Cycle {
+        path: Vec<String>,
+    },
+    BadId,
+    NoNodes,
+}
+
+impl fmt::Display for GraphError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        use GraphErrorKind::*;
+        write!(f, "{}: ", self.subject)?;
+        let names = |v: &[String]| {
+            if v.is_empty() {
+                "none".to_string()
+            } else {
+                v.join(", ")
+            }
+        };
+        match &self.kind {
+            BadInputRef { value } => write!(f, "input {value:?} must name a producer as \"node/output\""),
+            UnknownNode { node, known } => write!(f, "input names node `{node}`, which does not exist (nodes: {})", names(known)),
+            UnknownOutput { node, output, known } => write!(f, "input names `{node}/{output}`, but node `{node}` has no output `{output}` (its outputs: {})", names(known)),
+            TypeMismatch { expected, got, producer } => write!(
+                f,
+                "types disagree: `{producer}` produces {got}, but this port accepts {}",
+                expected.iter().map(|t| t.name()).collect::<Vec<_>>().join(" or ")
+            ),
+            ModeMismatch { producer, mode } => write!(f, "its producer `{producer}` does not run in {mode} mode"),
+            KindNotInMode { kind, mode } => write!(f, "a {kind} node cannot run in {mode} mode"),
+            NodeNotInMode { mode } => write!(f, "`modes` does not include the pipeline's mode ({mode}); remove the node or add the mode"),
+            Dangling => write!(f, "output dangles: no active node reads it"),
+            TooFewSubscribers { declared, consumers } => write!(f, "declares {declared} subscriber(s) but {consumers} node input(s) read it"),
+            BadQos { what } => write!(f, "{what} must be at least 1"),
+            MissingMaxBytes { ty } => write!(f, "a {ty} output needs `max_bytes` (its largest payload)"),
+            UnneededMaxBytes { ty } => write!(f, "a {ty} output has a fixed size; remove `max_bytes`"),
+            MissingPort { port, ty } => write!(f, "needs a{} {ty} {port}", if ty.name().starts_with(['A', 'E', 'I', 'O', 'U']) { "n" } else { "" }),
+            UnexpectedPort { accepts } => write!(f, "this node kind {accepts}"),
+            BadParams { message } => write!(f, "bad params: {message}"),
+            BadBoard { message } => write!(f, "{message}"),
+            BadCamera { message } => write!(f, "{message}"),
+            UnknownCamera { camera, known } => write!(f, "camera `{camera}` is not in [[cameras]] ({})", names(known)),
+            Cycle { path } => write!(f, "the graph has a cycle: {}", path.join(" -> ")),
+            BadId => write!(f, "ids may hold only a-z, 0-9, '_' and '-', and start with a letter"),
+            NoNodes => write!(f, "no node runs in this mode"),
+        }
+    }
+}
+
+struct Ctx<'a> {
+    text: &'a str,
+    errors: Vec<GraphError>,
+}
+
+impl Ctx<'_> {
+    fn line<T>(&self, s: &Spanned<T>) -> usize {
+        line_col(self.text, s.span().start).0
+    }
+    fn push(&mut self, subject: impl Into<String>, line: usize, kind: GraphErrorKind) {
+        self.errors.push(GraphError {
+            subject: subject.into(),
+            line,
+            kind,
+        });
+    }
+}
+
+fn valid_id(id: &str) -> bool {
+    id.starts_with(|c: char| c.is_ascii_lowercase())
+        && id.len() <= 32
+        && id
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-')
+}
+
+/// What a kind's input ports may carry.
+fn accepted_inputs(kind: NodeKind, port: &str) -> Option<&'static [PortType]> {
+    use PortType::*;
+    match kind {
+        NodeKind::Replay => (port == "ack").then_some(&[Ack][..]),
+        NodeKind::Detector => Some(&[Frame]),
+        NodeKind::Solver => Some(&[Corners, Pose, LiftState]),
+        NodeKind::Publisher => Some(&[CalibrationResult]),
+        NodeKind::Recorder => Some(&[
+            Frame,
+            Corners,
+            Pose,
+            LiftState,
+            Command,
+            CalibrationResult,
+            Ack,
+        ]),
+    }
+}
+
+fn accepted_outputs(kind: NodeKind) -> (&'static [PortType], &'static str) {
+    use PortType::*;
+    match kind {
+        NodeKind::Replay => (
+            &[Frame, Corners, Pose, LiftState],
+            "outputs Frame, Corners, Pose or LiftState",
+        ),
+        NodeKind::Detector => (&[Corners], "outputs Corners"),
+        NodeKind::Solver => (
+            &[CalibrationResult, Ack],
+            "outputs CalibrationResult and Ack",
+        ),
+        NodeKind::Publisher | NodeKind::Recorder => (&[], "has no outputs"),
+    }
+}
+
+pub(crate) fn validate(
+    raw: RawPipeline,
+    text: &str,
+    path: &Path,
+) -> Result<Pipeline, Vec<GraphError>> {
+    let mut cx = Ctx {
+        text,
+        errors: Vec::new(),
+    };
+    let mode = raw.pipeline.mode;
+
+    // Board and cameras.
+    let board = *raw.board.get_ref();
+    let board_line = cx.line(&raw.board);
+    if board.cols < 2 || board.rows < 2 {
+        cx.push(
+            "board",
+            board_line,
+            GraphErrorKind::BadBoard {
+                message: format!(
+                    "a board needs at least 2x2 inner corners, got {}x{}",
+                    board.cols, board.rows
+                ),
+            },
+        );
+    } else if board.cols.saturating_mul(board.rows) > MAX_BOARD_CORNERS {
+        cx.push(
+            "board",
+            board_line,
+            GraphErrorKind::BadBoard {
+                message: format!(
+                    "{}x{} inner corners exceed the {MAX_BOARD_CORNERS} a Corners message holds",
+                    board.cols, board.rows
+                ),
+            },
+        );
+    }
+    if !(board.square_m.is_finite() && board.square_m > 0.0) {
+        cx.push(
+            "board.square_m",
+            board_line,
+            GraphErrorKind::BadBoard {
+                message: format!(
+                    "the square size must be a positive number of metres, got {}",
+                    board.square_m
+                ),
+            },
+        );
+    }
+    let cameras_line = cx.line(&raw.cameras);
+    let cameras = raw.cameras.into_inner();
+    let mut camera_ids = BTreeSet::new();
+    for c in &cameras {
+        if !valid_id(&c.id) {
+            cx.push(
+                format!("cameras.{}", c.id),
+                cameras_line,
+                GraphErrorKind::BadId,
+            );
+        }
+        if !camera_ids.insert(c.id.clone()) {
+            cx.push(
+                format!("cameras.{}", c.id),
+                cameras_line,
+                GraphErrorKind::BadCamera {
+                    message: "camera id appears twice".into(),
+                },
+            );
+        }
+    }
+    if cameras.is_empty() {
+        cx.push(
+            "cameras",
+            cameras_line,
+            GraphErrorKind::BadCamera {
+                message: "list at least one camera".into(),
+            },
+        );
+    }
+    let camera_list: Vec<String> = camera_ids.iter().cloned().collect();
+
+    // Nodes, one by one.
+    let mut nodes = Vec::new();
+    let mut bad_params = BTreeSet::new();
+    for (id, rn) in &raw.nodes {
+        let line = cx.line(&rn.kind);
+        let kind = *rn.kind.get_ref();
+        if !valid_id(id) {
+            cx.push(id.clone(), line, GraphErrorKind::BadId);
+        }
+        let modes = match &rn.modes {
+            Some(m) => m.get_ref().clone(),
+            None => kind.supported_modes().to_vec(),
+        };
+        let mode_line = rn.modes.as_ref().map_or(line, |m| cx.line(m));
+        for m in &modes {
+            if !kind.supported_modes().contains(m) {
+                cx.push(
+                    format!("{id}.modes"),
+                    mode_line,
+                    GraphErrorKind::KindNotInMode { kind, mode: *m },
+                );
+            }
+        }
+        let active = modes.contains(&mode);
+        if !active && rn.modes.is_none() {
+            // A kind that cannot run in this mode and did not say so.
+            cx.push(
+                id.clone(),
+                line,
+                GraphErrorKind::KindNotInMode { kind, mode },
+            );
+        }
+        let (params_table, params_line) = match &rn.params {
+            Some(p) => (p.get_ref().clone(), cx.line(p)),
+            None => (toml::Table::new(), line),
+        };
+        let params = match NodeParams::from_table(kind, params_table) {
+            Ok(p) => p,
+            Err(message) => {
+                cx.push(
+                    format!("{id}.params"),
+                    params_line,
+                    GraphErrorKind::BadParams { message },
+                );
+                bad_params.insert(id.clone());
+                // Keep the node (with default params) so its ports still
+                // resolve and one bad key does not cascade into more errors.
+                NodeParams::from_table(kind, toml::Table::new())
+                    .expect("every kind has default params")
+            }
+        };
+        let mut outputs = Vec::new();
+        let (accepted, accepts) = accepted_outputs(kind);
+        for (name, spec) in &rn.outputs {
+            let oline = cx.line(spec);
+            let s = spec.get_ref().clone();
+            let subject = format!("{id}.{name}");
+            if !valid_id(name) {
+                cx.push(subject.clone(), oline, GraphErrorKind::BadId);
+            }
+            if !accepted.contains(&s.ty) {
+                cx.push(
+                    subject.clone(),
+                    oline,
+                    GraphErrorKind::UnexpectedPort { accepts },
+                );
+            }
+            if s.queue_depth == 0 {
+                cx.push(
+                    subject.clone(),
+                    oline,
+                    GraphErrorKind::BadQos {
+                        what: "queue_depth",
+                    },
+                );
+            }
+            if s.subscribers == 0 {
+                cx.push(
+                    subject.clone(),
+                    oline,
+                    GraphErrorKind::BadQos {
+                        what: "subscribers",
+                    },
+                );
+            }
+            match (s.ty.is_slice(), s.max_bytes) {
+                (true, None) | (true, Some(0)) => cx.push(
+                    subject.clone(),
+                    oline,
+                    GraphErrorKind::MissingMaxBytes { ty: s.ty },
+                ),
+                (false, Some(_)) => cx.push(
+                    subject.clone(),
+                    oline,
+                    GraphErrorKind::UnneededMaxBytes { ty: s.ty },
+                ),
+                _ => {}
+            }
+            if kind == NodeKind::Replay && s.ty == PortType::Frame && !camera_ids.contains(name) {
+                cx.push(
+                    subject.clone(),
+                    oline,
+                    GraphErrorKind::UnknownCamera {
+                        camera: name.clone(),
+                        known: camera_list.clone(),
+                    },
+                );
+            }
+            outputs.push(Output {
+                name: name.clone(),
+                spec: s,
+                line: oline,
+            });
+        }
+        nodes.push((id.clone(), rn, kind, modes, active, params, outputs, line));
+    }
+
+    // Inputs: resolve against the producers.
+    let by_id: BTreeMap<&str, usize> = nodes
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.0.as_str(), i))
+        .collect();
+    let node_names: Vec<String> = nodes.iter().map(|n| n.0.clone()).collect();
+    let mut consumers: BTreeMap<(String, String), usize> = BTreeMap::new();
+    let mut all_inputs = Vec::new();
+    for (id, rn, kind, _, active, _, _, _) in &nodes {
+        let mut inputs = Vec::new();
+        for (port, from) in &rn.inputs {
+            let iline = cx.line(from);
+            let subject = format!("{id}.{port}");
+            let Some((pn, po)) = from.get_ref().split_once('/') else {
+                cx.push(
+                    subject,
+                    iline,
+                    GraphErrorKind::BadInputRef {
+                        value: from.get_ref().clone(),
+                    },
+                );
+                continue;
+            };
+            let Some(&pi) = by_id.get(pn) else {
+                cx.push(
+                    subject,
+                    iline,
+                    GraphErrorKind::UnknownNode {
+                        node: pn.into(),
+                        known: node_names.clone(),
+                    },
+                );
+                continue;
+            };
+            let producer = &nodes[pi];
+            let Some(out) = producer.6.iter().find(|o| o.name == po) else {
+                let known = producer.6.iter().map(|o| o.name.clone()).collect();
+                cx.push(
+                    subject,
+                    iline,
+                    GraphErrorKind::UnknownOutput {
+                        node: pn.into(),
+                        output: po.into(),
+                        known,
+                    },
+                );
+                continue;
+            };
+            match accepted_inputs(*kind, port) {
+                None => cx.push(
+                    subject.clone(),
+                    iline,
+                    GraphErrorKind::UnexpectedPort {
+                        accepts: "accepts only an `ack` input (Ack)",
+                    },
+                ),
+                Some(acc) if !acc.contains(&out.spec.ty) => cx.push(
+                    subject.clone(),
+                    iline,
+                    GraphErrorKind::TypeMismatch {
+                        expected: acc.to_vec(),
+                        got: out.spec.ty,
+                        producer: from.get_ref().clone(),
+                    },
+                ),
+                _ => {}
+            }
+            if *active && !producer.4 {
+                cx.push(
+                    subject.clone(),
+                    iline,
+                    GraphErrorKind::ModeMismatch {
+                        producer: pn.into(),
+                        mode,
+                    },
+                );
+            }
+            if *active {
+                *consumers
+                    .entry((pn.to_string(), po.to_string()))
+                    .or_default() += 1;
+            }
+            inputs.push(Input {
+                port: port.clone(),
+                from_node: pn.into(),
+                from_output: po.into(),
+                ty: out.spec.ty,
+                line: iline,
+            });
+        }
+        all_inputs.push(inputs);
+    }
+
+    // Per-kind required ports and params that depend on ports.
+    for (i, (id, _, kind, _, active, params, outputs, line)) in nodes.iter().enumerate() {
+        if !active {
+            continue;
+        }
+        let inputs = &all_inputs[i];
+        let has_in = |t: PortType| inputs.iter().any(|p| p.ty == t);
+        let has_out = |t: PortType| outputs.iter().any(|o| o.spec.ty == t);
+        let line = *line;
+        match kind {
+            NodeKind::Replay => {
+                if !outputs
+                    .iter()
+                    .any(|o| o.spec.ty == PortType::Frame || o.spec.ty == PortType::Corners)
+                {
+                    cx.push(
+                        id.clone(),
+                        line,
+                        GraphErrorKind::MissingPort {
+                            port: "output",
+                            ty: PortType::Frame,
+                        },
+                    );
+                }
+                if let (NodeParams::Replay(p), false) = (params, bad_params.contains(id)) {
+                    if p.pace == Pace::Lockstep && !has_in(PortType::Ack) {
+                        cx.push(
+                            format!("{id}.ack"),
+                            line,
+                            GraphErrorKind::MissingPort {
+                                port: "input (pace = \"lockstep\" waits for acknowledgements)",
+                                ty: PortType::Ack,
+                            },
+                        );
+                    }
+                    if p.source.as_os_str().is_empty() {
+                        cx.push(
+                            format!("{id}.params.source"),
+                            line,
+                            GraphErrorKind::BadParams {
+                                message:
+                                    "`source` (an MCAP file or a folder of images) is required"
+                                        .into(),
+                            },
+                        );
+                    }
+                    if !(p.speed.is_finite() && p.speed > 0.0) {
+                        cx.push(
+                            format!("{id}.params.speed"),
+                            line,
+                            GraphErrorKind::BadParams {
+                                message: format!("speed must be positive, got {}", p.speed),
+                            },
+                        );
+                    }
+                    for cam in p.cameras.keys() {
+                        if !camera_ids.contains(cam) {
+                            cx.push(
+                                format!("{id}.params.cameras.{cam}"),
+                                line,
+                                GraphErrorKind::UnknownCamera {
+                                    camera: cam.clone(),
+                                    known: camera_list.clone(),
+                                },
+                            );
+                        }
+                    }
+                }
+            }
+            NodeKind::Detector => {
+                if !has_in(PortType::Frame) {
+                    cx.push(
+                        id.clone(),
+                        line,
+                        GraphErrorKind::MissingPort {
+                            port: "input",
+                            ty: PortType::Frame,
+                        },
+                    );
+                }
+                if outputs
+                    .iter()
+                    .filter(|o| o.spec.ty == PortType::Corners)
+                    .count()
+                    != 1
+                {
+                    cx.push(
+                        id.clone(),
+                        line,
+                        GraphErrorKind::MissingPort {
+                            port: "output (exactly one)",
+                            ty: PortType::Corners,
+                        },
+                    );
+                }
+            }
+            NodeKind::Solver => {
+                if !has_in(PortType::Corners) {
+                    cx.push(
+                        id.clone(),
+                        line,
+                        GraphErrorKind::MissingPort {
+                            port: "input",
+                            ty: PortType::Corners,
+                        },
+                    );
+                }
+                if !has_out(PortType::CalibrationResult) {
+                    cx.push(
+                        id.clone(),
+                        line,
+                        GraphErrorKind::MissingPort {
+                            port: "output",
+                            ty: PortType::CalibrationResult,
+                        },
+                    );
+                }
+            }
+            NodeKind::Publisher => {
+                if !has_in(PortType::CalibrationResult) {
+                    cx.push(
+                        id.clone(),
+                        line,
+                        GraphErrorKind::MissingPort {
+                            port: "input",
+                            ty: PortType::CalibrationResult,
+                        },
+                    );
+                }
+            }
+            NodeKind::Recorder => {
+                if inputs.is_empty() {
+                    cx.push(
+                        id.clone(),
+                        line,
+                        GraphErrorKind::MissingPort {
+                            port: "input (what to record)",
+                            ty: PortType::Frame,
+                        },
+                    );
+                }
+            }
+        }
+        if let NodeParams::Solver(p) = params {
+            if !matches!(p.model.as_str(), "brown5" | "brown8" | "kb4") {
+                cx.push(
+                    format!("{id}.params.model"),
+                    line,
+                    GraphErrorKind::BadParams {
+                        message: format!("model must be brown5, brown8 or kb4, got {:?}", p.model),
+                    },
+                );
+            }
+        }
+        // Outputs: consumers and subscriber counts.
+        for o in outputs {
+            let n = consumers
+                .get(&(id.clone(), o.name.clone()))
+                .copied()
+                .unwrap_or(0);
+            if n == 0 {
+                cx.push(format!("{id}.{}", o.name), o.line, GraphErrorKind::Dangling);
+            } else if o.spec.subscribers < n {
+                cx.push(
+                    format!("{id}.{}", o.name),
+                    o.line,
+                    GraphErrorKind::TooFewSubscribers {
+                        declared: o.spec.subscribers,
+                        consumers: n,
+                    },
+                );
+            }
+        }
+    }
+
+    // Start order: producers first; Ack edges are feedback and do not order.
+    let active: Vec<usize> = (0..nodes.len()).filter(|&i| nodes[i].4).collect();
+    if active.is_empty() && !nodes.is_empty() {
+        cx.push("nodes", 1, GraphErrorKind::NoNodes);
+    }
+    let order = topo_order(
+        &nodes.iter().map(|n| n.0.clone()).collect::<Vec<_>>(),
+        &active,
+        &all_inputs,
+        &by_id,
+    )
+    .unwrap_or_else(|cycle| {
+        let line = nodes[by_id[cycle[0].as_str()]].7;
+        cx.push(
+            cycle[0].clone(),
+            line,
+            GraphErrorKind::Cycle { path: cycle },
+        );
+        Vec::new()
+    });
+
+    if !cx.errors.is_empty() {
+        cx.errors.sort_by_key(|e| e.line);
+        return Err(cx.errors);
+    }
+    let mut out_nodes = Vec::new();
+    for ((id, rn, kind, modes, active, params, outputs, line), inputs) in
+        nodes.into_iter().zip(all_inputs)
+    {
+        out_nodes.push(Node {
+            id,
+            kind,
+            exec: rn.exec.clone().unwrap_or_else(|| kind.default_exec()),
+            modes,
+            active,
+            restart: rn.restart,
+            max_restarts: rn.max_restarts.unwrap_or(5),
+            required: rn.required.unwrap_or(true),
+            params,
+            inputs,
+            outputs,
+            line,
+        });
+    }
+    Ok(Pipeline {
+        path: path.to_path_buf(),
+        base_dir: path
+            .parent()
+            .map(|p| {
+                if p.as_os_str().is_empty() {
+                    Path::new(".")
+                } else {
+                    p
+                }
+            })
+            .unwrap_or(Path::new("."))
+            .to_path_buf(),
+        text: text.to_string(),
+        name: raw.pipeline.name,
+        mode,
+        runtime: raw.runtime,
+        board,
+        cameras,
+        nodes: out_nodes,
+        order,
+    })
+}
+
+fn topo_order(
+    ids: &[String],
+    active: &[usize],
+    inputs: &[Vec<Input>],
+    by_id: &BTreeMap<&str, usize>,
+) -> Result<Vec<usize>, Vec<String>> {
+    // 0 = unvisited, 1 = on stack, 2 = done. Depth-first over producers.
+    let mut state = vec![0u8; ids.len()];
+    let mut order = Vec::new();
+    fn visit(
+        i: usize,
+        ids: &[String],
+        inputs: &[Vec<Input>],
+        by_id: &BTreeMap<&str, usize>,
+        active: &[usize],
+        state: &mut [u8],
+        order: &mut Vec<usize>,
+        stack: &mut Vec<usize>,
+    ) -> Result<(), Vec<String>> {
+        match state[i] {
+            2 => return Ok(()),
+            1 => {
+                let start = stack.iter().position(|&s| s == i).unwrap_or(0);
+                let mut path: Vec<String> =
+                    stack[start..].iter().map(|&s| ids[s].clone()).collect();
+                path.push(ids[i].clone());
+                return Err(path);
+            }
+            _ => {}
+        }
+        state[i] = 1;
+        stack.push(i);
+        for inp in &inputs[i] {
+            if inp.ty == PortType::Ack {
+                continue;
+            }
+            if let Some(&p) = by_id.get(inp.from_node.as_str()) {
+                if active.contains(&p) {
+                    visit(p, ids, inputs, by_id, active, state, order, stack)?;
+                }
+            }
+        }
+        stack.pop();
+        state[i] = 2;
+        order.push(i);
+        Ok(())
+    }
+    let mut stack = Vec::new();
+    for &i in active {
+        visit(
+            i, ids, inputs, by_id, active, &mut state, &mut order, &mut stack,
+        )?;
+    }
+    Ok(order)
+}

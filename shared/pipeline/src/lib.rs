@@ -1,0 +1,173 @@
+//! `pipeline.toml`: parsed strictly into typed structs, then validated as a
+//! graph.
+//!
+//! Contract: [`load`] (or [`parse`]) returns a [`Pipeline`] only when the file
+//! is well-formed TOML, has no unknown key anywhere (every struct denies
+//! unknown fields), every node's `params` match its kind, and the graph is
+//! sound: every input names an existing `node/output` that is active in the
+//! pipeline's mode, the producer's type is one the consuming port accepts,
+//! every output has a consumer, and subscriber counts cover the consumers.
+//! Every error names the file, the line and the `node.port` (or key) it is
+//! about. The launcher, `rigcal check` and the tests all call this one
+//! function; nothing else validates a pipeline.
+//!
+//! Key design decision: the port contracts of every node kind (what it
+//! accepts, what it must have) live here, beside the parser, and not in the
+//! node crates, so that `rigcal check` can reject a miswired pipeline without
+//! linking any node, and the nodes receive an already-resolved [`ResolvedNode`].
+//!
+//! ```
+//! let text = r#"
+//! [pipeline]
+//! name = "demo"
+//! mode = "replay"
+//! [board]
+//! cols = 9
+//! rows = 6
+//! square_m = 0.025
+//! [[cameras]]
+//! id = "left"
+//! [nodes.replay]
+//! kind = "replay"
+//! params = { source = "images", cameras = { left = "left*.jpg" } }
+//! outputs.left = { type = "Frame", max_bytes = 307200, queue_depth = 2, subscribers = 1 }
+//! [nodes.detector]
+//! kind = "detector"
+//! inputs = { left = "replay/left" }
+//! outputs.corners = { type = "Corners", queue_depth = 4, subscribers = 1 }
+//! [nodes.solver]
+//! kind = "solver"
+//! inputs = { corners = "detector/corners" }
+//! outputs.result = { type = "CalibrationResult", max_bytes = 65536, queue_depth = 4, subscribers = 1 }
+//! [nodes.publisher]
+//! kind = "publisher"
+//! inputs = { result = "solver/result" }
+//! "#;
+//! let pipeline = rigcal_pipeline::parse(text, "demo.toml".as_ref()).unwrap();
+//! let order: Vec<_> = pipeline.start_order().iter().map(|n| n.to_string()).collect();
+//! assert_eq!(order, ["replay", "detector", "solver", "publisher"]);
+//! ```
+
+mod graph;
+mod model;
+mod params;
+mod resolve;
+
+use std::path::{Path, PathBuf};
+
+pub use graph::{GraphError, GraphErrorKind};
+pub use model::*;
+pub use params::*;
+pub use resolve::*;
+
+/// Why a pipeline could not be loaded. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("cannot read pipeline file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}:{column}: {message}")]
+    Syntax {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{path}: {} error(s) in the pipeline graph:\n{}", .errors.len(), list(.path, .errors))]
+    Graph {
+        path: PathBuf,
+        errors: Vec<GraphError>,
+    },
+}
+
+fn list(path: &Path, errors: &[GraphError]) -> String {
+    errors
+        .iter()
+        .map(|e| format!("  {}:{}: {}", path.display(), e.line, e))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+impl PipelineError {
+    /// The graph errors, empty for read and syntax errors.
+    pub fn graph_errors(&self) -> &[GraphError] {
+        match self {
+            Self::Graph { errors, .. } => errors,
+            _ => &[],
+        }
+    }
+}
+
+/// Reads, parses and validates a pipeline file.
+pub fn load(path: &Path) -> Result<Pipeline, PipelineError> {
+    let text = std::fs::read_to_string(path).map_err(|source| PipelineError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse(&text, path)
+}
+
+/// Parses and validates pipeline text; `path` is used in messages and to
+/// resolve relative paths.
+pub fn parse(text: &str, path: &Path) -> Result<Pipeline, PipelineError> {
+    let raw: model::RawPipeline = toml::from_str(text).map_err(|e| {
+        let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+        let message = e.message().trim().to_string();
+        let message = match key_path_at(text, line) {
+            Some(key) => format!("{key}: {message}"),
+            None => message,
+        };
+        PipelineError::Syntax {
+            path: path.to_path_buf(),
+            line,
+            column,
+            message,
+        }
+    })?;
+    graph::validate(raw, text, path).map_err(|errors| PipelineError::Graph {
+        path: path.to_path_buf(),
+        errors,
+    })
+}
+
+/// The dotted key a syntax error at `line` is about: the nearest table
+/// header above it plus the key written on the line, e.g. `nodes.detector.thread`.
+fn key_path_at(text: &str, line: usize) -> Option<String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let here = lines.get(line.checked_sub(1)?)?.trim();
+    let header_of = |l: &str| {
+        let l = l.trim();
+        (l.starts_with('[') && !l.starts_with("[[") || l.starts_with("[[")).then(|| {
+            l.trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string()
+        })
+    };
+    if let Some(h) = header_of(here) {
+        return Some(h);
+    }
+    let key = here
+        .split_once('=')
+        .map(|(k, _)| k.trim().trim_matches('"').to_string())
+        .filter(|k| !k.is_empty() && !k.contains(['{', '}', '#']));
+    let table = lines[..line - 1].iter().rev().find_map(|l| header_of(l));
+    match (table, key) {
+        (Some(t), Some(k)) => Some(format!("{t}.{k}")),
+        (Some(t), None) => Some(t),
+        (None, k) => k,
+    }
+}
+
+/// 1-based line and column of a byte offset.
+pub(crate) fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rfind('\n').map_or(offset, |i| offset - i - 1) + 1;
+    (line, column)
+}

@@ -1,0 +1,314 @@
+//! The typed structs `pipeline.toml` is parsed into.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+use toml::Spanned;
+
+use crate::params::NodeParams;
+
+/// Whether the pipeline runs on live sources or on a recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    Live,
+    Replay,
+}
+
+impl fmt::Display for Mode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Live => "live",
+            Self::Replay => "replay",
+        })
+    }
+}
+
+/// What the launcher does when a node exits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Never restart; a failure of a required node fails the run.
+    Never,
+    /// Restart after a non-zero exit or a signal (with backoff).
+    #[default]
+    OnFailure,
+    /// Restart after any exit until the run is over.
+    Always,
+}
+
+/// The node kinds this build knows: each has a port contract (see
+/// `graph.rs`) and a typed `params` struct.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NodeKind {
+    Replay,
+    Detector,
+    Solver,
+    Publisher,
+    Recorder,
+}
+
+impl NodeKind {
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Replay => "replay",
+            Self::Detector => "detector",
+            Self::Solver => "solver",
+            Self::Publisher => "publisher",
+            Self::Recorder => "recorder",
+        }
+    }
+
+    /// The executable the launcher runs when `exec` is not given.
+    pub fn default_exec(self) -> String {
+        format!("rigcal-{}", self.name())
+    }
+
+    /// The modes a node of this kind can run in.
+    pub fn supported_modes(self) -> &'static [Mode] {
+        match self {
+            Self::Replay => &[Mode::Replay],
+            _ => &[Mode::Live, Mode::Replay],
+        }
+    }
+}
+
+impl fmt::Display for NodeKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The message type of a port; names match `rigcal_messages::MessageKind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum PortType {
+    Frame,
+    Corners,
+    Pose,
+    LiftState,
+    Command,
+    CalibrationResult,
+    Ack,
+}
+
+impl PortType {
+    /// Variable-size payloads need an explicit `max_bytes`.
+    pub const fn is_slice(self) -> bool {
+        matches!(self, Self::Frame | Self::CalibrationResult)
+    }
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Frame => "Frame",
+            Self::Corners => "Corners",
+            Self::Pose => "Pose",
+            Self::LiftState => "LiftState",
+            Self::Command => "Command",
+            Self::CalibrationResult => "CalibrationResult",
+            Self::Ack => "Ack",
+        }
+    }
+}
+
+impl fmt::Display for PortType {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawPipeline {
+    pub pipeline: PipelineSection,
+    #[serde(default)]
+    pub runtime: RuntimeSection,
+    pub board: Spanned<BoardSpec>,
+    pub cameras: Spanned<Vec<CameraSpec>>,
+    pub nodes: BTreeMap<String, RawNode>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineSection {
+    pub name: String,
+    pub mode: Mode,
+}
+
+/// How the launcher runs the pipeline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RuntimeSection {
+    /// Prefix of every iceoryx2 resource of this pipeline (shared memory in
+    /// `/dev/shm`, files in the root). `RIGCAL_IOX2_PREFIX` overrides it.
+    pub iceoryx2_prefix: String,
+    /// Directory of iceoryx2's node and service files; `RIGCAL_IOX2_ROOT`
+    /// overrides it. Relative paths are relative to the pipeline file.
+    pub iceoryx2_root: PathBuf,
+    /// Where results go (`rigcal run --out` overrides it).
+    pub out_dir: PathBuf,
+    /// How long a node may take to report ready.
+    pub ready_timeout_ms: u64,
+    /// How long nodes get to stop after Ctrl-C before they are killed.
+    pub grace_ms: u64,
+    /// First restart delay; doubles per restart of the same node.
+    pub restart_backoff_ms: u64,
+}
+
+impl Default for RuntimeSection {
+    fn default() -> Self {
+        Self {
+            iceoryx2_prefix: "rigcal_".into(),
+            iceoryx2_root: PathBuf::from("/tmp/rigcal-iceoryx2"),
+            out_dir: PathBuf::from("out"),
+            ready_timeout_ms: 10_000,
+            grace_ms: 3_000,
+            restart_backoff_ms: 100,
+        }
+    }
+}
+
+/// The calibration board as written in the file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoardSpec {
+    /// Inner corners per row.
+    pub cols: u32,
+    /// Inner corners per column.
+    pub rows: u32,
+    /// Square side, metres.
+    pub square_m: f64,
+}
+
+/// The largest board a Corners message carries.
+pub const MAX_BOARD_CORNERS: u32 = 256;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    pub id: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawNode {
+    pub kind: Spanned<NodeKind>,
+    pub exec: Option<String>,
+    pub modes: Option<Spanned<Vec<Mode>>>,
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    pub max_restarts: Option<u32>,
+    pub required: Option<bool>,
+    pub params: Option<Spanned<toml::Table>>,
+    #[serde(default)]
+    pub inputs: BTreeMap<String, Spanned<String>>,
+    #[serde(default)]
+    pub outputs: BTreeMap<String, Spanned<OutputSpec>>,
+}
+
+/// One output port and its iceoryx2 QoS, all explicit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSpec {
+    #[serde(rename = "type")]
+    pub ty: PortType,
+    /// Largest payload in bytes (Frame: stride x height; CalibrationResult:
+    /// the JSON document). Required for those, rejected for fixed-size types.
+    pub max_bytes: Option<u64>,
+    /// Samples each subscriber buffers before the oldest is dropped.
+    pub queue_depth: usize,
+    /// Subscribers the service admits (at least the number of consumers).
+    pub subscribers: usize,
+    /// Samples a late subscriber receives on connect.
+    #[serde(default)]
+    pub history: usize,
+}
+
+/// A validated pipeline.
+#[derive(Debug, Clone)]
+pub struct Pipeline {
+    /// The file it came from (for messages).
+    pub path: PathBuf,
+    /// Directory relative paths are resolved against.
+    pub base_dir: PathBuf,
+    /// The exact text that was parsed (recordings embed it).
+    pub text: String,
+    pub name: String,
+    pub mode: Mode,
+    pub runtime: RuntimeSection,
+    pub board: BoardSpec,
+    pub cameras: Vec<CameraSpec>,
+    /// Every node of the file, active or not, in file (alphabetical) order.
+    pub nodes: Vec<Node>,
+    /// Indices into `nodes` of the active nodes, producers first.
+    pub(crate) order: Vec<usize>,
+}
+
+impl Pipeline {
+    /// Active node ids in start order (producers before consumers; feedback
+    /// edges such as acknowledgements do not count).
+    pub fn start_order(&self) -> Vec<&str> {
+        self.order
+            .iter()
+            .map(|&i| self.nodes[i].id.as_str())
+            .collect()
+    }
+
+    /// Active nodes in start order.
+    pub fn active_nodes(&self) -> impl Iterator<Item = &Node> {
+        self.order.iter().map(|&i| &self.nodes[i])
+    }
+
+    pub fn node(&self, id: &str) -> Option<&Node> {
+        self.nodes.iter().find(|n| n.id == id)
+    }
+
+    pub(crate) fn node_mut(&mut self, id: &str) -> Option<&mut Node> {
+        self.nodes.iter_mut().find(|n| n.id == id)
+    }
+
+    /// Resolves a path of the file against its directory.
+    pub fn resolve_path(&self, p: &std::path::Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+}
+
+/// A validated node.
+#[derive(Debug, Clone)]
+pub struct Node {
+    pub id: String,
+    pub kind: NodeKind,
+    pub exec: String,
+    pub modes: Vec<Mode>,
+    pub active: bool,
+    pub restart: RestartPolicy,
+    pub max_restarts: u32,
+    pub required: bool,
+    pub params: NodeParams,
+    pub inputs: Vec<Input>,
+    pub outputs: Vec<Output>,
+    /// Line of the node's `kind` key.
+    pub line: usize,
+}
+
+/// A validated input port: `port = "from_node/from_output"`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Input {
+    pub port: String,
+    pub from_node: String,
+    pub from_output: String,
+    pub ty: PortType,
+    pub line: usize,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Output {
+    pub name: String,
+    pub spec: OutputSpec,
+    pub line: usize,
+}

@@ -1,0 +1,175 @@
+//! What a node process receives: its section of the pipeline, resolved
+//! against the graph and the run (service names, QoS of both ends, absolute
+//! paths, the run's iceoryx2 isolation). The launcher writes it as JSON and
+//! passes `--config FILE`; tests build it in memory.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::*;
+use crate::params::NodeParams;
+
+/// The iceoryx2 isolation of one run: every resource it creates is named with
+/// `prefix` and lives under `root` (plus `/dev/shm/<prefix>*`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Iceoryx2Isolation {
+    pub prefix: String,
+    pub root: PathBuf,
+}
+
+/// Where one run of a pipeline lives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunContext {
+    /// Unique per `rigcal run`; a restarted node sees the same id.
+    pub run_id: String,
+    pub out_dir: PathBuf,
+    /// Scratch space of the run (journals, resolved configs): `<out>/.run`.
+    pub run_dir: PathBuf,
+    pub iceoryx2: Iceoryx2Isolation,
+}
+
+/// A port of a node, with the service it maps to and the QoS both ends use.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResolvedPort {
+    /// The port's name in the node (`left`, `corners`, ...).
+    pub port: String,
+    /// `node/output` of the producer (for outputs: this node's own).
+    pub producer: String,
+    /// The iceoryx2 service name; its event service is `<service>/event`.
+    pub service: String,
+    pub ty: PortType,
+    pub max_bytes: u64,
+    pub queue_depth: usize,
+    pub subscribers: usize,
+    pub history: usize,
+}
+
+/// Everything one node process needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResolvedNode {
+    pub pipeline_name: String,
+    /// The pipeline file's text (recordings embed it).
+    pub pipeline_text: String,
+    pub node_id: String,
+    pub kind: NodeKind,
+    pub mode: Mode,
+    pub params: NodeParams,
+    pub board: BoardSpec,
+    pub cameras: Vec<String>,
+    pub inputs: Vec<ResolvedPort>,
+    pub outputs: Vec<ResolvedPort>,
+    pub run: RunContext,
+}
+
+impl ResolvedNode {
+    pub fn input(&self, port: &str) -> Option<&ResolvedPort> {
+        self.inputs.iter().find(|p| p.port == port)
+    }
+    pub fn output(&self, port: &str) -> Option<&ResolvedPort> {
+        self.outputs.iter().find(|p| p.port == port)
+    }
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a resolved node always serializes")
+    }
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+}
+
+/// The iceoryx2 service name of `node/output`.
+pub fn service_name(node: &str, output: &str) -> String {
+    format!("rigcal/{node}/{output}")
+}
+
+fn port(node: &str, o: &Output, port: &str) -> ResolvedPort {
+    ResolvedPort {
+        port: port.to_string(),
+        producer: format!("{node}/{}", o.name),
+        service: service_name(node, &o.name),
+        ty: o.spec.ty,
+        max_bytes: o.spec.max_bytes.unwrap_or(0),
+        queue_depth: o.spec.queue_depth,
+        subscribers: o.spec.subscribers,
+        history: o.spec.history,
+    }
+}
+
+impl Pipeline {
+    /// The resolved section of node `id` for `run`; `None` if no such node.
+    pub fn resolve_node(&self, id: &str, run: &RunContext) -> Option<ResolvedNode> {
+        let node = self.node(id)?;
+        let inputs = node
+            .inputs
+            .iter()
+            .filter_map(|i| {
+                let producer = self.node(&i.from_node)?;
+                let out = producer.outputs.iter().find(|o| o.name == i.from_output)?;
+                Some(port(&producer.id, out, &i.port))
+            })
+            .collect();
+        let outputs = node
+            .outputs
+            .iter()
+            .map(|o| port(&node.id, o, &o.name))
+            .collect();
+        let mut params = node.params.clone();
+        let abs = |p: &Path| self.resolve_path(p);
+        match &mut params {
+            NodeParams::Replay(p) => {
+                p.source = abs(&p.source);
+                p.poses = p.poses.as_deref().map(abs);
+            }
+            NodeParams::Publisher(p) => p.out_dir = p.out_dir.as_deref().map(abs),
+            NodeParams::Recorder(p) => p.path = p.path.as_deref().map(abs),
+            NodeParams::Detector(_) | NodeParams::Solver(_) => {}
+        }
+        Some(ResolvedNode {
+            pipeline_name: self.name.clone(),
+            pipeline_text: self.text.clone(),
+            node_id: node.id.clone(),
+            kind: node.kind,
+            mode: self.mode,
+            params,
+            board: self.board,
+            cameras: self.cameras.iter().map(|c| c.id.clone()).collect(),
+            inputs,
+            outputs,
+            run: run.clone(),
+        })
+    }
+
+    /// `rigcal run --recording PATH`: points the (one) active replay node at
+    /// another source.
+    pub fn override_recording(&mut self, path: &Path) -> Result<(), String> {
+        let replays: Vec<String> = self
+            .active_nodes()
+            .filter(|n| n.kind == NodeKind::Replay)
+            .map(|n| n.id.clone())
+            .collect();
+        match replays.as_slice() {
+            [one] => {
+                let node = self.node_mut(one).expect("listed above");
+                if let NodeParams::Replay(p) = &mut node.params {
+                    p.source = path.to_path_buf();
+                }
+                Ok(())
+            }
+            [] => Err(format!(
+                "--recording needs a replay node, and {} has none active in {} mode",
+                self.path.display(),
+                self.mode
+            )),
+            many => Err(format!(
+                "--recording is ambiguous: {} has {} replay nodes ({})",
+                self.path.display(),
+                many.len(),
+                many.join(", ")
+            )),
+        }
+    }
+}
