@@ -1,1 +1,463 @@
-//! placeholder
+//! rigcal's chessboard corner detector: a plain grayscale buffer in,
+//! labelled sub-pixel corners out. No files, no IPC, no OpenCV.
+//!
+//! # Contract
+//!
+//! [`detect_chessboard`] finds a board of `cols x rows` *inner* corners in a
+//! [`GrayImage`] and returns a [`Detection`]: every corner it is sure of,
+//! labelled `(row, col)` row-major from the board's top-left, refined to
+//! sub-pixel (OpenCV pixel convention: the centre of the top-left pixel is
+//! `(0, 0)`), with a per-corner quality; `found` (all corners), `partial`
+//! (some, labelled without ambiguity) and a frame `sharpness`. A frame
+//! without a board is an ordinary result (`found == false`, no corners, and
+//! a [`NotFoundReason`]), never an error; only a malformed buffer is a
+//! [`DetectError`]. Nothing panics on any input.
+//!
+//! **Precision first**: a missing corner is acceptable, a wrong one is not.
+//! A corner is reported only when its cell in the grown grid was filled by a
+//! unique, polarity- and direction-consistent X-corner, the square colours
+//! around it alternate, no X-corner sits on the edges to its neighbours, its
+//! refinement converged inside its window and it lies on smooth rows and
+//! columns with its neighbours.
+//!
+//! # Labelling rule
+//!
+//! The column axis is the one with `cols` corners; the labelling is
+//! right-handed in the image (x right, y down: `col` increases along `u`,
+//! `row` along `v`, and `u x v > 0`, which is what a board seen from its
+//! printed side gives with [`rigcal_math::Board::object_point`]). The
+//! remaining 180-degree ambiguity is settled by the square colours when
+//! `rows + cols` is odd (e.g. 9x6): the square diagonally outside corner
+//! (0, 0) is dark, as in OpenCV's pattern and [`render`]; for boards with
+//! `rows + cols` even it cannot be seen, and corner (0, 0) is the one towards
+//! the image's top-left (the sum of the column and row axes points to +x+y),
+//! which is stable for similar frames.
+//!
+//! # Algorithm (the key design decision: scale-free X-corners, grown grid)
+//!
+//! 1. Work at a detection level halved until the image is at most 1024 px
+//!    wide; blur lightly and take the saddle response `Ixy^2 - Ixx Iyy`.
+//!    An X-junction looks the same at every scale, so one scale serves
+//!    squares of any size.
+//! 2. Local maxima above a threshold (the strongest few thousand at most,
+//!    so time is bounded on clutter) are verified by a ring test that also
+//!    measures both edge directions and the polarity. Few survivors on a
+//!    frame without a board: it is rejected here, in about a millisecond.
+//! 3. A seed with four edge-aligned neighbours grows into a grid cell by
+//!    cell from predicted positions; growth past the requested size means
+//!    "board larger than requested". Partial grids are labelled from border
+//!    evidence (a side whose next line would be inside the image is the
+//!    board's border).
+//! 4. Full-resolution sub-pixel refinement with a window sized to the local
+//!    square ([`refine`]), then consistency checks.
+//!
+//! # Example
+//!
+//! ```
+//! use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig, GrayImage};
+//! use rigcal_detect::render::{RenderParams, render_fronto_parallel};
+//!
+//! let board = BoardSize::new(9, 6).unwrap();
+//! let view = render_fronto_parallel(board, 640, 480, 40.0, &RenderParams::clean(), 7);
+//! let detection = detect_chessboard(&view.image.view(), &DetectorConfig::new(board));
+//! assert!(detection.found);
+//! assert_eq!(detection.corners.len(), 54);
+//! let c = &detection.corners[0];
+//! assert_eq!((c.row, c.col), (0, 0));
+//! let truth = view.corners[0].unwrap();
+//! assert!((c.x - truth[0]).hypot(c.y - truth[1]) < 0.1);
+//! ```
+
+mod candidates;
+mod filter;
+mod grid;
+pub mod image;
+mod refine;
+pub mod render;
+
+use nalgebra::Vector2;
+
+pub use image::{rgb_to_gray, GrayBuffer, GrayImage};
+
+/// Errors of the detector: only malformed buffers and invalid settings.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DetectError {
+    #[error("the image buffer holds {got} bytes but its geometry needs {needed}")]
+    BufferTooSmall { needed: usize, got: usize },
+    #[error("the row stride ({stride}) is smaller than the width ({width})")]
+    StrideTooSmall { width: usize, stride: usize },
+    #[error("a board needs at least 2x2 and at most 64x64 inner corners, not {cols}x{rows}")]
+    InvalidBoardSize { cols: usize, rows: usize },
+}
+
+/// Board size in inner corners; cannot be wrong once constructed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct BoardSize {
+    cols: usize,
+    rows: usize,
+}
+
+impl BoardSize {
+    /// `cols x rows` inner corners, each between 2 and 64.
+    pub fn new(cols: usize, rows: usize) -> Result<Self, DetectError> {
+        if !(2..=64).contains(&cols) || !(2..=64).contains(&rows) {
+            return Err(DetectError::InvalidBoardSize { cols, rows });
+        }
+        Ok(Self { cols, rows })
+    }
+
+    /// Parse `"9x6"` (cols x rows).
+    pub fn parse(s: &str) -> Option<Self> {
+        let (a, b) = s.trim().split_once(['x', 'X'])?;
+        Self::new(a.trim().parse().ok()?, b.trim().parse().ok()?).ok()
+    }
+
+    /// Inner corners per row.
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// Inner corners per column.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// `cols * rows`.
+    pub fn corner_count(&self) -> usize {
+        self.cols * self.rows
+    }
+}
+
+impl std::fmt::Display for BoardSize {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.cols, self.rows)
+    }
+}
+
+/// Detector settings. Defaults suit 640x480 to 1920x1080 cameras.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectorConfig {
+    /// The board to look for.
+    pub board: BoardSize,
+    /// Report partial boards (some corners outside the image or occluded)
+    /// when they can be labelled without ambiguity.
+    pub allow_partial: bool,
+    /// Fewest labelled corners for a partial detection.
+    pub min_partial_corners: usize,
+    /// The detection level is halved until its larger side is at most this.
+    pub max_detection_size: usize,
+    /// Blur (detection-level pixels) before the saddle response.
+    pub presmooth_sigma: f64,
+    /// Saddle-response threshold ((grey levels / px^2)^2).
+    pub min_response: f32,
+    /// Bright-minus-dark levels a corner needs on its ring.
+    pub min_contrast: f32,
+    /// Most response peaks ring-tested per frame (bounds the time on clutter).
+    pub max_candidates: usize,
+    /// Most seeds tried per frame.
+    pub max_seeds: usize,
+    /// Ring radius of the verification test (detection-level pixels).
+    pub ring_radius: f64,
+    /// Upper bound of the refinement window radius (full-resolution pixels).
+    pub max_refine_radius: f64,
+}
+
+impl DetectorConfig {
+    /// Defaults for `board`.
+    pub fn new(board: BoardSize) -> Self {
+        Self {
+            board,
+            allow_partial: true,
+            min_partial_corners: 6,
+            max_detection_size: 1024,
+            presmooth_sigma: 1.0,
+            min_response: 6.0,
+            min_contrast: 10.0,
+            max_candidates: 3000,
+            max_seeds: 40,
+            ring_radius: 3.5,
+            max_refine_radius: 12.0,
+        }
+    }
+}
+
+/// One labelled corner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Corner {
+    /// Board row, 0 at the top (see the labelling rule in the crate docs).
+    pub row: usize,
+    /// Board column.
+    pub col: usize,
+    /// Sub-pixel position, OpenCV pixel convention.
+    pub x: f64,
+    /// Sub-pixel position, OpenCV pixel convention.
+    pub y: f64,
+    /// Estimated standard deviation of the position (pixels), from the
+    /// refinement residuals.
+    pub sigma_px: f64,
+    /// `exp(-sigma_px / 0.1)`: 1 for a perfect corner, about 0.37 at 0.1 px.
+    pub quality: f64,
+}
+
+/// Why no board was reported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum NotFoundReason {
+    /// The image is too small to hold a board.
+    ImageTooSmall,
+    /// Too few X-corners: no board (the fast rejection path).
+    NoCorners,
+    /// X-corners exist but no grid grew from them.
+    NoGrid,
+    /// A grid grew past the requested size: the board in view is larger.
+    LargerThanRequested,
+    /// A grid was found but cannot be labelled without ambiguity (smaller
+    /// board than requested, or too little of it visible).
+    Ambiguous,
+    /// A grid failed the consistency checks (square colours, edges).
+    Inconsistent,
+}
+
+impl NotFoundReason {
+    /// A sentence for people.
+    pub fn describe(self) -> &'static str {
+        match self {
+            NotFoundReason::ImageTooSmall => "the image is too small to hold a board",
+            NotFoundReason::NoCorners => "no chessboard corners in view",
+            NotFoundReason::NoGrid => "corners in view but no board grid",
+            NotFoundReason::LargerThanRequested => "the board in view has more corners than requested (wrong --board?)",
+            NotFoundReason::Ambiguous => "a grid is in view but cannot be labelled without ambiguity (smaller board than requested, or too little visible)",
+            NotFoundReason::Inconsistent => "a grid-like pattern failed the consistency checks",
+        }
+    }
+}
+
+/// The detector's answer for one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// The board that was looked for.
+    pub board: BoardSize,
+    /// Labelled corners, row-major order, only those detected.
+    pub corners: Vec<Corner>,
+    /// Every corner of the board was found.
+    pub found: bool,
+    /// Some but not all corners were found and labelled without ambiguity.
+    pub partial: bool,
+    /// Median 10-90 % edge width across the board's edges, pixels (like
+    /// OpenCV's `estimateChessboardSharpness`: lower is sharper; about 1.3
+    /// for a well-focused image). `None` without corners.
+    pub sharpness: Option<f64>,
+    /// Why nothing (or only a partial board) was reported.
+    pub reason: Option<NotFoundReason>,
+}
+
+impl Detection {
+    fn none(board: BoardSize, reason: NotFoundReason) -> Self {
+        Self {
+            board,
+            corners: Vec::new(),
+            found: false,
+            partial: false,
+            sharpness: None,
+            reason: Some(reason),
+        }
+    }
+
+    /// All `rows * cols` positions row-major (index `row * cols + col`),
+    /// `None` where a corner is missing: the layout of `corners.json`.
+    pub fn grid(&self) -> Vec<Option<[f64; 2]>> {
+        let mut out = vec![None; self.board.corner_count()];
+        for c in &self.corners {
+            out[c.row * self.board.cols + c.col] = Some([c.x, c.y]);
+        }
+        out
+    }
+}
+
+/// Find a chessboard in `image`. See the crate docs for the contract.
+pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Detection {
+    let board = config.board;
+    let (w, h) = (image.width(), image.height());
+    if w < 16 || h < 16 {
+        return Detection::none(board, NotFoundReason::ImageTooSmall);
+    }
+    let mut levels = 0u32;
+    while (w.max(h) >> levels) > config.max_detection_size.max(64) && levels < 8 {
+        levels += 1;
+    }
+    let plane = filter::Plane::from_gray_downsampled(image, levels);
+    let smooth = plane.gaussian(config.presmooth_sigma);
+    let response = smooth.saddle_response();
+    let cands = candidates::find_candidates(
+        &smooth,
+        &response,
+        config.min_response,
+        config.max_candidates,
+        config.ring_radius,
+        config.min_contrast,
+    );
+    // A 3x3 seed needs five corners; anything less is no board.
+    if cands.len() < 5 {
+        return Detection::none(board, NotFoundReason::NoCorners);
+    }
+    let mut order: Vec<usize> = (0..cands.len()).collect();
+    order.sort_by(|&a, &b| cands[b].strength.total_cmp(&cands[a].strength));
+    let params = grid::GrowParams {
+        max_dim: board.cols.max(board.rows),
+        ring_radius: config.ring_radius,
+        min_contrast: config.min_contrast,
+    };
+    let mut grower = grid::Grower::new(cands, &smooth, params);
+    let mut tried = vec![false; grower.cands.len()];
+    let mut reason = NotFoundReason::NoGrid;
+    let mut labelled = None;
+    let mut seeds = 0;
+    for &s in &order {
+        if tried[s] {
+            continue;
+        }
+        tried[s] = true;
+        let Some(seed) = grower.seed(s) else { continue };
+        seeds += 1;
+        let outcome = grower.grow(seed);
+        let (g, res) = match outcome {
+            Ok(g) => {
+                let res = grid::label(&grower, &g, board);
+                (g, res)
+            }
+            Err((g, r)) => (g, Err(r)),
+        };
+        match res {
+            Ok(l) => {
+                labelled = Some(l);
+                break;
+            }
+            Err(r) => {
+                // Keep the most telling reason; free the cells for other grids
+                // but do not seed from them again.
+                if reason == NotFoundReason::NoGrid || r == NotFoundReason::LargerThanRequested {
+                    reason = r;
+                }
+                for &i in g.cells.values() {
+                    grower.used[i] = false;
+                    if i < tried.len() {
+                        tried[i] = true;
+                    }
+                }
+            }
+        }
+        if seeds >= config.max_seeds {
+            break;
+        }
+    }
+    let Some(labelled) = labelled else {
+        return Detection::none(board, reason);
+    };
+    let scale = (1u32 << levels) as f64;
+    let full = |p: Vector2<f64>| {
+        Vector2::new(
+            filter::level_to_full(p.x, levels),
+            filter::level_to_full(p.y, levels),
+        )
+    };
+    let mut init: Vec<Option<Vector2<f64>>> = vec![None; board.corner_count()];
+    for l in &labelled {
+        init[l.row * board.cols + l.col] = Some(full(grower.cands[l.cand].pos));
+    }
+    let at = |v: &Vec<Option<Vector2<f64>>>, r: isize, c: isize| -> Option<Vector2<f64>> {
+        if r < 0 || c < 0 || r >= board.rows as isize || c >= board.cols as isize {
+            None
+        } else {
+            v[r as usize * board.cols + c as usize]
+        }
+    };
+    // Refine each corner with a window sized to its nearest neighbour.
+    let mut refined: Vec<Option<refine::Refined>> = vec![None; board.corner_count()];
+    for r in 0..board.rows as isize {
+        for c in 0..board.cols as isize {
+            let Some(p) = at(&init, r, c) else { continue };
+            let spacing = [(0, 1), (0, -1), (1, 0), (-1, 0)]
+                .iter()
+                .filter_map(|&(dr, dc)| at(&init, r + dr, c + dc))
+                .map(|q| (q - p).norm())
+                .fold(f64::INFINITY, f64::min);
+            if !spacing.is_finite() {
+                continue;
+            }
+            let radius = (0.5 * spacing).clamp(2.5, config.max_refine_radius.max(2.5));
+            let max_shift = (1.5 * scale).max(0.25 * spacing).min(radius);
+            refined[r as usize * board.cols + c as usize] =
+                refine::refine_corner(image, p, radius, max_shift);
+        }
+    }
+    // Rows and columns must be smooth: a corner far off the line through its
+    // two neighbours is dropped (with distortion and perspective the
+    // deviation stays well under a fifth of the spacing).
+    let pos: Vec<Option<Vector2<f64>>> = refined.iter().map(|r| r.map(|r| r.pos)).collect();
+    let mut keep: Vec<bool> = pos.iter().map(|p| p.is_some()).collect();
+    for r in 0..board.rows as isize {
+        for c in 0..board.cols as isize {
+            let Some(p) = at(&pos, r, c) else { continue };
+            for (dr, dc) in [(0, 1), (1, 0)] {
+                if let (Some(a), Some(b)) = (at(&pos, r - dr, c - dc), at(&pos, r + dr, c + dc)) {
+                    let dev = (a + b - 2.0 * p).norm();
+                    if dev > 0.2 * 0.5 * (b - a).norm() {
+                        keep[r as usize * board.cols + c as usize] = false;
+                    }
+                }
+            }
+        }
+    }
+    let mut corners = Vec::new();
+    for r in 0..board.rows {
+        for c in 0..board.cols {
+            let k = r * board.cols + c;
+            if let (true, Some(f)) = (keep[k], refined[k]) {
+                corners.push(Corner {
+                    row: r,
+                    col: c,
+                    x: f.pos.x,
+                    y: f.pos.y,
+                    sigma_px: f.sigma_px,
+                    quality: (-f.sigma_px / 0.1).exp(),
+                });
+            }
+        }
+    }
+    let found = corners.len() == board.corner_count();
+    let partial =
+        !found && config.allow_partial && corners.len() >= config.min_partial_corners.max(4);
+    if !found && !partial {
+        return Detection::none(board, NotFoundReason::Ambiguous);
+    }
+    // Sharpness: median edge width over edges between adjacent corners.
+    let mut widths = Vec::new();
+    let kept: Vec<Option<Vector2<f64>>> = (0..pos.len())
+        .map(|k| if keep[k] { pos[k] } else { None })
+        .collect();
+    for r in 0..board.rows as isize {
+        for c in 0..board.cols as isize {
+            let Some(p) = at(&kept, r, c) else { continue };
+            for (dr, dc) in [(0, 1), (1, 0)] {
+                if let Some(q) = at(&kept, r + dr, c + dc) {
+                    if let Some(wd) = refine::edge_width(image, p, q) {
+                        widths.push(wd);
+                    }
+                }
+            }
+        }
+    }
+    widths.sort_by(f64::total_cmp);
+    let sharpness = if widths.is_empty() {
+        None
+    } else {
+        Some(widths[widths.len() / 2])
+    };
+    Detection {
+        board,
+        corners,
+        found,
+        partial,
+        sharpness,
+        reason: None,
+    }
+}

@@ -1,0 +1,301 @@
+//! X-corner candidates: local maxima of the saddle response, each verified by
+//! a ring test that also measures the corner's two edge directions and its
+//! polarity (which diagonal is bright).
+
+use nalgebra::Vector2;
+
+use crate::filter::Plane;
+
+/// Samples on the verification ring.
+const RING_SAMPLES: usize = 32;
+
+/// A verified X-corner at the detection level.
+#[derive(Debug, Clone)]
+pub(crate) struct Candidate {
+    /// Position at the detection level (sub-pixel from the response peak).
+    pub pos: Vector2<f64>,
+    /// Unit directions of the two edge lines through the corner (each defined
+    /// up to sign).
+    pub edges: [Vector2<f64>; 2],
+    /// Doubled-angle unit vector of the bisector of the bright sectors.
+    /// Adjacent corners of a chessboard have perpendicular bisectors, so this
+    /// dot product is negative between neighbours and positive between
+    /// diagonal neighbours.
+    pub polarity: Vector2<f64>,
+    /// Saddle response at the peak.
+    pub strength: f32,
+    /// Bright minus dark level on the ring (grey levels).
+    pub contrast: f32,
+}
+
+impl Candidate {
+    /// Whether `other` has the polarity of an edge-adjacent corner.
+    pub fn opposite_polarity(&self, other: &Candidate) -> bool {
+        self.polarity.dot(&other.polarity) < -0.3
+    }
+
+    /// Whether `other` has the polarity of a diagonal neighbour.
+    pub fn same_polarity(&self, other: &Candidate) -> bool {
+        self.polarity.dot(&other.polarity) > 0.3
+    }
+
+    /// The smallest angle (radians, 0..pi/2) between direction `d` and either
+    /// edge line of this corner.
+    pub fn edge_angle_to(&self, d: &Vector2<f64>) -> f64 {
+        let n = d.norm();
+        if n == 0.0 {
+            return std::f64::consts::FRAC_PI_2;
+        }
+        let c = self
+            .edges
+            .iter()
+            .map(|e| (e.dot(d) / n).abs())
+            .fold(0.0, f64::max);
+        c.min(1.0).acos()
+    }
+}
+
+/// Result of the ring test at one point.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Ring {
+    pub edges: [Vector2<f64>; 2],
+    pub polarity: Vector2<f64>,
+    pub contrast: f32,
+}
+
+/// Test whether the intensities on a circle of radius `r` around (x, y) show
+/// the four alternating sectors of a chessboard X-corner: exactly four
+/// crossings of the mid level, opposite crossings about pi apart, opposite
+/// sectors of the same level.
+pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) -> Option<Ring> {
+    let mut s = [0f32; RING_SAMPLES];
+    let step = std::f64::consts::TAU / RING_SAMPLES as f64;
+    for (k, v) in s.iter_mut().enumerate() {
+        let a = k as f64 * step;
+        *v = img.sample(x + r * a.cos(), y + r * a.sin());
+    }
+    let (mut lo, mut hi) = (f32::MAX, f32::MIN);
+    for &v in &s {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    let contrast = hi - lo;
+    if !(contrast >= min_contrast) {
+        return None;
+    }
+    let thr = 0.5 * (lo + hi);
+    // Crossings of the mid level, as fractional sample positions.
+    let mut crossings = [0f64; 4];
+    let mut first_bright = false;
+    let mut n = 0;
+    for k in 0..RING_SAMPLES {
+        let a = s[k];
+        let b = s[(k + 1) % RING_SAMPLES];
+        if (a > thr) != (b > thr) {
+            if n == 4 {
+                return None;
+            }
+            if n == 0 {
+                // Sector after the first crossing is bright when b is.
+                first_bright = b > thr;
+            }
+            let f = ((thr - a) / (b - a)) as f64;
+            crossings[n] = k as f64 + f;
+            n += 1;
+        }
+    }
+    if n != 4 {
+        return None;
+    }
+    // Sector lengths and mean levels.
+    let mut means = [0f32; 4];
+    for i in 0..4 {
+        let start = crossings[i];
+        let end = if i == 3 {
+            crossings[0] + RING_SAMPLES as f64
+        } else {
+            crossings[i + 1]
+        };
+        if end - start < 1.8 {
+            return None;
+        }
+        let (mut sum, mut cnt) = (0f32, 0f32);
+        let mut k = start.floor() as usize + 1;
+        while (k as f64) < end {
+            sum += s[k % RING_SAMPLES];
+            cnt += 1.0;
+            k += 1;
+        }
+        means[i] = if cnt > 0.0 { sum / cnt } else { thr };
+    }
+    // Opposite sectors share a level; bright and dark are well apart.
+    let (b0, b1, d0, d1) = if first_bright {
+        (means[0], means[2], means[1], means[3])
+    } else {
+        (means[1], means[3], means[0], means[2])
+    };
+    if (b0 - b1).abs() > 0.45 * contrast || (d0 - d1).abs() > 0.45 * contrast {
+        return None;
+    }
+    if b0.min(b1) - d0.max(d1) < 0.4 * contrast {
+        return None;
+    }
+    let ang: Vec<f64> = crossings.iter().map(|c| c * step).collect();
+    let pi = std::f64::consts::PI;
+    let opposite = |a: f64, b: f64| {
+        let d = (b - a - pi).abs();
+        d < 0.6
+    };
+    if !opposite(ang[0], ang[2]) || !opposite(ang[1], ang[3]) {
+        return None;
+    }
+    let axial_mean = |a: f64, b: f64| {
+        let v = Vector2::new(
+            (2.0 * a).cos() + (2.0 * b).cos(),
+            (2.0 * a).sin() + (2.0 * b).sin(),
+        );
+        let t = 0.5 * v.y.atan2(v.x);
+        Vector2::new(t.cos(), t.sin())
+    };
+    let e0 = axial_mean(ang[0], ang[2]);
+    let e1 = axial_mean(ang[1], ang[3]);
+    // The two edges must not be nearly parallel.
+    if e0.dot(&e1).abs() > 0.94 {
+        return None;
+    }
+    // Bisector of the bright sectors (doubled angle).
+    let (bs, be) = if first_bright {
+        (ang[0], ang[1])
+    } else {
+        (ang[1], ang[2])
+    };
+    let mid = 0.5 * (bs + be);
+    let polarity = Vector2::new((2.0 * mid).cos(), (2.0 * mid).sin());
+    Some(Ring {
+        edges: [e0, e1],
+        polarity,
+        contrast,
+    })
+}
+
+/// Find and verify X-corner candidates.
+///
+/// `response` is the saddle response of `smooth`; at most `max_candidates`
+/// of the strongest local maxima above `min_response` are ring-tested.
+pub(crate) fn find_candidates(
+    smooth: &Plane,
+    response: &Plane,
+    min_response: f32,
+    max_candidates: usize,
+    ring_radius: f64,
+    min_contrast: f32,
+) -> Vec<Candidate> {
+    let (w, h) = (response.w, response.h);
+    let border = (ring_radius.ceil() as usize + 1).max(2);
+    if w <= 2 * border || h <= 2 * border {
+        return Vec::new();
+    }
+    let mut peaks: Vec<(f32, usize, usize)> = Vec::new();
+    for y in border..h - border {
+        let row = &response.data[y * w..(y + 1) * w];
+        let up = &response.data[(y - 1) * w..y * w];
+        let dn = &response.data[(y + 1) * w..(y + 2) * w];
+        let mut x = border;
+        while x < w - border {
+            let v = row[x];
+            if v > min_response
+                && v >= row[x - 1]
+                && v > row[x + 1]
+                && v >= up[x - 1]
+                && v >= up[x]
+                && v >= up[x + 1]
+                && v > dn[x - 1]
+                && v > dn[x]
+                && v > dn[x + 1]
+            {
+                peaks.push((v, x, y));
+                x += 2;
+                continue;
+            }
+            x += 1;
+        }
+    }
+    // Strongest first; bounded work however cluttered the frame is.
+    peaks.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
+    peaks.truncate(max_candidates);
+    let mut out = Vec::with_capacity(peaks.len());
+    for &(v, x, y) in &peaks {
+        // Quadratic peak interpolation in x and y separately.
+        let fit = |m: f32, c: f32, p: f32| {
+            let den = m - 2.0 * c + p;
+            if den < 0.0 {
+                (0.5 * (m - p) / den).clamp(-0.5, 0.5) as f64
+            } else {
+                0.0
+            }
+        };
+        let dx = fit(response.at(x - 1, y), v, response.at(x + 1, y));
+        let dy = fit(response.at(x, y - 1), v, response.at(x, y + 1));
+        let px = x as f64 + dx;
+        let py = y as f64 + dy;
+        if let Some(ring) = ring_test(smooth, px, py, ring_radius, min_contrast) {
+            out.push(Candidate {
+                pos: Vector2::new(px, py),
+                edges: ring.edges,
+                polarity: ring.polarity,
+                strength: v,
+                contrast: ring.contrast,
+            });
+        }
+    }
+    out
+}
+
+/// A uniform bucket grid over candidate positions for neighbour queries.
+pub(crate) struct SpatialIndex {
+    cell: f64,
+    cols: usize,
+    rows: usize,
+    buckets: Vec<Vec<u32>>,
+}
+
+impl SpatialIndex {
+    pub fn new(cands: &[Candidate], w: usize, h: usize, cell: f64) -> Self {
+        let cols = ((w as f64 / cell).ceil() as usize).max(1);
+        let rows = ((h as f64 / cell).ceil() as usize).max(1);
+        let mut buckets = vec![Vec::new(); cols * rows];
+        for (i, c) in cands.iter().enumerate() {
+            let bx = ((c.pos.x / cell) as usize).min(cols - 1);
+            let by = ((c.pos.y / cell) as usize).min(rows - 1);
+            buckets[by * cols + bx].push(i as u32);
+        }
+        Self {
+            cell,
+            cols,
+            rows,
+            buckets,
+        }
+    }
+
+    /// Call `f` with every candidate index within `radius` of `p`'s bucket
+    /// neighbourhood (a superset of the disc; callers check the distance).
+    pub fn for_each_near(&self, p: &Vector2<f64>, radius: f64, mut f: impl FnMut(usize)) {
+        if !(p.x.is_finite() && p.y.is_finite() && radius.is_finite()) {
+            return;
+        }
+        let x0 = ((p.x - radius) / self.cell).floor().max(0.0) as usize;
+        let y0 = ((p.y - radius) / self.cell).floor().max(0.0) as usize;
+        let x1 = (((p.x + radius) / self.cell).floor().max(0.0) as usize).min(self.cols - 1);
+        let y1 = (((p.y + radius) / self.cell).floor().max(0.0) as usize).min(self.rows - 1);
+        if x0 > x1 || y0 > y1 {
+            return;
+        }
+        for by in y0..=y1 {
+            for bx in x0..=x1 {
+                for &i in &self.buckets[by * self.cols + bx] {
+                    f(i as usize);
+                }
+            }
+        }
+    }
+}

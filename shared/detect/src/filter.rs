@@ -1,0 +1,193 @@
+//! Image filters used by the detector: 2x2 box downsampling, separable
+//! Gaussian blur and the saddle (negative Hessian determinant) response, all
+//! on a float plane so they vectorize and never overflow.
+
+use crate::image::GrayImage;
+
+/// A dense float image.
+#[derive(Debug, Clone)]
+pub(crate) struct Plane {
+    pub w: usize,
+    pub h: usize,
+    pub data: Vec<f32>,
+}
+
+impl Plane {
+    pub fn new(w: usize, h: usize) -> Self {
+        Self {
+            w,
+            h,
+            data: vec![0.0; w * h],
+        }
+    }
+
+    /// Copy a grayscale image, halving it `levels` times by averaging 2x2
+    /// blocks. A pixel (i, j) of the result has its centre at
+    /// `2^levels * (i, j) + (2^levels - 1) / 2` in the input (OpenCV pixel
+    /// convention), see [`level_to_full`].
+    pub fn from_gray_downsampled(img: &GrayImage<'_>, levels: u32) -> Self {
+        let f = 1usize << levels;
+        let w = img.width() / f;
+        let h = img.height() / f;
+        let mut out = Plane::new(w, h);
+        if w == 0 || h == 0 {
+            return out;
+        }
+        let norm = 1.0 / (f * f) as f32;
+        let mut acc = vec![0u32; w];
+        for y in 0..h {
+            acc.iter_mut().for_each(|a| *a = 0);
+            for dy in 0..f {
+                let row = img.row(y * f + dy);
+                for (x, a) in acc.iter_mut().enumerate() {
+                    let s = &row[x * f..x * f + f];
+                    *a += s.iter().map(|&v| v as u32).sum::<u32>();
+                }
+            }
+            let dst = &mut out.data[y * w..(y + 1) * w];
+            for (d, &a) in dst.iter_mut().zip(&acc) {
+                *d = a as f32 * norm;
+            }
+        }
+        out
+    }
+
+    #[inline]
+    pub fn at(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.w + x]
+    }
+
+    /// Bilinear sample with clamping at the borders.
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64) -> f32 {
+        let maxx = (self.w - 1) as f64;
+        let maxy = (self.h - 1) as f64;
+        let x = x.clamp(0.0, maxx);
+        let y = y.clamp(0.0, maxy);
+        let x0 = (x.floor() as usize).min(self.w.saturating_sub(2));
+        let y0 = (y.floor() as usize).min(self.h.saturating_sub(2));
+        let fx = (x - x0 as f64) as f32;
+        let fy = (y - y0 as f64) as f32;
+        let x1 = (x0 + 1).min(self.w - 1);
+        let y1 = (y0 + 1).min(self.h - 1);
+        let a = self.at(x0, y0);
+        let b = self.at(x1, y0);
+        let c = self.at(x0, y1);
+        let d = self.at(x1, y1);
+        let top = a + (b - a) * fx;
+        let bot = c + (d - c) * fx;
+        top + (bot - top) * fy
+    }
+
+    /// Separable Gaussian blur with standard deviation `sigma` (pixels),
+    /// borders replicated.
+    pub fn gaussian(&self, sigma: f64) -> Plane {
+        let radius = (3.0 * sigma).ceil().max(1.0) as usize;
+        let kernel: Vec<f32> = {
+            let k: Vec<f64> = (0..=2 * radius)
+                .map(|i| {
+                    let d = i as f64 - radius as f64;
+                    (-d * d / (2.0 * sigma * sigma)).exp()
+                })
+                .collect();
+            let s: f64 = k.iter().sum();
+            k.iter().map(|v| (v / s) as f32).collect()
+        };
+        let (w, h) = (self.w, self.h);
+        let mut tmp = Plane::new(w, h);
+        let mut padded = vec![0f32; w + 2 * radius];
+        for y in 0..h {
+            let src = &self.data[y * w..(y + 1) * w];
+            padded[radius..radius + w].copy_from_slice(src);
+            for i in 0..radius {
+                padded[i] = src[0];
+                padded[radius + w + i] = src[w - 1];
+            }
+            let dst = &mut tmp.data[y * w..(y + 1) * w];
+            dst.iter_mut().for_each(|d| *d = 0.0);
+            for (k, &kv) in kernel.iter().enumerate() {
+                for (d, &p) in dst.iter_mut().zip(&padded[k..k + w]) {
+                    *d += kv * p;
+                }
+            }
+        }
+        let mut out = Plane::new(w, h);
+        for y in 0..h {
+            let dst = &mut out.data[y * w..(y + 1) * w];
+            for (k, &kv) in kernel.iter().enumerate() {
+                let sy =
+                    (y as isize + k as isize - radius as isize).clamp(0, h as isize - 1) as usize;
+                let src = &tmp.data[sy * w..(sy + 1) * w];
+                for (d, &p) in dst.iter_mut().zip(src) {
+                    *d += kv * p;
+                }
+            }
+        }
+        out
+    }
+
+    /// Saddle response `Ixy^2 - Ixx Iyy` (the negated Hessian determinant),
+    /// clamped at zero: positive at X-junctions, about zero on edges and flat
+    /// areas, negative (clamped) on blobs. An X-junction looks the same at
+    /// every scale, so one small scale finds corners of squares of any size.
+    /// The one-pixel border is zero.
+    pub fn saddle_response(&self) -> Plane {
+        let (w, h) = (self.w, self.h);
+        let mut out = Plane::new(w, h);
+        if w < 3 || h < 3 {
+            return out;
+        }
+        for y in 1..h - 1 {
+            let up = &self.data[(y - 1) * w..y * w];
+            let mid = &self.data[y * w..(y + 1) * w];
+            let dn = &self.data[(y + 1) * w..(y + 2) * w];
+            let dst = &mut out.data[y * w..(y + 1) * w];
+            for x in 1..w - 1 {
+                let c = mid[x];
+                let ixx = mid[x + 1] - 2.0 * c + mid[x - 1];
+                let iyy = dn[x] - 2.0 * c + up[x];
+                let ixy = 0.25 * (dn[x + 1] - dn[x - 1] - up[x + 1] + up[x - 1]);
+                dst[x] = (ixy * ixy - ixx * iyy).max(0.0);
+            }
+        }
+        out
+    }
+}
+
+/// Map a coordinate at pyramid level `levels` to full resolution.
+#[inline]
+pub(crate) fn level_to_full(v: f64, levels: u32) -> f64 {
+    let f = (1u32 << levels) as f64;
+    v * f + (f - 1.0) * 0.5
+}
+
+/// Map a full-resolution coordinate to pyramid level `levels`.
+#[inline]
+pub(crate) fn full_to_level(v: f64, levels: u32) -> f64 {
+    let f = (1u32 << levels) as f64;
+    (v - (f - 1.0) * 0.5) / f
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn level_mapping_round_trips() {
+        for l in 0..4 {
+            for v in [0.0, 1.5, 100.25] {
+                assert!((full_to_level(level_to_full(v, l), l) - v).abs() < 1e-12);
+            }
+        }
+        // The centre of the first 2x2 block is at 0.5 in full resolution.
+        assert_eq!(level_to_full(0.0, 1), 0.5);
+    }
+
+    #[test]
+    fn gaussian_preserves_constant() {
+        let mut p = Plane::new(7, 5);
+        p.data.iter_mut().for_each(|v| *v = 42.0);
+        let g = p.gaussian(1.3);
+        assert!(g.data.iter().all(|v| (v - 42.0).abs() < 1e-3));
+    }
+}

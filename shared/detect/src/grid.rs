@@ -1,0 +1,559 @@
+//! Grid growth and labelling.
+//!
+//! A seed candidate with four edge-aligned neighbours of the right polarity
+//! starts a grid; the grid then grows one cell at a time into every empty
+//! cell next to it whose position can be predicted from filled neighbours
+//! (extrapolation along rows and columns, interpolation, parallelograms). A
+//! cell is filled only by a unique candidate of the expected polarity close
+//! to the prediction, or by a verified X-corner at the prediction itself.
+//! Growth stops at the requested board size plus one, which is how a board
+//! larger than requested is told apart.
+
+use std::collections::HashMap;
+
+use nalgebra::Vector2;
+
+use crate::candidates::{ring_test, Candidate, SpatialIndex};
+use crate::filter::Plane;
+use crate::{BoardSize, NotFoundReason};
+
+/// A grown grid: cell (r, c) -> candidate index. Coordinates are relative to
+/// the seed and may be negative.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Grid {
+    pub cells: HashMap<(i32, i32), usize>,
+}
+
+impl Grid {
+    fn bounds(&self) -> (i32, i32, i32, i32) {
+        let mut b = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
+        for &(r, c) in self.cells.keys() {
+            b.0 = b.0.min(r);
+            b.1 = b.1.max(r);
+            b.2 = b.2.min(c);
+            b.3 = b.3.max(c);
+        }
+        b
+    }
+}
+
+/// Tunables of the growth, in detection-level pixels and radians.
+pub(crate) struct GrowParams {
+    pub max_dim: usize,
+    pub ring_radius: f64,
+    pub min_contrast: f32,
+}
+
+pub(crate) struct Grower<'a> {
+    pub cands: Vec<Candidate>,
+    index: SpatialIndex,
+    smooth: &'a Plane,
+    params: GrowParams,
+    pub used: Vec<bool>,
+}
+
+const DIR_TOL: f64 = 0.35;
+
+impl<'a> Grower<'a> {
+    pub fn new(cands: Vec<Candidate>, smooth: &'a Plane, params: GrowParams) -> Self {
+        let index = SpatialIndex::new(&cands, smooth.w, smooth.h, 16.0);
+        let used = vec![false; cands.len()];
+        Self {
+            cands,
+            index,
+            smooth,
+            params,
+            used,
+        }
+    }
+
+    fn pos(&self, i: usize) -> Vector2<f64> {
+        self.cands[i].pos
+    }
+
+    /// Nearest candidate from `i` along direction `dir` that could be its
+    /// edge neighbour.
+    fn neighbour_along(&self, i: usize, dir: &Vector2<f64>, max_dist: f64) -> Option<usize> {
+        let c = &self.cands[i];
+        let mut best: Option<(f64, usize)> = None;
+        self.index.for_each_near(&c.pos, max_dist, |j| {
+            if j == i {
+                return;
+            }
+            let o = &self.cands[j];
+            let v = o.pos - c.pos;
+            let d = v.norm();
+            if !(3.0..=max_dist).contains(&d) {
+                return;
+            }
+            let cosang = v.dot(dir) / d;
+            if cosang < DIR_TOL.cos() {
+                return;
+            }
+            if !c.opposite_polarity(o) || o.edge_angle_to(&v) > DIR_TOL {
+                return;
+            }
+            if best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, j));
+            }
+        });
+        best.map(|(_, j)| j)
+    }
+
+    /// Try to start a grid at candidate `seed`.
+    pub fn seed(&self, seed: usize) -> Option<Grid> {
+        let c = &self.cands[seed];
+        let max_dist = (self.smooth.w.max(self.smooth.h) as f64) / 3.0;
+        let e0 = c.edges[0];
+        let e1 = c.edges[1];
+        let right = self.neighbour_along(seed, &e0, max_dist)?;
+        let left = self.neighbour_along(seed, &-e0, max_dist)?;
+        let down = self.neighbour_along(seed, &e1, max_dist)?;
+        let up = self.neighbour_along(seed, &-e1, max_dist)?;
+        let p = c.pos;
+        let ratio_ok = |a: usize, b: usize| {
+            let da = (self.pos(a) - p).norm();
+            let db = (self.pos(b) - p).norm();
+            let r = da / db;
+            (0.6..=1.0 / 0.6).contains(&r)
+        };
+        if !ratio_ok(right, left) || !ratio_ok(down, up) {
+            return None;
+        }
+        // Left and right neighbours on about one line, same for up and down.
+        let straight = |a: usize, b: usize| {
+            let va = (self.pos(a) - p).normalize();
+            let vb = (self.pos(b) - p).normalize();
+            va.dot(&vb) < -(0.3f64).cos()
+        };
+        if !straight(right, left) || !straight(down, up) {
+            return None;
+        }
+        let ids = [seed, right, left, down, up];
+        for (k, &a) in ids.iter().enumerate() {
+            if ids[k + 1..].contains(&a) {
+                return None;
+            }
+        }
+        let mut g = Grid::default();
+        g.cells.insert((0, 0), seed);
+        g.cells.insert((0, 1), right);
+        g.cells.insert((0, -1), left);
+        g.cells.insert((1, 0), down);
+        g.cells.insert((-1, 0), up);
+        Some(g)
+    }
+
+    /// Predict the position of cell (r, c) from its filled neighbours.
+    /// Returns the mean prediction, the local spacing and the number of
+    /// independent predictions.
+    fn predict(&self, g: &Grid, r: i32, c: i32) -> Option<(Vector2<f64>, f64, usize)> {
+        let get = |r: i32, c: i32| g.cells.get(&(r, c)).map(|&i| self.pos(i));
+        let mut sum = Vector2::zeros();
+        let mut n = 0usize;
+        let mut spacing = 0.0;
+        let mut ns = 0usize;
+        let mut add = |p: Vector2<f64>, step: f64, sum: &mut Vector2<f64>, n: &mut usize| {
+            *sum += p;
+            *n += 1;
+            spacing += step;
+            ns += 1;
+        };
+        for (dr, dc) in [(0, 1), (0, -1), (1, 0), (-1, 0)] {
+            // Extrapolation from two cells on one side (quadratic with three).
+            if let (Some(a), Some(b)) = (get(r + dr, c + dc), get(r + 2 * dr, c + 2 * dc)) {
+                let p = match get(r + 3 * dr, c + 3 * dc) {
+                    Some(z) => 3.0 * a - 3.0 * b + z,
+                    None => 2.0 * a - b,
+                };
+                add(p, (a - b).norm(), &mut sum, &mut n);
+            }
+        }
+        for (dr, dc) in [(0, 1), (1, 0)] {
+            if let (Some(a), Some(b)) = (get(r + dr, c + dc), get(r - dr, c - dc)) {
+                add(0.5 * (a + b), 0.5 * (a - b).norm(), &mut sum, &mut n);
+            }
+        }
+        for (dr, dc) in [(1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            if let (Some(a), Some(b), Some(d)) =
+                (get(r + dr, c), get(r, c + dc), get(r + dr, c + dc))
+            {
+                let p = a + b - d;
+                add(p, 0.5 * ((a - d).norm() + (b - d).norm()), &mut sum, &mut n);
+            }
+        }
+        if n == 0 || ns == 0 {
+            return None;
+        }
+        Some((sum / n as f64, spacing / ns as f64, n))
+    }
+
+    /// Fill cell (r, c) if a unique, consistent X-corner sits at its
+    /// predicted position. Returns the candidate index.
+    fn fill(&mut self, g: &Grid, r: i32, c: i32) -> Option<usize> {
+        let (pred, spacing, _n) = self.predict(g, r, c)?;
+        let (w, h) = (self.smooth.w as f64, self.smooth.h as f64);
+        let m = self.params.ring_radius + 1.0;
+        if pred.x < m || pred.y < m || pred.x > w - 1.0 - m || pred.y > h - 1.0 - m {
+            return None;
+        }
+        let tol = 0.3 * spacing;
+        // A 4-neighbour that is filled: the new corner has the opposite
+        // polarity and an edge towards it.
+        let neighbours: Vec<usize> = [(0, 1), (0, -1), (1, 0), (-1, 0)]
+            .iter()
+            .filter_map(|&(dr, dc)| g.cells.get(&(r + dr, c + dc)).copied())
+            .collect();
+        let mut best: Option<(f64, usize)> = None;
+        let mut second = f64::INFINITY;
+        self.index.for_each_near(&pred, 2.0 * tol, |j| {
+            let d = (self.cands[j].pos - pred).norm();
+            if d > 2.0 * tol {
+                return;
+            }
+            let o = &self.cands[j];
+            let consistent = neighbours.iter().all(|&k| {
+                let nb = &self.cands[k];
+                let v = nb.pos - o.pos;
+                nb.opposite_polarity(o) && o.edge_angle_to(&v) < DIR_TOL
+            });
+            if !consistent {
+                return;
+            }
+            match best {
+                Some((bd, _)) if d < bd => {
+                    second = bd;
+                    best = Some((d, j));
+                }
+                Some(_) => second = second.min(d),
+                None => best = Some((d, j)),
+            }
+        });
+        if let Some((d, j)) = best {
+            if d <= tol && second > 1.5 * d.max(0.15 * spacing) && !self.used[j] {
+                return Some(j);
+            }
+            return None;
+        }
+        // No candidate (a weak or blurred corner below the response
+        // threshold): accept a verified X-corner at the prediction when it
+        // is well supported.
+        let ring = ring_test(
+            self.smooth,
+            pred.x,
+            pred.y,
+            self.params.ring_radius.min(0.35 * spacing).max(2.0),
+            self.params.min_contrast,
+        )?;
+        let probe = Candidate {
+            pos: pred,
+            edges: ring.edges,
+            polarity: ring.polarity,
+            strength: 0.0,
+            contrast: ring.contrast,
+        };
+        let consistent = neighbours.iter().all(|&k| {
+            let nb = &self.cands[k];
+            nb.opposite_polarity(&probe) && probe.edge_angle_to(&(nb.pos - pred)) < DIR_TOL
+        });
+        if !consistent || neighbours.len() < 2 {
+            return None;
+        }
+        self.cands.push(probe);
+        self.used.push(false);
+        Some(self.cands.len() - 1)
+    }
+
+    /// Grow a seeded grid as far as it goes. Fails with
+    /// [`NotFoundReason::LargerThanRequested`] when it outgrows the board.
+    pub fn grow(&mut self, mut g: Grid) -> Result<Grid, (Grid, NotFoundReason)> {
+        for &i in g.cells.values() {
+            self.used[i] = true;
+        }
+        let limit = self.params.max_dim as i32;
+        let mut failed: std::collections::HashSet<(i32, i32)> = Default::default();
+        loop {
+            let mut added = false;
+            let (r0, r1, c0, c1) = g.bounds();
+            let mut frontier: Vec<(i32, i32)> = Vec::new();
+            for r in r0 - 1..=r1 + 1 {
+                for c in c0 - 1..=c1 + 1 {
+                    if g.cells.contains_key(&(r, c)) || failed.contains(&(r, c)) {
+                        continue;
+                    }
+                    let filled = [(0, 1), (0, -1), (1, 0), (-1, 0)]
+                        .iter()
+                        .filter(|&&(dr, dc)| g.cells.contains_key(&(r + dr, c + dc)))
+                        .count();
+                    if filled > 0 {
+                        frontier.push((r, c));
+                    }
+                }
+            }
+            for (r, c) in frontier {
+                match self.fill(&g, r, c) {
+                    Some(j) => {
+                        g.cells.insert((r, c), j);
+                        self.used[j] = true;
+                        added = true;
+                        let (r0, r1, c0, c1) = g.bounds();
+                        if (r1 - r0 + 1) > limit || (c1 - c0 + 1) > limit {
+                            return Err((g, NotFoundReason::LargerThanRequested));
+                        }
+                    }
+                    None => {
+                        failed.insert((r, c));
+                    }
+                }
+            }
+            if !added {
+                break;
+            }
+            // A cell that failed may succeed once more neighbours exist.
+            failed.clear();
+        }
+        Ok(g)
+    }
+}
+
+/// A labelled corner at the detection level.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Labelled {
+    pub row: usize,
+    pub col: usize,
+    pub cand: usize,
+}
+
+/// Offset of the first grid line along one axis, from border evidence.
+fn axis_offset(n: usize, full: usize, lo_border: bool, hi_border: bool) -> Option<usize> {
+    if n > full {
+        return None;
+    }
+    if n == full {
+        return Some(0);
+    }
+    match (lo_border, hi_border) {
+        (true, false) => Some(0),
+        (false, true) => Some(full - n),
+        _ => None,
+    }
+}
+
+/// Label a grown grid with board (row, col), or say why it cannot be.
+///
+/// Rules: the board's column axis is the one with `cols` corners; the
+/// labelling is right-handed in the image (col axis x row axis points into
+/// the board, as `Board::object_point` wants for a board seen from its
+/// front); the 180-degree ambiguity is settled by the square colours when
+/// `rows + cols` is odd (the square diagonally outside corner (0, 0) is dark,
+/// as in OpenCV's pattern) and otherwise by putting corner (0, 0) towards
+/// the image's top-left.
+pub(crate) fn label(
+    grower: &Grower<'_>,
+    g: &Grid,
+    board: BoardSize,
+) -> Result<Vec<Labelled>, NotFoundReason> {
+    let (r0, r1, c0, c1) = g.bounds();
+    let nr = (r1 - r0 + 1) as usize;
+    let nc = (c1 - c0 + 1) as usize;
+    let smooth = grower.smooth;
+    let pos = |r: i32, c: i32| g.cells.get(&(r, c)).map(|&i| grower.cands[i].pos);
+    let m = grower.params.ring_radius;
+    let inside = |p: Vector2<f64>| {
+        p.x >= m && p.y >= m && p.x <= smooth.w as f64 - 1.0 - m && p.y <= smooth.h as f64 - 1.0 - m
+    };
+    // Border evidence: a side is a board border when some prediction of the
+    // next line falls inside the image (growth found nothing there).
+    let side_border = |fixed_is_row: bool, at: i32, inward: i32| {
+        let mut any_inside = false;
+        let range = if fixed_is_row { c0..=c1 } else { r0..=r1 };
+        for k in range {
+            let (a, b) = if fixed_is_row {
+                (pos(at, k), pos(at + inward, k))
+            } else {
+                (pos(k, at), pos(k, at + inward))
+            };
+            if let (Some(a), Some(b)) = (a, b) {
+                if inside(2.0 * a - b) {
+                    any_inside = true;
+                }
+            }
+        }
+        any_inside
+    };
+    let top = side_border(true, r0, 1);
+    let bottom = side_border(true, r1, -1);
+    let left = side_border(false, c0, 1);
+    let right = side_border(false, c1, -1);
+
+    let mut options = Vec::new();
+    let mut fits_any = false;
+    for transposed in [false, true] {
+        let (full_r, full_c) = if transposed {
+            (board.cols, board.rows)
+        } else {
+            (board.rows, board.cols)
+        };
+        if nr > full_r || nc > full_c {
+            continue;
+        }
+        fits_any = true;
+        if let (Some(or), Some(oc)) = (
+            axis_offset(nr, full_r, top, bottom),
+            axis_offset(nc, full_c, left, right),
+        ) {
+            options.push((transposed, or, oc));
+        }
+        if board.rows == board.cols {
+            break;
+        }
+    }
+    if !fits_any {
+        return Err(NotFoundReason::LargerThanRequested);
+    }
+    if options.len() != 1 {
+        return Err(NotFoundReason::Ambiguous);
+    }
+    let (transposed, off_r, off_c) = options[0];
+    let mut labels: Vec<Labelled> = g
+        .cells
+        .iter()
+        .map(|(&(r, c), &cand)| {
+            let a = off_r + (r - r0) as usize;
+            let b = off_c + (c - c0) as usize;
+            let (row, col) = if transposed { (b, a) } else { (a, b) };
+            Labelled { row, col, cand }
+        })
+        .collect();
+
+    let mut lookup: HashMap<(usize, usize), Vector2<f64>> = labels
+        .iter()
+        .map(|l| ((l.row, l.col), grower.cands[l.cand].pos))
+        .collect();
+    let axes = |lookup: &HashMap<(usize, usize), Vector2<f64>>| {
+        let mut u = Vector2::zeros();
+        let mut v = Vector2::zeros();
+        for (&(r, c), p) in lookup {
+            if let Some(q) = lookup.get(&(r, c + 1)) {
+                u += q - p;
+            }
+            if let Some(q) = lookup.get(&(r + 1, c)) {
+                v += q - p;
+            }
+        }
+        (u, v)
+    };
+    let flip = |labels: &mut Vec<Labelled>, rows: bool, cols: bool| {
+        for l in labels.iter_mut() {
+            if rows {
+                l.row = board.rows - 1 - l.row;
+            }
+            if cols {
+                l.col = board.cols - 1 - l.col;
+            }
+        }
+    };
+    let rebuild = |labels: &Vec<Labelled>| -> HashMap<(usize, usize), Vector2<f64>> {
+        labels
+            .iter()
+            .map(|l| ((l.row, l.col), grower.cands[l.cand].pos))
+            .collect()
+    };
+    let (u, v) = axes(&lookup);
+    if u.x * v.y - u.y * v.x < 0.0 {
+        flip(&mut labels, false, true);
+        lookup = rebuild(&labels);
+    }
+    // Square centre levels, expected dark where row + col is even.
+    let squares = |lookup: &HashMap<(usize, usize), Vector2<f64>>| {
+        let mut out: HashMap<(usize, usize), f32> = HashMap::new();
+        for (&(r, c), p) in lookup {
+            if let (Some(a), Some(b), Some(d)) = (
+                lookup.get(&(r, c + 1)),
+                lookup.get(&(r + 1, c)),
+                lookup.get(&(r + 1, c + 1)),
+            ) {
+                let centre = 0.25 * (p + a + b + d);
+                out.insert((r, c), smooth.sample(centre.x, centre.y));
+            }
+        }
+        out
+    };
+    let mut sq = squares(&lookup);
+    if sq.is_empty() {
+        return Err(NotFoundReason::Ambiguous);
+    }
+    let (mut dark_sum, mut dark_n, mut light_sum, mut light_n) = (0f64, 0f64, 0f64, 0f64);
+    for (&(r, c), &val) in &sq {
+        if (r + c) % 2 == 0 {
+            dark_sum += val as f64;
+            dark_n += 1.0;
+        } else {
+            light_sum += val as f64;
+            light_n += 1.0;
+        }
+    }
+    let colour_says_flip = dark_n > 0.0 && light_n > 0.0 && dark_sum / dark_n > light_sum / light_n;
+    if (board.rows + board.cols) % 2 == 1 {
+        if colour_says_flip || dark_n == 0.0 || light_n == 0.0 {
+            if !(dark_n > 0.0 && light_n > 0.0) {
+                return Err(NotFoundReason::Ambiguous);
+            }
+            flip(&mut labels, true, true);
+            lookup = rebuild(&labels);
+            sq = squares(&lookup);
+        }
+    } else {
+        let (u, v) = axes(&lookup);
+        if (u + v).dot(&Vector2::new(1.0, 1.0)) < 0.0 {
+            flip(&mut labels, true, true);
+            lookup = rebuild(&labels);
+            sq = squares(&lookup);
+        }
+    }
+    // Every square must differ from its side neighbours the right way.
+    let mean_contrast = labels
+        .iter()
+        .map(|l| grower.cands[l.cand].contrast)
+        .sum::<f32>()
+        / labels.len().max(1) as f32;
+    let dark_is_even = (board.rows + board.cols) % 2 == 1 || {
+        let (mut e, mut ne, mut o, mut no) = (0f64, 0f64, 0f64, 0f64);
+        for (&(r, c), &val) in &sq {
+            if (r + c) % 2 == 0 {
+                e += val as f64;
+                ne += 1.0;
+            } else {
+                o += val as f64;
+                no += 1.0;
+            }
+        }
+        ne == 0.0 || no == 0.0 || e / ne < o / no
+    };
+    for (&(r, c), &val) in &sq {
+        let is_dark = ((r + c) % 2 == 0) == dark_is_even;
+        for (nr_, nc_) in [(r, c + 1), (r + 1, c)] {
+            if let Some(&nv) = sq.get(&(nr_, nc_)) {
+                let (d, l) = if is_dark { (val, nv) } else { (nv, val) };
+                let min_gap = (0.2 * mean_contrast).max(2.0);
+                if l - d < min_gap {
+                    return Err(NotFoundReason::Inconsistent);
+                }
+            }
+        }
+    }
+    // Between two edge-adjacent corners lies an edge, never another corner.
+    for (&(r, c), p) in &lookup {
+        for q in [lookup.get(&(r, c + 1)), lookup.get(&(r + 1, c))]
+            .into_iter()
+            .flatten()
+        {
+            let mid = 0.5 * (p + q);
+            let rr = (0.3 * (q - p).norm()).clamp(2.0, m);
+            if ring_test(smooth, mid.x, mid.y, rr, grower.params.min_contrast).is_some() {
+                return Err(NotFoundReason::Inconsistent);
+            }
+        }
+    }
+    Ok(labels)
+}

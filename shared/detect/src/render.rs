@@ -1,0 +1,327 @@
+//! Seeded synthetic chessboard images with exact ground-truth corners,
+//! shared by the detector's tests, the regression ratchet and the benchmark.
+//!
+//! Each pixel is ray-cast through the (distorted) camera onto the board
+//! plane: the rays through the pixel's four corners are intersected with the
+//! plane, and a pixel whose corners do not all fall in one square is
+//! super-sampled (8x8) by interpolating the board coordinates between them
+//! (the mapping is smooth at pixel scale, so that is exact to ~1e-4 px).
+//! Then Gaussian blur, vignetting, a lighting gradient and Gaussian noise
+//! are applied, in that order, and the image is quantized to 8 bits.
+//! Ground truth is `camera.project(camera_from_board * object_point)`.
+//!
+//! The board has `(rows + 1) x (cols + 1)` squares; square `(i, j)` spans
+//! `x in [(j-1) s, j s]`, `y in [(i-1) s, i s]` on the board and is dark when
+//! `i + j` is even, so the square diagonally outside inner corner (0, 0) is
+//! dark (the labelling rule of the detector). A light margin surrounds the
+//! squares.
+//!
+//! ```
+//! use rigcal_detect::render::{render_view, RenderParams};
+//! use rigcal_detect::BoardSize;
+//! use rigcal_math::synth;
+//! let camera = rigcal_math::Camera::brown5(900.0, 900.0, 320.0, 240.0, [-0.28, 0.0, 0.0, 0.0, 0.0]);
+//! let board = rigcal_math::Board::new(9, 6, 0.03).unwrap();
+//! let pose = synth::board_poses(&mut synth::rng(1), &camera, [640, 480], &board, &synth::PoseSpec::default(), 1)[0];
+//! let view = render_view(&camera, &board, &pose, 640, 480, &RenderParams::clean(), 1);
+//! assert_eq!(view.corners.len(), 54);
+//! assert_eq!(view.image.data.len(), 640 * 480);
+//! # let _ = BoardSize::new(9, 6);
+//! ```
+
+use nalgebra::{Isometry3, Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rigcal_math::{Board, Camera};
+
+use crate::filter::Plane;
+use crate::image::GrayBuffer;
+use crate::BoardSize;
+
+/// Appearance of a rendered view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderParams {
+    /// Level of dark squares (0..255).
+    pub dark: f64,
+    /// Level of light squares and the margin.
+    pub light: f64,
+    /// Level outside the board.
+    pub background: f64,
+    /// Light margin around the squares, in squares.
+    pub margin_squares: f64,
+    /// Gaussian blur standard deviation, pixels (0 = none).
+    pub blur_sigma: f64,
+    /// Gaussian noise standard deviation, grey levels.
+    pub noise_sigma: f64,
+    /// Relative darkening at the image corners (`1 - v r^2`, r = 1 at a corner).
+    pub vignette: f64,
+    /// Lighting gradient: levels added from the left edge (-g/2) to the right (+g/2).
+    pub gradient: f64,
+}
+
+impl RenderParams {
+    /// The issue's clean views: blur 1 px, noise 3/255.
+    pub fn clean() -> Self {
+        Self {
+            dark: 30.0,
+            light: 220.0,
+            background: 110.0,
+            margin_squares: 0.8,
+            blur_sigma: 1.0,
+            noise_sigma: 3.0,
+            vignette: 0.0,
+            gradient: 0.0,
+        }
+    }
+
+    /// The issue's hard views: blur 2.5 px, contrast 70..140, noise 6/255,
+    /// plus vignetting and a lighting gradient.
+    pub fn hard() -> Self {
+        Self {
+            dark: 70.0,
+            light: 140.0,
+            background: 100.0,
+            margin_squares: 0.8,
+            blur_sigma: 2.5,
+            noise_sigma: 6.0,
+            vignette: 0.2,
+            gradient: 20.0,
+        }
+    }
+}
+
+/// A rendered view and its ground truth.
+#[derive(Debug, Clone)]
+pub struct RenderedView {
+    /// The image.
+    pub image: GrayBuffer,
+    /// True corner positions row-major (`row * cols + col`); `None` where a
+    /// corner is not in the image.
+    pub corners: Vec<Option<[f64; 2]>>,
+}
+
+/// The camera used by the issue's rendered set: 1280x720, fx = fy = 900,
+/// k1 = -0.28.
+pub fn issue_camera() -> Camera {
+    Camera::brown5(900.0, 900.0, 639.5, 359.5, [-0.28, 0.0, 0.0, 0.0, 0.0])
+}
+
+/// Render `board` seen by `camera` at `camera_from_board`. `seed` drives the
+/// noise only; the same arguments give the same image.
+pub fn render_view(
+    camera: &Camera,
+    board: &Board,
+    camera_from_board: &Isometry3<f64>,
+    width: usize,
+    height: usize,
+    params: &RenderParams,
+    seed: u64,
+) -> RenderedView {
+    let s = board.square_m();
+    let (cols, rows) = (board.cols(), board.rows());
+    let board_from_camera = camera_from_board.inverse();
+    let origin = board_from_camera.translation.vector;
+    // Board coordinates (in squares) of every pixel corner.
+    let gw = width + 1;
+    let gh = height + 1;
+    let mut grid = vec![Vector2::new(f64::NAN, f64::NAN); gw * gh];
+    for j in 0..gh {
+        for i in 0..gw {
+            let px = Vector2::new(i as f64 - 0.5, j as f64 - 0.5);
+            if let Ok(ray) = camera.unproject(&px) {
+                let d = board_from_camera.rotation * ray;
+                if d.z.abs() > 1e-12 {
+                    let t = -origin.z / d.z;
+                    if t > 0.0 {
+                        let p = origin + d * t;
+                        grid[j * gw + i] = Vector2::new(p.x / s, p.y / s);
+                    }
+                }
+            }
+        }
+    }
+    let margin = params.margin_squares.max(0.0);
+    let (nc, nr) = (cols as f64, rows as f64);
+    // Region id and level of a board point (in squares).
+    let region = |b: Vector2<f64>| -> (i64, f64) {
+        if !(b.x.is_finite() && b.y.is_finite()) {
+            return (-2, params.background);
+        }
+        if b.x >= -1.0 && b.x < nc && b.y >= -1.0 && b.y < nr {
+            let j = (b.x.floor() as i64) + 1;
+            let i = (b.y.floor() as i64) + 1;
+            let level = if (i + j) % 2 == 0 {
+                params.dark
+            } else {
+                params.light
+            };
+            return (i * 1000 + j, level);
+        }
+        if b.x >= -1.0 - margin && b.x < nc + margin && b.y >= -1.0 - margin && b.y < nr + margin {
+            return (-1, params.light);
+        }
+        (-2, params.background)
+    };
+    let mut plane = Plane::new(width, height);
+    const SS: usize = 8;
+    for y in 0..height {
+        for x in 0..width {
+            let b00 = grid[y * gw + x];
+            let b10 = grid[y * gw + x + 1];
+            let b01 = grid[(y + 1) * gw + x];
+            let b11 = grid[(y + 1) * gw + x + 1];
+            let (r00, l00) = region(b00);
+            let uniform = region(b10).0 == r00 && region(b01).0 == r00 && region(b11).0 == r00;
+            let v = if uniform {
+                l00
+            } else {
+                let mut acc = 0.0;
+                for sy in 0..SS {
+                    let fy = (sy as f64 + 0.5) / SS as f64;
+                    for sx in 0..SS {
+                        let fx = (sx as f64 + 0.5) / SS as f64;
+                        let top = b00 * (1.0 - fx) + b10 * fx;
+                        let bot = b01 * (1.0 - fx) + b11 * fx;
+                        acc += region(top * (1.0 - fy) + bot * fy).1;
+                    }
+                }
+                acc / (SS * SS) as f64
+            };
+            plane.data[y * width + x] = v as f32;
+        }
+    }
+    let corners = (0..rows)
+        .flat_map(|r| (0..cols).map(move |c| (r, c)))
+        .map(|(r, c)| {
+            let p = camera_from_board * board.object_point(r, c);
+            camera
+                .project(&Vector3::new(p.x, p.y, p.z))
+                .filter(|u| {
+                    u.x >= 0.0
+                        && u.y >= 0.0
+                        && u.x <= (width - 1) as f64
+                        && u.y <= (height - 1) as f64
+                })
+                .map(|u| [u.x, u.y])
+        })
+        .collect();
+    RenderedView {
+        image: finish(plane, params, seed),
+        corners,
+    }
+}
+
+/// Blur, vignette, gradient, noise, quantize.
+fn finish(plane: Plane, params: &RenderParams, seed: u64) -> GrayBuffer {
+    let (w, h) = (plane.w, plane.h);
+    let mut plane = if params.blur_sigma > 0.0 {
+        plane.gaussian(params.blur_sigma)
+    } else {
+        plane
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, params.noise_sigma.max(0.0)).ok();
+    let (cx, cy) = (0.5 * (w as f64 - 1.0), 0.5 * (h as f64 - 1.0));
+    let rmax2 = (cx * cx + cy * cy).max(1.0);
+    for y in 0..h {
+        for x in 0..w {
+            let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+            let mut v = plane.data[y * w + x] as f64;
+            v *= 1.0 - params.vignette * (dx * dx + dy * dy) / rmax2;
+            v += params.gradient * (x as f64 / (w.max(2) - 1) as f64 - 0.5);
+            if let Some(n) = &noise {
+                if params.noise_sigma > 0.0 {
+                    v += n.sample(&mut rng);
+                }
+            }
+            plane.data[y * w + x] = v as f32;
+        }
+    }
+    GrayBuffer {
+        data: plane
+            .data
+            .iter()
+            .map(|&v| v.round().clamp(0.0, 255.0) as u8)
+            .collect(),
+        width: w,
+        height: h,
+    }
+}
+
+/// A fronto-parallel board with `square_px` pixel squares centred in a
+/// `width x height` undistorted image (handy for examples and unit tests).
+pub fn render_fronto_parallel(
+    board: BoardSize,
+    width: usize,
+    height: usize,
+    square_px: f64,
+    params: &RenderParams,
+    seed: u64,
+) -> RenderedView {
+    let f = 1000.0;
+    let camera = Camera::brown5(
+        f,
+        f,
+        0.5 * (width as f64 - 1.0),
+        0.5 * (height as f64 - 1.0),
+        [0.0; 5],
+    );
+    let b = Board::new(board.cols(), board.rows(), 0.01).expect("BoardSize is valid");
+    let z = f * 0.01 / square_px;
+    let centre = b.centre().coords;
+    let pose = Isometry3::translation(-centre.x, -centre.y, z - centre.z);
+    render_view(&camera, &b, &pose, width, height, params, seed)
+}
+
+/// A frame without a board: `kind` 0 = noisy flat grey, 1 = clutter
+/// (random rectangles, discs and lines of random levels), then blurred and
+/// noised like `params`.
+pub fn render_boardless(
+    width: usize,
+    height: usize,
+    kind: u32,
+    params: &RenderParams,
+    seed: u64,
+) -> GrayBuffer {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_b0a2d);
+    let mut plane = Plane::new(width, height);
+    plane
+        .data
+        .iter_mut()
+        .for_each(|v| *v = params.background as f32);
+    if kind == 1 {
+        let (w, h) = (width as f64, height as f64);
+        for _ in 0..150 {
+            let level: f32 = rng.random_range(10.0..245.0);
+            let shape: u32 = rng.random_range(0..3);
+            let cx = rng.random_range(0.0..w);
+            let cy = rng.random_range(0.0..h);
+            let a = rng.random_range(5.0..w / 6.0);
+            let b = rng.random_range(5.0..h / 6.0);
+            let ang: f64 = rng.random_range(0.0..std::f64::consts::PI);
+            let (ca, sa) = (ang.cos(), ang.sin());
+            let x0 = (cx - a - b).max(0.0) as usize;
+            let x1 = ((cx + a + b) as usize).min(width.saturating_sub(1));
+            let y0 = (cy - a - b).max(0.0) as usize;
+            let y1 = ((cy + a + b) as usize).min(height.saturating_sub(1));
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    let dx = x as f64 - cx;
+                    let dy = y as f64 - cy;
+                    let u = dx * ca + dy * sa;
+                    let v = -dx * sa + dy * ca;
+                    let inside = match shape {
+                        0 => u.abs() <= a && v.abs() <= b,
+                        1 => (u / a).powi(2) + (v / b).powi(2) <= 1.0,
+                        _ => u.abs() <= a && v.abs() <= 1.5,
+                    };
+                    if inside {
+                        plane.data[y * width + x] = level;
+                    }
+                }
+            }
+        }
+    }
+    finish(plane, params, seed)
+}
