@@ -7,6 +7,7 @@
 //! Conventions (pixel origin, frames, rotation parameterization) are in
 //! `CONVENTIONS.md` beside this crate's `Cargo.toml`.
 
+pub mod aggregate;
 pub mod board;
 pub mod calibrate;
 pub mod camera;

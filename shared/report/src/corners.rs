@@ -1,0 +1,169 @@
+//! `corners.json`: detected chessboard corners of a set of images.
+//!
+//! ```json
+//! {"image_size": [640, 480],
+//!  "board": {"cols": 9, "rows": 6, "square_m": 0.03},
+//!  "views": [{"name": "left01.jpg", "corners": [[244.4, 94.1], null, ...],
+//!             "found": true, "partial": false, "sharpness": 3.1, "detect_ms": 0.8}]}
+//! ```
+//!
+//! `corners` has `cols * rows` entries in row-major order of the board
+//! (`null` = not seen). `found`, `partial`, `sharpness` and `detect_ms` are
+//! written by `rigcal detect` and optional on input.
+
+use std::path::Path;
+
+use nalgebra::Vector2;
+use rigcal_math::{Board, ViewObservation};
+use serde::{Deserialize, Serialize};
+
+use crate::ReportError;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoardSpec {
+    pub cols: usize,
+    pub rows: usize,
+    pub square_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CornersView {
+    pub name: String,
+    pub corners: Vec<Option<[f64; 2]>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub found: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partial: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sharpness: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detect_ms: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CornersFile {
+    pub image_size: [u32; 2],
+    pub board: BoardSpec,
+    pub views: Vec<CornersView>,
+}
+
+/// A validated corners file: the board, image size and views for the solver.
+#[derive(Debug, Clone)]
+pub struct CornerSet {
+    pub board: Board,
+    pub image_size: [u32; 2],
+    pub views: Vec<ViewObservation>,
+}
+
+impl CornersFile {
+    /// Parse and validate a corners.json document; `path` names it in errors.
+    pub fn parse(path: &Path, text: &str) -> Result<CornerSet, ReportError> {
+        let fmt = |message: String| ReportError::Format {
+            path: path.to_path_buf(),
+            message,
+        };
+        let doc: CornersFile = serde_json::from_str(text)
+            .map_err(|e| fmt(format!("not a corners.json document: {e}")))?;
+        doc.validate().map_err(fmt)
+    }
+
+    /// Read, parse and validate a corners.json file.
+    pub fn load(path: &Path) -> Result<CornerSet, ReportError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(path, &text)
+    }
+
+    /// Check the document and turn it into solver input.
+    pub fn validate(&self) -> Result<CornerSet, String> {
+        let board = Board::new(self.board.cols, self.board.rows, self.board.square_m)
+            .map_err(|e| format!("board: {e}"))?;
+        let [w, h] = self.image_size;
+        if w == 0 || h == 0 {
+            return Err(format!("image_size must be positive, got [{w}, {h}]"));
+        }
+        let mut views = Vec::with_capacity(self.views.len());
+        for v in &self.views {
+            if v.corners.len() != board.corner_count() {
+                return Err(format!(
+                    "view '{}' has {} corner entries, the {}x{} board has {}",
+                    v.name,
+                    v.corners.len(),
+                    board.cols(),
+                    board.rows(),
+                    board.corner_count()
+                ));
+            }
+            let mut corners = Vec::with_capacity(v.corners.len());
+            for (i, c) in v.corners.iter().enumerate() {
+                corners.push(match c {
+                    Some([x, y]) if x.is_finite() && y.is_finite() => Some(Vector2::new(*x, *y)),
+                    Some(_) => return Err(format!("view '{}' corner {i} is not finite", v.name)),
+                    None => None,
+                });
+            }
+            views.push(ViewObservation {
+                name: v.name.clone(),
+                corners,
+            });
+        }
+        Ok(CornerSet {
+            board,
+            image_size: self.image_size,
+            views,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn doc(corners: &str) -> String {
+        format!(
+            r#"{{"image_size":[640,480],"board":{{"cols":2,"rows":2,"square_m":0.03}},"views":[{{"name":"a.png","corners":{corners}}}]}}"#
+        )
+    }
+
+    #[test]
+    fn valid_documents_parse() {
+        let set =
+            CornersFile::parse(Path::new("c.json"), &doc("[[1,2],null,[3,4],[5,6]]")).unwrap();
+        assert_eq!(set.views[0].corners[1], None);
+        assert_eq!(set.views[0].corners[2], Some(Vector2::new(3.0, 4.0)));
+    }
+
+    #[test]
+    fn errors_name_the_file_and_view() {
+        let e = CornersFile::parse(Path::new("c.json"), &doc("[[1,2],null,[3,4]]"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.json") && e.contains("'a.png'") && e.contains("has 3 corner entries"),
+            "{e}"
+        );
+        let e = CornersFile::parse(Path::new("c.json"), &doc("[[1,2],null,[3,4],[5,1e999]]"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("c.json"), "{e}");
+        let e = CornersFile::parse(Path::new("c.json"), "{\"image_size\":[1,2]")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.json") && e.contains("not a corners.json"),
+            "{e}"
+        );
+        let e = CornersFile::parse(
+            Path::new("c.json"),
+            &doc("[[1,2],null,[3,4],[5,6]]").replace("0.03", "-1"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("square size"), "{e}");
+    }
+}
