@@ -247,7 +247,7 @@ impl PixelFormat {
 
 /// The header of one camera frame. It travels as the iceoryx2 user header;
 /// the pixels are the sample's `[u8]` payload of `stride * height` bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[type_name("rigcal/FrameHeader/v1")]
 #[repr(C)]
 pub struct FrameHeader {
@@ -514,7 +514,7 @@ code_enum!(
 /// Header of a calibration result. The structured result (the
 /// `calibration.json` document) is serialized once, at the solver, into the
 /// sample's `[u8]` payload.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[type_name("rigcal/ResultHeader/v1")]
 #[repr(C)]
 pub struct ResultHeader {

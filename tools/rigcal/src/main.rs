@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod calibrate;
+mod check;
 
 #[derive(Parser)]
 #[command(name = "rigcal", version, about = "Calibrate the cameras of a mobile robot")]
@@ -21,12 +22,15 @@ struct Cli {
 enum Command {
     /// Calibrate one camera from images or a corners.json file.
     Calibrate(calibrate::CalibrateArgs),
+    /// Validate a pipeline.toml (syntax, types, graph) without running it.
+    Check(check::CheckArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Calibrate(args) => calibrate::run(args),
+        Command::Check(args) => check::run(args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,380 @@
+//! The node runtime: what every pipeline process stands on.
+//!
+//! Contract: [`Runtime::open`] takes a node's [`ResolvedNode`] (written by the
+//! launcher, or built in memory by a test), creates an iceoryx2 node isolated
+//! by the run's prefix and root path, and opens typed ports by name. Every
+//! port's QoS (queue depth, subscriber count, history, largest payload) comes
+//! from the resolved config, never from iceoryx2's defaults, and both ends of
+//! a connection open the service with the same values. Beside each
+//! publish-subscribe service lives an event service (`<service>/event`): a
+//! publisher notifies after each send, and [`Runtime::wait`] blocks in an
+//! iceoryx2 WaitSet on the listeners until data arrives, a timeout passes or
+//! SIGINT/SIGTERM asks the node to stop — no busy polling.
+//!
+//! Key design decision: a schema skew between two builds fails when the port
+//! opens (iceoryx2 compares the versioned type name, size and alignment and
+//! we turn its refusal into [`RuntimeError::SchemaSkew`]); a message that
+//! still carries another version is dropped and counted, never interpreted.
+//!
+//! The launcher reads a small line protocol on each node's stdout
+//! (`@rigcal ready`, `@rigcal status ...`, `@rigcal progress ...`); see
+//! [`Runtime::report_ready`].
+//!
+//! ```no_run
+//! use rigcal_runtime::{Runtime, Wake};
+//! # fn f(cfg: rigcal_pipeline::ResolvedNode) -> Result<(), rigcal_runtime::RuntimeError> {
+//! let rt = Runtime::open(cfg)?;
+//! let corners = rt.input::<rigcal_messages::Corners>("corners")?;
+//! rt.report_ready();
+//! loop {
+//!     match rt.wait(&[corners.listener()], std::time::Duration::from_secs(1))? {
+//!         Wake::Stop => break,
+//!         Wake::Timeout => continue,
+//!         Wake::Ready(_) => while let Some(c) = corners.receive()? { let _ = c.count; },
+//!     }
+//! }
+//! # Ok(()) }
+//! ```
+
+mod ports;
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use rigcal_pipeline::{Iceoryx2Isolation, ResolvedNode, ResolvedPort};
+
+pub use ports::{Input, Output, Sequenced, SliceInput, SliceOutput};
+
+/// The iceoryx2 service flavour every node uses (inter-process).
+pub type Ipc = ipc::Service;
+
+/// Why the runtime could not do what a node asked. Every variant names the
+/// node and, where there is one, the port and its service.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error("node `{node}`: {what}")]
+    Setup { node: String, what: String },
+    #[error("node `{node}`: port `{port}` is not in its resolved config (ports: {known})")]
+    NoSuchPort {
+        node: String,
+        port: String,
+        known: String,
+    },
+    #[error(
+        "node `{node}`: port `{port}` carries {declared} but the node opened it as {requested}"
+    )]
+    WrongPortType {
+        node: String,
+        port: String,
+        declared: String,
+        requested: &'static str,
+    },
+    #[error(
+        "node `{node}`: port `{port}`: service `{service}` exists with another message layout than {type_name} \
+         (a node of another build is running: schema skew)"
+    )]
+    SchemaSkew {
+        node: String,
+        port: String,
+        service: String,
+        type_name: &'static str,
+    },
+    #[error("node `{node}`: port `{port}` (service `{service}`): {what}")]
+    Port {
+        node: String,
+        port: String,
+        service: String,
+        what: String,
+    },
+}
+
+/// Why [`Runtime::wait`] returned.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Wake {
+    /// These listeners (indices into the slice passed to `wait`) fired.
+    Ready(Vec<usize>),
+    Timeout,
+    /// SIGINT or SIGTERM: stop gracefully.
+    Stop,
+}
+
+/// The iceoryx2 configuration of a run: its own prefix and root path, so
+/// concurrent runs (and tests) never see each other's resources.
+pub fn iceoryx2_config(iso: &Iceoryx2Isolation) -> Result<Config, String> {
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(iso.prefix.as_bytes()).map_err(|e| {
+        format!(
+            "iceoryx2 prefix {:?} is not a valid file name: {e:?}",
+            iso.prefix
+        )
+    })?;
+    let mut root = iso.root.to_string_lossy().into_owned();
+    if !root.ends_with('/') {
+        root.push('/');
+    }
+    let root_path = Path::new(root.as_bytes())
+        .map_err(|e| format!("iceoryx2 root {:?} is not a valid path: {e:?}", iso.root))?;
+    config.global.set_root_path(&root_path);
+    Ok(config)
+}
+
+/// Counters the launcher shows per node.
+#[derive(Debug, Default)]
+pub struct Stats {
+    pub received: AtomicU64,
+    pub sent: AtomicU64,
+    pub dropped: AtomicU64,
+}
+
+/// An open node: its iceoryx2 node, its resolved config and its counters.
+pub struct Runtime {
+    node: Node<Ipc>,
+    config: ResolvedNode,
+    stats: Stats,
+    last_status: std::cell::Cell<Instant>,
+}
+
+impl Runtime {
+    /// Creates the iceoryx2 node of `config.node_id` in the run's isolation.
+    pub fn open(config: ResolvedNode) -> Result<Self, RuntimeError> {
+        let setup = |what: String| RuntimeError::Setup {
+            node: config.node_id.clone(),
+            what,
+        };
+        std::fs::create_dir_all(&config.run.iceoryx2.root).map_err(|e| {
+            setup(format!(
+                "cannot create the iceoryx2 root {}: {e}",
+                config.run.iceoryx2.root.display()
+            ))
+        })?;
+        let ice = iceoryx2_config(&config.run.iceoryx2).map_err(setup)?;
+        let name =
+            NodeName::new(&config.node_id).map_err(|e| setup(format!("bad node name: {e:?}")))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&ice)
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<Ipc>()
+            .map_err(|e| setup(format!("cannot create the iceoryx2 node: {e:?}")))?;
+        Ok(Self {
+            node,
+            config,
+            stats: Stats::default(),
+            last_status: std::cell::Cell::new(Instant::now()),
+        })
+    }
+
+    /// Reads the resolved config the launcher wrote (`--config FILE`).
+    pub fn load_config(path: &std::path::Path) -> Result<ResolvedNode, RuntimeError> {
+        let setup = |what: String| RuntimeError::Setup {
+            node: path.display().to_string(),
+            what,
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| setup(format!("cannot read node config {}: {e}", path.display())))?;
+        ResolvedNode::from_json(&text)
+            .map_err(|e| setup(format!("node config {} is malformed: {e}", path.display())))
+    }
+
+    pub fn config(&self) -> &ResolvedNode {
+        &self.config
+    }
+
+    pub fn node_id(&self) -> &str {
+        &self.config.node_id
+    }
+
+    pub fn iceoryx2_node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// The run's scratch directory (journals), created on first use.
+    pub fn run_dir(&self) -> Result<PathBuf, RuntimeError> {
+        let dir = self.config.run.run_dir.clone();
+        std::fs::create_dir_all(&dir).map_err(|e| RuntimeError::Setup {
+            node: self.config.node_id.clone(),
+            what: format!("cannot create run directory {}: {e}", dir.display()),
+        })?;
+        Ok(dir)
+    }
+
+    fn port_config(&self, port: &str, outputs: bool) -> Result<&ResolvedPort, RuntimeError> {
+        let list = if outputs {
+            &self.config.outputs
+        } else {
+            &self.config.inputs
+        };
+        list.iter()
+            .find(|p| p.port == port)
+            .ok_or_else(|| RuntimeError::NoSuchPort {
+                node: self.config.node_id.clone(),
+                port: port.to_string(),
+                known: list
+                    .iter()
+                    .map(|p| p.port.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
+    }
+
+    /// Blocks until one of `listeners` fires, `timeout` passes, or a
+    /// termination signal arrives. Drains the fired listeners' events.
+    pub fn wait(
+        &self,
+        listeners: &[&Listener<Ipc>],
+        timeout: Duration,
+    ) -> Result<Wake, RuntimeError> {
+        let err = |what: String| RuntimeError::Setup {
+            node: self.config.node_id.clone(),
+            what,
+        };
+        if listeners.is_empty() {
+            return match self.node.wait(timeout) {
+                Ok(()) => Ok(Wake::Timeout),
+                Err(_) => Ok(Wake::Stop),
+            };
+        }
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<Ipc>()
+            .map_err(|e| err(format!("cannot create a WaitSet: {e:?}")))?;
+        let mut guards = Vec::with_capacity(listeners.len());
+        for l in listeners {
+            guards.push(
+                waitset
+                    .attach_notification(*l)
+                    .map_err(|e| err(format!("cannot attach a listener to the WaitSet: {e:?}")))?,
+            );
+        }
+        let mut fired = Vec::new();
+        let result = waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    for (i, g) in guards.iter().enumerate() {
+                        if id.has_event_from(g) {
+                            fired.push(i);
+                        }
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| err(format!("WaitSet wait failed: {e:?}")))?;
+        for &i in &fired {
+            // Consume the notifications; the data is read from the subscriber.
+            let _ = listeners[i].try_wait(|_| {});
+        }
+        use iceoryx2::waitset::WaitSetRunResult as R;
+        Ok(match result {
+            R::TerminationRequest | R::Interrupt => Wake::Stop,
+            _ if fired.is_empty() => Wake::Timeout,
+            _ => Wake::Ready(fired),
+        })
+    }
+
+    /// Sleeps up to `d`; `false` when a termination signal arrived.
+    pub fn sleep(&self, d: Duration) -> bool {
+        self.node.wait(d).is_ok()
+    }
+
+    /// Tells the launcher the node's ports are open.
+    pub fn report_ready(&self) {
+        protocol_line("ready");
+    }
+
+    /// Progress over the recording, `done` of `total`.
+    pub fn report_progress(&self, done: u64, total: u64) {
+        protocol_line(&format!("progress {done} {total}"));
+    }
+
+    /// Emits the status line at most once a second (or now with `force`).
+    pub fn report_status(&self, state: &str, force: bool) {
+        if !force && self.last_status.get().elapsed() < Duration::from_millis(500) {
+            return;
+        }
+        self.last_status.set(Instant::now());
+        protocol_line(&format!(
+            "status in={} out={} drops={} state={state}",
+            self.stats.received.load(Ordering::Relaxed),
+            self.stats.sent.load(Ordering::Relaxed),
+            self.stats.dropped.load(Ordering::Relaxed)
+        ));
+    }
+}
+
+fn protocol_line(body: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "@rigcal {body}");
+    let _ = out.flush();
+}
+
+/// Removes every resource of a run's isolation: `/dev/shm/<prefix>*` and the
+/// iceoryx2 root directory. Only call it when no node of the run is alive
+/// (the launcher holds the run's lock). Returns what it removed.
+pub fn remove_run_resources(iso: &Iceoryx2Isolation) -> Vec<PathBuf> {
+    let mut removed = Vec::new();
+    if iso.prefix.is_empty() {
+        return removed; // never sweep all of /dev/shm
+    }
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&iso.prefix)
+                && std::fs::remove_file(e.path()).is_ok()
+            {
+                removed.push(e.path());
+            }
+        }
+    }
+    if let Ok(entries) = std::fs::read_dir(&iso.root) {
+        for e in entries.flatten() {
+            let p = e.path();
+            let ok = if p.is_dir() {
+                std::fs::remove_dir_all(&p).is_ok()
+            } else {
+                std::fs::remove_file(&p).is_ok()
+            };
+            if ok {
+                removed.push(p);
+            }
+        }
+    }
+    removed.sort();
+    removed
+}
+
+/// Cleans the iceoryx2 resources of dead nodes in `iso` (processes that
+/// were killed), as iceoryx2 itself knows them. Returns the dead nodes'
+/// names.
+pub fn cleanup_dead_nodes(iso: &Iceoryx2Isolation) -> Result<Vec<String>, String> {
+    let mut config = iceoryx2_config(iso)?;
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    let mut dead = Vec::new();
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            use iceoryx2::node::NodeView;
+            let name = view
+                .details()
+                .as_ref()
+                .map(|d| d.name().to_string())
+                .unwrap_or_else(|| "?".into());
+            let _ = view.blocking_remove_stale_resources(Duration::from_secs(1));
+            dead.push(name);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| {
+        format!(
+            "cannot list the iceoryx2 nodes under {}: {e:?}",
+            iso.root.display()
+        )
+    })?;
+    Ok(dead)
+}

@@ -1,0 +1,535 @@
+//! Typed ports: fixed-size messages ([`Output`], [`Input`]) and byte slices
+//! with a typed header ([`SliceOutput`], [`SliceInput`]: frames, results).
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::fmt::Debug;
+use std::sync::atomic::Ordering;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use rigcal_messages::*;
+use rigcal_pipeline::{PortType, ResolvedPort};
+
+use crate::{Ipc, Runtime, RuntimeError};
+
+/// Messages that belong to a numbered stream (per camera), so a receiver
+/// can count what it missed.
+pub trait Sequenced {
+    fn stream(&self) -> CameraId;
+    fn seq(&self) -> u64;
+}
+
+macro_rules! sequenced {
+    ($t:ty, $stream:expr, $seq:ident) => {
+        impl Sequenced for $t {
+            fn stream(&self) -> CameraId {
+                #[allow(clippy::redundant_closure_call)]
+                ($stream)(self)
+            }
+            fn seq(&self) -> u64 {
+                self.$seq
+            }
+        }
+    };
+}
+sequenced!(FrameHeader, |m: &FrameHeader| m.camera_id, seq);
+sequenced!(Corners, |m: &Corners| m.camera_id, frame_seq);
+sequenced!(Pose, |_m: &Pose| CameraId::default(), seq);
+sequenced!(LiftState, |_m: &LiftState| CameraId::default(), seq);
+sequenced!(Command, |_m: &Command| CameraId::default(), seq);
+sequenced!(ResultHeader, |m: &ResultHeader| m.camera_id, seq);
+sequenced!(Ack, |m: &Ack| m.camera_id, seq);
+
+/// Which `PortType` a Rust message type is.
+pub trait PortMessage: Debug + ZeroCopySend + WireType + Sequenced + Copy + 'static {
+    const PORT_TYPE: PortType;
+}
+impl PortMessage for Corners {
+    const PORT_TYPE: PortType = PortType::Corners;
+}
+impl PortMessage for Pose {
+    const PORT_TYPE: PortType = PortType::Pose;
+}
+impl PortMessage for LiftState {
+    const PORT_TYPE: PortType = PortType::LiftState;
+}
+impl PortMessage for Command {
+    const PORT_TYPE: PortType = PortType::Command;
+}
+impl PortMessage for Ack {
+    const PORT_TYPE: PortType = PortType::Ack;
+}
+impl PortMessage for FrameHeader {
+    const PORT_TYPE: PortType = PortType::Frame;
+}
+impl PortMessage for ResultHeader {
+    const PORT_TYPE: PortType = PortType::CalibrationResult;
+}
+
+struct Endpoint<'rt> {
+    rt: &'rt Runtime,
+    cfg: ResolvedPort,
+}
+
+impl Endpoint<'_> {
+    fn err(&self, what: impl Into<String>) -> RuntimeError {
+        RuntimeError::Port {
+            node: self.rt.config.node_id.clone(),
+            port: self.cfg.port.clone(),
+            service: self.cfg.service.clone(),
+            what: what.into(),
+        }
+    }
+
+    fn open_error(
+        &self,
+        e: PublishSubscribeOpenOrCreateError,
+        type_name: &'static str,
+    ) -> RuntimeError {
+        match e {
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                PublishSubscribeOpenError::IncompatibleTypes,
+            ) => RuntimeError::SchemaSkew {
+                node: self.rt.config.node_id.clone(),
+                port: self.cfg.port.clone(),
+                service: self.cfg.service.clone(),
+                type_name,
+            },
+            other => self.err(format!(
+                "cannot open the publish-subscribe service: {other:?}"
+            )),
+        }
+    }
+
+    fn service_name(&self, suffix: &str) -> Result<ServiceName, RuntimeError> {
+        let name = format!("{}{suffix}", self.cfg.service);
+        ServiceName::new(&name).map_err(|e| self.err(format!("bad service name {name:?}: {e:?}")))
+    }
+
+    /// The event service beside the data service.
+    fn event(
+        &self,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, RuntimeError> {
+        self.rt
+            .node
+            .service_builder(&self.service_name("/event")?)
+            .event()
+            .max_notifiers(2)
+            .max_listeners(self.cfg.subscribers)
+            .max_nodes(self.cfg.subscribers + 2)
+            .open_or_create()
+            .map_err(|e| self.err(format!("cannot open the event service: {e:?}")))
+    }
+}
+
+/// The QoS both ends of a service use; see `ResolvedPort`.
+macro_rules! qos {
+    ($builder:expr, $cfg:expr) => {
+        $builder
+            // A restarted producer may briefly coexist with its dead
+            // predecessor until iceoryx2 cleans the latter up.
+            .max_publishers(2)
+            .max_subscribers($cfg.subscribers)
+            .max_nodes($cfg.subscribers + 2)
+            .subscriber_max_buffer_size($cfg.queue_depth)
+            .history_size($cfg.history)
+            .subscriber_max_borrowed_samples(2)
+            // A slow consumer loses the oldest samples (counted as drops by
+            // sequence gaps) instead of stalling the producer.
+            .enable_safe_overflow(true)
+    };
+}
+
+fn check_type(rt: &Runtime, cfg: &ResolvedPort, want: PortType) -> Result<(), RuntimeError> {
+    if cfg.ty != want {
+        return Err(RuntimeError::WrongPortType {
+            node: rt.config.node_id.clone(),
+            port: cfg.port.clone(),
+            declared: cfg.ty.name().to_string(),
+            requested: want.name(),
+        });
+    }
+    Ok(())
+}
+
+/// Counts gaps in per-stream sequence numbers.
+#[derive(Default)]
+struct GapCounter(RefCell<HashMap<CameraId, u64>>);
+
+impl GapCounter {
+    fn observe(&self, stream: CameraId, seq: u64) -> u64 {
+        let mut map = self.0.borrow_mut();
+        let missed = match map.get(&stream) {
+            Some(&last) if seq > last + 1 => seq - last - 1,
+            _ => 0,
+        };
+        let e = map.entry(stream).or_insert(seq);
+        *e = (*e).max(seq);
+        missed
+    }
+}
+
+// ---------------------------------------------------------------- fixed size
+
+/// Publishes fixed-size messages of type `T`.
+pub struct Output<'rt, T: PortMessage> {
+    ep: Endpoint<'rt>,
+    service: PubSubFactory<Ipc, T, ()>,
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Notifier<Ipc>,
+}
+
+impl<T: PortMessage> Output<'_, T> {
+    pub fn send(&self, value: T) -> Result<(), RuntimeError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.ep.err(format!("cannot loan a sample: {e:?}")))?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
+        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
+        self.notifier
+            .notify()
+            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
+        Ok(())
+    }
+
+    /// Subscribers connected right now.
+    pub fn subscriber_count(&self) -> usize {
+        use iceoryx2::service::port_factory::PortFactory;
+        self.service.dynamic_config().number_of_subscribers()
+    }
+
+    pub fn port(&self) -> &ResolvedPort {
+        &self.ep.cfg
+    }
+}
+
+/// Receives fixed-size messages of type `T`.
+pub struct Input<'rt, T: PortMessage> {
+    ep: Endpoint<'rt>,
+    subscriber: Subscriber<Ipc, T, ()>,
+    listener: Listener<Ipc>,
+    gaps: GapCounter,
+    skew_reported: std::cell::Cell<bool>,
+}
+
+impl<T: PortMessage> Input<'_, T> {
+    /// The next message, copied out of shared memory; `None` when empty.
+    /// Messages of another layout version are dropped and counted.
+    pub fn receive(&self) -> Result<Option<T>, RuntimeError> {
+        loop {
+            let Some(sample) = self
+                .subscriber
+                .receive()
+                .map_err(|e| self.ep.err(format!("cannot receive: {e:?}")))?
+            else {
+                return Ok(None);
+            };
+            let value = *sample.payload();
+            if let Err(skew) = value.check_version() {
+                self.ep.rt.stats.dropped.fetch_add(1, Ordering::Relaxed);
+                if !self.skew_reported.replace(true) {
+                    eprintln!("{}: dropping messages: {}", self.ep.cfg.port, skew);
+                }
+                continue;
+            }
+            self.ep.rt.stats.received.fetch_add(1, Ordering::Relaxed);
+            let missed = self.gaps.observe(value.stream(), value.seq());
+            self.ep
+                .rt
+                .stats
+                .dropped
+                .fetch_add(missed, Ordering::Relaxed);
+            return Ok(Some(value));
+        }
+    }
+
+    pub fn listener(&self) -> &Listener<Ipc> {
+        &self.listener
+    }
+
+    pub fn port(&self) -> &ResolvedPort {
+        &self.ep.cfg
+    }
+}
+
+// ---------------------------------------------------------------- slices
+
+/// Publishes byte slices with a typed header `H` (frames, results): the
+/// payload is loaned from shared memory and written in place.
+pub struct SliceOutput<'rt, H: PortMessage + Default> {
+    ep: Endpoint<'rt>,
+    service: PubSubFactory<Ipc, [u8], H>,
+    publisher: Publisher<Ipc, [u8], H>,
+    notifier: Notifier<Ipc>,
+}
+
+impl<H: PortMessage + Default> SliceOutput<'_, H> {
+    /// Loans `len` bytes, lets `fill` write them in place, sends. `fill`'s
+    /// writes are the only copy of the payload.
+    pub fn send_with(
+        &self,
+        header: H,
+        len: usize,
+        fill: impl FnOnce(&mut [u8]),
+    ) -> Result<(), RuntimeError> {
+        if len as u64 > self.ep.cfg.max_bytes {
+            return Err(self.ep.err(format!(
+                "a payload of {len} bytes exceeds the port's max_bytes = {}",
+                self.ep.cfg.max_bytes
+            )));
+        }
+        let mut sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(|e| self.ep.err(format!("cannot loan {len} bytes: {e:?}")))?;
+        *sample.user_header_mut() = header;
+        fill(sample.payload_mut());
+        sample
+            .send()
+            .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
+        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
+        self.notifier
+            .notify()
+            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
+        Ok(())
+    }
+
+    /// Sends a copy of `bytes` (one copy: into shared memory).
+    pub fn send_copy(&self, header: H, bytes: &[u8]) -> Result<(), RuntimeError> {
+        if bytes.len() as u64 > self.ep.cfg.max_bytes {
+            return Err(self.ep.err(format!(
+                "a payload of {} bytes exceeds the port's max_bytes = {}",
+                bytes.len(),
+                self.ep.cfg.max_bytes
+            )));
+        }
+        let mut sample = self.publisher.loan_slice_uninit(bytes.len()).map_err(|e| {
+            self.ep
+                .err(format!("cannot loan {} bytes: {e:?}", bytes.len()))
+        })?;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_slice(bytes);
+        sample
+            .send()
+            .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
+        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
+        self.notifier
+            .notify()
+            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
+        Ok(())
+    }
+
+    pub fn subscriber_count(&self) -> usize {
+        use iceoryx2::service::port_factory::PortFactory;
+        self.service.dynamic_config().number_of_subscribers()
+    }
+
+    pub fn port(&self) -> &ResolvedPort {
+        &self.ep.cfg
+    }
+}
+
+/// Receives byte slices with a typed header `H`, without copying them.
+pub struct SliceInput<'rt, H: PortMessage + Default> {
+    ep: Endpoint<'rt>,
+    subscriber: Subscriber<Ipc, [u8], H>,
+    listener: Listener<Ipc>,
+    gaps: GapCounter,
+}
+
+/// A received slice: header and payload both still in shared memory.
+pub type SliceSample<H> = Sample<Ipc, [u8], H>;
+
+impl<H: PortMessage + Default> SliceInput<'_, H> {
+    /// The next sample (borrowed from shared memory until dropped).
+    /// Samples of another layout version, or whose payload is shorter than
+    /// the header says, are dropped and counted.
+    pub fn receive(&self) -> Result<Option<SliceSample<H>>, RuntimeError> {
+        loop {
+            let Some(sample) = self
+                .subscriber
+                .receive()
+                .map_err(|e| self.ep.err(format!("cannot receive: {e:?}")))?
+            else {
+                return Ok(None);
+            };
+            let header = *sample.user_header();
+            if let Err(skew) = header.check_version() {
+                self.ep.rt.stats.dropped.fetch_add(1, Ordering::Relaxed);
+                eprintln!("{}: dropping a sample: {skew}", self.ep.cfg.port);
+                continue;
+            }
+            self.ep.rt.stats.received.fetch_add(1, Ordering::Relaxed);
+            let missed = self.gaps.observe(header.stream(), header.seq());
+            self.ep
+                .rt
+                .stats
+                .dropped
+                .fetch_add(missed, Ordering::Relaxed);
+            return Ok(Some(sample));
+        }
+    }
+
+    pub fn listener(&self) -> &Listener<Ipc> {
+        &self.listener
+    }
+
+    pub fn port(&self) -> &ResolvedPort {
+        &self.ep.cfg
+    }
+}
+
+impl Runtime {
+    fn endpoint(
+        &self,
+        port: &str,
+        outputs: bool,
+        ty: PortType,
+    ) -> Result<Endpoint<'_>, RuntimeError> {
+        let cfg = self.port_config(port, outputs)?.clone();
+        check_type(self, &cfg, ty)?;
+        Ok(Endpoint { rt: self, cfg })
+    }
+
+    /// Opens output `port` for fixed-size messages `T`.
+    pub fn output<T: PortMessage>(&self, port: &str) -> Result<Output<'_, T>, RuntimeError> {
+        let ep = self.endpoint(port, true, T::PORT_TYPE)?;
+        let service = qos!(
+            self.node
+                .service_builder(&ep.service_name("")?)
+                .publish_subscribe::<T>(),
+            ep.cfg
+        )
+        .open_or_create()
+        .map_err(|e| ep.open_error(e, T::TYPE_NAME))?;
+        let publisher = service
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| ep.err(format!("cannot create the publisher: {e:?}")))?;
+        let notifier = ep
+            .event()?
+            .notifier_builder()
+            .create()
+            .map_err(|e| ep.err(format!("cannot create the notifier: {e:?}")))?;
+        Ok(Output {
+            ep,
+            service,
+            publisher,
+            notifier,
+        })
+    }
+
+    /// Opens input `port` for fixed-size messages `T`.
+    pub fn input<T: PortMessage>(&self, port: &str) -> Result<Input<'_, T>, RuntimeError> {
+        let ep = self.endpoint(port, false, T::PORT_TYPE)?;
+        let service = qos!(
+            self.node
+                .service_builder(&ep.service_name("")?)
+                .publish_subscribe::<T>(),
+            ep.cfg
+        )
+        .open_or_create()
+        .map_err(|e| ep.open_error(e, T::TYPE_NAME))?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(ep.cfg.queue_depth)
+            .create()
+            .map_err(|e| ep.err(format!("cannot create the subscriber: {e:?}")))?;
+        let listener = ep
+            .event()?
+            .listener_builder()
+            .create()
+            .map_err(|e| ep.err(format!("cannot create the listener: {e:?}")))?;
+        Ok(Input {
+            ep,
+            subscriber,
+            listener,
+            gaps: GapCounter::default(),
+            skew_reported: false.into(),
+        })
+    }
+
+    /// Opens output `port` for slices with header `H`.
+    pub fn slice_output<H: PortMessage + Default>(
+        &self,
+        port: &str,
+    ) -> Result<SliceOutput<'_, H>, RuntimeError> {
+        let ep = self.endpoint(port, true, H::PORT_TYPE)?;
+        let service = qos!(
+            self.node
+                .service_builder(&ep.service_name("")?)
+                .publish_subscribe::<[u8]>()
+                .user_header::<H>(),
+            ep.cfg
+        )
+        .open_or_create()
+        .map_err(|e| ep.open_error(e, H::TYPE_NAME))?;
+        let publisher = service
+            .publisher_builder()
+            .initial_max_slice_len(ep.cfg.max_bytes as usize)
+            // Static: a payload over max_bytes is an error, not a silent
+            // reallocation of the shared-memory segment.
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| ep.err(format!("cannot create the publisher: {e:?}")))?;
+        let notifier = ep
+            .event()?
+            .notifier_builder()
+            .create()
+            .map_err(|e| ep.err(format!("cannot create the notifier: {e:?}")))?;
+        Ok(SliceOutput {
+            ep,
+            service,
+            publisher,
+            notifier,
+        })
+    }
+
+    /// Opens input `port` for slices with header `H`.
+    pub fn slice_input<H: PortMessage + Default>(
+        &self,
+        port: &str,
+    ) -> Result<SliceInput<'_, H>, RuntimeError> {
+        let ep = self.endpoint(port, false, H::PORT_TYPE)?;
+        let service = qos!(
+            self.node
+                .service_builder(&ep.service_name("")?)
+                .publish_subscribe::<[u8]>()
+                .user_header::<H>(),
+            ep.cfg
+        )
+        .open_or_create()
+        .map_err(|e| ep.open_error(e, H::TYPE_NAME))?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(ep.cfg.queue_depth)
+            .create()
+            .map_err(|e| ep.err(format!("cannot create the subscriber: {e:?}")))?;
+        let listener = ep
+            .event()?
+            .listener_builder()
+            .create()
+            .map_err(|e| ep.err(format!("cannot create the listener: {e:?}")))?;
+        Ok(SliceInput {
+            ep,
+            subscriber,
+            listener,
+            gaps: GapCounter::default(),
+        })
+    }
+}
