@@ -451,7 +451,8 @@ pub fn calibrate(
             .map(|(_, o, _)| Vector2::new(o.x, o.y))
             .collect();
         let image: Vec<Vector2<f64>> = corners.iter().map(|(_, _, p)| *p).collect();
-        match homography::estimate(&plane, &image) {
+        // The plain DLT is enough to start from: the bundle adjustment refines it.
+        match homography::dlt(&plane, &image) {
             Ok(h) => {
                 homographies.push(h);
                 solver_views.push(SolverView {
@@ -667,7 +668,7 @@ fn accumulate(
     param: &Parameterization,
     loss: &RobustLoss,
 ) -> Option<Normals> {
-    let mut n = Normals {
+    let n = Normals {
         u: ParamMat::zeros(),
         g_phi: ParamVec::zeros(),
         v: Vec::with_capacity(views.len()),
@@ -676,34 +677,59 @@ fn accumulate(
         weighted_sq: 0.0,
         residual_count: 0,
     };
-    let m = &param.m;
+    // Accumulate in the model's own parameter space (P = 8, 9 or 12, a
+    // compile-time size so the per-corner products are unrolled) and map to
+    // the free coordinates once per view (W) and once per call (U, g): the
+    // per-corner loop dominates the solve time.
+    match camera.model.param_len() {
+        8 => accumulate_sized::<8>(camera, views, param, loss, n),
+        9 => accumulate_sized::<9>(camera, views, param, loss, n),
+        12 => accumulate_sized::<12>(camera, views, param, loss, n),
+        p => unreachable!("no camera model has {p} parameters"),
+    }
+}
+
+fn accumulate_sized<const P: usize>(
+    camera: &Camera,
+    views: &[SolverView],
+    param: &Parameterization,
+    loss: &RobustLoss,
+    mut n: Normals,
+) -> Option<Normals> {
+    let m = param.m.fixed_view::<P, MAX_PARAMS>(0, 0).into_owned();
+    let mt = m.transpose();
+    let mut u_full = SMatrix::<f64, P, P>::zeros();
+    let mut g_full = SVector::<f64, P>::zeros();
     for view in views {
         let mut v = Matrix6::zeros();
-        let mut w = ParamPoseMat::zeros();
+        let mut w = SMatrix::<f64, P, 6>::zeros();
         let mut g = Vector6::zeros();
         for (_, o, px) in &view.corners {
             let pc = (view.pose * o).coords;
             let j = camera.project_with_jacobian(&pc)?;
             let r = px - j.pixel;
             let (wt, _) = loss.weight_and_cost(r.norm_squared());
-            let jphi: SMatrix<f64, 2, MAX_PARAMS> = j.d_params * m;
             let mut jp = SMatrix::<f64, 2, 6>::zeros();
             jp.fixed_view_mut::<2, 3>(0, 0)
                 .copy_from(&(j.d_point * -skew(&pc)));
             jp.fixed_view_mut::<2, 3>(0, 3).copy_from(&j.d_point);
-            let jphi_t = jphi.transpose() * wt;
-            n.u += jphi_t * jphi;
-            n.g_phi += jphi_t * r;
-            w += jphi_t * jp;
-            v += jp.transpose() * jp * wt;
-            g += jp.transpose() * r * wt;
+            let jt = j.d_params.fixed_view::<2, P>(0, 0);
+            let jt_w = jt.transpose() * wt;
+            u_full += jt_w * jt;
+            g_full += jt_w * r;
+            w += jt_w * jp;
+            let jp_t_w = jp.transpose() * wt;
+            v += jp_t_w * jp;
+            g += jp_t_w * r;
             n.weighted_sq += wt * r.norm_squared();
             n.residual_count += 2;
         }
         n.v.push(v);
-        n.w.push(w);
+        n.w.push(mt * w);
         n.g_pose.push(g);
     }
+    n.u = mt * u_full * m;
+    n.g_phi = mt * g_full;
     Some(n)
 }
 
@@ -1051,9 +1077,21 @@ fn schur_inverse(n: &Normals, free: usize) -> Option<ParamMat> {
         }
         s[(i, i)] = 1.0;
     }
-    // A symmetric eigen-decomposition rather than Cholesky: a near-singular S
-    // (a degenerate data set) must give a huge variance, not a failure.
-    let eig = s.symmetric_eigen();
+    // Jacobi scaling first: fx (~1e3 px) and k3 (~0.1) differ by orders of
+    // magnitude, and an unscaled eigen-decomposition would call a merely
+    // badly scaled S singular. Then a symmetric eigen-decomposition rather
+    // than Cholesky: a near-singular S (a degenerate data set) must give a
+    // huge variance, not a failure.
+    let d = ParamVec::from_fn(|i, _| {
+        let v = s[(i, i)];
+        if v > 0.0 {
+            1.0 / v.sqrt()
+        } else {
+            1.0
+        }
+    });
+    let scaled = ParamMat::from_fn(|i, j| s[(i, j)] * d[i] * d[j]);
+    let eig = scaled.symmetric_eigen();
     let max_ev = eig.eigenvalues.max();
     let mut inv = ParamMat::zeros();
     for k in 0..MAX_PARAMS {
@@ -1064,6 +1102,7 @@ fn schur_inverse(n: &Normals, free: usize) -> Option<ParamMat> {
         let q = eig.eigenvectors.column(k);
         inv += q * q.transpose() / ev;
     }
+    let mut inv = ParamMat::from_fn(|i, j| inv[(i, j)] * d[i] * d[j]);
     for i in free..MAX_PARAMS {
         inv[(i, i)] = 0.0;
     }

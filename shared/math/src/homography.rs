@@ -230,7 +230,8 @@ pub fn refine(h0: &Matrix3<f64>, plane: &[Vector2<f64>], image: &[Vector2<f64>])
                 h = cand;
                 cost = c;
                 lambda = (lambda * 0.3).max(1e-12);
-                improved = rel > 1e-14;
+                // Beyond 1e-10 the DLT-initialized fit only polishes noise.
+                improved = rel > 1e-10;
                 break;
             }
             lambda *= 10.0;
