@@ -58,10 +58,32 @@ fn main() -> anyhow::Result<()> {
     };
     let mut truth = Vec::new();
     let mut images: Vec<(String, String, GrayBuffer)> = Vec::new();
+    let reuse = std::env::var_os("DETECT_BENCH_REUSE").is_some() && out.join("truth.json").exists();
+    if reuse {
+        let t: Value = serde_json::from_slice(&std::fs::read(out.join("truth.json"))?)?;
+        for v in t["views"].as_array().into_iter().flatten() {
+            let name = v["name"].as_str().unwrap_or_default().to_string();
+            let g = image::open(out.join(&name))?.to_luma8();
+            let (iw, ih) = (g.width() as usize, g.height() as usize);
+            images.push((
+                v["set"].as_str().unwrap_or_default().to_string(),
+                name,
+                GrayBuffer {
+                    data: g.into_raw(),
+                    width: iw,
+                    height: ih,
+                },
+            ));
+            truth.push(v.clone());
+        }
+    }
     for (set, params, seed) in [
         ("clean", RenderParams::clean(), 101u64),
         ("hard", RenderParams::hard(), 202u64),
     ] {
+        if reuse {
+            break;
+        }
         let poses = synth::board_poses(
             &mut synth::rng(seed),
             &camera,
@@ -77,7 +99,7 @@ fn main() -> anyhow::Result<()> {
             images.push((set.to_string(), name, v.image));
         }
     }
-    for k in 0..5u64 {
+    for k in 0..(if reuse { 0 } else { 5u64 }) {
         for (kind, set) in [(0u32, "flat"), (1u32, "clutter")] {
             let img = render_boardless(w, h, kind, &RenderParams::hard(), 300 + k);
             let name = format!("{set}{k:02}.pgm");

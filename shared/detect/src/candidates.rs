@@ -55,6 +55,19 @@ impl Candidate {
     }
 }
 
+/// Unit circle at the ring's sample angles, computed once.
+fn ring_table() -> &'static [(f64, f64); RING_SAMPLES] {
+    static TABLE: std::sync::OnceLock<[(f64, f64); RING_SAMPLES]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut t = [(0.0, 0.0); RING_SAMPLES];
+        for (k, e) in t.iter_mut().enumerate() {
+            let a = k as f64 * std::f64::consts::TAU / RING_SAMPLES as f64;
+            *e = (a.cos(), a.sin());
+        }
+        t
+    })
+}
+
 /// Result of the ring test at one point.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Ring {
@@ -70,9 +83,8 @@ pub(crate) struct Ring {
 pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) -> Option<Ring> {
     let mut s = [0f32; RING_SAMPLES];
     let step = std::f64::consts::TAU / RING_SAMPLES as f64;
-    for (k, v) in s.iter_mut().enumerate() {
-        let a = k as f64 * step;
-        *v = img.sample(x + r * a.cos(), y + r * a.sin());
+    for (v, (c, sn)) in s.iter_mut().zip(ring_table()) {
+        *v = img.sample(x + r * c, y + r * sn);
     }
     let (mut lo, mut hi) = (f32::MAX, f32::MIN);
     for &v in &s {

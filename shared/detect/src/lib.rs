@@ -160,6 +160,13 @@ pub struct DetectorConfig {
     pub ring_radius: f64,
     /// Upper bound of the refinement window radius (full-resolution pixels).
     pub max_refine_radius: f64,
+    /// Blur (full-resolution pixels) of the patch whose gradients the
+    /// refinement uses.
+    pub refine_smooth_sigma: f64,
+    /// Refinement window radius per pixel of measured edge blur (blurred
+    /// edges need a longer stretch to be located), before the limits of the
+    /// square size and `max_refine_radius`.
+    pub refine_blur_factor: f64,
 }
 
 impl DetectorConfig {
@@ -176,7 +183,9 @@ impl DetectorConfig {
             max_candidates: 3000,
             max_seeds: 40,
             ring_radius: 3.5,
-            max_refine_radius: 12.0,
+            max_refine_radius: 25.0,
+            refine_smooth_sigma: 1.0,
+            refine_blur_factor: 7.0,
         }
     }
 }
@@ -284,9 +293,17 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
     while (w.max(h) >> levels) > config.max_detection_size.max(64) && levels < 8 {
         levels += 1;
     }
+    let t0 = std::time::Instant::now();
     let plane = filter::Plane::from_gray_downsampled(image, levels);
+    let ta = t0.elapsed();
     let smooth = plane.gaussian(config.presmooth_sigma);
+    let tb = t0.elapsed();
     let response = smooth.saddle_response();
+    let tc = t0.elapsed();
+    if std::env::var_os("DT").is_some() {
+        eprintln!("down {:?} gauss {:?} resp {:?}", ta, tb - ta, tc - tb);
+    }
+    let t1 = t0.elapsed();
     let cands = candidates::find_candidates(
         &smooth,
         &response,
@@ -295,6 +312,9 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
         config.ring_radius,
         config.min_contrast,
     );
+    if std::env::var_os("DT").is_some() {
+        eprintln!("cands {} at {:?}", cands.len(), t0.elapsed());
+    }
     // A 3x3 seed needs five corners; anything less is no board.
     if cands.len() < 5 {
         return Detection::none(board, NotFoundReason::NoCorners);
@@ -349,6 +369,7 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
             break;
         }
     }
+    let t2 = t0.elapsed();
     let Some(labelled) = labelled else {
         return Detection::none(board, reason);
     };
@@ -370,6 +391,12 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
             v[r as usize * board.cols + c as usize]
         }
     };
+    // The edge blur sets the refinement's zero zone; the corners' initial
+    // positions are good enough to measure it (edge midpoints barely move).
+    let edge_widths = edge_width_median(image, &init, board);
+    let blur_sigma = edge_widths.map(|w| w / 2.563).unwrap_or(1.0);
+    let blur_total =
+        (blur_sigma * blur_sigma + config.refine_smooth_sigma * config.refine_smooth_sigma).sqrt();
     // Refine each corner with a window sized to its nearest neighbour.
     let mut refined: Vec<Option<refine::Refined>> = vec![None; board.corner_count()];
     for r in 0..board.rows as isize {
@@ -383,11 +410,26 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
             if !spacing.is_finite() {
                 continue;
             }
-            let radius = (0.5 * spacing).clamp(2.5, config.max_refine_radius.max(2.5));
-            let max_shift = (1.5 * scale).max(0.25 * spacing).min(radius);
-            refined[r as usize * board.cols + c as usize] =
-                refine::refine_corner(image, p, radius, max_shift);
+            // Long enough to locate blurred edges, short of the neighbours.
+            let radius = (config.refine_blur_factor * blur_total)
+                .max(6.0)
+                .min(0.6 * spacing)
+                .min(config.max_refine_radius)
+                .max(2.5);
+            let max_shift = (1.5 * scale + 1.0).min(radius);
+            refined[r as usize * board.cols + c as usize] = refine::refine_corner(
+                image,
+                p,
+                radius,
+                max_shift,
+                config.refine_smooth_sigma,
+                blur_total,
+            );
         }
+    }
+    let t3 = t0.elapsed();
+    if std::env::var_os("DT").is_some() {
+        eprintln!("filter {:?} grid {:?} refine {:?}", t1, t2 - t1, t3 - t2);
     }
     // Rows and columns must be smooth: a corner far off the line through its
     // two neighbours is dropped (with distortion and perspective the
@@ -429,29 +471,7 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
     if !found && !partial {
         return Detection::none(board, NotFoundReason::Ambiguous);
     }
-    // Sharpness: median edge width over edges between adjacent corners.
-    let mut widths = Vec::new();
-    let kept: Vec<Option<Vector2<f64>>> = (0..pos.len())
-        .map(|k| if keep[k] { pos[k] } else { None })
-        .collect();
-    for r in 0..board.rows as isize {
-        for c in 0..board.cols as isize {
-            let Some(p) = at(&kept, r, c) else { continue };
-            for (dr, dc) in [(0, 1), (1, 0)] {
-                if let Some(q) = at(&kept, r + dr, c + dc) {
-                    if let Some(wd) = refine::edge_width(image, p, q) {
-                        widths.push(wd);
-                    }
-                }
-            }
-        }
-    }
-    widths.sort_by(f64::total_cmp);
-    let sharpness = if widths.is_empty() {
-        None
-    } else {
-        Some(widths[widths.len() / 2])
-    };
+    let sharpness = edge_widths.map(|w| w * 1.0);
     Detection {
         board,
         corners,
@@ -460,4 +480,37 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
         sharpness,
         reason: None,
     }
+}
+
+/// Median edge width (see [`Detection::sharpness`]) over the edges between
+/// edge-adjacent corners of a row-major corner grid.
+fn edge_width_median(
+    image: &GrayImage<'_>,
+    grid: &[Option<Vector2<f64>>],
+    board: BoardSize,
+) -> Option<f64> {
+    let mut widths = Vec::new();
+    // A spread-out subset of the edges is plenty for a median.
+    let stride = (board.corner_count() / 24).max(1);
+    for k in (0..board.corner_count()).step_by(stride) {
+        let (r, c) = (k / board.cols, k % board.cols);
+        {
+            let Some(p) = grid[r * board.cols + c] else {
+                continue;
+            };
+            let right = (c + 1 < board.cols)
+                .then(|| grid[r * board.cols + c + 1])
+                .flatten();
+            let down = (r + 1 < board.rows)
+                .then(|| grid[(r + 1) * board.cols + c])
+                .flatten();
+            for q in [right, down].into_iter().flatten() {
+                if let Some(wd) = refine::edge_width(image, p, q) {
+                    widths.push(wd);
+                }
+            }
+        }
+    }
+    widths.sort_by(f64::total_cmp);
+    (!widths.is_empty()).then(|| widths[widths.len() / 2])
 }
