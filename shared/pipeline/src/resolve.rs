@@ -46,6 +46,9 @@ pub struct ResolvedPort {
     pub queue_depth: usize,
     pub subscribers: usize,
     pub history: usize,
+    /// Active node inputs that read this output (a producer waits for them
+    /// to connect before it sends what they must not miss).
+    pub consumers: usize,
 }
 
 /// Everything one node process needs.
@@ -86,8 +89,14 @@ pub fn service_name(node: &str, output: &str) -> String {
     format!("rigcal/{node}/{output}")
 }
 
-fn port(node: &str, o: &Output, port: &str) -> ResolvedPort {
+fn port(pipeline: &Pipeline, node: &str, o: &Output, port: &str) -> ResolvedPort {
+    let consumers = pipeline
+        .active_nodes()
+        .flat_map(|n| &n.inputs)
+        .filter(|i| i.from_node == node && i.from_output == o.name)
+        .count();
     ResolvedPort {
+        consumers,
         port: port.to_string(),
         producer: format!("{node}/{}", o.name),
         service: service_name(node, &o.name),
@@ -109,13 +118,13 @@ impl Pipeline {
             .filter_map(|i| {
                 let producer = self.node(&i.from_node)?;
                 let out = producer.outputs.iter().find(|o| o.name == i.from_output)?;
-                Some(port(&producer.id, out, &i.port))
+                Some(port(self, &producer.id, out, &i.port))
             })
             .collect();
         let outputs = node
             .outputs
             .iter()
-            .map(|o| port(&node.id, o, &o.name))
+            .map(|o| port(self, &node.id, o, &o.name))
             .collect();
         let mut params = node.params.clone();
         let abs = |p: &Path| self.resolve_path(p);

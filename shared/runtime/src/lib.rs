@@ -378,3 +378,56 @@ pub fn cleanup_dead_nodes(iso: &Iceoryx2Isolation) -> Result<Vec<String>, String
     })?;
     Ok(dead)
 }
+
+/// The whole `main` of a node binary: reads `--config FILE` (the resolved
+/// section the launcher wrote), opens the runtime, calls `run`, and maps an
+/// error to a message naming the node and a non-zero exit code. A node that
+/// was asked to stop (SIGINT/SIGTERM) and stopped cleanly exits 0.
+pub fn node_main<E: std::fmt::Display>(
+    binary: &str,
+    run: impl FnOnce(Runtime) -> Result<(), E>,
+) -> std::process::ExitCode {
+    let mut args = std::env::args().skip(1);
+    let mut config_path = None;
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--config" => config_path = args.next(),
+            "--help" | "-h" => {
+                println!("usage: {binary} --config NODE.json\n\nStarted by `rigcal run`, which writes NODE.json (the node's resolved pipeline section).");
+                return std::process::ExitCode::SUCCESS;
+            }
+            other => {
+                eprintln!(
+                    "{binary}: unexpected argument {other:?} (usage: {binary} --config NODE.json)"
+                );
+                return std::process::ExitCode::from(2);
+            }
+        }
+    }
+    let Some(path) = config_path else {
+        eprintln!("{binary}: missing --config NODE.json (nodes are started by `rigcal run`)");
+        return std::process::ExitCode::from(2);
+    };
+    let config = match Runtime::load_config(std::path::Path::new(&path)) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("{binary}: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    let node = config.node_id.clone();
+    let rt = match Runtime::open(config) {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("{binary}: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match run(rt) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{binary} (node `{node}`): error: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

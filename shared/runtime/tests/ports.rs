@@ -32,6 +32,7 @@ fn port(name: &str, ty: PortType, max_bytes: u64) -> ResolvedPort {
         queue_depth: 4,
         subscribers: 1,
         history: 0,
+        consumers: 1,
     }
 }
 

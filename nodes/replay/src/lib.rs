@@ -1,0 +1,483 @@
+//! The replay node: publishes a recording on the same topics and types a
+//! live camera (and odometry) would use, so downstream nodes cannot tell
+//! replay from live.
+//!
+//! Sources: an MCAP recording (see `rigcal-recording`), or a plain folder of
+//! images with a file-name pattern per camera (`left = "left*.jpg"`), taken
+//! in name order and stamped `frame_interval_ms` apart.
+//!
+//! Pacing (`pace`): `recorded` sleeps to the recorded stamps divided by
+//! `speed`; `lockstep` sends one message, then waits for the consumer's
+//! [`Ack`] of that camera and sequence number, and resends it when none came
+//! within `ack_timeout_ms`. Lockstep is what makes a run deterministic and
+//! lets a crashed and restarted detector or solver lose nothing: the message
+//! it was working on is simply sent again, and the solver ignores
+//! duplicates.
+//!
+//! Key design decision: the sequence of messages is computed first
+//! ([`plan`], a pure function of the source), the publishing loop only walks
+//! it — so the order is the same on every run.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use rigcal_messages::*;
+use rigcal_pipeline::{NodeParams, Pace, PortType, ReplayParams};
+use rigcal_runtime::{Runtime, RuntimeError, SliceOutput, Wake};
+
+pub use rigcal_recording::ReplayItem;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("recording {path} does not exist")]
+    MissingSource { path: PathBuf },
+    #[error("cannot list the image folder {path}: {source}")]
+    Folder {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("camera `{camera}`: no file in {folder} matches {pattern:?}")]
+    NoImages {
+        camera: String,
+        folder: PathBuf,
+        pattern: String,
+    },
+    #[error("{path} is neither a folder of images nor an .mcap recording")]
+    UnknownSource { path: PathBuf },
+    #[error(transparent)]
+    Recording(#[from] rigcal_recording::RecordingError),
+    #[error("this node's params are not replay params")]
+    WrongParams,
+    #[error("output `{port}`: {consumers} consumer(s) expected, {connected} connected after {waited_ms} ms")]
+    ConsumersMissing {
+        port: String,
+        consumers: usize,
+        connected: usize,
+        waited_ms: u64,
+    },
+}
+
+/// `*` matches any run of characters; everything else literally.
+pub fn wildcard_match(pattern: &str, name: &str) -> bool {
+    fn m(p: &[u8], n: &[u8]) -> bool {
+        match (p.first(), n.first()) {
+            (None, None) => true,
+            (Some(b'*'), _) => m(&p[1..], n) || (!n.is_empty() && m(p, &n[1..])),
+            (Some(a), Some(b)) if a == b => m(&p[1..], &n[1..]),
+            _ => false,
+        }
+    }
+    m(pattern.as_bytes(), name.as_bytes())
+}
+
+/// One message to publish, in order. Frames of a folder are decoded lazily.
+#[derive(Debug, Clone)]
+pub enum Planned {
+    /// An image file of `camera`, to decode and send as frame `seq`.
+    ImageFile {
+        camera: String,
+        seq: u64,
+        stamp_ns: u64,
+        path: PathBuf,
+    },
+    /// A message read from a recording.
+    Item(ReplayItem),
+    /// The end of `camera`'s stream.
+    EndOfStream {
+        camera: String,
+        seq: u64,
+        stamp_ns: u64,
+    },
+}
+
+impl Planned {
+    pub fn stamp_ns(&self) -> u64 {
+        match self {
+            Self::ImageFile { stamp_ns, .. } | Self::EndOfStream { stamp_ns, .. } => *stamp_ns,
+            Self::Item(i) => i.stamp_ns(),
+        }
+    }
+}
+
+/// The messages a folder source yields: cameras interleaved by index (left
+/// 0, right 0, left 1, ...), then one end-of-stream per camera.
+pub fn plan_folder(folder: &Path, params: &ReplayParams) -> Result<Vec<Planned>, ReplayError> {
+    let mut names: Vec<String> = std::fs::read_dir(folder)
+        .map_err(|source| ReplayError::Folder {
+            path: folder.to_path_buf(),
+            source,
+        })?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_file())
+        .filter_map(|e| e.file_name().into_string().ok())
+        .collect();
+    names.sort();
+    let step = params.frame_interval_ms * 1_000_000;
+    let mut per_camera = Vec::new();
+    for (camera, pattern) in &params.cameras {
+        let files: Vec<PathBuf> = names
+            .iter()
+            .filter(|n| wildcard_match(pattern, n))
+            .map(|n| folder.join(n))
+            .collect();
+        if files.is_empty() {
+            return Err(ReplayError::NoImages {
+                camera: camera.clone(),
+                folder: folder.to_path_buf(),
+                pattern: pattern.clone(),
+            });
+        }
+        per_camera.push((camera.clone(), files));
+    }
+    let longest = per_camera.iter().map(|(_, f)| f.len()).max().unwrap_or(0);
+    let mut plan = Vec::new();
+    for i in 0..longest {
+        for (camera, files) in &per_camera {
+            if let Some(path) = files.get(i) {
+                plan.push(Planned::ImageFile {
+                    camera: camera.clone(),
+                    seq: i as u64,
+                    stamp_ns: i as u64 * step,
+                    path: path.clone(),
+                });
+            }
+        }
+    }
+    for (camera, files) in &per_camera {
+        plan.push(Planned::EndOfStream {
+            camera: camera.clone(),
+            seq: files.len() as u64,
+            stamp_ns: files.len() as u64 * step,
+        });
+    }
+    Ok(plan)
+}
+
+/// The plan of any source, and a note when the source was damaged (a
+/// truncated recording replays up to the damage).
+pub fn plan(
+    params: &ReplayParams,
+    cameras: &[String],
+) -> Result<(Vec<Planned>, Option<String>), ReplayError> {
+    let src = &params.source;
+    if !src.exists() {
+        return Err(ReplayError::MissingSource { path: src.clone() });
+    }
+    if src.is_dir() {
+        return Ok((plan_folder(src, params)?, None));
+    }
+    if src.extension().is_some_and(|e| e == "mcap") {
+        let read = rigcal_recording::read_recording(src)?;
+        let mut plan: Vec<Planned> = Vec::new();
+        let mut last: std::collections::BTreeMap<String, (u64, u64)> = Default::default();
+        for item in read.items {
+            if let Some(cam) = item.camera() {
+                let e = last.entry(cam.to_string()).or_insert((0, 0));
+                *e = (e.0.max(item.seq() + 1), e.1.max(item.stamp_ns()));
+            }
+            plan.push(Planned::Item(item));
+        }
+        for cam in cameras {
+            if let Some(&(seq, stamp)) = last.get(cam) {
+                plan.push(Planned::EndOfStream {
+                    camera: cam.clone(),
+                    seq,
+                    stamp_ns: stamp,
+                });
+            }
+        }
+        return Ok((plan, read.damage));
+    }
+    Err(ReplayError::UnknownSource { path: src.clone() })
+}
+
+/// Decodes an image file to Gray8 (the detector's input). A file that cannot
+/// be decoded is reported and skipped, as `rigcal calibrate` does.
+pub fn decode_gray(path: &Path) -> Result<(u32, u32, Vec<u8>), String> {
+    let img = image::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let gray = img.to_luma8();
+    Ok((gray.width(), gray.height(), gray.into_raw()))
+}
+
+struct Outputs<'rt> {
+    frames: Vec<(String, SliceOutput<'rt, FrameHeader>)>,
+    corners: Option<rigcal_runtime::Output<'rt, Corners>>,
+    poses: Option<rigcal_runtime::Output<'rt, Pose>>,
+    lift: Option<rigcal_runtime::Output<'rt, LiftState>>,
+}
+
+/// What was sent, so lockstep knows which acknowledgement to wait for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Sent {
+    Acked(CameraId, u64),
+    Unacked,
+    Skipped,
+}
+
+fn send(out: &Outputs<'_>, item: &Planned) -> Result<Sent, ReplayError> {
+    let id = |c: &str| CameraId::new(c).unwrap_or_default();
+    match item {
+        Planned::ImageFile {
+            camera,
+            seq,
+            stamp_ns,
+            path,
+        } => {
+            let Some((_, port)) = out.frames.iter().find(|(c, _)| c == camera) else {
+                return Ok(Sent::Skipped);
+            };
+            match decode_gray(path) {
+                Ok((w, h, pixels)) => {
+                    let header =
+                        FrameHeader::new(*seq, *stamp_ns, id(camera), w, h, PixelFormat::Gray8);
+                    port.send_copy(header, &pixels)?;
+                }
+                Err(msg) => {
+                    // Still a frame of the stream: send it empty so the
+                    // sequence has no gap and lockstep gets its ack.
+                    eprintln!("skipping unreadable image {msg}");
+                    let header =
+                        FrameHeader::new(*seq, *stamp_ns, id(camera), 0, 0, PixelFormat::Gray8);
+                    port.send_copy(header, &[])?;
+                }
+            }
+            Ok(Sent::Acked(id(camera), *seq))
+        }
+        Planned::EndOfStream {
+            camera,
+            seq,
+            stamp_ns,
+        } => {
+            let mut sent = Sent::Skipped;
+            if let Some((_, port)) = out.frames.iter().find(|(c, _)| c == camera) {
+                port.send_copy(FrameHeader::end_of_stream(*seq, *stamp_ns, id(camera)), &[])?;
+                sent = Sent::Acked(id(camera), *seq);
+            }
+            if let (Some(port), true) = (&out.corners, out.frames.iter().all(|(c, _)| c != camera))
+            {
+                let h = FrameHeader::end_of_stream(*seq, *stamp_ns, id(camera));
+                let mut c = Corners::empty(&h, 0, 0);
+                c.flags = FLAG_END_OF_STREAM;
+                port.send(c)?;
+                sent = Sent::Acked(id(camera), *seq);
+            }
+            Ok(sent)
+        }
+        Planned::Item(ReplayItem::Frame { header, pixels }) => {
+            let Some((_, port)) = out
+                .frames
+                .iter()
+                .find(|(c, _)| c == header.camera_id.as_str())
+            else {
+                return Ok(Sent::Skipped);
+            };
+            port.send_copy(*header, pixels)?;
+            Ok(Sent::Acked(header.camera_id, header.seq))
+        }
+        Planned::Item(ReplayItem::Corners(c)) => match &out.corners {
+            // Corners go straight to the solver only when no frame output
+            // carries this camera (otherwise the detector recomputes them).
+            Some(port)
+                if out
+                    .frames
+                    .iter()
+                    .all(|(cam, _)| cam != c.camera_id.as_str()) =>
+            {
+                port.send(**c)?;
+                Ok(Sent::Acked(c.camera_id, c.frame_seq))
+            }
+            _ => Ok(Sent::Skipped),
+        },
+        Planned::Item(ReplayItem::Pose(p)) => match &out.poses {
+            Some(port) => {
+                port.send(*p)?;
+                Ok(Sent::Unacked)
+            }
+            None => Ok(Sent::Skipped),
+        },
+        Planned::Item(ReplayItem::Lift(l)) => match &out.lift {
+            Some(port) => {
+                port.send(*l)?;
+                Ok(Sent::Unacked)
+            }
+            None => Ok(Sent::Skipped),
+        },
+        // Outputs of the pipeline itself (results, acknowledgements,
+        // commands) are recomputed by the replayed run, not replayed.
+        Planned::Item(ReplayItem::Command(_) | ReplayItem::Ack(_) | ReplayItem::Result { .. }) => {
+            Ok(Sent::Skipped)
+        }
+    }
+}
+
+/// Runs the replay node until the plan is published (and, in lockstep,
+/// acknowledged) or a stop signal arrives.
+pub fn run(rt: Runtime) -> Result<(), ReplayError> {
+    let NodeParams::Replay(params) = rt.config().params.clone() else {
+        return Err(ReplayError::WrongParams);
+    };
+    let cameras = rt.config().cameras.clone();
+    let (plan, damage) = plan(&params, &cameras)?;
+
+    let mut out = Outputs {
+        frames: Vec::new(),
+        corners: None,
+        poses: None,
+        lift: None,
+    };
+    for p in rt.config().outputs.clone() {
+        match p.ty {
+            PortType::Frame => out
+                .frames
+                .push((p.port.clone(), rt.slice_output::<FrameHeader>(&p.port)?)),
+            PortType::Corners => out.corners = Some(rt.output::<Corners>(&p.port)?),
+            PortType::Pose => out.poses = Some(rt.output::<Pose>(&p.port)?),
+            PortType::LiftState => out.lift = Some(rt.output::<LiftState>(&p.port)?),
+            _ => {}
+        }
+    }
+    let ack = match rt.config().input("ack") {
+        Some(_) => Some(rt.input::<Ack>("ack")?),
+        None => None,
+    };
+    rt.report_ready();
+
+    // Nothing is sent before every consumer is connected: a sample sent to
+    // nobody is lost (there is no history on frame topics).
+    let start_wait = Instant::now();
+    let connect_timeout = Duration::from_millis(params.connect_timeout_ms);
+    loop {
+        let mut missing = None;
+        for (name, port) in &out.frames {
+            if port.subscriber_count() < port.port().consumers {
+                missing = Some((name.clone(), port.port().consumers, port.subscriber_count()));
+            }
+        }
+        let Some((port, consumers, connected)) = missing else {
+            break;
+        };
+        if start_wait.elapsed() > connect_timeout {
+            return Err(ReplayError::ConsumersMissing {
+                port,
+                consumers,
+                connected,
+                waited_ms: params.connect_timeout_ms,
+            });
+        }
+        if !rt.sleep(Duration::from_millis(10)) {
+            return Ok(());
+        }
+    }
+
+    let total = plan.len() as u64;
+    let t0 = Instant::now();
+    let first_stamp = plan.first().map_or(0, Planned::stamp_ns);
+    let ack_timeout = Duration::from_millis(params.ack_timeout_ms);
+    for (i, item) in plan.iter().enumerate() {
+        if params.pace == Pace::Recorded {
+            let due = Duration::from_nanos(
+                ((item.stamp_ns().saturating_sub(first_stamp)) as f64 / params.speed) as u64,
+            );
+            let now = t0.elapsed();
+            if due > now && !rt.sleep(due - now) {
+                return Ok(());
+            }
+        }
+        let sent = send(&out, item)?;
+        if let (Pace::Lockstep, Some(ack), Sent::Acked(cam, seq)) = (params.pace, &ack, sent) {
+            let mut since = Instant::now();
+            'acked: loop {
+                match rt.wait(&[ack.listener()], Duration::from_millis(50))? {
+                    Wake::Stop => return Ok(()),
+                    _ => {
+                        while let Some(a) = ack.receive()? {
+                            if a.camera_id == cam && a.seq == seq {
+                                break 'acked;
+                            }
+                        }
+                    }
+                }
+                if since.elapsed() > ack_timeout {
+                    eprintln!(
+                        "no acknowledgement of {cam} #{seq} within {} ms: sending it again",
+                        params.ack_timeout_ms
+                    );
+                    send(&out, item)?;
+                    since = Instant::now();
+                }
+            }
+        }
+        rt.report_progress(i as u64 + 1, total);
+        rt.report_status("replaying", false);
+    }
+    rt.report_status("done", true);
+    if let Some(d) = damage {
+        eprintln!(
+            "{}: replayed up to the damage: {d}",
+            params.source.display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wildcards() {
+        assert!(wildcard_match("left*.jpg", "left01.jpg"));
+        assert!(!wildcard_match("left*.jpg", "right01.jpg"));
+        assert!(wildcard_match("*", ""));
+        assert!(!wildcard_match("a*b", "ac"));
+    }
+
+    #[test]
+    fn folder_plans_interleave_cameras_and_end_each_stream() {
+        let dir = tempfile::tempdir().unwrap();
+        for n in ["left02.jpg", "left01.jpg", "right01.jpg", "notes.txt"] {
+            std::fs::write(dir.path().join(n), b"x").unwrap();
+        }
+        let params = ReplayParams {
+            source: dir.path().into(),
+            cameras: [
+                ("left".to_string(), "left*.jpg".to_string()),
+                ("right".to_string(), "right*.jpg".to_string()),
+            ]
+            .into(),
+            ..ReplayParams::default()
+        };
+        let plan = plan_folder(dir.path(), &params).unwrap();
+        let desc: Vec<String> = plan
+            .iter()
+            .map(|p| match p {
+                Planned::ImageFile {
+                    camera, seq, path, ..
+                } => format!(
+                    "{camera}{seq}:{}",
+                    path.file_name().unwrap().to_str().unwrap()
+                ),
+                Planned::EndOfStream { camera, seq, .. } => format!("{camera}-eos{seq}"),
+                Planned::Item(_) => "item".into(),
+            })
+            .collect();
+        assert_eq!(
+            desc,
+            [
+                "left0:left01.jpg",
+                "right0:right01.jpg",
+                "left1:left02.jpg",
+                "left-eos2",
+                "right-eos1"
+            ]
+        );
+        let bad = ReplayParams {
+            cameras: [("c".to_string(), "none*".to_string())].into(),
+            ..params
+        };
+        let e = plan_folder(dir.path(), &bad).unwrap_err().to_string();
+        assert!(e.contains("camera `c`") && e.contains("none*"), "{e}");
+    }
+}

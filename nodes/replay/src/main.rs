@@ -1,0 +1,4 @@
+//! `rigcal-replay --config NODE.json`: started by `rigcal run`.
+fn main() -> std::process::ExitCode {
+    rigcal_runtime::node_main("rigcal-replay", rigcal_replay::run)
+}

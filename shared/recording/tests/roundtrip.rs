@@ -1,0 +1,210 @@
+//! Every wire type survives a recording; damage is survived and located.
+
+use rigcal_messages::*;
+use rigcal_recording::*;
+
+fn sample_items() -> Vec<ReplayItem> {
+    let cam = CameraId::new("left").unwrap();
+    let mut items = Vec::new();
+    for seq in 0..3u64 {
+        let h = FrameHeader::new(seq, 1_000_000_000 * seq + 7, cam, 4, 3, PixelFormat::Gray8);
+        items.push(ReplayItem::Frame {
+            header: h,
+            pixels: (0..12).map(|i| (i + seq) as u8).collect(),
+        });
+        let mut c = Corners::empty(&h, 3, 2);
+        c.found = 1;
+        c.count = 6;
+        c.sharpness = 1.25;
+        for (i, k) in c.corners.iter_mut().take(6).enumerate() {
+            *k = Corner {
+                x: i as f64 + 0.125,
+                y: 2.5 * i as f64,
+                quality: 0.5,
+                valid: (i != 3) as u32,
+            };
+        }
+        items.push(ReplayItem::Corners(Box::new(c)));
+    }
+    let d = FrameHeader::new(
+        0,
+        9,
+        CameraId::new("depth").unwrap(),
+        2,
+        2,
+        PixelFormat::Depth16,
+    );
+    items.push(ReplayItem::Frame {
+        header: d,
+        pixels: vec![1, 0, 2, 0, 3, 0, 4, 0],
+    });
+    let mut cov = [0.0; 36];
+    cov[0] = 1e-4;
+    items.push(ReplayItem::Pose(Pose {
+        version: Pose::VERSION,
+        frame: PoseFrame::Odom.code(),
+        seq: 4,
+        stamp_ns: 11,
+        position: [1.0, 2.0, 0.0],
+        orientation_xyzw: [0.0, 0.0, 0.6, 0.8],
+        covariance: cov,
+    }));
+    let mut err = [0u8; TEXT_CAPACITY];
+    err[..5].copy_from_slice(b"stall");
+    items.push(ReplayItem::Lift(LiftState {
+        version: LiftState::VERSION,
+        motion: LiftMotion::Fault.code(),
+        seq: 2,
+        stamp_ns: 12,
+        height_mm: 812.5,
+        last_error_len: 5,
+        last_error: err,
+    }));
+    items.push(ReplayItem::Command(Command {
+        version: Command::VERSION,
+        kind: CommandKind::LiftTo.code(),
+        seq: 1,
+        stamp_ns: 13,
+        lift_height_mm: 900.0,
+        waypoint: 3,
+        _reserved: 0,
+        x: 1.0,
+        y: -2.0,
+        yaw: 0.5,
+    }));
+    items.push(ReplayItem::Ack(Ack {
+        version: Ack::VERSION,
+        flags: 0,
+        seq: 2,
+        camera_id: cam,
+    }));
+    items.push(ReplayItem::Result {
+        header: ResultHeader {
+            version: ResultHeader::VERSION,
+            encoding: ResultEncoding::Json.code(),
+            seq: 0,
+            stamp_ns: 14,
+            camera_id: cam,
+            flags: 0,
+            ok: 1,
+        },
+        document: b"{\"rms_px\": 0.1}".to_vec(),
+    });
+    items
+}
+
+fn write(path: &std::path::Path, items: &[ReplayItem]) {
+    let mut w = RecordingWriter::create(path, "[pipeline]\nname = \"x\"\n", "x").unwrap();
+    for item in items {
+        match item {
+            ReplayItem::Frame { header, pixels } => w.write_frame(header, pixels),
+            ReplayItem::Corners(c) => w.write_corners(c),
+            ReplayItem::Pose(p) => w.write_pose(p),
+            ReplayItem::Lift(l) => w.write_lift(l),
+            ReplayItem::Command(c) => w.write_command(c),
+            ReplayItem::Ack(a) => w.write_ack(a),
+            ReplayItem::Result { header, document } => w.write_result(header, document),
+        }
+        .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn every_type_round_trips_with_the_pipeline_in_metadata() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("all.mcap");
+    let items = sample_items();
+    write(&path, &items);
+    let rec = read_recording(&path).unwrap();
+    assert_eq!(rec.damage, None);
+    assert_eq!(
+        rec.pipeline_toml.as_deref(),
+        Some("[pipeline]\nname = \"x\"\n")
+    );
+    assert_eq!(rec.items, items);
+}
+
+#[test]
+fn truncated_files_replay_up_to_the_damage_and_say_where() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("all.mcap");
+    let items = sample_items();
+    write(&path, &items);
+    let bytes = std::fs::read(&path).unwrap();
+    let cut_path = dir.path().join("cut.mcap");
+    let mut saw_damage = 0;
+    // Cut everywhere from just past the header to the end: never a panic,
+    // always a prefix of the messages.
+    for cut in (9..bytes.len()).step_by(7) {
+        std::fs::write(&cut_path, &bytes[..cut]).unwrap();
+        match read_recording(&cut_path) {
+            Ok(rec) => {
+                assert!(rec.items.len() <= items.len());
+                assert_eq!(rec.items[..], items[..rec.items.len()], "cut at {cut}");
+                if let Some(d) = &rec.damage {
+                    saw_damage += 1;
+                    assert!(d.contains("stopped"), "{d}");
+                }
+            }
+            Err(e) => assert!(e.to_string().contains("cut.mcap"), "{e}"),
+        }
+    }
+    assert!(saw_damage > 10);
+    // A cut in the middle names the last good message.
+    std::fs::write(&cut_path, &bytes[..bytes.len() / 2]).unwrap();
+    let rec = read_recording(&cut_path).unwrap();
+    let d = rec.damage.unwrap();
+    assert!(
+        d.contains("stopped after message") && d.contains("/rigcal/"),
+        "{d}"
+    );
+}
+
+#[test]
+fn wrong_schema_missing_and_foreign_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = read_recording(&dir.path().join("nope.mcap"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("nope.mcap") && e.contains("does not exist"),
+        "{e}"
+    );
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file at all").unwrap();
+    let e = read_recording(&junk).unwrap_err().to_string();
+    assert!(e.contains("junk.mcap") && e.contains("not an MCAP"), "{e}");
+
+    // A rigcal topic carrying another schema.
+    let wrong = dir.path().join("wrong.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&wrong).unwrap(),
+    ))
+    .unwrap();
+    let s = w
+        .add_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+        .unwrap();
+    let c = w
+        .add_channel(s, "/rigcal/left/image_raw", "cdr", &Default::default())
+        .unwrap();
+    w.write_to_known_channel(
+        &mcap::records::MessageHeader {
+            channel_id: c,
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+        },
+        &[0, 1, 0, 0, 1, 0, 0, 0, 0],
+    )
+    .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let e = read_recording(&wrong).unwrap_err().to_string();
+    assert!(
+        e.contains("/rigcal/left/image_raw")
+            && e.contains("std_msgs/msg/String")
+            && e.contains("sensor_msgs/msg/Image"),
+        "{e}"
+    );
+}
