@@ -47,7 +47,9 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use rigcal_pipeline::{Iceoryx2Isolation, ResolvedNode, ResolvedPort};
 
-pub use ports::{Input, Output, Sequenced, SliceInput, SliceOutput};
+pub use ports::{
+    sample_types as ports_sample, Input, Output, Sequenced, SliceInput, SliceOutput, SliceSample,
+};
 
 /// The iceoryx2 service flavour every node uses (inter-process).
 pub type Ipc = ipc::Service;

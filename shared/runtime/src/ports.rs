@@ -533,3 +533,10 @@ impl Runtime {
         })
     }
 }
+
+/// Names of received slice samples, for nodes that spell the types out.
+pub mod sample_types {
+    use super::*;
+    pub type Frame = SliceSample<FrameHeader>;
+    pub type Result = SliceSample<ResultHeader>;
+}

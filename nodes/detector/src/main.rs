@@ -1,0 +1,4 @@
+//! `rigcal-detector --config NODE.json`: started by `rigcal run`.
+fn main() -> std::process::ExitCode {
+    rigcal_runtime::node_main("rigcal-detector", rigcal_detector::run)
+}

@@ -1,0 +1,133 @@
+//! The publisher node: writes each camera's result to
+//! `<out_dir>/<camera>/calibration.json`, atomically (temp file + rename,
+//! `rigcal_report::write_atomic`), so a crash at any point leaves either the
+//! previous file or the new one, never half of one. It exits once every
+//! camera of the pipeline has a result, non-zero when one of them failed.
+//! (Publishing to zenoh / ROS 2 is the bridge's job, a later node.)
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use rigcal_messages::*;
+use rigcal_pipeline::{NodeParams, PortType};
+use rigcal_runtime::{Runtime, RuntimeError, Wake};
+
+#[derive(Debug, thiserror::Error)]
+pub enum PublisherError {
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error(transparent)]
+    Write(#[from] rigcal_report::ReportError),
+    #[error("no result for {0} camera(s): {1}")]
+    Failed(usize, String),
+}
+
+/// Where a camera's result goes.
+pub fn result_path(out_dir: &Path, camera: &str) -> PathBuf {
+    out_dir.join(camera).join("calibration.json")
+}
+
+/// Handles one result: writes it (if ok) and returns the camera's outcome.
+pub fn publish(
+    out_dir: &Path,
+    header: &ResultHeader,
+    document: &[u8],
+) -> Result<Result<PathBuf, String>, PublisherError> {
+    let camera = header.camera_id.as_str();
+    if header.ok == 0 {
+        return Ok(Err(String::from_utf8_lossy(document).into_owned()));
+    }
+    let path = result_path(out_dir, camera);
+    rigcal_report::write_atomic(&path, document)?;
+    Ok(Ok(path))
+}
+
+pub fn run(rt: Runtime) -> Result<(), PublisherError> {
+    let out_dir = match &rt.config().params {
+        NodeParams::Publisher(p) => p
+            .out_dir
+            .clone()
+            .unwrap_or_else(|| rt.config().run.out_dir.clone()),
+        _ => rt.config().run.out_dir.clone(),
+    };
+    let mut inputs = Vec::new();
+    for p in rt.config().inputs.clone() {
+        if p.ty == PortType::CalibrationResult {
+            inputs.push(rt.slice_input::<ResultHeader>(&p.port)?);
+        }
+    }
+    rt.report_ready();
+    let cameras = rt.config().cameras.clone();
+    let mut outcome: BTreeMap<String, Result<PathBuf, String>> = BTreeMap::new();
+    let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
+    while cameras.iter().any(|c| !outcome.contains_key(c)) {
+        match rt.wait(&listeners, Duration::from_millis(500))? {
+            Wake::Stop => break,
+            Wake::Timeout => {}
+            Wake::Ready(fired) => {
+                for i in fired {
+                    while let Some(sample) = inputs[i].receive()? {
+                        let header = *sample.user_header();
+                        let r = publish(&out_dir, &header, sample.payload())?;
+                        match &r {
+                            Ok(path) => {
+                                println!("camera `{}`: wrote {}", header.camera_id, path.display())
+                            }
+                            Err(e) => eprintln!("camera `{}`: no result: {e}", header.camera_id),
+                        }
+                        outcome.insert(header.camera_id.as_str().to_string(), r);
+                    }
+                }
+            }
+        }
+        rt.report_status(
+            &format!("{}/{} results", outcome.len(), cameras.len()),
+            false,
+        );
+    }
+    rt.report_status("done", true);
+    let failed: Vec<String> = cameras
+        .iter()
+        .filter_map(|c| match outcome.get(c) {
+            Some(Ok(_)) => None,
+            Some(Err(e)) => Some(format!("{c} ({e})")),
+            None => Some(format!("{c} (stopped before its result came)")),
+        })
+        .collect();
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(PublisherError::Failed(failed.len(), failed.join("; ")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn results_are_written_atomically_and_failures_write_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut h = ResultHeader {
+            version: ResultHeader::VERSION,
+            encoding: ResultEncoding::Json.code(),
+            seq: 0,
+            stamp_ns: 0,
+            camera_id: CameraId::new("left").unwrap(),
+            flags: 0,
+            ok: 1,
+        };
+        let p = publish(dir.path(), &h, b"{\"a\":1}").unwrap().unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"{\"a\":1}");
+        h.ok = 0;
+        let e = publish(dir.path(), &h, b"too few views")
+            .unwrap()
+            .unwrap_err();
+        assert_eq!(e, "too few views");
+        // The earlier file is untouched by a failed result.
+        assert_eq!(std::fs::read(&p).unwrap(), b"{\"a\":1}");
+        let leftovers: Vec<_> = std::fs::read_dir(p.parent().unwrap()).unwrap().collect();
+        assert_eq!(leftovers.len(), 1, "no temp files left behind");
+    }
+}

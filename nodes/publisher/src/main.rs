@@ -1,0 +1,4 @@
+//! `rigcal-publisher --config NODE.json`: started by `rigcal run`.
+fn main() -> std::process::ExitCode {
+    rigcal_runtime::node_main("rigcal-publisher", rigcal_publisher::run)
+}

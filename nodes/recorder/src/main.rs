@@ -1,0 +1,4 @@
+//! `rigcal-recorder --config NODE.json`: started by `rigcal run`.
+fn main() -> std::process::ExitCode {
+    rigcal_runtime::node_main("rigcal-recorder", rigcal_recorder::run)
+}

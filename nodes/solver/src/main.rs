@@ -1,0 +1,4 @@
+//! `rigcal-solver --config NODE.json`: started by `rigcal run`.
+fn main() -> std::process::ExitCode {
+    rigcal_runtime::node_main("rigcal-solver", rigcal_solver::run)
+}
