@@ -182,3 +182,222 @@ pub fn observe(
 pub fn standard_normal(rng: &mut SynthRng) -> f64 {
     Normal::new(0.0, 1.0).expect("valid").sample(rng)
 }
+
+/// A simulated on-robot calibration session (corner level; images are
+/// rendered on top of it by the detector crate's renderer).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionSpec {
+    pub camera: Camera,
+    pub image_size: [u32; 2],
+    /// The true mount.
+    pub base_from_camera: Isometry3<f64>,
+    pub rig: crate::extrinsics::Rig,
+    /// Map waypoints (x, y, yaw towards the rig).
+    pub waypoints: Vec<crate::extrinsics::Planar>,
+    /// Lift heights visited at every station, metres.
+    pub heights_m: Vec<f64>,
+    /// Extra in-place yaw offsets at every waypoint, radians (0 is always visited).
+    pub turns_rad: Vec<f64>,
+    /// Repetitions of the whole procedure.
+    pub runs: usize,
+    pub noise: crate::extrinsics::NoiseModel,
+    /// Relative depth noise (1 sigma, e.g. 0.01 for 1%); `None` = no depth.
+    pub depth_noise: Option<f64>,
+    /// Fewer visible corners than this drops the view.
+    pub min_corners: usize,
+}
+
+/// The paper's nominal mount rotation (eq. 19): camera z along base x,
+/// camera x along base -y, camera y along base -z.
+pub fn nominal_mount_rotation() -> UnitQuaternion<f64> {
+    let r = nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+    UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r))
+}
+
+impl SessionSpec {
+    /// The paper's procedure: a chest camera at about 0.8 m (the paper's
+    /// measured mount), misaligned by about 1 degree against the nominal
+    /// rotation, 5 waypoints x 2 lift heights, one run, the given noise.
+    pub fn paper_like() -> Self {
+        use crate::extrinsics::{NoiseModel, Planar, Rig};
+        let misalignment = UnitQuaternion::from_euler_angles(
+            0.8f64.to_radians(),
+            -0.7f64.to_radians(),
+            1.0f64.to_radians(),
+        );
+        let base_from_camera = Isometry3::from_parts(
+            Translation3::new(0.156, 0.042, 0.798),
+            misalignment * nominal_mount_rotation(),
+        );
+        // The board faces the robot (which looks along map +x): board x along
+        // map -y, board y along map -z (rows downwards), normal along +x.
+        let r = nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let board_rot =
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r));
+        let rig = Rig {
+            map_from_rig: Isometry3::from_parts(
+                Translation3::new(2.0, 0.0, 0.0),
+                UnitQuaternion::identity(),
+            ),
+            lift_axis: Vector3::z_axis(),
+            rig_from_board_at_zero: Isometry3::from_parts(
+                Translation3::new(0.0, 0.12, 0.80),
+                board_rot,
+            ),
+            height_range_m: (0.0, 0.30),
+        };
+        // Camera-to-board ranges from about 0.65 m to 1.25 m (about 1 m, the
+        // paper's setting): the variety of ranges separates the camera's
+        // height from its pitch.
+        let toward_rig = |x: f64, y: f64| Planar::new(x, y, (-y).atan2(2.0 - x));
+        let waypoints = vec![
+            toward_rig(1.20, 0.00),
+            toward_rig(1.00, 0.20),
+            toward_rig(1.00, -0.20),
+            toward_rig(0.75, 0.10),
+            toward_rig(0.60, -0.10),
+        ];
+        Self {
+            camera: Camera::brown5(900.0, 900.0, 640.0, 360.0, [-0.05, 0.02, 0.0, 0.0, 0.0]),
+            image_size: [1280, 720],
+            base_from_camera,
+            rig,
+            waypoints,
+            heights_m: vec![0.0, 0.2],
+            turns_rad: Vec::new(),
+            runs: 1,
+            noise: NoiseModel::default(),
+            depth_noise: Some(0.01),
+            min_corners: 12,
+        }
+    }
+}
+
+/// A generated session: views with their measurements, and the truth.
+#[derive(Debug, Clone)]
+pub struct Session {
+    pub views: Vec<crate::extrinsics::ExtrinsicView>,
+    /// True base pose of every view.
+    pub true_map_from_base: Vec<crate::extrinsics::Planar>,
+    pub true_heights_m: Vec<f64>,
+}
+
+/// Generate a session. Noise magnitudes of zero give exact measurements.
+pub fn session(rng: &mut SynthRng, spec: &SessionSpec, board: &Board) -> Session {
+    use crate::extrinsics::{ExtrinsicView, Planar};
+    let gauss = |rng: &mut SynthRng, s: f64| {
+        if s > 0.0 {
+            s * standard_normal(rng)
+        } else {
+            0.0
+        }
+    };
+    let mut views = Vec::new();
+    let mut truth_poses = Vec::new();
+    let mut truth_heights = Vec::new();
+    let mut station = 0;
+    let (w, h) = (spec.image_size[0] as f64, spec.image_size[1] as f64);
+    let n = &spec.noise;
+    for run in 0..spec.runs {
+        for (wi, wp) in spec.waypoints.iter().enumerate() {
+            let waypoint = run * spec.waypoints.len() + wi;
+            // The odometry frame drifts arbitrarily between waypoints; only
+            // relative motion within a waypoint is meaningful.
+            let drift = Planar::new(gauss(rng, 0.5), gauss(rng, 0.5), gauss(rng, 0.3));
+            let mut anchor: Option<(Planar, Planar)> = None;
+            let mut turns = vec![0.0];
+            turns.extend(spec.turns_rad.iter().copied().filter(|t| *t != 0.0));
+            for turn in turns {
+                let true_pose = Planar::new(wp.x, wp.y, wp.yaw + turn);
+                let loc = Planar::new(
+                    true_pose.x + gauss(rng, n.loc_xy_m),
+                    true_pose.y + gauss(rng, n.loc_xy_m),
+                    true_pose.yaw + gauss(rng, n.loc_yaw_rad),
+                );
+                let odom = match anchor {
+                    None => {
+                        let o = compose_planar(&drift, &true_pose);
+                        anchor = Some((true_pose, o));
+                        o
+                    }
+                    Some((true_anchor, odom_anchor)) => {
+                        let rel = true_anchor.between(&true_pose);
+                        let noisy = Planar::new(
+                            rel.x + gauss(rng, n.odom_xy_m),
+                            rel.y + gauss(rng, n.odom_xy_m),
+                            rel.yaw + gauss(rng, n.odom_yaw_rad),
+                        );
+                        compose_planar(&odom_anchor, &noisy)
+                    }
+                };
+                for &height in &spec.heights_m {
+                    let true_h = height;
+                    let reported_h = height + gauss(rng, n.lift_m);
+                    let camera_from_board = (true_pose.isometry() * spec.base_from_camera)
+                        .inverse()
+                        * spec.rig.map_from_board(true_h);
+                    let mut corners = Vec::with_capacity(board.corner_count());
+                    let mut depth = Vec::with_capacity(board.corner_count());
+                    for p in board.object_points() {
+                        let pc = (camera_from_board * p).coords;
+                        let seen = spec.camera.project(&pc).filter(|u| {
+                            u.x >= 0.0 && u.y >= 0.0 && u.x <= w - 1.0 && u.y <= h - 1.0
+                        });
+                        match seen {
+                            Some(u) => {
+                                corners.push(Some(
+                                    u + Vector2::new(
+                                        gauss(rng, n.corner_px),
+                                        gauss(rng, n.corner_px),
+                                    ),
+                                ));
+                                depth.push(spec.depth_noise.map(|d| pc.z * (1.0 + gauss(rng, d))));
+                            }
+                            None => {
+                                corners.push(None);
+                                depth.push(None);
+                            }
+                        }
+                    }
+                    if corners.iter().flatten().count() < spec.min_corners {
+                        continue;
+                    }
+                    views.push(ExtrinsicView {
+                        name: format!(
+                            "run{run}_wp{wi}_yaw{:+.0}_h{:.0}",
+                            turn.to_degrees(),
+                            height * 1000.0
+                        ),
+                        station,
+                        waypoint,
+                        map_from_base: loc,
+                        odom_from_base: Some(odom),
+                        lift_height_m: reported_h,
+                        corners,
+                        corner_depth_m: spec.depth_noise.map(|_| depth),
+                    });
+                    truth_poses.push(true_pose);
+                    truth_heights.push(true_h);
+                }
+                station += 1;
+            }
+        }
+    }
+    Session {
+        views,
+        true_map_from_base: truth_poses,
+        true_heights_m: truth_heights,
+    }
+}
+
+fn compose_planar(
+    a: &crate::extrinsics::Planar,
+    b: &crate::extrinsics::Planar,
+) -> crate::extrinsics::Planar {
+    let (s, c) = a.yaw.sin_cos();
+    crate::extrinsics::Planar::new(
+        a.x + c * b.x - s * b.y,
+        a.y + s * b.x + c * b.y,
+        a.yaw + b.yaw,
+    )
+}

@@ -1,0 +1,263 @@
+//! Camera-to-base estimators on simulated sessions (corner level). The
+//! issue's full figures come from tools/bench's extrinsics_accuracy.
+
+use nalgebra::Isometry3;
+use rigcal_math::extrinsics::{
+    joint, paper, transform_error, ExtrinsicError, JointKind, NoiseModel,
+};
+use rigcal_math::synth::{self, nominal_mount_rotation, SessionSpec};
+use rigcal_math::Board;
+
+fn board() -> Board {
+    Board::new(9, 6, 0.03).unwrap()
+}
+
+fn exact() -> NoiseModel {
+    NoiseModel {
+        corner_px: 0.0,
+        loc_xy_m: 0.0,
+        loc_yaw_rad: 0.0,
+        odom_xy_m: 0.0,
+        odom_yaw_rad: 0.0,
+        lift_m: 0.0,
+    }
+}
+
+#[test]
+fn noise_free_sessions_recover_the_truth() {
+    let base = SessionSpec::paper_like();
+    let spec = SessionSpec {
+        noise: exact(),
+        depth_noise: Some(0.0),
+        base_from_camera: Isometry3::from_parts(
+            base.base_from_camera.translation,
+            nominal_mount_rotation(),
+        ),
+        ..base
+    };
+    let s = synth::session(&mut synth::rng(1), &spec, &board());
+    let a = paper(
+        &spec.camera,
+        &board(),
+        &spec.rig,
+        &s.views,
+        &nominal_mount_rotation(),
+        1.0,
+    )
+    .unwrap();
+    let b = joint(
+        JointKind::Se3,
+        &spec.camera,
+        &board(),
+        &spec.rig,
+        &s.views,
+        &spec.noise,
+    )
+    .unwrap();
+    for e in [&a, &b] {
+        let (dt, dr) = transform_error(&e.parent_from_child, &spec.base_from_camera);
+        assert!(dt.norm() < 1e-6, "{:?}: {dt}", e.method);
+        assert!(dr.norm().to_degrees() < 1e-6, "{:?}: {dr}", e.method);
+    }
+    // A misaligned mount: (b) still recovers it, (a) cannot by construction.
+    let spec = SessionSpec {
+        noise: exact(),
+        depth_noise: Some(0.0),
+        ..SessionSpec::paper_like()
+    };
+    let s = synth::session(&mut synth::rng(2), &spec, &board());
+    let b = joint(
+        JointKind::Se3,
+        &spec.camera,
+        &board(),
+        &spec.rig,
+        &s.views,
+        &spec.noise,
+    )
+    .unwrap();
+    let (dt, dr) = transform_error(&b.parent_from_child, &spec.base_from_camera);
+    assert!(
+        dt.norm() < 1e-6 && dr.norm().to_degrees() < 1e-6,
+        "{dt} {dr}"
+    );
+    let a = paper(
+        &spec.camera,
+        &board(),
+        &spec.rig,
+        &s.views,
+        &nominal_mount_rotation(),
+        1.0,
+    )
+    .unwrap();
+    let (dt, _) = transform_error(&a.parent_from_child, &spec.base_from_camera);
+    assert!(
+        dt.norm() > 0.01,
+        "the fixed rotation must bias the paper's translation: {dt}"
+    );
+}
+
+struct Rms {
+    t: [f64; 3],
+    r: [f64; 3],
+    sd_t: [f64; 3],
+    sd_r: [f64; 3],
+}
+
+fn rms_over(spec: &SessionSpec, kind: JointKind, seeds: u64) -> Rms {
+    let mut out = Rms {
+        t: [0.0; 3],
+        r: [0.0; 3],
+        sd_t: [0.0; 3],
+        sd_r: [0.0; 3],
+    };
+    for seed in 0..seeds {
+        let s = synth::session(&mut synth::rng(77 + seed), spec, &board());
+        let e = joint(
+            kind,
+            &spec.camera,
+            &board(),
+            &spec.rig,
+            &s.views,
+            &spec.noise,
+        )
+        .unwrap();
+        let (dt, dr) = transform_error(&e.parent_from_child, &spec.base_from_camera);
+        let sd = e.std_dev;
+        let sdt = [sd.x_mm.unwrap(), sd.y_mm.unwrap(), sd.z_mm.unwrap()];
+        let sdr = [
+            sd.roll_deg.unwrap(),
+            sd.pitch_deg.unwrap(),
+            sd.yaw_deg.unwrap(),
+        ];
+        for k in 0..3 {
+            out.t[k] += (dt[k] * 1e3).powi(2);
+            out.r[k] += dr[k].to_degrees().powi(2);
+            out.sd_t[k] += sdt[k].powi(2);
+            out.sd_r[k] += sdr[k].powi(2);
+        }
+    }
+    let n = seeds as f64;
+    for k in 0..3 {
+        out.t[k] = (out.t[k] / n).sqrt();
+        out.r[k] = (out.r[k] / n).sqrt();
+        out.sd_t[k] = (out.sd_t[k] / n).sqrt();
+        out.sd_r[k] = (out.sd_r[k] / n).sqrt();
+    }
+    out
+}
+
+#[test]
+fn se3_reaches_the_localization_bound_and_says_so() {
+    let spec = SessionSpec::paper_like();
+    let r = rms_over(&spec, JointKind::Se3, 40);
+    assert!(r.t[2] <= 0.3, "z RMS {} mm", r.t[2]);
+    assert!(
+        r.r[0] <= 0.02 && r.r[1] <= 0.02,
+        "roll/pitch RMS {:?} deg",
+        r.r
+    );
+    // x, y and yaw are limited by localization: sigma / sqrt(5 stations).
+    assert!(
+        (r.sd_t[0] - 10.0 / 5f64.sqrt()).abs() < 0.5,
+        "reported x sd {}",
+        r.sd_t[0]
+    );
+    assert!(
+        (r.sd_r[2] - 0.5 / 5f64.sqrt()).abs() < 0.03,
+        "reported yaw sd {}",
+        r.sd_r[2]
+    );
+    // 40 seeds: an RMS is itself uncertain by about 11%.
+    for (e, s) in [
+        (r.t[0], r.sd_t[0]),
+        (r.t[1], r.sd_t[1]),
+        (r.r[2], r.sd_r[2]),
+    ] {
+        assert!((0.7..1.3).contains(&(e / s)), "RMS {e} vs reported {s}");
+    }
+}
+
+#[test]
+fn relative_odometry_of_in_place_turns_beats_localization_in_x_and_y() {
+    let spec = SessionSpec {
+        turns_rad: vec![(-35f64).to_radians(), 35f64.to_radians()],
+        ..SessionSpec::paper_like()
+    };
+    let b = rms_over(&spec, JointKind::Se3, 30);
+    let d = rms_over(&spec, JointKind::Fused, 30);
+    for k in 0..2 {
+        assert!(
+            d.t[k] * 2.0 < b.t[k],
+            "axis {k}: fused {} vs se3 {}",
+            d.t[k],
+            b.t[k]
+        );
+        assert!(
+            (0.7..1.4).contains(&(d.t[k] / d.sd_t[k])),
+            "fused axis {k}: RMS {} vs sd {}",
+            d.t[k],
+            d.sd_t[k]
+        );
+    }
+}
+
+#[test]
+fn bad_views_are_named_and_skipped() {
+    let spec = SessionSpec::paper_like();
+    let mut s = synth::session(&mut synth::rng(5), &spec, &board());
+    s.views[0].map_from_base.x = f64::NAN;
+    s.views[1].lift_height_m = 5.0;
+    s.views[2].corner_depth_m = None;
+    // The board of view 3 is 3 cm away from where the rig says.
+    let shift = 40.0;
+    for c in s.views[3].corners.iter_mut().flatten() {
+        c.y += shift;
+    }
+    let b = joint(
+        JointKind::Se3,
+        &spec.camera,
+        &board(),
+        &spec.rig,
+        &s.views,
+        &spec.noise,
+    )
+    .unwrap();
+    let notes = b.notes.join("\n");
+    assert!(
+        notes.contains(&s.views[0].name) && notes.contains("not finite"),
+        "{notes}"
+    );
+    assert!(
+        notes.contains(&s.views[1].name) && notes.contains("outside the rig's range"),
+        "{notes}"
+    );
+    assert!(
+        notes.contains(&s.views[3].name) && notes.contains("inconsistent with the rig"),
+        "{notes}"
+    );
+    let a = paper(
+        &spec.camera,
+        &board(),
+        &spec.rig,
+        &s.views,
+        &nominal_mount_rotation(),
+        1.0,
+    )
+    .unwrap();
+    assert!(a.notes.join("\n").contains("no depth"), "{:?}", a.notes);
+
+    let few = &s.views[4..5];
+    let err = joint(
+        JointKind::Se3,
+        &spec.camera,
+        &board(),
+        &spec.rig,
+        few,
+        &spec.noise,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(err, ExtrinsicError::TooFewViews { got: 1, .. }),
+        "{err}"
+    );
+}
