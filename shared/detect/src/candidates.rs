@@ -6,6 +6,11 @@ use nalgebra::Vector2;
 
 use crate::filter::Plane;
 
+/// Rank of the peak whose response sets the relative threshold.
+const RELATIVE_RANK: usize = 16;
+/// Fraction of that response below which peaks are dropped.
+const RELATIVE_FLOOR: f32 = 0.03;
+
 /// Samples on the verification ring.
 const RING_SAMPLES: usize = 32;
 
@@ -234,6 +239,13 @@ pub(crate) fn find_candidates(
     }
     // Strongest first; bounded work however cluttered the frame is.
     peaks.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
+    // Noise on strong edges makes weak peaks in proportion to the contrast;
+    // corners of one board have responses within a small factor of each
+    // other, so peaks far below the strong ones are not worth a ring test.
+    if let Some(&(reference, _, _)) = peaks.get(RELATIVE_RANK) {
+        let floor = RELATIVE_FLOOR * reference;
+        peaks.retain(|p| p.0 >= floor);
+    }
     peaks.truncate(max_candidates);
     let mut out = Vec::with_capacity(peaks.len());
     for &(v, x, y) in &peaks {

@@ -36,12 +36,52 @@ pub(crate) struct Plane {
     pub data: Vec<f32>,
 }
 
+thread_local! {
+    /// Buffers of dropped planes, reused by the next ones on this thread.
+    /// Fresh megabyte-sized allocations are returned to the OS on free and
+    /// page-faulted back in on every frame, which cost more than filtering.
+    static POOL: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A zeroed buffer of `len` floats, from the pool when possible.
+fn pooled(len: usize) -> Vec<f32> {
+    let mut v = POOL
+        .with(|p| {
+            let mut p = p.borrow_mut();
+            let best = p
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| b.capacity() >= len)
+                .min_by_key(|(_, b)| b.capacity())
+                .map(|(i, _)| i);
+            best.map(|i| p.swap_remove(i))
+        })
+        .unwrap_or_default();
+    v.clear();
+    v.resize(len, 0.0);
+    v
+}
+
+impl Drop for Plane {
+    fn drop(&mut self) {
+        let v = std::mem::take(&mut self.data);
+        if v.capacity() > 0 {
+            POOL.with(|p| {
+                let mut p = p.borrow_mut();
+                if p.len() < 8 {
+                    p.push(v);
+                }
+            });
+        }
+    }
+}
+
 impl Plane {
     pub fn new(w: usize, h: usize) -> Self {
         Self {
             w,
             h,
-            data: vec![0.0; w * h],
+            data: pooled(w * h),
         }
     }
 
@@ -58,16 +98,18 @@ multiversion! {
     fn downsample(img: &GrayImage<'_>, levels: u32) -> Plane {
         if levels == 0 {
             let (w, h) = (img.width(), img.height());
-            let mut data = Vec::with_capacity(w * h);
-            for y in 0..h {
-                data.extend(img.row(y).iter().map(|&v| v as f32));
+            let mut out = Plane::new(w, h);
+            for (y, dst) in out.data.chunks_exact_mut(w.max(1)).enumerate().take(h) {
+                for (d, &v) in dst.iter_mut().zip(img.row(y)) {
+                    *d = v as f32;
+                }
             }
-            return Plane { w, h, data };
+            return out;
         }
         // First halving straight from the bytes, further ones on floats.
         let (w, h) = (img.width() / 2, img.height() / 2);
-        let mut data = vec![0f32; w * h];
-        for (y, dst) in data.chunks_exact_mut(w.max(1)).enumerate().take(h) {
+        let mut out = Plane::new(w, h);
+        for (y, dst) in out.data.chunks_exact_mut(w.max(1)).enumerate().take(h) {
             let r0 = &img.row(2 * y)[..2 * w];
             let r1 = &img.row(2 * y + 1)[..2 * w];
             // Float arithmetic: no overflow checks in the loop, so it vectorizes.
@@ -75,7 +117,6 @@ multiversion! {
                 *d = ((a[0] as f32 + a[1] as f32) + (b[0] as f32 + b[1] as f32)) * 0.25;
             }
         }
-        let mut out = Plane { w, h, data };
         for _ in 1..levels {
             out = out.halved();
         }
@@ -251,33 +292,5 @@ mod tests {
         p.data.iter_mut().for_each(|v| *v = 42.0);
         let g = p.gaussian(1.3);
         assert!(g.data.iter().all(|v| (v - 42.0).abs() < 1e-3));
-    }
-}
-
-#[cfg(test)]
-mod bench_probe {
-    use super::*;
-    #[test]
-    #[ignore]
-    fn probe_filter_speed() {
-        let data: Vec<u8> = (0..1280 * 720).map(|i| (i * 7 % 251) as u8).collect();
-        let img = GrayImage::new(&data, 1280, 720, 1280).unwrap();
-        let t = std::time::Instant::now();
-        let mut p = Plane::from_gray_downsampled(&img, 1);
-        for _ in 0..99 {
-            p = Plane::from_gray_downsampled(&img, 1);
-        }
-        println!("down {:?}", t.elapsed() / 100);
-        let t = std::time::Instant::now();
-        let mut g = p.gaussian(1.0);
-        for _ in 0..99 {
-            g = p.gaussian(1.0);
-        }
-        println!("gauss {:?}", t.elapsed() / 100);
-        let t = std::time::Instant::now();
-        for _ in 0..100 {
-            let _ = g.saddle_response();
-        }
-        println!("resp {:?}", t.elapsed() / 100);
     }
 }

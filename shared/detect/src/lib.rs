@@ -289,21 +289,62 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
     if w < 16 || h < 16 {
         return Detection::none(board, NotFoundReason::ImageTooSmall);
     }
-    let mut levels = 0u32;
-    while (w.max(h) >> levels) > config.max_detection_size.max(64) && levels < 8 {
-        levels += 1;
+    let mut finest = 0u32;
+    while (w.max(h) >> finest) > config.max_detection_size.max(64) && finest < 8 {
+        finest += 1;
     }
-    let t0 = std::time::Instant::now();
+    // Coarse to fine: most boards are found at the coarser level, four
+    // times cheaper; small boards (and everything else) get the finer one.
+    let coarse = finest + 1;
+    let mut attempts = vec![finest];
+    if (w.min(h) >> coarse) >= 120 {
+        attempts.insert(0, coarse);
+    }
+    let mut reason = NotFoundReason::NoCorners;
+    let mut found_grid = None;
+    for &levels in &attempts {
+        match find_grid(image, levels, config) {
+            Ok(g) => {
+                found_grid = Some((levels, g));
+                break;
+            }
+            Err(r) => {
+                if reason_rank(r) > reason_rank(reason) {
+                    reason = r;
+                }
+            }
+        }
+    }
+    let Some((levels, labelled)) = found_grid else {
+        return Detection::none(board, reason);
+    };
+    refine_and_check(image, levels, labelled, config)
+}
+
+/// How telling a reason is, to report the best one over pyramid levels.
+fn reason_rank(r: NotFoundReason) -> u8 {
+    match r {
+        NotFoundReason::ImageTooSmall => 0,
+        NotFoundReason::NoCorners => 1,
+        NotFoundReason::NoGrid => 2,
+        NotFoundReason::Inconsistent => 3,
+        NotFoundReason::Ambiguous => 4,
+        NotFoundReason::LargerThanRequested => 5,
+    }
+}
+
+/// Find and label a grid at pyramid level `levels`: labelled corners with
+/// their detection-level positions mapped to full resolution.
+fn find_grid(
+    image: &GrayImage<'_>,
+    levels: u32,
+    config: &DetectorConfig,
+) -> Result<Vec<(usize, usize, Vector2<f64>)>, NotFoundReason> {
+    let board = config.board;
     let plane = filter::Plane::from_gray_downsampled(image, levels);
-    let ta = t0.elapsed();
     let smooth = plane.gaussian(config.presmooth_sigma);
-    let tb = t0.elapsed();
+    drop(plane);
     let response = smooth.saddle_response();
-    let tc = t0.elapsed();
-    if std::env::var_os("DT").is_some() {
-        eprintln!("down {:?} gauss {:?} resp {:?}", ta, tb - ta, tc - tb);
-    }
-    let t1 = t0.elapsed();
     let cands = candidates::find_candidates(
         &smooth,
         &response,
@@ -312,12 +353,10 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
         config.ring_radius,
         config.min_contrast,
     );
-    if std::env::var_os("DT").is_some() {
-        eprintln!("cands {} at {:?}", cands.len(), t0.elapsed());
-    }
+    drop(response);
     // A 3x3 seed needs five corners; anything less is no board.
     if cands.len() < 5 {
-        return Detection::none(board, NotFoundReason::NoCorners);
+        return Err(NotFoundReason::NoCorners);
     }
     let mut order: Vec<usize> = (0..cands.len()).collect();
     order.sort_by(|&a, &b| cands[b].strength.total_cmp(&cands[a].strength));
@@ -329,7 +368,6 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
     let mut grower = grid::Grower::new(cands, &smooth, params);
     let mut tried = vec![false; grower.cands.len()];
     let mut reason = NotFoundReason::NoGrid;
-    let mut labelled = None;
     let mut seeds = 0;
     for &s in &order {
         if tried[s] {
@@ -348,13 +386,21 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
         };
         match res {
             Ok(l) => {
-                labelled = Some(l);
-                break;
+                let full = |p: Vector2<f64>| {
+                    Vector2::new(
+                        filter::level_to_full(p.x, levels),
+                        filter::level_to_full(p.y, levels),
+                    )
+                };
+                return Ok(l
+                    .iter()
+                    .map(|l| (l.row, l.col, full(grower.cands[l.cand].pos)))
+                    .collect());
             }
             Err(r) => {
                 // Keep the most telling reason; free the cells for other grids
                 // but do not seed from them again.
-                if reason == NotFoundReason::NoGrid || r == NotFoundReason::LargerThanRequested {
+                if reason_rank(r) > reason_rank(reason) {
                     reason = r;
                 }
                 for &i in g.cells.values() {
@@ -369,20 +415,22 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
             break;
         }
     }
-    let t2 = t0.elapsed();
-    let Some(labelled) = labelled else {
-        return Detection::none(board, reason);
-    };
+    Err(reason)
+}
+
+/// Sub-pixel refinement of a labelled grid, consistency checks and the
+/// result.
+fn refine_and_check(
+    image: &GrayImage<'_>,
+    levels: u32,
+    labelled: Vec<(usize, usize, Vector2<f64>)>,
+    config: &DetectorConfig,
+) -> Detection {
+    let board = config.board;
     let scale = (1u32 << levels) as f64;
-    let full = |p: Vector2<f64>| {
-        Vector2::new(
-            filter::level_to_full(p.x, levels),
-            filter::level_to_full(p.y, levels),
-        )
-    };
     let mut init: Vec<Option<Vector2<f64>>> = vec![None; board.corner_count()];
-    for l in &labelled {
-        init[l.row * board.cols + l.col] = Some(full(grower.cands[l.cand].pos));
+    for &(r, c, p) in &labelled {
+        init[r * board.cols + c] = Some(p);
     }
     let at = |v: &Vec<Option<Vector2<f64>>>, r: isize, c: isize| -> Option<Vector2<f64>> {
         if r < 0 || c < 0 || r >= board.rows as isize || c >= board.cols as isize {
@@ -416,7 +464,7 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
                 .min(0.6 * spacing)
                 .min(config.max_refine_radius)
                 .max(2.5);
-            let max_shift = (1.5 * scale + 1.0).min(radius);
+            let max_shift = (0.75 * scale + 1.5).min(radius);
             refined[r as usize * board.cols + c as usize] = refine::refine_corner(
                 image,
                 p,
@@ -426,10 +474,6 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
                 blur_total,
             );
         }
-    }
-    let t3 = t0.elapsed();
-    if std::env::var_os("DT").is_some() {
-        eprintln!("filter {:?} grid {:?} refine {:?}", t1, t2 - t1, t3 - t2);
     }
     // Rows and columns must be smooth: a corner far off the line through its
     // two neighbours is dropped (with distortion and perspective the

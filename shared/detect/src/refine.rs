@@ -43,6 +43,8 @@ struct Px {
     p: Vector2<f64>,
     g: Vector2<f64>,
     m2: f64,
+    /// `g / |g|`.
+    gu: Vector2<f64>,
 }
 
 /// Refine a corner near `init`.
@@ -66,70 +68,64 @@ pub(crate) fn refine_corner(
     let (w, h) = (img.width() as i64, img.height() as i64);
     let ri = (radius + max_shift).ceil() as i64 + 1;
     let (cx, cy) = (init.x.round() as i64, init.y.round() as i64);
-    let kr = (2.5 * smooth_sigma).ceil().max(1.0) as i64;
+    let kr = (2.0 * smooth_sigma).ceil().max(1.0) as i64;
     let pad = kr + 1;
     if cx - ri - pad < 0 || cy - ri - pad < 0 || cx + ri + pad > w - 1 || cy + ri + pad > h - 1 {
         return None;
     }
     let pixels = window_gradients(img, cx, cy, ri, kr, smooth_sigma, init, radius + max_shift);
-    let g_max = pixels.iter().map(|p| p.m2).fold(0.0, f64::max);
-    if g_max <= 0.0 {
+    if pixels.len() < 8 {
         return None;
     }
-    // Stage 1 on a small window.
     let ro = radius.min((3.0 * blur).max(6.0));
     let hole = (2.0 * blur * blur).max(1e-9);
     let weight = |d2: f64, r2: f64| {
         let t = 1.0 - d2 / r2;
         t * t * (d2 / (d2 + hole))
     };
-    let mut q = init;
-    let mut converged = false;
-    for _ in 0..8 {
-        let r2 = ro * ro;
-        let mut a = Matrix2::<f64>::zeros();
-        let mut b = Vector2::<f64>::zeros();
-        for px in &pixels {
-            let d2 = (px.p - q).norm_squared();
-            if d2 >= r2 {
-                continue;
+    // The line fit starts from the grid's estimate (good to a pixel or two,
+    // well inside its capture range); stage 1 is the fallback when it fails.
+    let q = match fit_lines(&pixels, init, radius, blur) {
+        Some(lines) if (lines - init).norm() <= max_shift => lines,
+        _ => {
+            let mut q = init;
+            let mut converged = false;
+            for _ in 0..10 {
+                let r2 = ro * ro;
+                let mut a = Matrix2::<f64>::zeros();
+                let mut b = Vector2::<f64>::zeros();
+                for px in &pixels {
+                    let d2 = (px.p - q).norm_squared();
+                    if d2 >= r2 {
+                        continue;
+                    }
+                    let ggt = px.g * px.g.transpose() * weight(d2, r2);
+                    a += ggt;
+                    b += ggt * px.p;
+                }
+                let (det, tr) = (a.determinant(), a.trace());
+                // Both edge directions must be present: a near-singular
+                // system is an edge or a flat area, not a corner.
+                if !(det > 1e-6 * tr * tr) {
+                    return None;
+                }
+                let next = a.try_inverse()? * b;
+                if !(next.x.is_finite() && next.y.is_finite()) || (next - init).norm() > max_shift {
+                    return None;
+                }
+                let step = (next - q).norm();
+                q = next;
+                if step < 1e-3 {
+                    converged = true;
+                    break;
+                }
             }
-            let ggt = px.g * px.g.transpose() * weight(d2, r2);
-            a += ggt;
-            b += ggt * px.p;
+            if !converged {
+                return None;
+            }
+            q
         }
-        let (det, tr) = (a.determinant(), a.trace());
-        // Both edge directions must be present: a near-singular system is an
-        // edge or a flat area, not a corner.
-        if !(det > 1e-6 * tr * tr) {
-            break;
-        }
-        let Some(ai) = a.try_inverse() else { break };
-        let next = ai * b;
-        if !(next.x.is_finite() && next.y.is_finite()) || (next - init).norm() > max_shift {
-            break;
-        }
-        let step = (next - q).norm();
-        q = next;
-        // Only a seed for stage 2: a coarse tolerance is enough.
-        if step < 0.02 {
-            converged = true;
-            break;
-        }
-    }
-    let start = if converged { q } else { init };
-    // Stage 2 only looks at pixels with a real gradient: flat pixels carry
-    // nothing but noise (a symmetric threshold, so no bias).
-    let strong: Vec<Px> = pixels
-        .iter()
-        .copied()
-        .filter(|p| p.m2 > 0.02 * g_max)
-        .collect();
-    match fit_lines(&strong, start, radius, blur) {
-        Some(lines) if (lines - init).norm() <= max_shift => q = lines,
-        _ if converged => {}
-        _ => return None,
-    }
+    };
     // Uncertainty: sandwich estimator with the stage-1 residuals g . (q - p).
     let r2 = ro * ro;
     let mut a = Matrix2::<f64>::zeros();
@@ -198,23 +194,51 @@ fn window_gradients(
         }
     }
     let reach2 = reach * reach;
-    let mut out = Vec::with_capacity(side * side);
+    // Gradients first (vectorizable), then keep the strong ones.
+    let mut gxs = vec![0f32; side * side];
+    let mut gys = vec![0f32; side * side];
+    let mut g_max = 0f32;
+    for j in 0..side {
+        let (up, mid, dn) = (&sm[j * inner..(j + 1) * inner], &sm[(j + 1) * inner..(j + 2) * inner], &sm[(j + 2) * inner..(j + 3) * inner]);
+        let gxr = &mut gxs[j * side..(j + 1) * side];
+        let gyr = &mut gys[j * side..(j + 1) * side];
+        for i in 0..side {
+            let gx = 0.5 * (mid[i + 2] - mid[i]);
+            let gy = 0.5 * (dn[i + 1] - up[i + 1]);
+            gxr[i] = gx;
+            gyr[i] = gy;
+            let m = gx * gx + gy * gy;
+            // A select, not `f32::max` (whose NaN rule stops vectorization).
+            g_max = if m > g_max { m } else { g_max };
+        }
+    }
+    // Flat pixels carry nothing but noise (and cost time): only pixels with
+    // a real gradient are kept (a symmetric threshold, so no bias).
+    let floor = 0.02 * g_max;
+    let mut out = Vec::with_capacity(side * side / 2);
+    if g_max <= 0.0 {
+        return out;
+    }
     for j in 0..side {
         let y = (cy - ri + j as i64) as f64;
         let dy = y - centre.y;
         if dy * dy >= reach2 {
             continue;
         }
-        let (up, mid, dn) = (&sm[j * inner..], &sm[(j + 1) * inner..], &sm[(j + 2) * inner..]);
         for i in 0..side {
+            let (gx, gy) = (gxs[j * side + i], gys[j * side + i]);
+            let m2f = gx * gx + gy * gy;
+            if m2f <= floor {
+                continue;
+            }
             let x = (cx - ri + i as i64) as f64;
             let dx = x - centre.x;
             if dx * dx + dy * dy >= reach2 {
                 continue;
             }
-            let gx = 0.5 * (mid[i + 2] - mid[i]) as f64;
-            let gy = 0.5 * (dn[i + 1] - up[i + 1]) as f64;
-            out.push(Px { p: Vector2::new(x, y), g: Vector2::new(gx, gy), m2: gx * gx + gy * gy });
+            let (gx, gy, m2) = (gx as f64, gy as f64, m2f as f64);
+            let inv = 1.0 / m2.sqrt();
+            out.push(Px { p: Vector2::new(x, y), g: Vector2::new(gx, gy), m2, gu: Vector2::new(gx * inv, gy * inv) });
         }
     }
     out
@@ -240,7 +264,7 @@ fn fit_lines(pixels: &[Px], mut q: Vector2<f64>, radius: f64, blur: f64) -> Opti
         };
         let o = Vector2::new(-m.y, m.x);
         let mut c = [o, -o];
-        for _ in 0..4 {
+        for _ in 0..3 {
             let mut acc = [Vector2::zeros(), Vector2::zeros()];
             for d in &doubled {
                 acc[usize::from(d.dot(&c[0]) < d.dot(&c[1]))] += d;
@@ -263,37 +287,53 @@ fn fit_lines(pixels: &[Px], mut q: Vector2<f64>, radius: f64, blur: f64) -> Opti
     let band = 3.0 * blur + 1.0;
     let keep_out = blur + 1.0;
     let cos_tol = 30f64.to_radians().cos();
-    for _ in 0..5 {
-        let mut sw = [0.0f64; 2];
-        let mut sp = [Vector2::zeros(); 2];
-        let mut spp = [Matrix2::zeros(); 2];
-        for px in pixels {
+    // The estimate moves little: the disc around the start (grown by the
+    // largest move allowed) bounds every iteration's pixels.
+    let reach = radius + 1.5;
+    let near: Vec<Px> = pixels
+        .iter()
+        .copied()
+        .filter(|p| (p.p - q).norm_squared() < reach * reach)
+        .collect();
+    for _ in 0..4 {
+        // Per line: sum w, sum w d, sum w d d^T (upper triangle).
+        let mut acc = [[0.0f64; 6]; 2];
+        for px in &near {
             let dq = px.p - q;
             if dq.norm_squared() >= r2 {
                 continue;
             }
-            let gm = px.m2.sqrt();
-            for k in 0..2 {
-                let own = normals[k].dot(&dq).abs();
-                let other = normals[1 - k].dot(&dq).abs();
-                if own > band || other < keep_out || (px.g.dot(&normals[k]) / gm).abs() < cos_tol {
+            let s0 = normals[0].dot(&dq);
+            let s1 = normals[1].dot(&dq);
+            let c0 = px.gu.dot(&normals[0]).abs();
+            let c1 = px.gu.dot(&normals[1]).abs();
+            // Flat weight inside the disc (symmetric about q, so no bias); a
+            // taper would waste the far, well-separated pixels.
+            let w = px.m2;
+            for (k, (own, other, c)) in [(s0.abs(), s1.abs(), c0), (s1.abs(), s0.abs(), c1)]
+                .into_iter()
+                .enumerate()
+            {
+                if own > band || other < keep_out || c < cos_tol {
                     continue;
                 }
-                // Flat weight inside the disc (symmetric about q, so no
-                // bias); a taper would waste the far, well-separated pixels.
-                let w = px.m2;
-                sw[k] += w;
-                sp[k] += w * dq;
-                spp[k] += w * dq * dq.transpose();
+                let a = &mut acc[k];
+                a[0] += w;
+                a[1] += w * dq.x;
+                a[2] += w * dq.y;
+                a[3] += w * dq.x * dq.x;
+                a[4] += w * dq.x * dq.y;
+                a[5] += w * dq.y * dq.y;
             }
         }
         let mut centre = [Vector2::zeros(); 2];
         for k in 0..2 {
-            if sw[k] <= 0.0 {
+            let a = &acc[k];
+            if a[0] <= 0.0 {
                 return None;
             }
-            let c = sp[k] / sw[k];
-            let cov = spp[k] / sw[k] - c * c.transpose();
+            let c = Vector2::new(a[1], a[2]) / a[0];
+            let cov = Matrix2::new(a[3], a[4], a[4], a[5]) / a[0] - c * c.transpose();
             // The normal is the direction of least spread.
             let e = cov.symmetric_eigen();
             let idx = usize::from(e.eigenvalues[1] < e.eigenvalues[0]);
@@ -311,7 +351,7 @@ fn fit_lines(pixels: &[Px], mut q: Vector2<f64>, radius: f64, blur: f64) -> Opti
             return None;
         }
         q = next;
-        if step < 1e-3 {
+        if step < 2e-3 {
             break;
         }
     }
@@ -386,32 +426,55 @@ pub(crate) fn sample_u8(img: &GrayImage<'_>, x: f64, y: f64) -> Option<f64> {
 }
 
 #[cfg(test)]
-mod probe_tests {
+mod tests {
     use super::*;
     use crate::render::{render_fronto_parallel, RenderParams};
     use crate::BoardSize;
 
+    /// From a start 0.9 px off, the refinement lands on the true corner of
+    /// a blurred, noisy, low-contrast view (fronto-parallel, 50 px squares).
     #[test]
-    #[ignore]
-    fn probe_noise_sensitivity() {
+    fn refinement_recovers_hard_corner() {
         let board = BoardSize::new(9, 6).unwrap();
-        for (rr, ss) in [(12.0, 1.0), (20.0, 1.0), (20.0, 1.5), (25.0, 1.5)] {
-            let mut e2 = 0.0;
-            let mut n = 0.0;
-            for seed in 0..20 {
-                let mut p = RenderParams::hard();
-                p.vignette = 0.0;
-                p.gradient = 0.0;
-                let v = render_fronto_parallel(board, 640, 480, 50.0, &p, seed);
-                let t = v.corners[22].unwrap();
-                let init = Vector2::new(t[0] + 0.7, t[1] - 0.5);
-                let blur = (2.5f64 * 2.5 + ss * ss).sqrt();
-                if let Some(r) = refine_corner(&v.image.view(), init, rr, 4.0, ss, blur) {
-                    e2 += (r.pos - Vector2::new(t[0], t[1])).norm_squared();
-                    n += 1.0;
-                }
-            }
-            println!("radius {rr} smooth {ss}: n {n} rms {:.4}", (e2 / n).sqrt());
+        let mut e2 = 0.0;
+        for seed in 0..10 {
+            let v = render_fronto_parallel(board, 640, 480, 50.0, &RenderParams::hard(), seed);
+            let t = v.corners[22].unwrap();
+            let init = Vector2::new(t[0] + 0.7, t[1] - 0.5);
+            let blur = (2.5f64 * 2.5 + 1.0).sqrt();
+            let r = refine_corner(&v.image.view(), init, 20.0, 3.0, 1.0, blur).expect("refined");
+            e2 += (r.pos - Vector2::new(t[0], t[1])).norm_squared();
         }
+        let rms = (e2 / 10.0).sqrt();
+        assert!(rms < 0.15, "rms {rms}");
+    }
+
+    /// A window that does not fit in the image is refused, not clipped.
+    #[test]
+    fn refinement_refuses_windows_off_the_image() {
+        let data = vec![0u8; 32 * 32];
+        let img = GrayImage::new(&data, 32, 32, 32).unwrap();
+        assert!(refine_corner(&img, Vector2::new(2.0, 2.0), 6.0, 2.0, 1.0, 1.5).is_none());
+        assert!(refine_corner(&img, Vector2::new(f64::NAN, 2.0), 6.0, 2.0, 1.0, 1.5).is_none());
+        assert!(refine_corner(&img, Vector2::new(16.0, 16.0), 6.0, 2.0, 1.0, 1.5).is_none());
+    }
+
+    #[test]
+    fn edge_width_of_a_blurred_step_matches_its_sigma() {
+        let board = BoardSize::new(9, 6).unwrap();
+        let mut p = RenderParams::clean();
+        p.blur_sigma = 2.0;
+        p.noise_sigma = 0.0;
+        let v = render_fronto_parallel(board, 640, 480, 50.0, &p, 1);
+        let a = v.corners[21].unwrap();
+        let b = v.corners[22].unwrap();
+        let w = edge_width(
+            &v.image.view(),
+            Vector2::new(a[0], a[1]),
+            Vector2::new(b[0], b[1]),
+        )
+        .unwrap();
+        // 2.563 sigma, a little wider for the pixel footprint.
+        assert!((w - 2.563 * 2.0).abs() < 0.4, "width {w}");
     }
 }
