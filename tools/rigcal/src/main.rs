@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod calibrate;
 mod check;
+mod detect;
 
 #[derive(Parser)]
 #[command(name = "rigcal", version, about = "Calibrate the cameras of a mobile robot")]
@@ -24,6 +25,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Validate a pipeline.toml (syntax, types, graph) without running it.
     Check(check::CheckArgs),
+    /// Find the chessboard in images; --json prints corners.json.
+    Detect(detect::DetectArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +34,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Check(args) => check::run(args),
+        Command::Detect(args) => detect::run(args),
     };
     match result {
         Ok(code) => code,
