@@ -12,6 +12,7 @@ pub mod board;
 pub mod calibrate;
 pub mod camera;
 pub mod extrinsics;
+pub mod handeye;
 pub mod homography;
 pub mod lsq;
 pub mod pnp;
