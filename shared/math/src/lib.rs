@@ -17,6 +17,7 @@ pub mod homography;
 pub mod lsq;
 pub mod pnp;
 pub mod so3;
+pub mod stereo;
 pub mod synth;
 pub mod zhang;
 
