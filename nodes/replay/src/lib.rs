@@ -355,6 +355,14 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
                 missing = Some((name.clone(), port.port().consumers, port.subscriber_count()));
             }
         }
+        // In lockstep the acknowledging consumer (the far end of the
+        // chain) must be up too, or the first frames would be processed by
+        // a stage whose own consumer is not there yet.
+        if let (None, Some(ack)) = (&missing, &ack) {
+            if ack.publisher_count() == 0 {
+                missing = Some(("ack (its producer)".into(), 1, 0));
+            }
+        }
         let Some((port, consumers, connected)) = missing else {
             break;
         };

@@ -407,7 +407,17 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
             );
         }
         match rt.wait(&listeners, Duration::from_millis(500))? {
-            Wake::Stop => break,
+            Wake::Stop => {
+                rt.report_status(
+                    if step.all_solved() {
+                        "solved"
+                    } else {
+                        "stopped before solving"
+                    },
+                    true,
+                );
+                break;
+            }
             Wake::Timeout => {}
             Wake::Ready(fired) => {
                 for i in fired {

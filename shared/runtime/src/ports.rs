@@ -219,6 +219,7 @@ impl<T: PortMessage> Output<'_, T> {
 /// Receives fixed-size messages of type `T`.
 pub struct Input<'rt, T: PortMessage> {
     ep: Endpoint<'rt>,
+    service: PubSubFactory<Ipc, T, ()>,
     subscriber: Subscriber<Ipc, T, ()>,
     listener: Listener<Ipc>,
     gaps: GapCounter,
@@ -254,6 +255,12 @@ impl<T: PortMessage> Input<'_, T> {
                 .fetch_add(missed, Ordering::Relaxed);
             return Ok(Some(value));
         }
+    }
+
+    /// Publishers connected right now (is the producer up?).
+    pub fn publisher_count(&self) -> usize {
+        use iceoryx2::service::port_factory::PortFactory;
+        self.service.dynamic_config().number_of_publishers()
     }
 
     pub fn listener(&self) -> &Listener<Ipc> {
@@ -345,6 +352,7 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
 /// Receives byte slices with a typed header `H`, without copying them.
 pub struct SliceInput<'rt, H: PortMessage + Default> {
     ep: Endpoint<'rt>,
+    service: PubSubFactory<Ipc, [u8], H>,
     subscriber: Subscriber<Ipc, [u8], H>,
     listener: Listener<Ipc>,
     gaps: GapCounter,
@@ -381,6 +389,12 @@ impl<H: PortMessage + Default> SliceInput<'_, H> {
                 .fetch_add(missed, Ordering::Relaxed);
             return Ok(Some(sample));
         }
+    }
+
+    /// Publishers connected right now (is the producer up?).
+    pub fn publisher_count(&self) -> usize {
+        use iceoryx2::service::port_factory::PortFactory;
+        self.service.dynamic_config().number_of_publishers()
     }
 
     pub fn listener(&self) -> &Listener<Ipc> {
@@ -456,6 +470,7 @@ impl Runtime {
             .map_err(|e| ep.err(format!("cannot create the listener: {e:?}")))?;
         Ok(Input {
             ep,
+            service,
             subscriber,
             listener,
             gaps: GapCounter::default(),
@@ -527,6 +542,7 @@ impl Runtime {
             .map_err(|e| ep.err(format!("cannot create the listener: {e:?}")))?;
         Ok(SliceInput {
             ep,
+            service,
             subscriber,
             listener,
             gaps: GapCounter::default(),

@@ -27,22 +27,42 @@ pub fn run(args: CheckArgs) -> anyhow::Result<ExitCode> {
         pipeline.board.cols,
         pipeline.board.rows,
         pipeline.board.square_m,
-        pipeline.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>().join(", ")
+        pipeline
+            .cameras
+            .iter()
+            .map(|c| c.id.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     for node in pipeline.active_nodes() {
-        println!("  {} ({}, exec {}, restart {:?})", node.id, node.kind, node.exec, node.restart);
+        println!(
+            "  {} ({}, exec {}, restart {:?})",
+            node.id, node.kind, node.exec, node.restart
+        );
         for i in &node.inputs {
-            println!("    <- {} = {}/{} [{}]", i.port, i.from_node, i.from_output, i.ty);
+            println!(
+                "    <- {} = {}/{} [{}]",
+                i.port, i.from_node, i.from_output, i.ty
+            );
         }
         for o in &node.outputs {
-            let bytes = o.spec.max_bytes.map(|b| format!(", max {b} B")).unwrap_or_default();
+            let bytes = o
+                .spec
+                .max_bytes
+                .map(|b| format!(", max {b} B"))
+                .unwrap_or_default();
             println!(
                 "    -> {} [{}{}, queue {}, subscribers {}]",
                 o.name, o.spec.ty, bytes, o.spec.queue_depth, o.spec.subscribers
             );
         }
     }
-    let skipped: Vec<&str> = pipeline.nodes.iter().filter(|n| !n.active).map(|n| n.id.as_str()).collect();
+    let skipped: Vec<&str> = pipeline
+        .nodes
+        .iter()
+        .filter(|n| !n.active)
+        .map(|n| n.id.as_str())
+        .collect();
     if !skipped.is_empty() {
         println!("  not in {} mode: {}", pipeline.mode, skipped.join(", "));
     }

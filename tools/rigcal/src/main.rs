@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod calibrate;
 mod check;
 mod detect;
+mod run;
 
 #[derive(Parser)]
 #[command(name = "rigcal", version, about = "Calibrate the cameras of a mobile robot")]
@@ -27,6 +28,8 @@ enum Command {
     Check(check::CheckArgs),
     /// Find the chessboard in images; --json prints corners.json.
     Detect(detect::DetectArgs),
+    /// Run a pipeline: one process per node, supervised, until the recording is solved.
+    Run(run::RunArgs),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +38,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Check(args) => check::run(args),
         Command::Detect(args) => detect::run(args),
+        Command::Run(args) => run::run(args),
     };
     match result {
         Ok(code) => code,

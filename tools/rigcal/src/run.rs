@@ -1,0 +1,694 @@
+//! `rigcal run [PIPELINE] [--recording PATH] [--out DIR]`: the foreground
+//! launcher of a pipeline.
+//!
+//! It validates the pipeline (the same function as `rigcal check`), checks
+//! that every node's executable and the recording exist before anything
+//! starts, takes the run's lock, removes what a killed earlier run left in
+//! its iceoryx2 isolation (and says what), spawns one process per node in
+//! dependency order with its resolved section (`--config NODE.json`), waits
+//! for each to report ready, prefixes every log line with the node's id,
+//! shows a status line per node and a progress bar over the recording,
+//! restarts crashed nodes per their policy with backoff, forwards Ctrl-C
+//! (SIGTERM, a grace period, then SIGKILL), makes its children die with it
+//! (PR_SET_PDEATHSIG) and exits non-zero when a required node failed.
+//!
+//! Key design decision: the run is over when every node that finishes on its
+//! own (replay: recording sent; publisher: every camera's result written)
+//! has exited successfully; the long-running stages (detector, solver,
+//! recorder) are then stopped gracefully. Nodes talk to the launcher only
+//! through a line protocol on stdout (`@rigcal ready|status|progress`), so a
+//! node needs no extra IPC to be supervised.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use crossbeam_channel::{Receiver, Sender};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rigcal_pipeline::{
+    Iceoryx2Isolation, NodeKind, NodeParams, Pipeline, RestartPolicy, RunContext,
+};
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// The pipeline file.
+    #[arg(default_value = "pipeline.toml")]
+    pub pipeline: PathBuf,
+    /// Replay this recording (an .mcap file or a folder of images) instead
+    /// of the one the pipeline names.
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
+    /// Write results here instead of the pipeline's `runtime.out_dir`.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// What a child's output thread reports.
+enum Event {
+    Line {
+        node: usize,
+        stderr: bool,
+        text: String,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum State {
+    Starting,
+    Running,
+    Done,
+    Failed(String),
+    WaitingRestart(Instant),
+    Stopped,
+}
+
+struct Supervised {
+    id: String,
+    kind: NodeKind,
+    exe: PathBuf,
+    config_path: PathBuf,
+    restart: RestartPolicy,
+    max_restarts: u32,
+    required: bool,
+    child: Option<Child>,
+    state: State,
+    restarts: u32,
+    started_at: Instant,
+    status: String,
+    bar: ProgressBar,
+}
+
+impl Supervised {
+    /// Nodes that end by themselves when their work is done.
+    fn finishes_on_its_own(&self) -> bool {
+        matches!(self.kind, NodeKind::Replay | NodeKind::Publisher)
+    }
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let mut pipeline = match rigcal_pipeline::load(&args.pipeline) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("rigcal run: {e}");
+            return Ok(ExitCode::FAILURE);
+        }
+    };
+    if let Some(rec) = &args.recording {
+        let rec = std::path::absolute(rec).unwrap_or_else(|_| rec.clone());
+        pipeline
+            .override_recording(&rec)
+            .map_err(anyhow::Error::msg)?;
+    }
+    let out_dir = match &args.out {
+        Some(o) => o.clone(),
+        None => pipeline.resolve_path(&pipeline.runtime.out_dir),
+    };
+    let out_dir = std::path::absolute(&out_dir).unwrap_or(out_dir);
+
+    // Everything that can be checked before a process starts is checked now.
+    let exes = resolve_executables(&pipeline)?;
+    check_recordings(&pipeline)?;
+
+    let iso = isolation(&pipeline);
+    std::fs::create_dir_all(&iso.root)
+        .with_context(|| format!("creating the iceoryx2 root {}", iso.root.display()))?;
+    let _lock = RunLock::acquire(&iso)?;
+
+    // A killed earlier run leaves shared memory and node files behind.
+    let dead = rigcal_runtime::cleanup_dead_nodes(&iso).unwrap_or_else(|e| {
+        eprintln!("rigcal run: warning: {e}");
+        Vec::new()
+    });
+    let removed = rigcal_runtime::remove_run_resources(&iso);
+    if !dead.is_empty() || !removed.is_empty() {
+        eprintln!(
+            "rigcal run: removed stale iceoryx2 resources of an earlier run (prefix {:?}, root {}): {} dead node(s) [{}], {} leftover file(s)",
+            iso.prefix,
+            iso.root.display(),
+            dead.len(),
+            dead.join(", "),
+            removed.len()
+        );
+        for p in &removed {
+            eprintln!("rigcal run:   removed {}", p.display());
+        }
+    }
+
+    let run_dir = out_dir.join(".run");
+    if run_dir.exists() {
+        std::fs::remove_dir_all(&run_dir)
+            .with_context(|| format!("clearing {}", run_dir.display()))?;
+    }
+    std::fs::create_dir_all(run_dir.join("nodes"))
+        .with_context(|| format!("creating {}", run_dir.display()))?;
+    let run = RunContext {
+        run_id: format!(
+            "{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_millis())
+                .unwrap_or(0)
+        ),
+        out_dir: out_dir.clone(),
+        run_dir: run_dir.clone(),
+        iceoryx2: iso.clone(),
+    };
+
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
+
+    let multi = MultiProgress::with_draw_target(ProgressDrawTarget::stderr_with_hz(4));
+    let progress = multi.add(ProgressBar::new(0));
+    progress.set_style(
+        ProgressStyle::with_template("recording [{bar:30}] {pos}/{len} messages {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let (tx, rx) = crossbeam_channel::bounded::<Event>(1024);
+
+    let mut nodes = Vec::new();
+    for node in pipeline.active_nodes() {
+        let resolved = pipeline
+            .resolve_node(&node.id, &run)
+            .expect("active nodes resolve");
+        let config_path = run_dir.join("nodes").join(format!("{}.json", node.id));
+        std::fs::write(&config_path, resolved.to_json())
+            .with_context(|| format!("writing {}", config_path.display()))?;
+        let bar = multi.add(ProgressBar::new_spinner());
+        bar.set_style(
+            ProgressStyle::with_template("  {prefix:>10} {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        );
+        bar.set_prefix(node.id.clone());
+        nodes.push(Supervised {
+            id: node.id.clone(),
+            kind: node.kind,
+            exe: exes[&node.id].clone(),
+            config_path,
+            restart: node.restart,
+            max_restarts: node.max_restarts,
+            required: node.required,
+            child: None,
+            state: State::Starting,
+            restarts: 0,
+            started_at: Instant::now(),
+            status: String::new(),
+            bar,
+        });
+    }
+
+    let log = |multi: &MultiProgress, text: String| {
+        if multi.is_hidden() {
+            eprintln!("{text}");
+        } else {
+            let _ = multi.println(text);
+        }
+    };
+
+    let ready_timeout = Duration::from_millis(pipeline.runtime.ready_timeout_ms);
+    let mut failure: Option<String> = None;
+    // Start in dependency order, each one ready before the next.
+    for i in 0..nodes.len() {
+        if let Err(e) = spawn(&mut nodes[i], i, &tx) {
+            failure = Some(e.to_string());
+            break;
+        }
+        let t0 = Instant::now();
+        while nodes[i].state == State::Starting {
+            pump(
+                &rx,
+                &mut nodes,
+                &progress,
+                &multi,
+                &log,
+                Duration::from_millis(20),
+            );
+            if let Some(status) = nodes[i]
+                .child
+                .as_mut()
+                .and_then(|c| c.try_wait().ok().flatten())
+            {
+                failure = Some(format!(
+                    "node `{}` exited before it was ready ({})",
+                    nodes[i].id,
+                    describe(status)
+                ));
+                break;
+            }
+            if t0.elapsed() > ready_timeout || stop.load(Ordering::Relaxed) {
+                failure = Some(format!(
+                    "node `{}` did not report ready within {} ms",
+                    nodes[i].id,
+                    ready_timeout.as_millis()
+                ));
+                break;
+            }
+        }
+        if failure.is_some() {
+            break;
+        }
+    }
+
+    let backoff0 = Duration::from_millis(pipeline.runtime.restart_backoff_ms);
+    let mut interrupted = false;
+    while failure.is_none() {
+        pump(
+            &rx,
+            &mut nodes,
+            &progress,
+            &multi,
+            &log,
+            Duration::from_millis(25),
+        );
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            log(&multi, "rigcal run: interrupted: stopping the nodes".into());
+            break;
+        }
+        for i in 0..nodes.len() {
+            let n = &mut nodes[i];
+            if let State::WaitingRestart(at) = n.state {
+                if Instant::now() >= at {
+                    log(
+                        &multi,
+                        format!(
+                            "rigcal run: restarting node `{}` ({} of at most {})",
+                            n.id, n.restarts, n.max_restarts
+                        ),
+                    );
+                    if let Err(e) = spawn(n, i, &tx) {
+                        failure = Some(e.to_string());
+                    }
+                }
+                continue;
+            }
+            let Some(status) = n.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) else {
+                continue;
+            };
+            n.child = None;
+            let ok = status.success();
+            let restart = match n.restart {
+                RestartPolicy::Never => false,
+                RestartPolicy::OnFailure => !ok,
+                RestartPolicy::Always => !(ok && n.finishes_on_its_own()),
+            };
+            if ok && !restart {
+                n.state = State::Done;
+                n.bar.finish_with_message(format!("done ({})", n.status));
+                continue;
+            }
+            if restart && n.restarts < n.max_restarts {
+                n.restarts += 1;
+                let delay = backoff0
+                    .saturating_mul(1 << (n.restarts - 1).min(5))
+                    .min(Duration::from_secs(2));
+                log(
+                    &multi,
+                    format!(
+                        "rigcal run: node `{}` {} after {:.1} s; restart in {} ms",
+                        n.id,
+                        describe(status),
+                        n.started_at.elapsed().as_secs_f64(),
+                        delay.as_millis()
+                    ),
+                );
+                n.state = State::WaitingRestart(Instant::now() + delay);
+                n.bar
+                    .set_message(format!("crashed ({}), restarting", describe(status)));
+                continue;
+            }
+            let why = format!(
+                "node `{}` {}{}",
+                n.id,
+                describe(status),
+                if restart {
+                    format!(" (gave up after {} restarts)", n.restarts)
+                } else {
+                    String::new()
+                }
+            );
+            n.bar
+                .finish_with_message(format!("failed: {}", describe(status)));
+            n.state = State::Failed(why.clone());
+            if n.required {
+                failure = Some(why);
+            } else {
+                log(
+                    &multi,
+                    format!("rigcal run: {why} (not required: the run goes on)"),
+                );
+            }
+        }
+        let finite: Vec<&Supervised> = nodes.iter().filter(|n| n.finishes_on_its_own()).collect();
+        if !finite.is_empty()
+            && finite
+                .iter()
+                .all(|n| matches!(n.state, State::Done | State::Failed(_)))
+        {
+            break;
+        }
+    }
+
+    // Stop what still runs: SIGTERM, grace period, SIGKILL.
+    let grace = Duration::from_millis(pipeline.runtime.grace_ms);
+    for n in nodes.iter_mut() {
+        if let Some(c) = &n.child {
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        }
+        if matches!(n.state, State::WaitingRestart(_)) {
+            n.state = State::Stopped;
+        }
+    }
+    let t0 = Instant::now();
+    loop {
+        pump(
+            &rx,
+            &mut nodes,
+            &progress,
+            &multi,
+            &log,
+            Duration::from_millis(20),
+        );
+        let mut alive = false;
+        for n in nodes.iter_mut() {
+            if let Some(c) = n.child.as_mut() {
+                match c.try_wait() {
+                    Ok(Some(status)) => {
+                        n.child = None;
+                        if n.state != State::Done && !matches!(n.state, State::Failed(_)) {
+                            n.state = State::Stopped;
+                            n.bar
+                                .finish_with_message(format!("stopped ({})", describe(status)));
+                        }
+                    }
+                    _ => alive = true,
+                }
+            }
+        }
+        if !alive {
+            break;
+        }
+        if t0.elapsed() > grace {
+            for n in nodes.iter_mut() {
+                if let Some(c) = n.child.as_mut() {
+                    log(
+                        &multi,
+                        format!(
+                            "rigcal run: node `{}` did not stop within {} ms: killing it",
+                            n.id,
+                            grace.as_millis()
+                        ),
+                    );
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    n.child = None;
+                    n.state = State::Stopped;
+                }
+            }
+            break;
+        }
+    }
+    drop(tx);
+    // Drain the remaining log lines.
+    while let Ok(ev) = rx.recv_timeout(Duration::from_millis(200)) {
+        handle(ev, &mut nodes, &progress, &multi, &log);
+    }
+    progress.finish_and_clear();
+    let _ = multi.clear();
+
+    let leftovers = rigcal_runtime::remove_run_resources(&iso);
+    if failure.is_none() && !interrupted {
+        let _ = std::fs::remove_dir_all(&run_dir);
+    }
+    let _ = leftovers;
+    for n in &nodes {
+        let restarts = if n.restarts > 0 {
+            format!(", {} restart(s)", n.restarts)
+        } else {
+            String::new()
+        };
+        let state = match &n.state {
+            State::Done => "done".to_string(),
+            State::Stopped => "stopped".to_string(),
+            State::Failed(why) => format!("FAILED: {why}"),
+            other => format!("{other:?}"),
+        };
+        eprintln!(
+            "rigcal run: {:>10}: {state}{restarts}; last status: {}",
+            n.id, n.status
+        );
+    }
+    if let Some(f) = failure {
+        eprintln!("rigcal run: failed: {f}");
+        return Ok(ExitCode::FAILURE);
+    }
+    if interrupted {
+        return Ok(ExitCode::from(130));
+    }
+    eprintln!("rigcal run: done; results in {}", out_dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(0), _) => "exited cleanly".into(),
+        (Some(c), _) => format!("exited with code {c}"),
+        (_, Some(s)) => format!("was killed by signal {s}"),
+        _ => "ended".into(),
+    }
+}
+
+fn spawn(n: &mut Supervised, index: usize, tx: &Sender<Event>) -> anyhow::Result<()> {
+    let mut cmd = Command::new(&n.exe);
+    cmd.arg("--config")
+        .arg(&n.config_path)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            // Die with the launcher, whatever kills it.
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+            // Own process group: Ctrl-C reaches the launcher, which forwards
+            // it with a grace period, instead of hitting every node at once.
+            libc::setpgid(0, 0);
+            Ok(())
+        });
+    }
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("node `{}`: cannot start {}", n.id, n.exe.display()))?;
+    for (stream, stderr) in [
+        (
+            child
+                .stdout
+                .take()
+                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+            false,
+        ),
+        (
+            child
+                .stderr
+                .take()
+                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+            true,
+        ),
+    ] {
+        let Some(stream) = stream else { continue };
+        let tx = tx.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stream).lines() {
+                let Ok(text) = line else { break };
+                if tx
+                    .send(Event::Line {
+                        node: index,
+                        stderr,
+                        text,
+                    })
+                    .is_err()
+                {
+                    break;
+                }
+            }
+        });
+    }
+    n.child = Some(child);
+    n.state = State::Starting;
+    n.started_at = Instant::now();
+    n.bar.set_message("starting");
+    Ok(())
+}
+
+fn pump(
+    rx: &Receiver<Event>,
+    nodes: &mut [Supervised],
+    progress: &ProgressBar,
+    multi: &MultiProgress,
+    log: &impl Fn(&MultiProgress, String),
+    wait: Duration,
+) {
+    if let Ok(ev) = rx.recv_timeout(wait) {
+        handle(ev, nodes, progress, multi, log);
+        while let Ok(ev) = rx.try_recv() {
+            handle(ev, nodes, progress, multi, log);
+        }
+    }
+}
+
+fn handle(
+    ev: Event,
+    nodes: &mut [Supervised],
+    progress: &ProgressBar,
+    multi: &MultiProgress,
+    log: &impl Fn(&MultiProgress, String),
+) {
+    let Event::Line { node, stderr, text } = ev;
+    let n = &mut nodes[node];
+    if let Some(body) = text.strip_prefix("@rigcal ") {
+        let mut words = body.splitn(2, ' ');
+        match (words.next(), words.next()) {
+            (Some("ready"), _) => {
+                if n.state == State::Starting {
+                    n.state = State::Running;
+                }
+                n.bar.set_message("ready");
+            }
+            (Some("status"), Some(s)) => {
+                n.status = s.to_string();
+                n.bar.set_message(s.to_string());
+            }
+            (Some("progress"), Some(s)) => {
+                let mut it = s.split(' ').filter_map(|v| v.parse::<u64>().ok());
+                if let (Some(done), Some(total)) = (it.next(), it.next()) {
+                    progress.set_length(total);
+                    progress.set_position(done);
+                }
+            }
+            _ => log(multi, format!("[{}] {text}", n.id)),
+        }
+        return;
+    }
+    let _ = stderr;
+    log(multi, format!("[{}] {text}", n.id));
+}
+
+/// Finds each active node's executable: a path (relative to the pipeline
+/// file) when `exec` has a slash, else beside the `rigcal` binary, else on
+/// `PATH`.
+fn resolve_executables(p: &Pipeline) -> anyhow::Result<BTreeMap<String, PathBuf>> {
+    let here = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf));
+    let path_dirs: Vec<PathBuf> = std::env::var_os("PATH")
+        .map(|v| std::env::split_paths(&v).collect())
+        .unwrap_or_default();
+    let mut out = BTreeMap::new();
+    let mut missing = Vec::new();
+    for n in p.active_nodes() {
+        let candidates: Vec<PathBuf> = if n.exec.contains('/') {
+            vec![p.resolve_path(Path::new(&n.exec))]
+        } else {
+            here.iter()
+                .chain(&path_dirs)
+                .map(|d| d.join(&n.exec))
+                .collect()
+        };
+        match candidates.into_iter().find(|c| is_executable(c)) {
+            Some(c) => {
+                out.insert(n.id.clone(), c);
+            }
+            None => missing.push(format!(
+                "{}:{}: node `{}`: executable `{}` not found ({})",
+                p.path.display(),
+                n.line,
+                n.id,
+                n.exec,
+                if n.exec.contains('/') { "no such file".to_string() } else { "looked beside rigcal and on PATH; build it with `cargo build --release --workspace`".to_string() }
+            )),
+        }
+    }
+    if !missing.is_empty() {
+        bail!("{}", missing.join("\n"));
+    }
+    Ok(out)
+}
+
+fn is_executable(p: &Path) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+}
+
+/// Fails early, naming the file, when a replay source is missing, not a
+/// recording, of the wrong schema, or matches no images.
+fn check_recordings(p: &Pipeline) -> anyhow::Result<()> {
+    for n in p.active_nodes() {
+        let NodeParams::Replay(params) = &n.params else {
+            continue;
+        };
+        let mut params = params.clone();
+        params.source = p.resolve_path(&params.source);
+        let cameras: Vec<String> = p.cameras.iter().map(|c| c.id.clone()).collect();
+        match rigcal_replay::plan(&params, &cameras) {
+            Ok((plan, damage)) => {
+                if plan.is_empty() {
+                    bail!(
+                        "node `{}`: recording {} holds nothing to replay",
+                        n.id,
+                        params.source.display()
+                    );
+                }
+                if let Some(d) = damage {
+                    eprintln!("rigcal run: warning: recording {} is damaged and will replay only up to it: {d}", params.source.display());
+                }
+            }
+            Err(e) => bail!("node `{}` (params.source): {e}", n.id),
+        }
+    }
+    Ok(())
+}
+
+fn isolation(p: &Pipeline) -> Iceoryx2Isolation {
+    let prefix =
+        std::env::var("RIGCAL_IOX2_PREFIX").unwrap_or_else(|_| p.runtime.iceoryx2_prefix.clone());
+    let root = std::env::var_os("RIGCAL_IOX2_ROOT")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| p.resolve_path(&p.runtime.iceoryx2_root));
+    let root = std::path::absolute(&root).unwrap_or(root);
+    Iceoryx2Isolation { prefix, root }
+}
+
+/// One launcher per isolation at a time: an flock on `<root>.lock`, released
+/// by the kernel when the launcher dies, however it dies.
+// The file is held only for its lock; dropping it unlocks.
+struct RunLock(#[allow(dead_code)] std::fs::File);
+
+impl RunLock {
+    fn acquire(iso: &Iceoryx2Isolation) -> anyhow::Result<Self> {
+        use std::os::fd::AsRawFd;
+        let path = iso.root.with_extension("lock");
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .with_context(|| format!("opening the run lock {}", path.display()))?;
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            bail!(
+                "another `rigcal run` is using the iceoryx2 prefix {:?} under {} (lock {}); stop it, or give this run its own with RIGCAL_IOX2_PREFIX / RIGCAL_IOX2_ROOT",
+                iso.prefix,
+                iso.root.display(),
+                path.display()
+            );
+        }
+        Ok(Self(file))
+    }
+}
