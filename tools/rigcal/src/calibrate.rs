@@ -12,7 +12,9 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use rigcal_math::aggregate::zscore_average;
-use rigcal_math::calibrate::{calibrate, CalibrationOptions, FixedParameters, OutlierRejection, RobustLoss};
+use rigcal_math::calibrate::{
+    calibrate, CalibrationOptions, FixedParameters, OutlierRejection, RobustLoss,
+};
 use rigcal_math::{Board, CameraModel, ViewObservation};
 use rigcal_report::calibration::{aggregation_section, CalibrationFile, RunEntry};
 use rigcal_report::corners::{CornerSet, CornersFile};
@@ -72,8 +74,14 @@ fn parse_board_size(s: &str) -> Result<(usize, usize), String> {
     let (a, b) = s
         .split_once(['x', 'X'])
         .ok_or_else(|| format!("'{s}' is not COLSxROWS (e.g. 9x6)"))?;
-    let cols: usize = a.trim().parse().map_err(|_| format!("'{a}' is not a corner count"))?;
-    let rows: usize = b.trim().parse().map_err(|_| format!("'{b}' is not a corner count"))?;
+    let cols: usize = a
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{a}' is not a corner count"))?;
+    let rows: usize = b
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{b}' is not a corner count"))?;
     Board::new(cols, rows, 1.0).map_err(|e| e.to_string())?;
     Ok((cols, rows))
 }
@@ -91,7 +99,10 @@ pub fn parse_length_m(s: &str) -> Result<f64, String> {
     } else {
         return Err(format!("'{s}' needs a unit: mm, cm or m (e.g. 30mm)"));
     };
-    let v: f64 = num.trim().parse().map_err(|_| format!("'{s}' is not a length"))?;
+    let v: f64 = num
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}' is not a length"))?;
     if !(v.is_finite() && v > 0.0) {
         return Err(format!("'{s}' must be positive"));
     }
@@ -99,13 +110,16 @@ pub fn parse_length_m(s: &str) -> Result<f64, String> {
 }
 
 fn parse_model(s: &str) -> Result<CameraModel, String> {
-    CameraModel::from_name(s).ok_or_else(|| format!("unknown model '{s}': use brown5, brown8 or kb4"))
+    CameraModel::from_name(s)
+        .ok_or_else(|| format!("unknown model '{s}': use brown5, brown8 or kb4"))
 }
 
 fn parse_loss(s: &str) -> Result<RobustLoss, String> {
     let (kind, arg) = s.split_once(':').unwrap_or((s, ""));
     let px = || -> Result<f64, String> {
-        let v: f64 = arg.parse().map_err(|_| format!("'{s}': the loss needs a scale in px, e.g. huber:1.0"))?;
+        let v: f64 = arg
+            .parse()
+            .map_err(|_| format!("'{s}': the loss needs a scale in px, e.g. huber:1.0"))?;
         if v > 0.0 && v.is_finite() {
             Ok(v)
         } else {
@@ -114,9 +128,13 @@ fn parse_loss(s: &str) -> Result<RobustLoss, String> {
     };
     match kind {
         "none" => Ok(RobustLoss::None),
-        "huber" => Ok(RobustLoss::Huber { threshold_px: px()? }),
+        "huber" => Ok(RobustLoss::Huber {
+            threshold_px: px()?,
+        }),
         "cauchy" => Ok(RobustLoss::Cauchy { scale_px: px()? }),
-        _ => Err(format!("unknown loss '{s}': use none, huber:PX or cauchy:PX")),
+        _ => Err(format!(
+            "unknown loss '{s}': use none, huber:PX or cauchy:PX"
+        )),
     }
 }
 
@@ -186,12 +204,54 @@ fn load_corner_set(args: &CalibrateArgs) -> anyhow::Result<CornerSet> {
         bail!("calibrating from images needs --board COLSxROWS and --square SIZE (e.g. --board 9x6 --square 30mm)");
     };
     let board = Board::new(cols, rows, square)?;
-    detect_corner_set(&args.inputs, board)
+    detect_corner_set(&args.inputs, board, &args.out)
 }
 
-/// Detect the board in images; implemented with the detector.
-fn detect_corner_set(_inputs: &[PathBuf], _board: Board) -> anyhow::Result<CornerSet> {
-    bail!("calibrating from images needs the chessboard detector, which is not built into this version yet; use --corners corners.json")
+/// Detect the board in every image (with a progress bar), keep the images
+/// where it was found (whole or partial), and say which were not usable.
+/// The detected corners are written beside the result as `corners.json`, so
+/// a calibration can be re-run or audited without detecting again.
+fn detect_corner_set(inputs: &[PathBuf], board: Board, out: &Path) -> anyhow::Result<CornerSet> {
+    let files = crate::detect::expand_inputs(inputs)?;
+    if files.is_empty() {
+        bail!(
+            "no image files in {}",
+            inputs
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let size = rigcal_detect::BoardSize::new(board.cols(), board.rows())?;
+    let bar = indicatif::ProgressBar::new(files.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("detecting {bar:30} {pos}/{len} {msg}")
+            .expect("valid template"),
+    );
+    let results = crate::detect::detect_files(&files, size, |r| {
+        bar.set_message(r.name.clone());
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    for r in &results {
+        let usable = matches!(&r.outcome, crate::detect::FileOutcome::Detected { detection, .. } if detection.found || detection.partial);
+        if !usable {
+            eprintln!("  skipped {}", crate::detect::describe(r));
+        }
+    }
+    let Some((mut doc, other_size)) = crate::detect::corners_file(&results, size, board.square_m())
+    else {
+        bail!("none of the {} images could be read", files.len());
+    };
+    for name in other_size {
+        eprintln!("  skipped {name}: its size differs from the first image's");
+    }
+    doc.views.retain(|v| v.corners.iter().any(|c| c.is_some()));
+    let json = serde_json::to_string_pretty(&doc)? + "\n";
+    rigcal_report::write_atomic(&out.join("corners.json"), json.as_bytes())?;
+    doc.validate()
+        .map_err(|e| anyhow::anyhow!("detected corners: {e}"))
 }
 
 /// The paper's procedure: calibrate consecutive runs of `run_size` views
@@ -229,14 +289,30 @@ fn aggregate_runs(
         }
     }
     let Some(filtered) = zscore_average(&params, threshold) else {
-        bail!("no run of {run_size} views could be calibrated: {:?}", runs.iter().filter_map(|r| r.error.as_deref()).collect::<Vec<_>>());
+        bail!(
+            "no run of {run_size} views could be calibrated: {:?}",
+            runs.iter()
+                .filter_map(|r| r.error.as_deref())
+                .collect::<Vec<_>>()
+        );
     };
-    Ok(aggregation_section(options.model, run_size, threshold, runs, &filtered))
+    Ok(aggregation_section(
+        options.model,
+        run_size,
+        threshold,
+        runs,
+        &filtered,
+    ))
 }
 
 fn print_summary(file: &CalibrationFile, path: &Path) {
     let used = file.views.iter().filter(|v| v.used).count();
-    let sd = |k: &str| file.std_dev.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+    let sd = |k: &str| {
+        file.std_dev
+            .get(k)
+            .and_then(|v| v.as_f64())
+            .unwrap_or(f64::NAN)
+    };
     let k = &file.camera_matrix;
     println!(
         "{} camera, {}x{}, {} of {} views, {} corners, RMS {:.4} px",
@@ -248,8 +324,20 @@ fn print_summary(file: &CalibrationFile, path: &Path) {
         file.solver.corners_used,
         file.rms_px
     );
-    println!("  fx = {:.3} +- {:.3}   fy = {:.3} +- {:.3}", k[0][0], sd("fx"), k[1][1], sd("fy"));
-    println!("  cx = {:.3} +- {:.3}   cy = {:.3} +- {:.3}", k[0][2], sd("cx"), k[1][2], sd("cy"));
+    println!(
+        "  fx = {:.3} +- {:.3}   fy = {:.3} +- {:.3}",
+        k[0][0],
+        sd("fx"),
+        k[1][1],
+        sd("fy")
+    );
+    println!(
+        "  cx = {:.3} +- {:.3}   cy = {:.3} +- {:.3}",
+        k[0][2],
+        sd("cx"),
+        k[1][2],
+        sd("cy")
+    );
     let names = &file.covariance.parameters[4..];
     let dist: Vec<String> = names
         .iter()

@@ -151,3 +151,30 @@ fn paper_aggregation_is_reported_beside_the_joint_solve() {
     let joint = doc["camera_matrix"][0][0].as_f64().unwrap();
     assert!((fx - joint).abs() < 0.05 * joint, "aggregated {fx} vs joint {joint}");
 }
+
+/// The whole desk workflow on the bundled images: detect, calibrate, write
+/// the result and the detected corners.
+#[test]
+fn calibrates_the_bundled_left_images() {
+    let out = tempfile::tempdir().unwrap();
+    let images: Vec<PathBuf> = (1..=14)
+        .filter(|i| *i != 10)
+        .map(|i| repo().join(format!("data/opencv-stereo-640x480/left{i:02}.jpg")))
+        .collect();
+    let status = rigcal()
+        .args(["calibrate", "--board", "9x6", "--square", "30mm", "--out"])
+        .arg(out.path())
+        .args(&images)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let cal = read_json(&out.path().join("calibration.json"));
+    let used = cal["views"].as_array().unwrap().iter().filter(|v| v["used"] == true).count();
+    assert_eq!(used, 13);
+    // Our corners fit better than OpenCV's cornerSubPix corners (0.409 px).
+    assert!(cal["rms_px"].as_f64().unwrap() < 0.3, "{}", cal["rms_px"]);
+    let fx = cal["camera_matrix"][0][0].as_f64().unwrap();
+    assert!((fx - 536.07).abs() < 5.0, "fx {fx}");
+    let corners = read_json(&out.path().join("corners.json"));
+    assert_eq!(corners["views"].as_array().unwrap().len(), 13);
+}
