@@ -102,7 +102,10 @@ pub struct CalibrationFile {
     pub aggregation: Option<Aggregation>,
     /// Filled by the extrinsics solver; empty for a single-camera calibration.
     #[serde(default)]
-    pub extrinsics: Vec<Value>,
+    pub extrinsics: Vec<crate::extrinsics::ExtrinsicEntry>,
+    /// Extrinsic methods that could not run, and why.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extrinsics_skipped: Vec<crate::extrinsics::SkippedMethod>,
 }
 
 fn finite_or_null(v: f64) -> Value {
@@ -217,6 +220,7 @@ impl CalibrationFile {
             solver,
             aggregation: None,
             extrinsics: Vec::new(),
+            extrinsics_skipped: Vec::new(),
         }
     }
 

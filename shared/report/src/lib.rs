@@ -9,6 +9,7 @@
 
 pub mod calibration;
 pub mod corners;
+pub mod extrinsics;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
