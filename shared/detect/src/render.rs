@@ -195,21 +195,30 @@ pub fn render_view(
         .flat_map(|r| (0..cols).map(move |c| (r, c)))
         .map(|(r, c)| {
             let p = camera_from_board * board.object_point(r, c);
-            camera
-                .project(&Vector3::new(p.x, p.y, p.z))
-                .filter(|u| {
-                    u.x >= 0.0
-                        && u.y >= 0.0
-                        && u.x <= (width - 1) as f64
-                        && u.y <= (height - 1) as f64
-                })
-                .map(|u| [u.x, u.y])
+            visible_pixel(camera, &p.coords, width, height)
         })
         .collect();
     RenderedView {
         image: finish(plane, params, seed),
         corners,
     }
+}
+
+/// Where a camera-frame point shows in the image, if it does. Beyond the
+/// range where the distortion is invertible `project` folds back into the
+/// image; such points are not visible (their ray does not come back).
+pub fn visible_pixel(
+    camera: &Camera,
+    p: &Vector3<f64>,
+    width: usize,
+    height: usize,
+) -> Option<[f64; 2]> {
+    let u = camera.project(p)?;
+    if !(u.x >= 0.0 && u.y >= 0.0 && u.x <= (width as f64 - 1.0) && u.y <= (height as f64 - 1.0)) {
+        return None;
+    }
+    let ray = camera.unproject(&u).ok()?;
+    (ray.dot(&p.normalize()) > 1.0 - 1e-9).then_some([u.x, u.y])
 }
 
 /// Blur, vignette, gradient, noise, quantize.
