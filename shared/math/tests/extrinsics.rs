@@ -261,3 +261,74 @@ fn bad_views_are_named_and_skipped() {
         "{err}"
     );
 }
+
+/// The paper's intrinsics recipe (10 near-fronto-parallel rig images) is
+/// flagged; in-place turns at each waypoint make the board oblique and fix it.
+#[test]
+fn rig_views_alone_are_flagged_and_turns_fix_the_focal_length() {
+    use rigcal_math::calibrate::{
+        calibrate, CalibrationOptions, CalibrationWarning, ViewObservation,
+    };
+    let as_views = |s: &synth::Session| -> Vec<ViewObservation> {
+        s.views
+            .iter()
+            .map(|v| ViewObservation {
+                name: v.name.clone(),
+                corners: v.corners.clone(),
+            })
+            .collect()
+    };
+    let spec = SessionSpec::paper_like();
+    let mut worst_flat: f64 = 0.0;
+    let mut sq_turns = 0.0;
+    let seeds = 10;
+    for seed in 0..seeds {
+        let s = synth::session(&mut synth::rng(600 + seed), &spec, &board());
+        let cal = calibrate(
+            &board(),
+            spec.image_size,
+            &as_views(&s),
+            &CalibrationOptions::default(),
+        )
+        .unwrap();
+        assert!(
+            cal.warnings.iter().any(|w| matches!(
+                w,
+                CalibrationWarning::IllConditionedFocalLength { .. }
+                    | CalibrationWarning::NearlyParallelViews { .. }
+            )),
+            "seed {seed}: {:?}",
+            cal.warnings
+        );
+        worst_flat = worst_flat.max((cal.camera.fx / spec.camera.fx - 1.0).abs());
+        // The board must stay in view: with fx = 900 at 1280 px the half
+        // field of view is 35 deg, so the turns stay within 25 deg.
+        let turned = SessionSpec {
+            turns_rad: [-25.0f64, -12.0, 12.0, 25.0]
+                .iter()
+                .map(|t| t.to_radians())
+                .collect(),
+            ..spec.clone()
+        };
+        let s = synth::session(&mut synth::rng(600 + seed), &turned, &board());
+        let cal = calibrate(
+            &board(),
+            spec.image_size,
+            &as_views(&s),
+            &CalibrationOptions::default(),
+        )
+        .unwrap();
+        sq_turns += (cal.camera.fx / spec.camera.fx - 1.0).powi(2);
+    }
+    let rms_turns = (sq_turns / seeds as f64).sqrt();
+    println!(
+        "fx error: rig views only worst {:.2}%, with turns RMS {:.3}%",
+        worst_flat * 100.0,
+        rms_turns * 100.0
+    );
+    assert!(
+        worst_flat > 0.01,
+        "the rig-only recipe should be visibly off: {worst_flat}"
+    );
+    assert!(rms_turns < 0.005, "with turns: {rms_turns}");
+}
