@@ -12,9 +12,14 @@ mod calibrate;
 mod check;
 mod detect;
 mod run;
+mod synth;
 
 #[derive(Parser)]
-#[command(name = "rigcal", version, about = "Calibrate the cameras of a mobile robot")]
+#[command(
+    name = "rigcal",
+    version,
+    about = "Calibrate the cameras of a mobile robot"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -30,6 +35,8 @@ enum Command {
     Detect(detect::DetectArgs),
     /// Run a pipeline: one process per node, supervised, until the recording is solved.
     Run(run::RunArgs),
+    /// Simulated data with ground truth (`rigcal synth session ...`).
+    Synth(synth::SynthArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +46,7 @@ fn main() -> ExitCode {
         Command::Check(args) => check::run(args),
         Command::Detect(args) => detect::run(args),
         Command::Run(args) => run::run(args),
+        Command::Synth(args) => synth::run(args),
     };
     match result {
         Ok(code) => code,

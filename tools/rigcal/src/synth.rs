@@ -1,0 +1,578 @@
+//! `rigcal synth session`: a simulated on-robot calibration session with
+//! ground truth.
+//!
+//! ```text
+//! rigcal synth session --out DIR --seed N [--camera-in-base "x y z roll pitch yaw"]
+//!     [--cameras rgb,ir_left,ir_right] [--loc-noise 10mm,0.5deg] [--odom-noise 1mm,0.05deg]
+//!     [--turns -35,35] [--corner-noise PX] [--depth-noise PERCENT] [--runs N]
+//! ```
+//!
+//! Writes `DIR/session.mcap` (the pipeline's recording format: rendered
+//! images per camera on `/rigcal/<camera>/image_raw`, registered depth of the
+//! first camera on `/rigcal/depth/image_raw`, localization (`map`) and wheel
+//! odometry (`odom`) poses on `/rigcal/odom`, lift states, and the
+//! sequencer's commands: go to waypoint, lift to height, capture now) and
+//! `DIR/truth.json` (true intrinsics in calibration.json's form, the true
+//! mount and camera-to-camera transforms as `extrinsics` entries, the rig
+//! and the true robot poses).
+//!
+//! The procedure is the paper's: 5 map waypoints x 2 lift heights per run;
+//! `--turns` adds in-place turns (degrees) at each waypoint. With
+//! `--corner-noise PX` the recording also carries the true corners plus
+//! Gaussian noise of PX on `/rigcal/<camera>/corners` (a corner-level
+//! session for solver-only pipelines); without it the pipeline's detector
+//! finds the corners in the rendered images.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rigcal_detect::render::{render_view, RenderParams};
+use rigcal_math::extrinsics::{NoiseModel, Planar};
+use rigcal_math::synth::{self, SessionSpec};
+use rigcal_math::{Board, Camera};
+use rigcal_messages::{
+    CameraId, Command, CommandKind, Corner, Corners, FrameHeader, LiftMotion, LiftState,
+    PixelFormat, Pose, PoseFrame, WireType, MAX_CORNERS, TEXT_CAPACITY,
+};
+use rigcal_recording::RecordingWriter;
+use rigcal_report::extrinsics::ExtrinsicEntry;
+
+#[derive(clap::Args, Debug)]
+pub struct SynthArgs {
+    #[command(subcommand)]
+    what: SynthCommand,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum SynthCommand {
+    /// A simulated robot calibration session (MCAP recording + truth.json).
+    Session(SessionArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SessionArgs {
+    /// Output directory (session.mcap, truth.json).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The first camera's true mount: "x y z roll pitch yaw" (metres,
+    /// degrees; R = Rz(yaw) Ry(pitch) Rx(roll) of base_from_camera, optical
+    /// frame). Default: the paper's measured position, 1.5 deg off the
+    /// nominal rotation.
+    #[arg(long, allow_hyphen_values = true)]
+    camera_in_base: Option<String>,
+    /// Cameras of the RGB-D unit to simulate (rgb, ir_left, ir_right).
+    #[arg(long, default_value = "rgb", value_delimiter = ',')]
+    cameras: Vec<String>,
+    /// Localization sigma per station: "XYmm,YAWdeg".
+    #[arg(long, default_value = "10mm,0.5deg")]
+    loc_noise: String,
+    /// Relative wheel-odometry sigma per in-place turn: "XYmm,YAWdeg".
+    #[arg(long, default_value = "1mm,0.05deg")]
+    odom_noise: String,
+    /// In-place yaw offsets at each waypoint, degrees (none by default, as in the paper).
+    #[arg(long, allow_hyphen_values = true, value_delimiter = ',')]
+    turns: Vec<f64>,
+    /// Also record true corners + this much Gaussian noise (px) on /rigcal/<camera>/corners.
+    #[arg(long)]
+    corner_noise: Option<f64>,
+    /// Relative depth noise, percent (1 sigma).
+    #[arg(long, default_value_t = 1.0)]
+    depth_noise: f64,
+    /// Repetitions of the procedure.
+    #[arg(long, default_value_t = 1)]
+    runs: usize,
+    /// Lift height noise, mm (1 sigma).
+    #[arg(long, default_value_t = 0.1)]
+    lift_noise: f64,
+}
+
+/// `"10mm,0.5deg"` -> (metres, radians).
+fn parse_noise(s: &str, what: &str) -> anyhow::Result<(f64, f64)> {
+    let (a, b) = s
+        .split_once(',')
+        .with_context(|| format!("{what} '{s}': expected \"XYmm,YAWdeg\", e.g. \"10mm,0.5deg\""))?;
+    let xy = crate::calibrate::parse_length_m(a).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+    let yaw: f64 = b
+        .trim()
+        .strip_suffix("deg")
+        .with_context(|| format!("{what} '{s}': the angle needs 'deg'"))?
+        .trim()
+        .parse()
+        .with_context(|| format!("{what} '{s}': not an angle"))?;
+    if !(yaw.is_finite() && yaw >= 0.0) {
+        bail!("{what} '{s}': the angle must be non-negative");
+    }
+    Ok((xy, yaw.to_radians()))
+}
+
+fn parse_mount(s: &str) -> anyhow::Result<Isometry3<f64>> {
+    let v: Vec<f64> = s
+        .split_whitespace()
+        .map(|x| x.parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--camera-in-base '{s}': six numbers expected"))?;
+    if v.len() != 6 || v.iter().any(|x| !x.is_finite()) {
+        bail!("--camera-in-base '{s}': six finite numbers \"x y z roll pitch yaw\" expected");
+    }
+    let r =
+        UnitQuaternion::from_euler_angles(v[3].to_radians(), v[4].to_radians(), v[5].to_radians());
+    Ok(Isometry3::from_parts(
+        Translation3::new(v[0], v[1], v[2]),
+        r,
+    ))
+}
+
+/// The simulated RGB-D unit: the colour camera, and two IR cameras with a
+/// 50 mm baseline, the left one 15 mm to the colour camera's left (as on a
+/// RealSense D435), with a small rotation each.
+fn unit_camera(id: &str) -> anyhow::Result<(Camera, Isometry3<f64>, PixelFormat)> {
+    Ok(match id {
+        "rgb" => (
+            Camera::brown5(900.0, 900.0, 640.0, 360.0, [-0.05, 0.02, 0.0, 0.0, 0.0]),
+            Isometry3::identity(),
+            PixelFormat::Rgb8,
+        ),
+        "ir_left" => (
+            Camera::brown5(640.0, 640.0, 640.0, 360.0, [-0.02, 0.005, 0.0, 0.0, 0.0]),
+            Isometry3::new(
+                Vector3::new(-0.015, 0.0005, 0.0002),
+                Vector3::new(0.002, -0.003, 0.001),
+            ),
+            PixelFormat::Gray8,
+        ),
+        "ir_right" => (
+            Camera::brown5(641.0, 641.0, 638.0, 361.0, [-0.02, 0.005, 0.0, 0.0, 0.0]),
+            Isometry3::new(
+                Vector3::new(0.035, 0.0003, -0.0004),
+                Vector3::new(-0.001, 0.002, -0.002),
+            ),
+            PixelFormat::Gray8,
+        ),
+        other => bail!("unknown camera '{other}': use rgb, ir_left, ir_right"),
+    })
+}
+
+fn quaternion_xyzw(yaw: f64) -> [f64; 4] {
+    let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+    [q.i, q.j, q.k, q.w]
+}
+
+fn pose_message(
+    frame: PoseFrame,
+    seq: u64,
+    stamp_ns: u64,
+    p: &Planar,
+    sigma_xy: f64,
+    sigma_yaw: f64,
+) -> Pose {
+    let mut covariance = [0.0; 36];
+    covariance[0] = sigma_xy * sigma_xy;
+    covariance[7] = sigma_xy * sigma_xy;
+    covariance[35] = sigma_yaw * sigma_yaw;
+    Pose {
+        version: Pose::VERSION,
+        frame: frame.code(),
+        seq,
+        stamp_ns,
+        position: [p.x, p.y, 0.0],
+        orientation_xyzw: quaternion_xyzw(p.yaw),
+        covariance,
+    }
+}
+
+fn command(
+    kind: CommandKind,
+    seq: u64,
+    stamp_ns: u64,
+    waypoint: u32,
+    height_mm: f64,
+    p: &Planar,
+) -> Command {
+    Command {
+        version: Command::VERSION,
+        kind: kind.code(),
+        seq,
+        stamp_ns,
+        lift_height_mm: height_mm,
+        waypoint,
+        _reserved: 0,
+        x: p.x,
+        y: p.y,
+        yaw: p.yaw,
+    }
+}
+
+fn lift_state(seq: u64, stamp_ns: u64, height_mm: f64) -> LiftState {
+    LiftState {
+        version: LiftState::VERSION,
+        motion: LiftMotion::Idle.code(),
+        seq,
+        stamp_ns,
+        height_mm,
+        last_error_len: 0,
+        last_error: [0; TEXT_CAPACITY],
+    }
+}
+
+pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
+    match args.what {
+        SynthCommand::Session(a) => session(a),
+    }
+}
+
+fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
+    let (loc_xy, loc_yaw) = parse_noise(&a.loc_noise, "--loc-noise")?;
+    let (odom_xy, odom_yaw) = parse_noise(&a.odom_noise, "--odom-noise")?;
+    if a.runs == 0 || a.runs > 50 {
+        bail!("--runs must be 1..=50, got {}", a.runs);
+    }
+    if !(a.depth_noise.is_finite() && a.depth_noise >= 0.0) {
+        bail!("--depth-noise must be a non-negative percentage");
+    }
+    if a.cameras.is_empty() {
+        bail!("--cameras needs at least one camera");
+    }
+    let units: Vec<(String, Camera, Isometry3<f64>, PixelFormat)> = a
+        .cameras
+        .iter()
+        .map(|id| unit_camera(id).map(|(c, t, f)| (id.clone(), c, t, f)))
+        .collect::<anyhow::Result<_>>()?;
+    let board = Board::new(9, 6, 0.03)?;
+    let mut spec = SessionSpec::paper_like();
+    spec.camera = units[0].1;
+    if let Some(m) = &a.camera_in_base {
+        spec.base_from_camera = parse_mount(m)?;
+    }
+    spec.turns_rad = a.turns.iter().map(|t| t.to_radians()).collect();
+    spec.runs = a.runs;
+    spec.depth_noise = Some(a.depth_noise / 100.0);
+    spec.noise = NoiseModel {
+        corner_px: a.corner_noise.unwrap_or(0.0),
+        loc_xy_m: loc_xy,
+        loc_yaw_rad: loc_yaw,
+        odom_xy_m: odom_xy,
+        odom_yaw_rad: odom_yaw,
+        lift_m: a.lift_noise * 1e-3,
+    };
+    // Views are kept when the first camera sees enough of the board.
+    let session = synth::session(&mut synth::rng(a.seed), &spec, &board);
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let path = a.out.join("session.mcap");
+    let scene = scene_toml(&spec, &a);
+    let mut w = RecordingWriter::create(&path, &scene, "synth-session")?;
+    let (width, height) = (spec.image_size[0], spec.image_size[1]);
+    let bar = indicatif::ProgressBar::new(session.views.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("rendering {bar:30} {pos}/{len}")
+            .expect("template"),
+    );
+    let mut seq = 0u64;
+    let mut t_ns = 1_000_000_000u64;
+    let mut last_station = usize::MAX;
+    let mut noise_rng = synth::rng(a.seed ^ 0x5eed);
+    for (vi, view) in session.views.iter().enumerate() {
+        seq += 1;
+        if view.station != last_station {
+            last_station = view.station;
+            t_ns += 5_000_000_000;
+            let truth = session.true_map_from_base[vi];
+            w.write_command(&command(
+                CommandKind::GoToWaypoint,
+                seq,
+                t_ns,
+                view.waypoint as u32,
+                0.0,
+                &truth,
+            ))?;
+            t_ns += 2_000_000_000;
+            w.write_pose(&pose_message(
+                PoseFrame::Map,
+                seq,
+                t_ns,
+                &view.map_from_base,
+                loc_xy,
+                loc_yaw,
+            ))?;
+            if let Some(o) = view.odom_from_base {
+                w.write_pose(&pose_message(
+                    PoseFrame::Odom,
+                    seq,
+                    t_ns,
+                    &o,
+                    odom_xy,
+                    odom_yaw,
+                ))?;
+            }
+        }
+        t_ns += 1_000_000_000;
+        let h_mm = view.lift_height_m * 1e3;
+        w.write_command(&command(
+            CommandKind::LiftTo,
+            seq,
+            t_ns,
+            view.waypoint as u32,
+            h_mm,
+            &view.map_from_base,
+        ))?;
+        t_ns += 1_000_000_000;
+        w.write_lift(&lift_state(seq, t_ns, h_mm))?;
+        t_ns += 100_000_000;
+        w.write_command(&command(
+            CommandKind::CaptureNow,
+            seq,
+            t_ns,
+            view.waypoint as u32,
+            h_mm,
+            &view.map_from_base,
+        ))?;
+        let true_base = session.true_map_from_base[vi].isometry();
+        let map_from_board = spec.rig.map_from_board(session.true_heights_m[vi]);
+        for (ci, (id, camera, first_from_this, format)) in units.iter().enumerate() {
+            let base_from_this = spec.base_from_camera * first_from_this;
+            let camera_from_board = (true_base * base_from_this).inverse() * map_from_board;
+            let params = RenderParams {
+                blur_sigma: 0.8,
+                noise_sigma: 2.0,
+                ..RenderParams::clean()
+            };
+            let rendered = render_view(
+                camera,
+                &board,
+                &camera_from_board,
+                width as usize,
+                height as usize,
+                &params,
+                a.seed * 1000 + vi as u64 * 10 + ci as u64,
+            );
+            let cam_id = CameraId::new(id).map_err(|e| anyhow::anyhow!("camera id: {e:?}"))?;
+            let header = FrameHeader::new(seq, t_ns, cam_id, width, height, *format);
+            let pixels = match format {
+                PixelFormat::Rgb8 => rendered
+                    .image
+                    .data
+                    .iter()
+                    .flat_map(|&g| [g, g, g])
+                    .collect(),
+                _ => rendered.image.data.clone(),
+            };
+            w.write_frame(&header, &pixels)?;
+            if let Some(px) = a.corner_noise {
+                w.write_corners(&noisy_corners(
+                    &rendered.corners,
+                    px,
+                    &mut noise_rng,
+                    seq,
+                    t_ns,
+                    cam_id,
+                    width,
+                    height,
+                ))?;
+            }
+            if ci == 0 {
+                let depth = render_depth(
+                    camera,
+                    &board,
+                    &camera_from_board,
+                    width,
+                    height,
+                    a.depth_noise / 100.0,
+                    &mut noise_rng,
+                );
+                let dh = FrameHeader::new(
+                    seq,
+                    t_ns,
+                    CameraId::new("depth").expect("valid id"),
+                    width,
+                    height,
+                    PixelFormat::Depth16,
+                );
+                w.write_frame(&dh, &depth)?;
+            }
+        }
+        bar.inc(1);
+    }
+    w.finish()?;
+    bar.finish_and_clear();
+    let truth = truth_json(&spec, &units, &session, a.seed);
+    rigcal_report::write_atomic(
+        &a.out.join("truth.json"),
+        (serde_json::to_string_pretty(&truth)? + "\n").as_bytes(),
+    )?;
+    println!(
+        "{} views x {} cameras at {} stations -> {} and {}",
+        session.views.len(),
+        units.len(),
+        session.views.last().map_or(0, |v| v.station + 1),
+        path.display(),
+        a.out.join("truth.json").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn noisy_corners(
+    truth: &[Option<[f64; 2]>],
+    sigma: f64,
+    rng: &mut synth::SynthRng,
+    seq: u64,
+    stamp_ns: u64,
+    camera_id: CameraId,
+    width: u32,
+    height: u32,
+) -> Corners {
+    let mut corners = [Corner {
+        x: 0.0,
+        y: 0.0,
+        quality: 0.0,
+        valid: 0,
+    }; MAX_CORNERS];
+    let mut count = 0u32;
+    for (i, c) in truth.iter().enumerate().take(MAX_CORNERS) {
+        if let Some([x, y]) = c {
+            corners[i] = Corner {
+                x: x + sigma * synth::standard_normal(rng),
+                y: y + sigma * synth::standard_normal(rng),
+                quality: 1.0,
+                valid: 1,
+            };
+            count += 1;
+        }
+    }
+    Corners {
+        version: Corners::VERSION,
+        flags: 0,
+        frame_seq: seq,
+        stamp_ns,
+        camera_id,
+        image_width: width,
+        image_height: height,
+        board_cols: 9,
+        board_rows: 6,
+        found: u32::from(count as usize == truth.len()),
+        partial: u32::from(count > 0 && (count as usize) < truth.len()),
+        count,
+        sharpness: 0.0,
+        corners,
+    }
+}
+
+/// Registered depth (camera z, mm, little-endian u16; 0 = no return) of the
+/// board plane, with relative Gaussian noise; the background has no return.
+fn render_depth(
+    camera: &Camera,
+    board: &Board,
+    camera_from_board: &Isometry3<f64>,
+    width: u32,
+    height: u32,
+    rel_noise: f64,
+    rng: &mut synth::SynthRng,
+) -> Vec<u8> {
+    let board_from_camera = camera_from_board.inverse();
+    let origin = board_from_camera.translation.vector;
+    let s = board.square_m();
+    let (xmax, ymax) = ((board.cols() as f64) * s, (board.rows() as f64) * s);
+    let mut out = Vec::with_capacity((width * height * 2) as usize);
+    for v in 0..height {
+        for u in 0..width {
+            let mut mm = 0u16;
+            if let Ok(ray) = camera.unproject(&nalgebra::Vector2::new(u as f64, v as f64)) {
+                let d = board_from_camera.rotation * ray;
+                if d.z.abs() > 1e-9 {
+                    let lambda = -origin.z / d.z;
+                    let p = origin + d * lambda;
+                    // The printed area including one square of margin.
+                    if lambda > 0.0 && p.x > -s && p.y > -s && p.x < xmax && p.y < ymax {
+                        let z = (ray * lambda).z * (1.0 + rel_noise * synth::standard_normal(rng));
+                        mm = (z * 1e3).round().clamp(0.0, u16::MAX as f64) as u16;
+                    }
+                }
+            }
+            out.extend_from_slice(&mm.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// The scene as TOML, stored as the recording's pipeline metadata.
+fn scene_toml(spec: &SessionSpec, a: &SessionArgs) -> String {
+    let rig = &spec.rig;
+    let t = rig.map_from_rig.translation.vector;
+    let b = rig.rig_from_board_at_zero.translation.vector;
+    let mut s = format!(
+        "# Simulated by `rigcal synth session --seed {}`.\n[scene.rig]\nmap_from_rig_xyz_m = [{}, {}, {}]\nlift_axis = [{}, {}, {}]\nboard_at_zero_xyz_m = [{}, {}, {}]\nheight_range_m = [{}, {}]\n",
+        a.seed, t.x, t.y, t.z, rig.lift_axis.x, rig.lift_axis.y, rig.lift_axis.z, b.x, b.y, b.z, rig.height_range_m.0, rig.height_range_m.1
+    );
+    for (i, w) in spec.waypoints.iter().enumerate() {
+        s += &format!(
+            "[[scene.waypoints]]\nid = {i}\nxy_m = [{}, {}]\nyaw_deg = {}\n",
+            w.x,
+            w.y,
+            w.yaw.to_degrees()
+        );
+    }
+    s
+}
+
+fn truth_json(
+    spec: &SessionSpec,
+    units: &[(String, Camera, Isometry3<f64>, PixelFormat)],
+    session: &synth::Session,
+    seed: u64,
+) -> serde_json::Value {
+    let mut cameras = serde_json::Map::new();
+    let mut extrinsics = Vec::new();
+    let first = &units[0].0;
+    for (id, camera, first_from_this, _) in units {
+        let k = camera.camera_matrix();
+        cameras.insert(
+            id.clone(),
+            serde_json::json!({
+                "image_size": spec.image_size,
+                "model": camera.model.name(),
+                "camera_matrix": [[k[(0, 0)], 0.0, k[(0, 2)]], [0.0, k[(1, 1)], k[(1, 2)]], [0.0, 0.0, 1.0]],
+                "distortion": camera.distortion_coefficients(),
+            }),
+        );
+        let base_from_this = spec.base_from_camera * first_from_this;
+        extrinsics.push(ExtrinsicEntry::truth(
+            "base",
+            &format!("camera_{id}"),
+            &base_from_this,
+        ));
+        if id != first {
+            extrinsics.push(ExtrinsicEntry::truth(
+                &format!("camera_{first}"),
+                &format!("camera_{id}"),
+                first_from_this,
+            ));
+        }
+    }
+    let rig = &spec.rig;
+    serde_json::json!({
+        "seed": seed,
+        "cameras": cameras,
+        "extrinsics": extrinsics,
+        "nominal_base_from_camera": rigcal_report::extrinsics::matrix_of(&Isometry3::from_parts(
+            Translation3::from(spec.base_from_camera.translation.vector),
+            synth::nominal_mount_rotation(),
+        )),
+        "rig": {
+            "map_from_rig": rigcal_report::extrinsics::matrix_of(&rig.map_from_rig),
+            "lift_axis": [rig.lift_axis.x, rig.lift_axis.y, rig.lift_axis.z],
+            "rig_from_board_at_zero": rigcal_report::extrinsics::matrix_of(&rig.rig_from_board_at_zero),
+            "height_range_m": [rig.height_range_m.0, rig.height_range_m.1],
+        },
+        "views": session.views.iter().enumerate().map(|(i, v)| serde_json::json!({
+            "name": v.name,
+            "station": v.station,
+            "waypoint": v.waypoint,
+            "true_map_from_base": [session.true_map_from_base[i].x, session.true_map_from_base[i].y, session.true_map_from_base[i].yaw],
+            "true_lift_height_m": session.true_heights_m[i],
+        })).collect::<Vec<_>>(),
+    })
+}

@@ -1,0 +1,117 @@
+//! `rigcal synth session`: the recording holds what a live session would,
+//! the rendered images are detectable, and truth.json names the transforms.
+
+use std::path::Path;
+use std::process::Command;
+
+use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig, GrayImage};
+use rigcal_messages::{PixelFormat, PoseFrame};
+use rigcal_recording::{read_recording, ReplayItem};
+
+fn rigcal() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rigcal"))
+}
+
+#[test]
+fn a_session_recording_replays_with_truth() {
+    let out = tempfile::tempdir().unwrap();
+    let status = rigcal()
+        .args([
+            "synth",
+            "session",
+            "--seed",
+            "4",
+            "--cameras",
+            "rgb,ir_left",
+            "--corner-noise",
+            "0.3",
+            "--out",
+        ])
+        .arg(out.path())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let rec = read_recording(&out.path().join("session.mcap")).unwrap();
+    assert!(rec.damage.is_none());
+    assert!(rec
+        .pipeline_toml
+        .as_deref()
+        .unwrap()
+        .contains("[scene.rig]"));
+    let mut frames = std::collections::BTreeMap::<String, usize>::new();
+    let (mut map_poses, mut odom_poses, mut lifts, mut corners) = (0, 0, 0, 0);
+    let mut detected = 0;
+    let config = DetectorConfig::new(BoardSize::new(9, 6).unwrap());
+    for item in &rec.items {
+        match item {
+            ReplayItem::Frame { header, pixels } => {
+                *frames.entry(header.camera_id.to_string()).or_default() += 1;
+                if header.camera_id.as_str() == "ir_left"
+                    && header.pixel_format().unwrap() == PixelFormat::Gray8
+                {
+                    let img = GrayImage::new(
+                        pixels,
+                        header.width as usize,
+                        header.height as usize,
+                        header.stride as usize,
+                    )
+                    .unwrap();
+                    if detect_chessboard(&img, &config).found {
+                        detected += 1;
+                    }
+                }
+            }
+            ReplayItem::Pose(p) => match p.frame().unwrap() {
+                PoseFrame::Map => map_poses += 1,
+                PoseFrame::Odom => odom_poses += 1,
+            },
+            ReplayItem::Lift(_) => lifts += 1,
+            ReplayItem::Corners(_) => corners += 1,
+            _ => {}
+        }
+    }
+    // 5 waypoints x 2 heights, one station per waypoint.
+    assert_eq!(frames.get("rgb"), Some(&10), "{frames:?}");
+    assert_eq!(frames.get("ir_left"), Some(&10));
+    assert_eq!(frames.get("depth"), Some(&10));
+    assert_eq!((map_poses, odom_poses, lifts, corners), (5, 5, 10, 20));
+    assert!(
+        detected >= 8,
+        "the detector found the board in {detected} of 10 IR frames"
+    );
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("truth.json")).unwrap())
+            .unwrap();
+    let children: Vec<&str> = truth["extrinsics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["child"].as_str().unwrap())
+        .collect();
+    assert_eq!(children, ["camera_rgb", "camera_ir_left", "camera_ir_left"]);
+    assert_eq!(truth["extrinsics"][0]["parent"], "base");
+    assert_eq!(truth["cameras"]["rgb"]["model"], "brown5");
+}
+
+#[test]
+fn bad_arguments_are_named() {
+    let out = tempfile::tempdir().unwrap();
+    for (args, expect) in [
+        (vec!["--loc-noise", "10,0.5"], "--loc-noise"),
+        (vec!["--camera-in-base", "1 2 3"], "--camera-in-base"),
+        (vec!["--cameras", "thermal"], "thermal"),
+    ] {
+        let o = rigcal()
+            .args(["synth", "session", "--out"])
+            .arg(out.path().join("x"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(expect) && !err.contains("panicked"),
+            "{err}"
+        );
+    }
+    assert!(!Path::new(&out.path().join("x/session.mcap")).exists());
+}
