@@ -35,7 +35,10 @@ fn matches_opencv_on_the_bundled_left_images() {
         let ours = read_json(&out.path().join("calibration.json"));
         let cv = read_json(&repo().join(format!("data/fixtures/opencv-{side}-calibration.json")));
         let rel = |a: f64, b: f64| ((a - b) / b).abs();
-        let (a, b) = (ours["rms_px"].as_f64().unwrap(), cv["rms_px"].as_f64().unwrap());
+        let (a, b) = (
+            ours["rms_px"].as_f64().unwrap(),
+            cv["rms_px"].as_f64().unwrap(),
+        );
         // Ours may only be lower (a better minimum), never higher.
         assert!(a <= b * 1.001, "{side}: rms {a} vs OpenCV {b}");
         for (r, c) in [(0, 0), (1, 1), (0, 2), (1, 2)] {
@@ -76,7 +79,11 @@ fn fails_naming(args: &[&str], file: &Path, expect: &[&str]) {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "must fail: {stderr}");
-    assert_eq!(out.status.code(), Some(1), "an error exit, not a panic: {stderr}");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "an error exit, not a panic: {stderr}"
+    );
     assert!(!stderr.contains("panicked"), "{stderr}");
     for e in expect {
         assert!(stderr.contains(e), "stderr lacks '{e}': {stderr}");
@@ -87,12 +94,20 @@ fn fails_naming(args: &[&str], file: &Path, expect: &[&str]) {
 #[test]
 fn bad_corner_files_are_named_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let f = write(dir.path(), "malformed.json", "{\"image_size\": [640, 480], \"views\": [");
+    let f = write(
+        dir.path(),
+        "malformed.json",
+        "{\"image_size\": [640, 480], \"views\": [",
+    );
     fails_naming(&[], &f, &["malformed.json", "not a corners.json"]);
 
-    let f = write(dir.path(), "count.json", &fixture_with(|d| {
-        d["views"][2]["corners"].as_array_mut().unwrap().pop();
-    }));
+    let f = write(
+        dir.path(),
+        "count.json",
+        &fixture_with(|d| {
+            d["views"][2]["corners"].as_array_mut().unwrap().pop();
+        }),
+    );
     fails_naming(&[], &f, &["count.json", "left03.jpg", "53"]);
 
     // JSON has no NaN; an overflowing literal is the way a NaN/inf arrives.
@@ -100,20 +115,28 @@ fn bad_corner_files_are_named_errors() {
     let f = write(dir.path(), "inf.json", &text);
     fails_naming(&[], &f, &["inf.json"]);
 
-    let f = write(dir.path(), "few.json", &fixture_with(|d| {
-        let v = d["views"].as_array_mut().unwrap();
-        v.truncate(2);
-    }));
+    let f = write(
+        dir.path(),
+        "few.json",
+        &fixture_with(|d| {
+            let v = d["views"].as_array_mut().unwrap();
+            v.truncate(2);
+        }),
+    );
     fails_naming(&[], &f, &["few.json", "at least 3 usable views, got 2"]);
 
     // Every view collinear: keep the first board row only.
-    let f = write(dir.path(), "collinear.json", &fixture_with(|d| {
-        for v in d["views"].as_array_mut().unwrap() {
-            for c in v["corners"].as_array_mut().unwrap().iter_mut().skip(9) {
-                *c = serde_json::Value::Null;
+    let f = write(
+        dir.path(),
+        "collinear.json",
+        &fixture_with(|d| {
+            for v in d["views"].as_array_mut().unwrap() {
+                for c in v["corners"].as_array_mut().unwrap().iter_mut().skip(9) {
+                    *c = serde_json::Value::Null;
+                }
             }
-        }
-    }));
+        }),
+    );
     fails_naming(&[], &f, &["collinear.json", "left01.jpg", "collinear"]);
 
     let f = write(dir.path(), "ok.json", &fixture_with(|_| {}));
@@ -149,7 +172,10 @@ fn paper_aggregation_is_reported_beside_the_joint_solve() {
     assert_eq!(agg["runs"].as_array().unwrap().len(), 4);
     let fx = agg["camera_matrix"][0][0].as_f64().unwrap();
     let joint = doc["camera_matrix"][0][0].as_f64().unwrap();
-    assert!((fx - joint).abs() < 0.05 * joint, "aggregated {fx} vs joint {joint}");
+    assert!(
+        (fx - joint).abs() < 0.05 * joint,
+        "aggregated {fx} vs joint {joint}"
+    );
 }
 
 /// The whole desk workflow on the bundled images: detect, calibrate, write
@@ -169,7 +195,12 @@ fn calibrates_the_bundled_left_images() {
         .unwrap();
     assert!(status.success());
     let cal = read_json(&out.path().join("calibration.json"));
-    let used = cal["views"].as_array().unwrap().iter().filter(|v| v["used"] == true).count();
+    let used = cal["views"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|v| v["used"] == true)
+        .count();
     assert_eq!(used, 13);
     // Our corners fit better than OpenCV's cornerSubPix corners (0.409 px).
     assert!(cal["rms_px"].as_f64().unwrap() < 0.3, "{}", cal["rms_px"]);
