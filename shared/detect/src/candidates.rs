@@ -39,11 +39,6 @@ impl Candidate {
         self.polarity.dot(&other.polarity) < -0.3
     }
 
-    /// Whether `other` has the polarity of a diagonal neighbour.
-    pub fn same_polarity(&self, other: &Candidate) -> bool {
-        self.polarity.dot(&other.polarity) > 0.3
-    }
-
     /// The smallest angle (radians, 0..pi/2) between direction `d` and either
     /// edge line of this corner.
     pub fn edge_angle_to(&self, d: &Vector2<f64>) -> f64 {

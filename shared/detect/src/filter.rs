@@ -265,7 +265,7 @@ pub(crate) fn level_to_full(v: f64, levels: u32) -> f64 {
 }
 
 /// Map a full-resolution coordinate to pyramid level `levels`.
-#[inline]
+#[cfg(test)]
 pub(crate) fn full_to_level(v: f64, levels: u32) -> f64 {
     let f = (1u32 << levels) as f64;
     (v - (f - 1.0) * 0.5) / f

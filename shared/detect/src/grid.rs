@@ -206,9 +206,9 @@ impl<'a> Grower<'a> {
             .collect();
         let mut best: Option<(f64, usize)> = None;
         let mut second = f64::INFINITY;
-        self.index.for_each_near(&pred, 2.0 * tol, |j| {
+        self.index.for_each_near(&pred, 2.5 * tol, |j| {
             let d = (self.cands[j].pos - pred).norm();
-            if d > 2.0 * tol {
+            if d > 2.5 * tol {
                 return;
             }
             let o = &self.cands[j];
@@ -230,7 +230,16 @@ impl<'a> Grower<'a> {
             }
         });
         if let Some((d, j)) = best {
-            if d <= tol && second > 1.5 * d.max(0.15 * spacing) && !self.used[j] {
+            // Extrapolation at the rim of a distorted, foreshortened board can
+            // be off by more than the tolerance; inside the grid's current
+            // extent (a hole or a missing grid corner, never growth past an
+            // edge, where clutter lives) a candidate alone in a wider radius
+            // is still unambiguous.
+            let (r0, r1, c0, c1) = g.bounds();
+            let inside = (r0..=r1).contains(&r) && (c0..=c1).contains(&c);
+            let alone = inside && second > (1.5 * d).max(0.6 * spacing);
+            let close = d <= tol && second > 1.5 * d.max(0.15 * spacing);
+            if (close || (alone && d <= 1.5 * tol)) && !self.used[j] {
                 return Some(j);
             }
             return None;

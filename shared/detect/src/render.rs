@@ -122,22 +122,62 @@ pub fn render_view(
     let (cols, rows) = (board.cols(), board.rows());
     let board_from_camera = camera_from_board.inverse();
     let origin = board_from_camera.translation.vector;
-    // Board coordinates (in squares) of every pixel corner.
+    // Viewing rays are unprojected exactly on a lattice of pixel corners
+    // every `RAY_STEP` pixels; in between, the interpolated ray gets one
+    // Newton step against the forward distortion (with the lattice's own
+    // derivatives), which makes it exact to ~1e-7 px at a fraction of the
+    // cost of unprojecting every pixel corner. Each ray is then intersected
+    // with the board plane exactly.
+    const RAY_STEP: usize = 8;
+    let k = camera.camera_matrix();
+    let (fx, fy, cx0, cy0) = (k[(0, 0)], k[(1, 1)], k[(0, 2)], k[(1, 2)]);
     let gw = width + 1;
     let gh = height + 1;
+    let lw = gw.div_ceil(RAY_STEP) + 1;
+    let lh = gh.div_ceil(RAY_STEP) + 1;
+    let mut lattice = vec![None::<Vector2<f64>>; lw * lh];
+    for j in 0..lh {
+        for i in 0..lw {
+            let px = Vector2::new((i * RAY_STEP) as f64 - 0.5, (j * RAY_STEP) as f64 - 0.5);
+            lattice[j * lw + i] = camera
+                .unproject(&px)
+                .ok()
+                .filter(|r| r.z > 1e-9)
+                .map(|r| Vector2::new(r.x / r.z, r.y / r.z));
+        }
+    }
     let mut grid = vec![Vector2::new(f64::NAN, f64::NAN); gw * gh];
     for j in 0..gh {
+        let (lj, fj) = (j / RAY_STEP, (j % RAY_STEP) as f64 / RAY_STEP as f64);
         for i in 0..gw {
-            let px = Vector2::new(i as f64 - 0.5, j as f64 - 0.5);
-            if let Ok(ray) = camera.unproject(&px) {
-                let d = board_from_camera.rotation * ray;
-                if d.z.abs() > 1e-12 {
-                    let t = -origin.z / d.z;
-                    if t > 0.0 {
-                        let p = origin + d * t;
-                        grid[j * gw + i] = Vector2::new(p.x / s, p.y / s);
-                    }
-                }
+            let (li, fi) = (i / RAY_STEP, (i % RAY_STEP) as f64 / RAY_STEP as f64);
+            let corners = [
+                lattice[lj * lw + li],
+                lattice[lj * lw + li + 1],
+                lattice[(lj + 1) * lw + li],
+                lattice[(lj + 1) * lw + li + 1],
+            ];
+            // A cell touching pixels no ray reaches (beyond the invertible
+            // range of a strong distortion, in the image corners) is left as
+            // background: unprojection fails slowly there.
+            let [Some(a), Some(b), Some(c), Some(d)] = corners else {
+                continue;
+            };
+            let mut xy = (a * (1.0 - fi) + b * fi) * (1.0 - fj) + (c * (1.0 - fi) + d * fi) * fj;
+            if fi != 0.0 || fj != 0.0 {
+                // d(normalized)/d(pixel) from the lattice cell.
+                let dx = ((b - a) * (1.0 - fj) + (d - c) * fj) / RAY_STEP as f64;
+                let dy = ((c - a) * (1.0 - fi) + (d - b) * fi) / RAY_STEP as f64;
+                let (xd, yd) = camera.distort(xy.x, xy.y);
+                let r = Vector2::new(
+                    fx * xd + cx0 - (i as f64 - 0.5),
+                    fy * yd + cy0 - (j as f64 - 0.5),
+                );
+                xy -= dx * r.x + dy * r.y;
+            }
+            if let Some(p) = intersect(&board_from_camera, &origin, &Vector3::new(xy.x, xy.y, 1.0))
+            {
+                grid[j * gw + i] = p / s;
             }
         }
     }
@@ -202,6 +242,23 @@ pub fn render_view(
         image: finish(plane, params, seed),
         corners,
     }
+}
+
+/// Board-plane point (metres) hit by a camera ray, if in front.
+fn intersect(
+    board_from_camera: &Isometry3<f64>,
+    origin: &Vector3<f64>,
+    ray: &Vector3<f64>,
+) -> Option<Vector2<f64>> {
+    let d = board_from_camera.rotation * ray;
+    if d.z.abs() <= 1e-12 {
+        return None;
+    }
+    let t = -origin.z / d.z;
+    (t > 0.0).then(|| {
+        let p = origin + d * t;
+        Vector2::new(p.x, p.y)
+    })
 }
 
 /// Where a camera-frame point shows in the image, if it does. Beyond the
