@@ -148,6 +148,20 @@ pub struct NoiseModel {
     pub lift_m: f64,
 }
 
+impl NoiseModel {
+    /// Every measurement exact (noise-free simulations).
+    pub fn exact() -> Self {
+        Self {
+            corner_px: 0.0,
+            loc_xy_m: 0.0,
+            loc_yaw_rad: 0.0,
+            odom_xy_m: 0.0,
+            odom_yaw_rad: 0.0,
+            lift_m: 0.0,
+        }
+    }
+}
+
 impl Default for NoiseModel {
     fn default() -> Self {
         Self {

@@ -106,7 +106,7 @@ pub fn hand_eye(
 
     if !planar {
         let r = park_rotation(&rotating);
-        let (t, rms) = solve_translation(&motions, &r);
+        let (t, rms) = solve_translation(&motions, &r, None);
         return Ok(HandEye {
             hand_from_camera: Some(Isometry3::from_parts(Translation3::from(t), r)),
             unobservable: Vec::new(),
@@ -200,7 +200,7 @@ pub fn hand_eye(
         .map_err(|_| HandEyeError::NoRotation)?;
     let psi = sol[4].atan2(sol[3]);
     let r = UnitQuaternion::from_axis_angle(&Unit::new_normalize(a_axis), psi) * r0;
-    let (t, rms) = solve_translation_with_prior(&motions, &r, &a_axis, height);
+    let (t, rms) = solve_translation(&motions, &r, Some((&a_axis, height)));
     let lever = (t - a_axis * a_axis.dot(&t)).norm();
     if lever < 0.01 {
         unobservable.push(
@@ -233,31 +233,20 @@ fn park_rotation(rotating: &[&(Isometry3<f64>, Isometry3<f64>)]) -> UnitQuaterni
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r))
 }
 
+/// Least squares for `t` in `(R_A - I) t = R_X t_B - t_A`, optionally with
+/// `axis . t = height` as a (heavily weighted) constraint.
 fn solve_translation(
     motions: &[(Isometry3<f64>, Isometry3<f64>)],
     r: &UnitQuaternion<f64>,
+    prior: Option<(&Vector3<f64>, f64)>,
 ) -> (Vector3<f64>, f64) {
-    let mut ctc = Matrix3::zeros();
-    let mut ctd = Vector3::zeros();
-    for (a, b) in motions {
-        let c = a.rotation.to_rotation_matrix().into_inner() - Matrix3::identity();
-        let d = r * b.translation.vector - a.translation.vector;
-        ctc += c.transpose() * c;
-        ctd += c.transpose() * d;
-    }
-    let t = ctc.try_inverse().map_or(Vector3::zeros(), |inv| inv * ctd);
-    (t, translation_rms(motions, r, &t))
-}
-
-fn solve_translation_with_prior(
-    motions: &[(Isometry3<f64>, Isometry3<f64>)],
-    r: &UnitQuaternion<f64>,
-    axis: &Vector3<f64>,
-    height: f64,
-) -> (Vector3<f64>, f64) {
-    let w = 1e3;
-    let mut ctc = axis * axis.transpose() * (w * w);
-    let mut ctd = axis * (w * w * height);
+    let (mut ctc, mut ctd) = match prior {
+        Some((axis, height)) => {
+            let w2 = 1e6;
+            (axis * axis.transpose() * w2, axis * (w2 * height))
+        }
+        None => (Matrix3::zeros(), Vector3::zeros()),
+    };
     for (a, b) in motions {
         let c = a.rotation.to_rotation_matrix().into_inner() - Matrix3::identity();
         let d = r * b.translation.vector - a.translation.vector;

@@ -12,22 +12,11 @@ fn board() -> Board {
     Board::new(9, 6, 0.03).unwrap()
 }
 
-fn exact() -> NoiseModel {
-    NoiseModel {
-        corner_px: 0.0,
-        loc_xy_m: 0.0,
-        loc_yaw_rad: 0.0,
-        odom_xy_m: 0.0,
-        odom_yaw_rad: 0.0,
-        lift_m: 0.0,
-    }
-}
-
 #[test]
 fn noise_free_sessions_recover_the_truth() {
     let base = SessionSpec::paper_like();
     let spec = SessionSpec {
-        noise: exact(),
+        noise: NoiseModel::exact(),
         depth_noise: Some(0.0),
         base_from_camera: Isometry3::from_parts(
             base.base_from_camera.translation,
@@ -61,7 +50,7 @@ fn noise_free_sessions_recover_the_truth() {
     }
     // A misaligned mount: (b) still recovers it, (a) cannot by construction.
     let spec = SessionSpec {
-        noise: exact(),
+        noise: NoiseModel::exact(),
         depth_noise: Some(0.0),
         ..SessionSpec::paper_like()
     };

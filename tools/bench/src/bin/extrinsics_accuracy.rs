@@ -153,14 +153,7 @@ fn main() {
     };
     scenario("perfect localization", args.seeds, &perfect);
     let noise_free = SessionSpec {
-        noise: NoiseModel {
-            corner_px: 0.0,
-            loc_xy_m: 0.0,
-            loc_yaw_rad: 0.0,
-            odom_xy_m: 0.0,
-            odom_yaw_rad: 0.0,
-            lift_m: 0.0,
-        },
+        noise: NoiseModel::exact(),
         depth_noise: Some(0.0),
         base_from_camera: nalgebra::Isometry3::from_parts(
             base.base_from_camera.translation,
