@@ -383,6 +383,7 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
     let t0 = Instant::now();
     let first_stamp = plan.first().map_or(0, Planned::stamp_ns);
     let ack_timeout = Duration::from_millis(params.ack_timeout_ms);
+    let mut last_send = Instant::now() - Duration::from_secs(1);
     for (i, item) in plan.iter().enumerate() {
         if params.pace == Pace::Recorded {
             let due = Duration::from_nanos(
@@ -393,6 +394,14 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
                 return Ok(());
             }
         }
+        if params.min_interval_ms > 0 {
+            let due = last_send + Duration::from_millis(params.min_interval_ms);
+            let now = Instant::now();
+            if due > now && !rt.sleep(due - now) {
+                return Ok(());
+            }
+        }
+        last_send = Instant::now();
         let sent = send(&out, item)?;
         if let (Pace::Lockstep, Some(ack), Sent::Acked(cam, seq)) = (params.pace, &ack, sent) {
             let mut since = Instant::now();

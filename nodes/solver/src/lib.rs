@@ -553,6 +553,39 @@ mod tests {
     }
 
     #[test]
+    fn journaled_corners_parse_back_bit_for_bit() {
+        let awkward = [
+            0.1 + 0.2,
+            244.4052734375,
+            1.0 / 3.0,
+            533.6825301678887,
+            f64::MIN_POSITIVE,
+            123456.78901234567,
+        ];
+        let e = JournalEntry {
+            camera: "c".into(),
+            seq: 0,
+            stamp_ns: 0,
+            view: Some(JournalView {
+                image_size: [1, 1],
+                corners: awkward.iter().map(|&v| Some([v, -v])).collect(),
+            }),
+        };
+        let back: JournalEntry = serde_json::from_str(&serde_json::to_string(&e).unwrap()).unwrap();
+        for (a, b) in e
+            .view
+            .unwrap()
+            .corners
+            .iter()
+            .zip(back.view.unwrap().corners)
+        {
+            let (a, b) = (a.unwrap(), b.unwrap());
+            assert_eq!(a[0].to_bits(), b[0].to_bits());
+            assert_eq!(a[1].to_bits(), b[1].to_bits());
+        }
+    }
+
+    #[test]
     fn a_camera_without_views_gives_an_error_result_not_a_panic() {
         let board = rigcal_pipeline::BoardSpec {
             cols: 9,

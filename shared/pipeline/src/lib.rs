@@ -115,7 +115,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Pipeline, PipelineError> {
     let raw: model::RawPipeline = toml::from_str(text).map_err(|e| {
         let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
         let message = e.message().trim().to_string();
-        let message = match key_path_at(text, line) {
+        let message = match key_path_at(text, line, column) {
             Some(key) => format!("{key}: {message}"),
             None => message,
         };
@@ -134,7 +134,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Pipeline, PipelineError> {
 
 /// The dotted key a syntax error at `line` is about: the nearest table
 /// header above it plus the key written on the line, e.g. `nodes.detector.thread`.
-fn key_path_at(text: &str, line: usize) -> Option<String> {
+fn key_path_at(text: &str, line: usize, column: usize) -> Option<String> {
     let lines: Vec<&str> = text.lines().collect();
     let here = lines.get(line.checked_sub(1)?)?.trim();
     let header_of = |l: &str| {
@@ -151,10 +151,29 @@ fn key_path_at(text: &str, line: usize) -> Option<String> {
     if let Some(h) = header_of(here) {
         return Some(h);
     }
-    let key = here
+    let mut key = here
         .split_once('=')
         .map(|(k, _)| k.trim().trim_matches('"').to_string())
         .filter(|k| !k.is_empty() && !k.contains(['{', '}', '#']));
+    // Inside an inline table (`outputs.x = { queue_depth = "eight" }`):
+    // add the inner key written last before the error's column.
+    let raw_line = lines[line - 1];
+    let before = raw_line
+        .get(..column.saturating_sub(1).min(raw_line.len()))
+        .unwrap_or("");
+    if let Some(open) = before.find('{') {
+        let inner = &before[open + 1..];
+        let inner_key = inner
+            .rsplit([',', '{'])
+            .find_map(|part| {
+                part.split_once('=')
+                    .map(|(k, _)| k.trim().trim_matches('"').to_string())
+            })
+            .filter(|k| !k.is_empty());
+        if let (Some(k), Some(ik)) = (&key, inner_key) {
+            key = Some(format!("{k}.{ik}"));
+        }
+    }
     let table = lines[..line - 1].iter().rev().find_map(|l| header_of(l));
     match (table, key) {
         (Some(t), Some(k)) => Some(format!("{t}.{k}")),

@@ -65,6 +65,9 @@ pub struct ReplayParams {
     pub ack_timeout_ms: u64,
     /// Wait at most this long for every output's consumers to connect.
     pub connect_timeout_ms: u64,
+    /// At least this much wall time between two messages, in either pace
+    /// (emulates a camera's rate in lockstep runs; 0: as fast as allowed).
+    pub min_interval_ms: u64,
 }
 
 impl Default for ReplayParams {
@@ -78,6 +81,7 @@ impl Default for ReplayParams {
             frame_interval_ms: 100,
             ack_timeout_ms: 3_000,
             connect_timeout_ms: 10_000,
+            min_interval_ms: 0,
         }
     }
 }

@@ -1,0 +1,239 @@
+//! Faults: stages killed mid-replay are restarted within a second and lose
+//! nothing; a killed run is cleaned up by the next; Ctrl-C stops cleanly.
+
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use rigcal_tests::*;
+
+const T: Duration = Duration::from_secs(120);
+
+/// The default pipeline slowed to a camera-like rate, so a test can strike
+/// in the middle.
+fn slow_pipeline(sb: &Sandbox) -> std::path::PathBuf {
+    let text = default_pipeline_with(&[(
+        "ack_timeout_ms = 1500 }",
+        "ack_timeout_ms = 800, min_interval_ms = 40 }",
+    )]);
+    sb.pipeline("slow.toml", &text)
+}
+
+fn undisturbed(sb: &Sandbox, pipeline: &std::path::Path) -> std::path::PathBuf {
+    let out = sb.path("undisturbed");
+    let o = sb.run(
+        &[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    out
+}
+
+/// Kills the node `comm` once the solver journal has `at` lines; returns
+/// how long the launcher took to have it running again.
+fn strike(launcher: u32, journal: &std::path::Path, at: usize, comm: &str) -> Duration {
+    assert!(
+        wait_until(T, || lines_in(journal) >= at),
+        "journal never reached {at} lines"
+    );
+    let pids = children_named(launcher, comm);
+    assert_eq!(pids.len(), 1, "{comm}: {pids:?}");
+    kill(pids[0], libc::SIGKILL);
+    let t0 = Instant::now();
+    assert!(
+        wait_until(Duration::from_secs(5), || children_named(launcher, comm)
+            .iter()
+            .any(|p| *p != pids[0])),
+        "{comm} was not restarted"
+    );
+    t0.elapsed()
+}
+
+#[test]
+fn killed_detector_then_solver_are_restarted_and_lose_no_view() {
+    let sb = Sandbox::new("faults");
+    let pipeline = slow_pipeline(&sb);
+    let reference = undisturbed(&sb, &pipeline);
+
+    let out = sb.path("disturbed");
+    let child = sb
+        .rigcal(&[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let launcher = child.id();
+    let journal = out.join(".run").join("solver.journal.jsonl");
+    let detector_back = strike(launcher, &journal, 8, "rigcal-detector");
+    let solver_back = strike(launcher, &journal, 18, "rigcal-solver");
+    let o = wait_bounded(child, T);
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    assert!(
+        detector_back < Duration::from_secs(1),
+        "detector back after {detector_back:?}"
+    );
+    assert!(
+        solver_back < Duration::from_secs(1),
+        "solver back after {solver_back:?}"
+    );
+    assert!(
+        log.contains("node `detector` was killed by signal 9"),
+        "{log}"
+    );
+    assert!(
+        log.contains("node `solver` was killed by signal 9"),
+        "{log}"
+    );
+    assert!(
+        log.contains("[solver] resuming from"),
+        "the restarted solver must reload its journal: {log}"
+    );
+    for cam in ["left", "right"] {
+        let f = format!("{cam}/calibration.json");
+        let (got, want) = (
+            String::from_utf8(read(&out.join(&f))).unwrap(),
+            String::from_utf8(read(&reference.join(&f))).unwrap(),
+        );
+        if got != want {
+            let diff: Vec<String> = got
+                .lines()
+                .zip(want.lines())
+                .filter(|(a, b)| a != b)
+                .take(12)
+                .map(|(a, b)| format!("  got {a}\n want {b}"))
+                .collect();
+            panic!(
+                "{cam}: a killed stage changed the result:\n{}\nlog:\n{log}",
+                diff.join("\n")
+            );
+        }
+    }
+    eprintln!("restart latency: detector {detector_back:?}, solver {solver_back:?}");
+}
+
+#[test]
+fn a_killed_run_is_cleaned_up_and_reported_by_the_next() {
+    let sb = Sandbox::new("killrun");
+    let pipeline = slow_pipeline(&sb);
+    let out = sb.path("out");
+    let child = sb
+        .rigcal(&[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let launcher = child.id();
+    let journal = out.join(".run").join("solver.journal.jsonl");
+    assert!(wait_until(T, || lines_in(&journal) >= 5));
+    let nodes: Vec<u32> = [
+        "rigcal-replay",
+        "rigcal-detector",
+        "rigcal-solver",
+        "rigcal-publisher",
+    ]
+    .iter()
+    .flat_map(|c| children_named(launcher, c))
+    .collect();
+    assert_eq!(nodes.len(), 4);
+    kill(launcher, libc::SIGKILL);
+    let _ = wait_bounded(child, T);
+    // The children die with the launcher (PR_SET_PDEATHSIG).
+    assert!(wait_until(Duration::from_secs(5), || nodes
+        .iter()
+        .all(|p| !std::path::Path::new(&format!("/proc/{p}")).exists()
+            || std::fs::read_to_string(format!("/proc/{p}/stat"))
+                .is_ok_and(|s| s.contains(") Z ")))));
+    assert!(
+        !sb.shm_leftovers().is_empty(),
+        "a killed run leaves shared memory behind"
+    );
+
+    let o = sb.run(
+        &[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    assert!(
+        log.contains("removed stale iceoryx2 resources of an earlier run"),
+        "{log}"
+    );
+    assert!(log.contains("dead node(s)"), "{log}");
+    assert!(sb.shm_leftovers().is_empty(), "{:?}", sb.shm_leftovers());
+    assert!(out.join("left/calibration.json").exists());
+}
+
+#[test]
+fn ctrl_c_stops_every_node_gracefully() {
+    let sb = Sandbox::new("sigint");
+    let pipeline = slow_pipeline(&sb);
+    let out = sb.path("out");
+    let child = sb
+        .rigcal(&[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let launcher = child.id();
+    assert!(wait_until(T, || lines_in(
+        &out.join(".run/solver.journal.jsonl")
+    ) >= 4));
+    let nodes: Vec<u32> = [
+        "rigcal-replay",
+        "rigcal-detector",
+        "rigcal-solver",
+        "rigcal-publisher",
+    ]
+    .iter()
+    .flat_map(|c| children_named(launcher, c))
+    .collect();
+    kill(launcher, libc::SIGINT);
+    let t0 = Instant::now();
+    let o = wait_bounded(child, Duration::from_secs(10));
+    let log = stderr(&o);
+    assert_eq!(o.status.code(), Some(130), "{log}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(4),
+        "took {:?}",
+        t0.elapsed()
+    );
+    assert!(log.contains("interrupted"), "{log}");
+    assert!(
+        !log.contains("killing it"),
+        "every node stops within the grace period: {log}"
+    );
+    for p in nodes {
+        assert!(
+            !std::path::Path::new(&format!("/proc/{p}")).exists(),
+            "node {p} survived"
+        );
+    }
+    assert!(sb.shm_leftovers().is_empty(), "{:?}", sb.shm_leftovers());
+    // Stopped before the end: no result, and nothing half-written.
+    assert!(!out.join("left/calibration.json").exists());
+}

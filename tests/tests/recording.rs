@@ -1,0 +1,164 @@
+//! Record and replay are ordinary nodes: record(replay(x)) holds the same
+//! messages as x, and a damaged recording replays up to the damage.
+
+use std::time::Duration;
+
+use rigcal_recording::{read_recording, ReplayItem};
+use rigcal_tests::*;
+
+const T: Duration = Duration::from_secs(120);
+
+fn record_pipeline(source: &str, recording: &std::path::Path) -> String {
+    format!(
+        r#"[pipeline]
+name = "record"
+mode = "replay"
+
+[board]
+cols = 9
+rows = 6
+square_m = 0.03
+
+[[cameras]]
+id = "left"
+[[cameras]]
+id = "right"
+
+[nodes.replay]
+kind = "replay"
+params = {{ source = {source:?}, cameras = {{ left = "left*.jpg", right = "right*.jpg" }}, frame_interval_ms = 33, speed = 8.0 }}
+outputs.left = {{ type = "Frame", max_bytes = 307200, queue_depth = 64, subscribers = 1 }}
+outputs.right = {{ type = "Frame", max_bytes = 307200, queue_depth = 64, subscribers = 1 }}
+
+[nodes.recorder]
+kind = "recorder"
+params = {{ path = {recording:?} }}
+inputs = {{ left = "replay/left", right = "replay/right" }}
+"#
+    )
+}
+
+fn frames(items: &[ReplayItem]) -> Vec<(String, u64, u64, usize, u32)> {
+    items
+        .iter()
+        .filter_map(|i| match i {
+            ReplayItem::Frame { header, pixels } => Some((
+                header.camera_id.as_str().to_string(),
+                header.seq,
+                header.stamp_ns,
+                pixels.len(),
+                header.width,
+            )),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn record_of_replay_holds_the_same_messages() {
+    let sb = Sandbox::new("rec");
+    let x = sb.path("x.mcap");
+    let y = sb.path("y.mcap");
+    let folder = repo().join("data/opencv-stereo-640x480");
+    // x: the bundled images, recorded.
+    let p1 = sb.pipeline("p1.toml", &record_pipeline(folder.to_str().unwrap(), &x));
+    let o = sb.run(
+        &[
+            "run",
+            p1.to_str().unwrap(),
+            "--out",
+            sb.path("o1").to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // y: x replayed and recorded again.
+    let p2 = sb.pipeline("p2.toml", &record_pipeline(x.to_str().unwrap(), &y));
+    let o = sb.run(
+        &[
+            "run",
+            p2.to_str().unwrap(),
+            "--out",
+            sb.path("o2").to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let rx = read_recording(&x).unwrap();
+    let ry = read_recording(&y).unwrap();
+    assert_eq!(rx.damage, None);
+    assert_eq!(frames(&rx.items).len(), 26, "{:?}", frames(&rx.items));
+    // Same messages (per camera, in order; the two cameras' interleaving
+    // is the recorder's arrival order).
+    for cam in ["left", "right"] {
+        let pick = |items: &[ReplayItem]| -> Vec<ReplayItem> {
+            items
+                .iter()
+                .filter(|i| i.camera() == Some(cam))
+                .cloned()
+                .collect()
+        };
+        assert_eq!(pick(&rx.items), pick(&ry.items), "{cam}");
+    }
+    // The recording carries the pipeline that made it.
+    assert!(ry.pipeline_toml.unwrap().contains("name = \"record\""));
+    // And x's frames are the images' pixels.
+    let ReplayItem::Frame { header, pixels } = &rx
+        .items
+        .iter()
+        .find(|i| i.camera() == Some("left"))
+        .unwrap()
+    else {
+        panic!()
+    };
+    assert_eq!((header.width, header.height), (640, 480));
+    assert_eq!(pixels.len(), 640 * 480);
+
+    // The default pipeline on the recording gives the same calibration as
+    // on the folder.
+    let a = sb.path("from-folder");
+    let b = sb.path("from-mcap");
+    let o = sb.run(&["run", "--out", a.to_str().unwrap()], T);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = sb.run(
+        &[
+            "run",
+            "--recording",
+            x.to_str().unwrap(),
+            "--out",
+            b.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    for cam in ["left", "right"] {
+        let f = format!("{cam}/calibration.json");
+        assert!(
+            read(&a.join(&f)) == read(&b.join(&f)),
+            "{cam}: the recording calibrates differently from the folder"
+        );
+    }
+
+    // Truncated: replays up to the damage and says where.
+    let bytes = read(&x);
+    let cut = sb.path("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let c = sb.path("from-cut");
+    let o = sb.run(
+        &[
+            "run",
+            "--recording",
+            cut.to_str().unwrap(),
+            "--out",
+            c.to_str().unwrap(),
+        ],
+        T,
+    );
+    let log = stderr(&o);
+    assert!(
+        log.contains("cut.mcap") && log.contains("stopped after message"),
+        "{log}"
+    );
+    assert!(!log.contains("panicked"), "{log}");
+}
