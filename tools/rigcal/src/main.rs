@@ -12,6 +12,7 @@ mod calibrate;
 mod check;
 mod detect;
 mod run;
+mod solve_session;
 mod synth;
 
 #[derive(Parser)]
@@ -37,6 +38,8 @@ enum Command {
     Run(run::RunArgs),
     /// Simulated data with ground truth (`rigcal synth session ...`).
     Synth(synth::SynthArgs),
+    /// Solve a recorded calibration session offline (intrinsics, camera-to-camera, camera-to-base).
+    SolveSession(solve_session::SolveSessionArgs),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +50,7 @@ fn main() -> ExitCode {
         Command::Detect(args) => detect::run(args),
         Command::Run(args) => run::run(args),
         Command::Synth(args) => synth::run(args),
+        Command::SolveSession(args) => solve_session::run(args),
     };
     match result {
         Ok(code) => code,

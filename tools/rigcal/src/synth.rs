@@ -498,24 +498,24 @@ fn render_depth(
     out
 }
 
-/// The scene as TOML, stored as the recording's pipeline metadata.
+/// The scene as the `[scene]` section rigcal reads back
+/// (`rigcal_session::Scene`), stored as the recording's pipeline metadata.
 fn scene_toml(spec: &SessionSpec, a: &SessionArgs) -> String {
-    let rig = &spec.rig;
-    let t = rig.map_from_rig.translation.vector;
-    let b = rig.rig_from_board_at_zero.translation.vector;
-    let mut s = format!(
-        "# Simulated by `rigcal synth session --seed {}`.\n[scene.rig]\nmap_from_rig_xyz_m = [{}, {}, {}]\nlift_axis = [{}, {}, {}]\nboard_at_zero_xyz_m = [{}, {}, {}]\nheight_range_m = [{}, {}]\n",
-        a.seed, t.x, t.y, t.z, rig.lift_axis.x, rig.lift_axis.y, rig.lift_axis.z, b.x, b.y, b.z, rig.height_range_m.0, rig.height_range_m.1
-    );
-    for (i, w) in spec.waypoints.iter().enumerate() {
-        s += &format!(
-            "[[scene.waypoints]]\nid = {i}\nxy_m = [{}, {}]\nyaw_deg = {}\n",
-            w.x,
-            w.y,
-            w.yaw.to_degrees()
-        );
-    }
-    s
+    let scene = rigcal_session::Scene {
+        rig: spec.rig,
+        nominal_rotation: Some(synth::nominal_mount_rotation()),
+        // The corner noise is only a starting weight: the solver refits it.
+        noise: NoiseModel {
+            corner_px: a.corner_noise.unwrap_or(0.3),
+            ..spec.noise
+        },
+        board: Board::new(9, 6, 0.03).expect("the paper's board"),
+    };
+    format!(
+        "# Simulated by `rigcal synth session --seed {}`.\n{}",
+        a.seed,
+        scene.to_toml()
+    )
 }
 
 fn truth_json(

@@ -115,3 +115,79 @@ fn bad_arguments_are_named() {
     }
     assert!(!Path::new(&out.path().join("x/session.mcap")).exists());
 }
+
+/// Simulate, then solve offline: every method's estimate is near the truth
+/// and the camera-to-camera transform matches the simulated unit.
+#[test]
+fn a_simulated_session_solves_to_its_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let status = rigcal()
+        .args([
+            "synth",
+            "session",
+            "--seed",
+            "9",
+            "--cameras",
+            "rgb,ir_left",
+            "--turns=-20,20",
+            "--out",
+        ])
+        .arg(dir.path())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = dir.path().join("out");
+    let status = rigcal()
+        .args(["solve-session", "--recording"])
+        .arg(dir.path().join("session.mcap"))
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let read = |p: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let truth = read(dir.path().join("truth.json"));
+    let summary = read(out.join("summary.json"));
+    let t = |e: &serde_json::Value, k: usize| e["matrix"][k][3].as_f64().unwrap();
+    let find =
+        |doc: &serde_json::Value, parent: &str, child: &str, method: &str| -> serde_json::Value {
+            doc["extrinsics"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e["parent"] == parent && e["child"] == child && e["method"] == method)
+                .unwrap_or_else(|| panic!("no {parent}->{child} {method} in {doc}"))
+                .clone()
+        };
+    let true_mount = find(&truth, "base", "camera_rgb", "truth");
+    for method in ["se3", "fused"] {
+        let e = find(&summary, "base", "camera_rgb", method);
+        for (k, key) in [(0, "x_mm"), (1, "y_mm"), (2, "z_mm")] {
+            let err_mm = (t(&e, k) - t(&true_mount, k)).abs() * 1e3;
+            let sd = e["std_dev"][key].as_f64().unwrap();
+            assert!(
+                err_mm < 4.0 * sd + 0.5,
+                "{method} {key}: error {err_mm} mm, sd {sd} mm"
+            );
+        }
+    }
+    let paper = find(&summary, "base", "camera_rgb", "paper");
+    assert!(
+        paper["std_dev"]["roll_deg"].is_null(),
+        "the paper's rotation is assumed, not estimated"
+    );
+    let stereo = find(&summary, "camera_rgb", "camera_ir_left", "stereo");
+    let true_rel = find(&truth, "camera_rgb", "camera_ir_left", "truth");
+    for k in 0..3 {
+        assert!(
+            (t(&stereo, k) - t(&true_rel, k)).abs() < 0.001,
+            "camera-to-camera axis {k}"
+        );
+    }
+    let rgb = read(out.join("rgb/calibration.json"));
+    assert_eq!(rgb["extrinsics"].as_array().unwrap().len(), 3);
+    let fx = rgb["camera_matrix"][0][0].as_f64().unwrap();
+    assert!((fx / 900.0 - 1.0).abs() < 0.01, "fx {fx}");
+}

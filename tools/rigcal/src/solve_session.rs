@@ -1,0 +1,298 @@
+//! `rigcal solve-session`: the offline solve of a recorded calibration
+//! session, the same computation as the pipeline's solver
+//! ([`rigcal_session::solve`]), without starting the pipeline.
+//!
+//! ```text
+//! rigcal solve-session --recording session.mcap [--scene scene.toml] [--recorded-corners] [--out DIR]
+//! ```
+//!
+//! The scene comes from `--scene` (a TOML file with a `[scene]` table) or
+//! else from the recording's own pipeline metadata. Corners are detected in
+//! the recorded frames unless `--recorded-corners` uses the recording's
+//! corner topics. Writes `DIR/<camera>/calibration.json` per camera and
+//! `DIR/summary.json` with every extrinsic.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use nalgebra::{UnitQuaternion, Vector2};
+use rigcal_detect::{
+    detect_chessboard, rgb_to_gray, BoardSize, DetectorConfig, GrayBuffer, GrayImage,
+};
+use rigcal_math::extrinsics::Planar;
+use rigcal_messages::{CommandKind, PixelFormat, PoseFrame};
+use rigcal_recording::{read_recording, ReplayItem};
+use rigcal_session::{solve, Event, Scene, SessionAssembler};
+
+#[derive(clap::Args, Debug)]
+pub struct SolveSessionArgs {
+    /// The MCAP recording of the session.
+    #[arg(long)]
+    recording: PathBuf,
+    /// A TOML file with the `[scene]` table (default: the recording's metadata).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Use the recording's corner topics instead of detecting corners.
+    #[arg(long)]
+    recorded_corners: bool,
+    /// The camera whose base extrinsic is solved directly (default: the first camera in the recording).
+    #[arg(long)]
+    reference: Option<String>,
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+}
+
+fn planar(position: &[f64; 3], q: &[f64; 4]) -> Planar {
+    let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
+    Planar::new(position[0], position[1], rot.euler_angles().2)
+}
+
+pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
+    let rec = read_recording(&args.recording)?;
+    if let Some(d) = &rec.damage {
+        eprintln!(
+            "warning: {}: {d}; solving with the messages before it",
+            args.recording.display()
+        );
+    }
+    let scene = match &args.scene {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            Scene::from_toml(&text).with_context(|| p.display().to_string())?
+        }
+        None => {
+            let Some(text) = rec.pipeline_toml.as_deref() else {
+                bail!(
+                    "{} holds no pipeline metadata; give --scene",
+                    args.recording.display()
+                );
+            };
+            Scene::from_toml(text)
+                .with_context(|| format!("{}: the recorded [scene]", args.recording.display()))?
+        }
+    };
+    let size = BoardSize::new(scene.board.cols(), scene.board.rows())?;
+    let config = DetectorConfig::new(size);
+    let mut asm = SessionAssembler::new();
+    // Depth frames are registered to the first camera that has one paired
+    // frame; keep the last depth image until its frame's corners arrive.
+    let mut depth: BTreeMap<u64, (u32, u32, Vec<u8>)> = BTreeMap::new();
+    let mut first_camera: Option<String> = None;
+    let bar = indicatif::ProgressBar::new(rec.items.len() as u64);
+    for item in &rec.items {
+        bar.inc(1);
+        match item {
+            ReplayItem::Command(c) => {
+                if let Ok(CommandKind::GoToWaypoint) = c.kind() {
+                    asm.push(Event::GoToWaypoint {
+                        waypoint: c.waypoint,
+                    });
+                }
+            }
+            ReplayItem::Pose(p) => {
+                if !(p
+                    .position
+                    .iter()
+                    .chain(&p.orientation_xyzw)
+                    .all(|v| v.is_finite()))
+                {
+                    asm.notes
+                        .push(format!("pose {} is not finite; ignored", p.seq));
+                    continue;
+                }
+                let pose = planar(&p.position, &p.orientation_xyzw);
+                match p.frame() {
+                    Ok(PoseFrame::Map) => asm.push(Event::Localization { pose }),
+                    Ok(PoseFrame::Odom) => asm.push(Event::Odometry { pose }),
+                    Err(e) => asm.notes.push(format!("pose {}: {e}", p.seq)),
+                }
+            }
+            ReplayItem::Lift(l) => asm.push(Event::Lift {
+                height_m: l.height_mm * 1e-3,
+            }),
+            ReplayItem::Frame { header, pixels } => {
+                let format = match header.pixel_format() {
+                    Ok(f) => f,
+                    Err(e) => {
+                        asm.notes.push(format!("frame {}: {e}", header.seq));
+                        continue;
+                    }
+                };
+                if format == PixelFormat::Depth16 {
+                    depth.insert(header.seq, (header.width, header.height, pixels.clone()));
+                    continue;
+                }
+                if args.recorded_corners {
+                    continue;
+                }
+                let (w, h) = (header.width as usize, header.height as usize);
+                let gray = match format {
+                    PixelFormat::Gray8 => {
+                        GrayImage::new(pixels, w, h, header.stride as usize).map(|g| GrayBuffer {
+                            data: (0..h).flat_map(|y| g.row(y).iter().copied()).collect(),
+                            width: w,
+                            height: h,
+                        })
+                    }
+                    PixelFormat::Rgb8 => rgb_to_gray(pixels, w, h),
+                    other => {
+                        asm.notes.push(format!(
+                            "frame {}: pixel format {other:?} is not decoded here",
+                            header.seq
+                        ));
+                        continue;
+                    }
+                };
+                let gray = match gray {
+                    Ok(g) => g,
+                    Err(e) => {
+                        asm.notes
+                            .push(format!("frame {} of {}: {e}", header.seq, header.camera_id));
+                        continue;
+                    }
+                };
+                let det = detect_chessboard(&gray.view(), &config);
+                let corners: Vec<Option<Vector2<f64>>> = det
+                    .grid()
+                    .iter()
+                    .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
+                    .collect();
+                if corners.iter().all(|c| c.is_none()) {
+                    continue;
+                }
+                push_corners(
+                    &mut asm,
+                    &mut first_camera,
+                    &depth,
+                    header.camera_id.as_str(),
+                    header.seq,
+                    [header.width, header.height],
+                    &corners,
+                );
+            }
+            ReplayItem::Corners(c) if args.recorded_corners => {
+                let n = (c.board_cols * c.board_rows) as usize;
+                if n != scene.board.corner_count() {
+                    asm.notes.push(format!(
+                        "corners {}: a {}x{} board, not the scene's",
+                        c.frame_seq, c.board_cols, c.board_rows
+                    ));
+                    continue;
+                }
+                let corners: Vec<Option<Vector2<f64>>> = c.corners[..n]
+                    .iter()
+                    .map(|k| {
+                        (k.valid != 0 && k.x.is_finite() && k.y.is_finite())
+                            .then(|| Vector2::new(k.x, k.y))
+                    })
+                    .collect();
+                push_corners(
+                    &mut asm,
+                    &mut first_camera,
+                    &depth,
+                    c.camera_id.as_str(),
+                    c.frame_seq,
+                    [c.image_width, c.image_height],
+                    &corners,
+                );
+            }
+            _ => {}
+        }
+    }
+    bar.finish_and_clear();
+    if asm.cameras.is_empty() {
+        bail!(
+            "{}: no views with a board and a robot pose",
+            args.recording.display()
+        );
+    }
+    let reference = args.reference.clone().or(first_camera);
+    let result = solve(
+        &scene,
+        &asm,
+        &rigcal_math::calibrate::CalibrationOptions::default(),
+        reference.as_deref(),
+    );
+    for (id, f) in &result.files {
+        let p = args.out.join(id).join("calibration.json");
+        rigcal_report::write_atomic(&p, f.to_json().as_bytes())?;
+        println!(
+            "{id}: {} views, RMS {:.3} px -> {}",
+            f.views.iter().filter(|v| v.used).count(),
+            f.rms_px,
+            p.display()
+        );
+    }
+    for e in &result.extrinsics {
+        let m = &e.matrix;
+        let s = &e.std_dev;
+        let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+        println!(
+            "  {} -> {} [{}]: t = ({:.4}, {:.4}, {:.4}) m, sd x/y/z {}/{}/{} mm, roll/pitch/yaw {}/{}/{} deg",
+            e.parent, e.child, e.method, m[0][3], m[1][3], m[2][3], f(s.x_mm), f(s.y_mm), f(s.z_mm), f(s.roll_deg), f(s.pitch_deg), f(s.yaw_deg)
+        );
+    }
+    for s in &result.skipped {
+        println!("  {} for {}: not run: {}", s.method, s.child, s.reason);
+    }
+    let summary = serde_json::json!({
+        "recording": args.recording.display().to_string(),
+        "extrinsics": result.extrinsics,
+        "extrinsics_skipped": result.skipped,
+        "notes": result.notes,
+    });
+    rigcal_report::write_atomic(
+        &args.out.join("summary.json"),
+        (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
+    )?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Push a camera's corners, and for the first camera the registered depth
+/// at each corner of the same frame.
+fn push_corners(
+    asm: &mut SessionAssembler,
+    first_camera: &mut Option<String>,
+    depth: &BTreeMap<u64, (u32, u32, Vec<u8>)>,
+    camera: &str,
+    seq: u64,
+    image_size: [u32; 2],
+    corners: &[Option<Vector2<f64>>],
+) {
+    asm.push(Event::Corners {
+        camera,
+        frame_seq: seq,
+        image_size,
+        corners,
+    });
+    let first = first_camera.get_or_insert_with(|| camera.to_string());
+    if first != camera {
+        return;
+    }
+    if let Some((w, h, d)) = depth.get(&seq) {
+        if [*w, *h] != image_size {
+            return;
+        }
+        let depth_m: Vec<Option<f64>> = corners
+            .iter()
+            .map(|c| {
+                let c = (*c)?;
+                let (u, v) = (c.x.round() as i64, c.y.round() as i64);
+                if u < 0 || v < 0 || u >= *w as i64 || v >= *h as i64 {
+                    return None;
+                }
+                let i = 2 * (v as usize * *w as usize + u as usize);
+                let mm = u16::from_le_bytes([d[i], d[i + 1]]);
+                (mm > 0).then_some(mm as f64 * 1e-3)
+            })
+            .collect();
+        asm.push(Event::CornerDepth {
+            camera,
+            frame_seq: seq,
+            depth_m: &depth_m,
+        });
+    }
+}
