@@ -134,6 +134,10 @@ fn main() -> anyhow::Result<()> {
             ));
         }
     }
+    let only: Option<Vec<String>> = std::env::var("DETECT_BENCH_SETS")
+        .ok()
+        .map(|s| s.split(',').map(str::to_string).collect());
+    images.retain(|(set, _, _)| only.as_ref().is_none_or(|o| o.contains(set)));
     let mut results = Vec::new();
     for (set, name, img) in &images {
         let (ms, det) = time_detect(img, &cfg);

@@ -83,8 +83,26 @@ pub(crate) struct Ring {
 pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) -> Option<Ring> {
     let mut s = [0f32; RING_SAMPLES];
     let step = std::f64::consts::TAU / RING_SAMPLES as f64;
-    for (v, (c, sn)) in s.iter_mut().zip(ring_table()) {
-        *v = img.sample(x + r * c, y + r * sn);
+    let table = ring_table();
+    // Every fourth sample first: most peaks of a noisy or flat frame fail
+    // the contrast test on those alone, at a quarter of the cost.
+    let (mut lo, mut hi) = (f32::MAX, f32::MIN);
+    for k in (0..RING_SAMPLES).step_by(4) {
+        let (c, sn) = table[k];
+        let v = img.sample(x + r * c, y + r * sn);
+        s[k] = v;
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    // (Half the contrast: eight samples can miss the extremes.)
+    if !(hi - lo >= 0.5 * min_contrast) {
+        return None;
+    }
+    for k in 0..RING_SAMPLES {
+        if k % 4 != 0 {
+            let (c, sn) = table[k];
+            s[k] = img.sample(x + r * c, y + r * sn);
+        }
     }
     let (mut lo, mut hi) = (f32::MAX, f32::MIN);
     for &v in &s {

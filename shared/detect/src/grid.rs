@@ -9,7 +9,38 @@
 //! Growth stops at the requested board size plus one, which is how a board
 //! larger than requested is told apart.
 
-use std::collections::HashMap;
+use std::collections::HashMap as StdHashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// Grid cells are small integer pairs: a multiplicative hash is plenty and
+/// several times cheaper than SipHash (which showed in profiles).
+#[derive(Default)]
+pub(crate) struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u32(&mut self, v: u32) {
+        self.0 = (self.0.rotate_left(29) ^ v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+    fn write_i32(&mut self, v: i32) {
+        self.write_u32(v as u32);
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(29) ^ v).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+}
+
+type HashMap<K, V> = StdHashMap<K, V, BuildHasherDefault<CellHasher>>;
 
 use nalgebra::Vector2;
 
@@ -280,7 +311,8 @@ impl<'a> Grower<'a> {
             self.used[i] = true;
         }
         let limit = self.params.max_dim as i32;
-        let mut failed: std::collections::HashSet<(i32, i32)> = Default::default();
+        let mut failed: std::collections::HashSet<(i32, i32), BuildHasherDefault<CellHasher>> =
+            Default::default();
         loop {
             let mut added = false;
             let (r0, r1, c0, c1) = g.bounds();
@@ -475,7 +507,7 @@ pub(crate) fn label(
     }
     // Square centre levels, expected dark where row + col is even.
     let squares = |lookup: &HashMap<(usize, usize), Vector2<f64>>| {
-        let mut out: HashMap<(usize, usize), f32> = HashMap::new();
+        let mut out: HashMap<(usize, usize), f32> = HashMap::default();
         for (&(r, c), p) in lookup {
             if let (Some(a), Some(b), Some(d)) = (
                 lookup.get(&(r, c + 1)),

@@ -180,7 +180,7 @@ impl DetectorConfig {
             presmooth_sigma: 1.0,
             min_response: 6.0,
             min_contrast: 10.0,
-            max_candidates: 3000,
+            max_candidates: 1500,
             max_seeds: 40,
             ring_radius: 3.5,
             max_refine_radius: 25.0,
@@ -464,7 +464,7 @@ fn refine_and_check(
                 .min(0.6 * spacing)
                 .min(config.max_refine_radius)
                 .max(2.5);
-            let max_shift = (0.75 * scale + 1.5).min(radius);
+            let max_shift = (0.5 * scale + 1.5).min(radius);
             refined[r as usize * board.cols + c as usize] = refine::refine_corner(
                 image,
                 p,

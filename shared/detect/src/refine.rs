@@ -176,8 +176,11 @@ fn window_gradients(
     // `inner` = side + 2: the box grown by one pixel for the differences.
     let inner = pside - 2 * kr as usize;
     let mut hpass = vec![0f32; pside * inner];
+    let mut row = vec![0f32; pside];
     for (j, out) in hpass.chunks_exact_mut(inner).enumerate() {
-        let row: Vec<f32> = img.row(y0 + j)[x0..x0 + pside].iter().map(|&v| v as f32).collect();
+        for (r, &v) in row.iter_mut().zip(&img.row(y0 + j)[x0..x0 + pside]) {
+            *r = v as f32;
+        }
         for (k, &kv) in kernel.iter().enumerate() {
             for (o, &v) in out.iter_mut().zip(&row[k..k + inner]) {
                 *o += kv * v;

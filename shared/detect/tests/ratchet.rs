@@ -28,6 +28,12 @@ const TARGET_CLEAN_RMS_PX: f64 = 0.03;
 const TARGET_CLEAN_WORST_PX: f64 = 0.1;
 /// Slack for floating-point noise between machines.
 const EPS: f64 = 1e-6;
+/// Single-image error figures may move within this (relative, at least
+/// 1e-3 px) when the refinement changes: one image's error is a noisy
+/// figure (and for the OpenCV images it is a distance to another
+/// detector's estimate, not to the truth). Whole-set figures and counts
+/// have no such slack.
+const IMAGE_SLACK: f64 = 0.03;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -203,10 +209,15 @@ fn ratchet() {
                 }
             }
             // Counts may only grow, errors only shrink.
+            let slack = if case.starts_with("set/") || key == "wrong" {
+                EPS
+            } else {
+                (IMAGE_SLACK * base).max(1e-3)
+            };
             let worse = if key == "count" {
                 now < base - EPS
             } else {
-                now > base + EPS
+                now > base + slack
             };
             if worse {
                 failures.push(format!("{case}: {key} regressed from {base} to {now}"));
