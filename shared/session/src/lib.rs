@@ -371,14 +371,16 @@ fn frame_name(camera: &str) -> String {
 }
 
 /// The whole solve. `reference` is the camera whose base extrinsic is
-/// estimated directly (the first camera if `None`).
+/// estimated directly (the first camera if `None`). Without a scene (a desk
+/// calibration, the bundled stereo pairs) the camera-to-base methods are
+/// listed as skipped and the intrinsics and camera-to-camera still run.
 pub fn solve(
-    scene: &Scene,
+    board: &Board,
+    scene: Option<&Scene>,
     assembler: &SessionAssembler,
     options: &CalibrationOptions,
     reference: Option<&str>,
 ) -> SessionResult {
-    let board = &scene.board;
     let mut files = BTreeMap::new();
     let mut extrinsics_all = Vec::new();
     let mut skipped = Vec::new();
@@ -425,8 +427,21 @@ pub fn solve(
         };
     };
     let mut per_camera: BTreeMap<String, Vec<ExtrinsicEntry>> = BTreeMap::new();
-    if let (Some(camera), Some(cv)) = (cameras.get(&reference), assembler.cameras.get(&reference)) {
-        let child = frame_name(&reference);
+    let child = frame_name(&reference);
+    if scene.is_none() && cameras.contains_key(&reference) {
+        for m in [Method::Paper, Method::Se3, Method::Fused] {
+            skipped.push(SkippedMethod::new(
+                m,
+                &child,
+                "no [scene] (rig geometry) configured",
+            ));
+        }
+    }
+    if let (Some(scene), Some(camera), Some(cv)) = (
+        scene,
+        cameras.get(&reference),
+        assembler.cameras.get(&reference),
+    ) {
         match scene.nominal_rotation {
             Some(nominal) => {
                 match extrinsics::paper(camera, board, &scene.rig, &cv.views, &nominal, 1.0) {
@@ -584,7 +599,13 @@ height_range_m = [0.0, 0.3]
                 corners: &v.corners,
             });
         }
-        let r = solve(&scene, &asm, &CalibrationOptions::default(), None);
+        let r = solve(
+            &scene.board,
+            Some(&scene),
+            &asm,
+            &CalibrationOptions::default(),
+            None,
+        );
         let f = &r.files["rgb"];
         let methods: Vec<&str> = f.extrinsics.iter().map(|e| e.method.as_str()).collect();
         assert_eq!(methods, ["paper", "se3", "fused"]);

@@ -211,7 +211,8 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     }
     let reference = args.reference.clone().or(first_camera);
     let result = solve(
-        &scene,
+        &scene.board,
+        Some(&scene),
         &asm,
         &rigcal_math::calibrate::CalibrationOptions::default(),
         reference.as_deref(),
