@@ -486,7 +486,7 @@ pub fn calibrate(
     let mut warnings = Vec::new();
     let model = options.model;
     let (mut camera, init) = match options.initial {
-        Some(c) => (c.with_model_keeping(model), InitMethod::Zhang),
+        Some(c) => (c.with_model_keeping(model), InitMethod::Provided),
         None => {
             let (k, method) = match zhang::initial_intrinsics(&homographies, image_size) {
                 Some(found) => found,

@@ -48,6 +48,8 @@ pub enum InitMethod {
     /// logarithmic sweep by reprojection error (used when neither closed
     /// form is physical, e.g. with fronto-parallel views).
     FocalSweep,
+    /// The caller's initial camera (no initializer ran).
+    Provided,
 }
 
 fn v_row(h: &Matrix3<f64>, i: usize, j: usize) -> SVector<f64, 6> {
