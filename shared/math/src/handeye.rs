@@ -18,8 +18,10 @@
 //! camera height) never enters the equations. [`hand_eye`] detects this and
 //! reports the unobservable directions instead of a pose; with a height
 //! prior it solves the rotation about the axis jointly with the in-plane
-//! translation from the translation equations (needs turns with a lever
-//! arm, i.e. the camera away from the rotation axis).
+//! translation from the translation equations. That needs motion along an
+//! arc: turns in place about one point commute with any rotation of the
+//! mount about the axis, so they show only the lever arm's length, and the
+//! yaw is reported unobservable.
 
 use nalgebra::{
     DMatrix, DVector, Isometry3, Matrix3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
@@ -71,21 +73,42 @@ pub fn hand_eye(
     height_prior: Option<f64>,
 ) -> Result<HandEye, HandEyeError> {
     let n = hand_in_base.len().min(target_in_camera.len());
-    if n < 3 {
-        return Err(HandEyeError::TooFewPoses { need: 3, got: n });
-    }
-    for i in 0..n {
-        if !finite(&hand_in_base[i]) || !finite(&target_in_camera[i]) {
-            return Err(HandEyeError::NonFinite { index: i });
-        }
-    }
+    hand_eye_groups(
+        &[(&hand_in_base[..n], &target_in_camera[..n])],
+        height_prior,
+    )
+}
+
+/// [`hand_eye`] with motions formed only within each group: for a ground
+/// robot whose wheel odometry is only trusted over short motions (the turns
+/// at one waypoint), each waypoint is a group.
+pub fn hand_eye_groups(
+    groups: &[(&[Isometry3<f64>], &[Isometry3<f64>])],
+    height_prior: Option<f64>,
+) -> Result<HandEye, HandEyeError> {
     let mut motions = Vec::new();
-    for i in 0..n {
-        for j in i + 1..n {
-            let a = hand_in_base[j].inverse() * hand_in_base[i];
-            let b = target_in_camera[j] * target_in_camera[i].inverse();
-            motions.push((a, b));
+    let mut poses = 0;
+    for (hands, targets) in groups {
+        let n = hands.len().min(targets.len());
+        for i in 0..n {
+            if !finite(&hands[i]) || !finite(&targets[i]) {
+                return Err(HandEyeError::NonFinite { index: poses + i });
+            }
         }
+        for i in 0..n {
+            for j in i + 1..n {
+                let a = hands[j].inverse() * hands[i];
+                let b = targets[j] * targets[i].inverse();
+                motions.push((a, b));
+            }
+        }
+        poses += n;
+    }
+    if poses < 3 {
+        return Err(HandEyeError::TooFewPoses {
+            need: 3,
+            got: poses,
+        });
     }
     let rotating: Vec<&(Isometry3<f64>, Isometry3<f64>)> = motions
         .iter()
@@ -194,11 +217,66 @@ pub fn hand_eye(
         m[(rows - 1, c)] = w * a_axis[c];
     }
     rhs[rows - 1] = w * height;
-    let sol = m
-        .svd(true, true)
-        .solve(&rhs, 1e-12)
-        .map_err(|_| HandEyeError::NoRotation)?;
-    let psi = sol[4].atan2(sol[3]);
+    // (c, s) must be a unit vector: for in-place turns (t_A = 0) the
+    // in-plane equations are homogeneous and a free least squares would
+    // return c = s = 0. So t is eliminated by least squares for each psi
+    // and psi found by a grid and golden-section search.
+    let mt = m.columns(0, 3).into_owned();
+    let mcs = m.columns(3, 2).into_owned();
+    let mtm_inv = (mt.transpose() * &mt)
+        .try_inverse()
+        .ok_or(HandEyeError::NoRotation)?;
+    let cost = |psi: f64| -> f64 {
+        let q = nalgebra::DVector::from_vec(vec![psi.cos(), psi.sin()]);
+        let r = &rhs - &mcs * q;
+        let t = &mtm_inv * (mt.transpose() * &r);
+        (&mt * t - r).norm_squared()
+    };
+    let steps = 720;
+    let best = (0..steps)
+        .map(|k| -std::f64::consts::PI + std::f64::consts::TAU * k as f64 / steps as f64)
+        .min_by(|a, b| cost(*a).total_cmp(&cost(*b)))
+        .expect("steps");
+    let (mut lo, mut hi) = (
+        best - std::f64::consts::TAU / steps as f64,
+        best + std::f64::consts::TAU / steps as f64,
+    );
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..60 {
+        let (x1, x2) = (hi - g * (hi - lo), lo + g * (hi - lo));
+        if cost(x1) < cost(x2) {
+            hi = x2;
+        } else {
+            lo = x1;
+        }
+    }
+    let psi = 0.5 * (lo + hi);
+    // Is psi determined at all? Pure in-place turns about the base origin
+    // commute with any rotation about the axis, so the cost is flat in psi
+    // (only the lever arm's length is seen). From the curvature and the
+    // residual level: sigma_psi^2 ~ 2 s^2 / cost''.
+    let h = 1e-3;
+    let curvature = (cost(psi + h) - 2.0 * cost(psi) + cost(psi - h)) / (h * h);
+    let dof = (rows as f64 - 5.0).max(1.0);
+    let s2 = (cost(psi) / dof).max(1e-18);
+    let sigma_psi = if curvature > 0.0 {
+        (2.0 * s2 / curvature).sqrt()
+    } else {
+        f64::INFINITY
+    };
+    if sigma_psi > 5f64.to_radians() {
+        return Ok(HandEye {
+            hand_from_camera: None,
+            unobservable: vec![format!(
+                "rotation about the rotation axis (yaw; sigma about {:.0} deg): the motions are turns about one point, which any rotation of the mount about that axis explains; drive along an arc",
+                sigma_psi.to_degrees().min(180.0)
+            )],
+            planar: true,
+            axis: Some(a_axis),
+            translation_rms_m: f64::NAN,
+            pairs: motions.len(),
+        });
+    }
     let r = UnitQuaternion::from_axis_angle(&Unit::new_normalize(a_axis), psi) * r0;
     let (t, rms) = solve_translation(&motions, &r, Some((&a_axis, height)));
     let lever = (t - a_axis * a_axis.dot(&t)).norm();
@@ -338,5 +416,45 @@ mod tests {
         ));
         let p = vec![Isometry3::identity(); 4];
         assert_eq!(hand_eye(&p, &p, None), Err(HandEyeError::NoRotation));
+    }
+}
+
+#[cfg(test)]
+mod in_place_turns {
+    use super::*;
+
+    #[test]
+    fn in_place_turns_leave_the_yaw_unobservable_even_with_a_height_prior() {
+        let x = Isometry3::from_parts(
+            Translation3::new(0.156, 0.042, 0.798),
+            UnitQuaternion::from_euler_angles(-1.56, 0.01, -1.58),
+        );
+        let board = Isometry3::new(Vector3::new(2.0, 0.0, 0.8), Vector3::new(0.0, 0.0, 0.0));
+        let mut groups = Vec::new();
+        for k in 0..5 {
+            let base = Isometry3::new(
+                Vector3::new(1.0 + 0.1 * k as f64, 0.1 * (k as f64 - 2.0), 0.0),
+                Vector3::new(0.0, 0.0, 0.05 * k as f64),
+            );
+            let hands: Vec<Isometry3<f64>> = [-0.35, 0.0, 0.35]
+                .iter()
+                .map(|yaw| base * Isometry3::new(Vector3::zeros(), Vector3::new(0.0, 0.0, *yaw)))
+                .collect();
+            // The odometry frame of each waypoint is arbitrary.
+            let drift = Isometry3::new(
+                Vector3::new(0.3 * k as f64, -0.2, 0.0),
+                Vector3::new(0.0, 0.0, 0.4 * k as f64),
+            );
+            let targets: Vec<_> = hands.iter().map(|h| (h * x).inverse() * board).collect();
+            let odom: Vec<_> = hands.iter().map(|h| drift * h).collect();
+            groups.push((odom, targets));
+        }
+        let slices: Vec<(&[Isometry3<f64>], &[Isometry3<f64>])> = groups
+            .iter()
+            .map(|(a, b)| (a.as_slice(), b.as_slice()))
+            .collect();
+        let he = hand_eye_groups(&slices, Some(0.798)).unwrap();
+        assert!(he.hand_from_camera.is_none(), "{he:?}");
+        assert!(he.unobservable[0].contains("yaw"), "{:?}", he.unobservable);
     }
 }

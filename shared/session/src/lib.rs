@@ -472,6 +472,33 @@ pub fn solve(
                 Err(e) => skipped.push(SkippedMethod::new(method, &child, e.to_string())),
             }
         }
+        // Hand-eye from odometry: on planar motion the height is unobservable
+        // (said as such); with the height the rig geometry gives (se3's z)
+        // it recovers the rest.
+        match extrinsics::hand_eye_from_odometry(camera, board, &cv.views, None) {
+            Ok(e) => per_camera
+                .entry(reference.clone())
+                .or_default()
+                .push(ExtrinsicEntry::new(&e, "base", &child)),
+            Err(e) => {
+                let height = per_camera
+                    .get(&reference)
+                    .and_then(|v| v.iter().find(|x| x.method == "se3"))
+                    .map(|x| x.matrix[2][3]);
+                let with_prior = height
+                    .map(|h| extrinsics::hand_eye_from_odometry(camera, board, &cv.views, Some(h)));
+                match with_prior {
+                    Some(Ok(mut he)) => {
+                        he.notes.insert(0, format!("without a height prior: {e}"));
+                        per_camera
+                            .entry(reference.clone())
+                            .or_default()
+                            .push(ExtrinsicEntry::new(&he, "base", &child));
+                    }
+                    _ => skipped.push(SkippedMethod::new(Method::HandEye, &child, e.to_string())),
+                }
+            }
+        }
     }
     // Camera-to-camera: every other camera against the reference, frames
     // paired by sequence number.
