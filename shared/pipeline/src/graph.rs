@@ -695,6 +695,7 @@ pub(crate) fn validate(
             id,
             kind,
             exec: rn.exec.clone().unwrap_or_else(|| kind.default_exec()),
+            exec_from_file: rn.exec.is_some(),
             modes,
             active,
             restart: rn.restart,

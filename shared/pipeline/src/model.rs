@@ -283,7 +283,11 @@ impl Pipeline {
 pub struct Node {
     pub id: String,
     pub kind: NodeKind,
+    /// The node's executable: `exec` from the file, or `rigcal-<kind>`.
     pub exec: String,
+    /// True when the file names `exec`; otherwise the launcher may run the
+    /// node inside its own multi-call binary (`rigcal run --node KIND`).
+    pub exec_from_file: bool,
     pub modes: Vec<Mode>,
     pub active: bool,
     pub restart: RestartPolicy,

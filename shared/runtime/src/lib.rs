@@ -410,7 +410,17 @@ pub fn node_main<E: std::fmt::Display>(
         eprintln!("{binary}: missing --config NODE.json (nodes are started by `rigcal run`)");
         return std::process::ExitCode::from(2);
     };
-    let config = match Runtime::load_config(std::path::Path::new(&path)) {
+    node_main_with_config(binary, std::path::Path::new(&path), run)
+}
+
+/// [`node_main`] after argument parsing: for multi-call binaries that run a
+/// node given its resolved config file.
+pub fn node_main_with_config<E: std::fmt::Display>(
+    binary: &str,
+    path: &std::path::Path,
+    run: impl FnOnce(Runtime) -> Result<(), E>,
+) -> std::process::ExitCode {
+    let config = match Runtime::load_config(path) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("{binary}: {e}");

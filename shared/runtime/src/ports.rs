@@ -314,6 +314,65 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
         Ok(())
     }
 
+    /// Loans `len` bytes, lets `fill` write them in place and return the
+    /// header, sends. For producers whose header depends on the payload or
+    /// on when it was complete (a stamp taken after the copy).
+    pub fn send_filled(
+        &self,
+        len: usize,
+        fill: impl FnOnce(&mut [u8]) -> H,
+    ) -> Result<(), RuntimeError> {
+        if len as u64 > self.ep.cfg.max_bytes {
+            return Err(self.ep.err(format!(
+                "a payload of {len} bytes exceeds the port's max_bytes = {}",
+                self.ep.cfg.max_bytes
+            )));
+        }
+        let mut sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(|e| self.ep.err(format!("cannot loan {len} bytes: {e:?}")))?;
+        *sample.user_header_mut() = fill(sample.payload_mut());
+        sample
+            .send()
+            .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
+        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
+        self.notifier
+            .notify()
+            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
+        Ok(())
+    }
+
+    /// Copies `bytes` into a loaned slice, then takes the header from
+    /// `header` (so a stamp in it is taken after the copy), sends.
+    pub fn send_copy_then(
+        &self,
+        bytes: &[u8],
+        header: impl FnOnce() -> H,
+    ) -> Result<(), RuntimeError> {
+        if bytes.len() as u64 > self.ep.cfg.max_bytes {
+            return Err(self.ep.err(format!(
+                "a payload of {} bytes exceeds the port's max_bytes = {}",
+                bytes.len(),
+                self.ep.cfg.max_bytes
+            )));
+        }
+        let sample = self.publisher.loan_slice_uninit(bytes.len()).map_err(|e| {
+            self.ep
+                .err(format!("cannot loan {} bytes: {e:?}", bytes.len()))
+        })?;
+        let mut sample = sample.write_from_slice(bytes);
+        *sample.user_header_mut() = header();
+        sample
+            .send()
+            .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
+        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
+        self.notifier
+            .notify()
+            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
+        Ok(())
+    }
+
     /// Sends a copy of `bytes` (one copy: into shared memory).
     pub fn send_copy(&self, header: H, bytes: &[u8]) -> Result<(), RuntimeError> {
         if bytes.len() as u64 > self.ep.cfg.max_bytes {

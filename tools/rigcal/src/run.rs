@@ -47,6 +47,32 @@ pub struct RunArgs {
     /// Write results here instead of the pipeline's `runtime.out_dir`.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Internal: run one node of a pipeline in this process (the launcher
+    /// starts nodes this way when `exec` is not set in pipeline.toml).
+    #[arg(long, hide = true, requires = "config")]
+    pub node: Option<String>,
+    /// Internal: the node's resolved config (with `--node`).
+    #[arg(long, hide = true)]
+    pub config: Option<PathBuf>,
+}
+
+/// `rigcal run --node KIND --config NODE.json`: one node, in this process.
+/// The node libraries are linked into `rigcal`, so `cargo run -p rigcal --
+/// run` works without building the standalone node binaries.
+fn run_node(kind: &str, config: &Path) -> anyhow::Result<ExitCode> {
+    // Name the process like the standalone binary (ps, top, the tests).
+    if let Ok(name) = std::ffi::CString::new(format!("rigcal-{kind}")) {
+        unsafe { libc::prctl(libc::PR_SET_NAME, name.as_ptr() as libc::c_ulong, 0, 0, 0) };
+    }
+    let bin = format!("rigcal-{kind}");
+    Ok(match kind {
+        "replay" => rigcal_runtime::node_main_with_config(&bin, config, rigcal_replay::run),
+        "detector" => rigcal_runtime::node_main_with_config(&bin, config, rigcal_detector::run),
+        "solver" => rigcal_runtime::node_main_with_config(&bin, config, rigcal_solver::run),
+        "publisher" => rigcal_runtime::node_main_with_config(&bin, config, rigcal_publisher::run),
+        "recorder" => rigcal_runtime::node_main_with_config(&bin, config, rigcal_recorder::run),
+        other => anyhow::bail!("unknown node kind {other:?}"),
+    })
 }
 
 /// What a child's output thread reports.
@@ -71,7 +97,7 @@ enum State {
 struct Supervised {
     id: String,
     kind: NodeKind,
-    exe: PathBuf,
+    exe: NodeExe,
     config_path: PathBuf,
     restart: RestartPolicy,
     max_restarts: u32,
@@ -92,6 +118,9 @@ impl Supervised {
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    if let (Some(kind), Some(config)) = (&args.node, &args.config) {
+        return run_node(kind, config);
+    }
     let mut pipeline = match rigcal_pipeline::load(&args.pipeline) {
         Ok(p) => p,
         Err(e) => {
@@ -467,7 +496,15 @@ fn describe(status: ExitStatus) -> String {
 }
 
 fn spawn(n: &mut Supervised, index: usize, tx: &Sender<Event>) -> anyhow::Result<()> {
-    let mut cmd = Command::new(&n.exe);
+    let mut cmd = match &n.exe {
+        NodeExe::File(path) => Command::new(path),
+        NodeExe::BuiltIn(kind) => {
+            let mut c =
+                Command::new(std::env::current_exe().context("locating the rigcal binary")?);
+            c.args(["run", "--node", kind]);
+            c
+        }
+    };
     cmd.arg("--config")
         .arg(&n.config_path)
         .stdin(Stdio::null())
@@ -486,7 +523,7 @@ fn spawn(n: &mut Supervised, index: usize, tx: &Sender<Event>) -> anyhow::Result
     }
     let mut child = cmd
         .spawn()
-        .with_context(|| format!("node `{}`: cannot start {}", n.id, n.exe.display()))?;
+        .with_context(|| format!("node `{}`: cannot start {:?}", n.id, n.exe))?;
     for (stream, stderr) in [
         (
             child
@@ -584,7 +621,16 @@ fn handle(
 /// Finds each active node's executable: a path (relative to the pipeline
 /// file) when `exec` has a slash, else beside the `rigcal` binary, else on
 /// `PATH`.
-fn resolve_executables(p: &Pipeline) -> anyhow::Result<BTreeMap<String, PathBuf>> {
+/// How a node is started.
+#[derive(Debug, Clone)]
+enum NodeExe {
+    /// `rigcal run --node KIND`: the node library linked into `rigcal`.
+    BuiltIn(String),
+    /// A separate executable named by `exec`.
+    File(PathBuf),
+}
+
+fn resolve_executables(p: &Pipeline) -> anyhow::Result<BTreeMap<String, NodeExe>> {
     let here = std::env::current_exe()
         .ok()
         .and_then(|e| e.parent().map(Path::to_path_buf));
@@ -594,6 +640,11 @@ fn resolve_executables(p: &Pipeline) -> anyhow::Result<BTreeMap<String, PathBuf>
     let mut out = BTreeMap::new();
     let mut missing = Vec::new();
     for n in p.active_nodes() {
+        if !n.exec_from_file {
+            // Built in: this very binary runs the node (`run --node KIND`).
+            out.insert(n.id.clone(), NodeExe::BuiltIn(n.kind.name().to_string()));
+            continue;
+        }
         let candidates: Vec<PathBuf> = if n.exec.contains('/') {
             vec![p.resolve_path(Path::new(&n.exec))]
         } else {
@@ -604,7 +655,7 @@ fn resolve_executables(p: &Pipeline) -> anyhow::Result<BTreeMap<String, PathBuf>
         };
         match candidates.into_iter().find(|c| is_executable(c)) {
             Some(c) => {
-                out.insert(n.id.clone(), c);
+                out.insert(n.id.clone(), NodeExe::File(c));
             }
             None => missing.push(format!(
                 "{}:{}: node `{}`: executable `{}` not found ({})",
