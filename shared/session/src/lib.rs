@@ -495,7 +495,14 @@ pub fn solve(
                             .or_default()
                             .push(ExtrinsicEntry::new(&he, "base", &child));
                     }
-                    _ => skipped.push(SkippedMethod::new(Method::HandEye, &child, e.to_string())),
+                    Some(Err(e2)) => skipped.push(SkippedMethod::new(
+                        Method::HandEye,
+                        &child,
+                        format!("{e}; with the rig's height as a prior: {e2}"),
+                    )),
+                    None => {
+                        skipped.push(SkippedMethod::new(Method::HandEye, &child, e.to_string()))
+                    }
                 }
             }
         }
