@@ -366,18 +366,30 @@ pub(crate) struct Labelled {
 }
 
 /// Offset of the first grid line along one axis, from border evidence.
-fn axis_offset(n: usize, full: usize, lo_border: bool, hi_border: bool) -> Option<usize> {
+fn axis_offset(n: usize, full: usize, lo: Side, hi: Side) -> Option<usize> {
     if n > full {
         return None;
     }
     if n == full {
         return Some(0);
     }
-    match (lo_border, hi_border) {
-        (true, false) => Some(0),
-        (false, true) => Some(full - n),
+    match (lo, hi) {
+        (Side::Border, Side::OutOfImage) => Some(0),
+        (Side::OutOfImage, Side::Border) => Some(full - n),
         _ => None,
     }
+}
+
+/// What lies beyond one side of a grown grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    /// The next line would be inside the image, where growth found nothing:
+    /// the board ends here.
+    Border,
+    /// The next line is beyond the image edge: the board may go on.
+    OutOfImage,
+    /// Too close to the image edge to test: nothing can be concluded.
+    Unknown,
 }
 
 /// Label a grown grid with board (row, col), or say why it cannot be.
@@ -404,9 +416,12 @@ pub(crate) fn label(
         p.x >= m && p.y >= m && p.x <= smooth.w as f64 - 1.0 - m && p.y <= smooth.h as f64 - 1.0 - m
     };
     // Border evidence: a side is a board border when some prediction of the
-    // next line falls inside the image (growth found nothing there).
+    // next line falls inside the image, where growth could test it and found
+    // nothing; it is cut by the image when every prediction is beyond the
+    // image edge. Predictions in the untestable strip along the edge decide
+    // nothing (a corner may sit there unseen).
     let side_border = |fixed_is_row: bool, at: i32, inward: i32| {
-        let mut any_inside = false;
+        let (mut testable, mut beyond, mut strip) = (0, 0, 0);
         let range = if fixed_is_row { c0..=c1 } else { r0..=r1 };
         for k in range {
             let (a, b) = if fixed_is_row {
@@ -415,12 +430,27 @@ pub(crate) fn label(
                 (pos(k, at), pos(k, at + inward))
             };
             if let (Some(a), Some(b)) = (a, b) {
-                if inside(2.0 * a - b) {
-                    any_inside = true;
+                let p = 2.0 * a - b;
+                if inside(p) {
+                    testable += 1;
+                } else if p.x < 0.0
+                    || p.y < 0.0
+                    || p.x > smooth.w as f64 - 1.0
+                    || p.y > smooth.h as f64 - 1.0
+                {
+                    beyond += 1;
+                } else {
+                    strip += 1;
                 }
             }
         }
-        any_inside
+        if testable > 0 {
+            Side::Border
+        } else if beyond > 0 && strip == 0 {
+            Side::OutOfImage
+        } else {
+            Side::Unknown
+        }
     };
     let top = side_border(true, r0, 1);
     let bottom = side_border(true, r1, -1);
@@ -500,6 +530,17 @@ pub(crate) fn label(
             .map(|l| ((l.row, l.col), grower.cands[l.cand].pos))
             .collect()
     };
+    // A square board cannot tell its axes apart by their lengths: the
+    // column axis is the one closer to the image's x axis.
+    if board.rows == board.cols {
+        let (u, v) = axes(&lookup);
+        if v.x.abs() > u.x.abs() {
+            for l in labels.iter_mut() {
+                std::mem::swap(&mut l.row, &mut l.col);
+            }
+            lookup = rebuild(&labels);
+        }
+    }
     let (u, v) = axes(&lookup);
     if u.x * v.y - u.y * v.x < 0.0 {
         flip(&mut labels, false, true);

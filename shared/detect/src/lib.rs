@@ -22,7 +22,8 @@
 //!
 //! # Labelling rule
 //!
-//! The column axis is the one with `cols` corners; the labelling is
+//! The column axis is the one with `cols` corners (on a square board, the
+//! one closer to the image's x axis); the labelling is
 //! right-handed in the image (x right, y down: `col` increases along `u`,
 //! `row` along `v`, and `u x v > 0`, which is what a board seen from its
 //! printed side gives with [`rigcal_math::Board::object_point`]). The
@@ -48,8 +49,11 @@
 //!    "board larger than requested". Partial grids are labelled from border
 //!    evidence (a side whose next line would be inside the image is the
 //!    board's border).
-//! 4. Full-resolution sub-pixel refinement with a window sized to the local
-//!    square ([`refine`]), then consistency checks.
+//! 4. Every grid cell is refined at full resolution with a window sized to
+//!    the local square and the blur, and verified as an X-junction (all four
+//!    half-edges present); only then is the grid labelled, so an L or T
+//!    junction at the board's rim can never shift the labels. Then rows and
+//!    columns must be smooth.
 //!
 //! # Example
 //!
@@ -315,10 +319,10 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
             }
         }
     }
-    let Some((levels, labelled)) = found_grid else {
+    let Some((_, labelled)) = found_grid else {
         return Detection::none(board, reason);
     };
-    refine_and_check(image, levels, labelled, config)
+    refine_and_check(image, labelled, config)
 }
 
 /// How telling a reason is, to report the best one over pyramid levels.
@@ -333,13 +337,12 @@ fn reason_rank(r: NotFoundReason) -> u8 {
     }
 }
 
-/// Find and label a grid at pyramid level `levels`: labelled corners with
-/// their detection-level positions mapped to full resolution.
+/// Find, refine and label a grid at pyramid level `levels`.
 fn find_grid(
     image: &GrayImage<'_>,
     levels: u32,
     config: &DetectorConfig,
-) -> Result<Vec<(usize, usize, Vector2<f64>)>, NotFoundReason> {
+) -> Result<Vec<(usize, usize, refine::Refined)>, NotFoundReason> {
     let board = config.board;
     let plane = filter::Plane::from_gray_downsampled(image, levels);
     let smooth = plane.gaussian(config.presmooth_sigma);
@@ -377,24 +380,54 @@ fn find_grid(
         let Some(seed) = grower.seed(s) else { continue };
         seeds += 1;
         let outcome = grower.grow(seed);
+        let mut refined = std::collections::HashMap::new();
         let (g, res) = match outcome {
-            Ok(g) => {
-                let res = grid::label(&grower, &g, board);
-                (g, res)
-            }
-            Err((g, r)) => (g, Err(r)),
-        };
-        match res {
-            Ok(l) => {
+            Ok(mut g) => {
+                // Refine and verify every cell at full resolution before
+                // labelling: a cell that is not a verified X-corner (an L or
+                // T junction at the board's rim, say) must not count as a
+                // row or column, or the labels would shift.
                 let full = |p: Vector2<f64>| {
                     Vector2::new(
                         filter::level_to_full(p.x, levels),
                         filter::level_to_full(p.y, levels),
                     )
                 };
+                let init = g
+                    .cells
+                    .iter()
+                    .map(|(&k, &i)| (k, full(grower.cands[i].pos)))
+                    .collect();
+                refined = refine_cells(image, levels, &init, config);
+                let removed: Vec<usize> = g
+                    .cells
+                    .iter()
+                    .filter(|(k, _)| !refined.contains_key(*k))
+                    .map(|(_, &i)| i)
+                    .collect();
+                g.cells.retain(|k, _| refined.contains_key(k));
+                for i in removed {
+                    grower.used[i] = false;
+                }
+                let res = if g.cells.len() < 5 {
+                    Err(NotFoundReason::NoGrid)
+                } else {
+                    grid::label(&grower, &g, board)
+                };
+                (g, res)
+            }
+            Err((g, r)) => (g, Err(r)),
+        };
+        match res {
+            Ok(l) => {
+                let by_cand: std::collections::HashMap<usize, refine::Refined> = g
+                    .cells
+                    .iter()
+                    .filter_map(|(k, &i)| refined.get(k).map(|f| (i, *f)))
+                    .collect();
                 return Ok(l
                     .iter()
-                    .map(|l| (l.row, l.col, full(grower.cands[l.cand].pos)))
+                    .filter_map(|l| by_cand.get(&l.cand).map(|f| (l.row, l.col, *f)))
                     .collect());
             }
             Err(r) => {
@@ -418,20 +451,78 @@ fn find_grid(
     Err(reason)
 }
 
-/// Sub-pixel refinement of a labelled grid, consistency checks and the
-/// result.
-fn refine_and_check(
+/// Sub-pixel refinement of every cell of a grown grid (cell -> full-resolution
+/// initial position), with windows sized to the local square and the
+/// measured blur. Cells whose corner does not refine to a verified X (see
+/// [`refine`]) are absent from the result, so labelling never counts them.
+fn refine_cells(
     image: &GrayImage<'_>,
     levels: u32,
-    labelled: Vec<(usize, usize, Vector2<f64>)>,
+    init: &std::collections::HashMap<(i32, i32), Vector2<f64>>,
+    config: &DetectorConfig,
+) -> std::collections::HashMap<(i32, i32), refine::Refined> {
+    let scale = (1u32 << levels) as f64;
+    // The edge blur sizes the windows; the initial positions are good
+    // enough to measure it (edge midpoints barely move).
+    let mut pairs = Vec::new();
+    for (&(r, c), &p) in init {
+        for q in [init.get(&(r, c + 1)), init.get(&(r + 1, c))]
+            .into_iter()
+            .flatten()
+        {
+            pairs.push((p, *q));
+        }
+    }
+    pairs.sort_by(|a, b| {
+        (a.0.x, a.0.y)
+            .partial_cmp(&(b.0.x, b.0.y))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let blur_sigma = edge_width_median(image, &pairs)
+        .map(|w| w / 2.563)
+        .unwrap_or(1.0);
+    let blur_total =
+        (blur_sigma * blur_sigma + config.refine_smooth_sigma * config.refine_smooth_sigma).sqrt();
+    let mut out = std::collections::HashMap::new();
+    for (&(r, c), &p) in init {
+        let spacing = [(0, 1), (0, -1), (1, 0), (-1, 0)]
+            .iter()
+            .filter_map(|&(dr, dc)| init.get(&(r + dr, c + dc)))
+            .map(|q| (q - p).norm())
+            .fold(f64::INFINITY, f64::min);
+        // Squares hardly wider than the blur cannot place a corner to a
+        // pixel: leave it out rather than report it badly.
+        if !spacing.is_finite() || 0.6 * spacing < 1.5 * blur_total + 1.0 {
+            continue;
+        }
+        // Long enough to locate blurred edges, short of the neighbours.
+        let radius = (config.refine_blur_factor * blur_total)
+            .max(6.0)
+            .min(0.6 * spacing)
+            .min(config.max_refine_radius)
+            .max(2.5);
+        let max_shift = (0.5 * scale + 1.5).min(radius);
+        if let Some(f) = refine::refine_corner(
+            image,
+            p,
+            radius,
+            max_shift,
+            config.refine_smooth_sigma,
+            blur_total,
+        ) {
+            out.insert((r, c), f);
+        }
+    }
+    out
+}
+
+/// Consistency checks on labelled, refined corners and the result.
+fn refine_and_check(
+    image: &GrayImage<'_>,
+    labelled: Vec<(usize, usize, refine::Refined)>,
     config: &DetectorConfig,
 ) -> Detection {
     let board = config.board;
-    let scale = (1u32 << levels) as f64;
-    let mut init: Vec<Option<Vector2<f64>>> = vec![None; board.corner_count()];
-    for &(r, c, p) in &labelled {
-        init[r * board.cols + c] = Some(p);
-    }
     let at = |v: &Vec<Option<Vector2<f64>>>, r: isize, c: isize| -> Option<Vector2<f64>> {
         if r < 0 || c < 0 || r >= board.rows as isize || c >= board.cols as isize {
             None
@@ -439,41 +530,9 @@ fn refine_and_check(
             v[r as usize * board.cols + c as usize]
         }
     };
-    // The edge blur sets the refinement's zero zone; the corners' initial
-    // positions are good enough to measure it (edge midpoints barely move).
-    let edge_widths = edge_width_median(image, &init, board);
-    let blur_sigma = edge_widths.map(|w| w / 2.563).unwrap_or(1.0);
-    let blur_total =
-        (blur_sigma * blur_sigma + config.refine_smooth_sigma * config.refine_smooth_sigma).sqrt();
-    // Refine each corner with a window sized to its nearest neighbour.
     let mut refined: Vec<Option<refine::Refined>> = vec![None; board.corner_count()];
-    for r in 0..board.rows as isize {
-        for c in 0..board.cols as isize {
-            let Some(p) = at(&init, r, c) else { continue };
-            let spacing = [(0, 1), (0, -1), (1, 0), (-1, 0)]
-                .iter()
-                .filter_map(|&(dr, dc)| at(&init, r + dr, c + dc))
-                .map(|q| (q - p).norm())
-                .fold(f64::INFINITY, f64::min);
-            if !spacing.is_finite() {
-                continue;
-            }
-            // Long enough to locate blurred edges, short of the neighbours.
-            let radius = (config.refine_blur_factor * blur_total)
-                .max(6.0)
-                .min(0.6 * spacing)
-                .min(config.max_refine_radius)
-                .max(2.5);
-            let max_shift = (0.5 * scale + 1.5).min(radius);
-            refined[r as usize * board.cols + c as usize] = refine::refine_corner(
-                image,
-                p,
-                radius,
-                max_shift,
-                config.refine_smooth_sigma,
-                blur_total,
-            );
-        }
+    for &(r, c, f) in &labelled {
+        refined[r * board.cols + c] = Some(f);
     }
     // Rows and columns must be smooth: a corner far off the line through its
     // two neighbours is dropped (with distortion and perspective the
@@ -515,7 +574,25 @@ fn refine_and_check(
     if !found && !partial {
         return Detection::none(board, NotFoundReason::Ambiguous);
     }
-    let sharpness = edge_widths.map(|w| w * 1.0);
+    let mut pairs = Vec::new();
+    for r in 0..board.rows as isize {
+        for c in 0..board.cols as isize {
+            let k = r as usize * board.cols + c as usize;
+            let Some(p) = pos[k].filter(|_| keep[k]) else {
+                continue;
+            };
+            for (dr, dc) in [(0, 1), (1, 0)] {
+                let (r2, c2) = (r + dr, c + dc);
+                if r2 < board.rows as isize && c2 < board.cols as isize {
+                    let k2 = r2 as usize * board.cols + c2 as usize;
+                    if let Some(q) = pos[k2].filter(|_| keep[k2]) {
+                        pairs.push((p, q));
+                    }
+                }
+            }
+        }
+    }
+    let sharpness = edge_width_median(image, &pairs);
     Detection {
         board,
         corners,
@@ -527,34 +604,14 @@ fn refine_and_check(
 }
 
 /// Median edge width (see [`Detection::sharpness`]) over the edges between
-/// edge-adjacent corners of a row-major corner grid.
-fn edge_width_median(
-    image: &GrayImage<'_>,
-    grid: &[Option<Vector2<f64>>],
-    board: BoardSize,
-) -> Option<f64> {
-    let mut widths = Vec::new();
-    // A spread-out subset of the edges is plenty for a median.
-    let stride = (board.corner_count() / 24).max(1);
-    for k in (0..board.corner_count()).step_by(stride) {
-        let (r, c) = (k / board.cols, k % board.cols);
-        {
-            let Some(p) = grid[r * board.cols + c] else {
-                continue;
-            };
-            let right = (c + 1 < board.cols)
-                .then(|| grid[r * board.cols + c + 1])
-                .flatten();
-            let down = (r + 1 < board.rows)
-                .then(|| grid[(r + 1) * board.cols + c])
-                .flatten();
-            for q in [right, down].into_iter().flatten() {
-                if let Some(wd) = refine::edge_width(image, p, q) {
-                    widths.push(wd);
-                }
-            }
-        }
-    }
+/// pairs of edge-adjacent corners (a spread-out subset of at most 24).
+fn edge_width_median(image: &GrayImage<'_>, pairs: &[(Vector2<f64>, Vector2<f64>)]) -> Option<f64> {
+    let stride = (pairs.len() / 48).max(1);
+    let mut widths: Vec<f64> = pairs
+        .iter()
+        .step_by(stride)
+        .filter_map(|&(p, q)| refine::edge_width(image, p, q))
+        .collect();
     widths.sort_by(f64::total_cmp);
     (!widths.is_empty()).then(|| widths[widths.len() / 2])
 }

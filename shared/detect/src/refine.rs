@@ -86,7 +86,9 @@ pub(crate) fn refine_corner(
     // The line fit starts from the grid's estimate (good to a pixel or two,
     // well inside its capture range); stage 1 is the fallback when it fails.
     let q = match fit_lines(&pixels, init, radius, blur) {
-        Some(lines) if (lines - init).norm() <= max_shift => lines,
+        // An L or T junction is no chessboard corner, however well it fits.
+        Some((_, false)) => return None,
+        Some((lines, true)) if (lines - init).norm() <= max_shift => lines,
         _ => {
             let mut q = init;
             let mut converged = false;
@@ -248,8 +250,19 @@ fn window_gradients(
 }
 }
 
-/// Iterated two-line fit starting at `q` (see the module docs).
-fn fit_lines(pixels: &[Px], mut q: Vector2<f64>, radius: f64, blur: f64) -> Option<Vector2<f64>> {
+/// Weaker half-edge over stronger one, per line, below which the corner is
+/// not an X (the fourth square is missing).
+const MIN_HALF_EDGE_BALANCE: f64 = 0.3;
+
+/// Iterated two-line fit starting at `q` (see the module docs): the corner
+/// and whether all four half-edges are there (an X-junction). `None` when
+/// it fails.
+fn fit_lines(
+    pixels: &[Px],
+    mut q: Vector2<f64>,
+    radius: f64,
+    blur: f64,
+) -> Option<(Vector2<f64>, bool)> {
     let r2 = radius * radius;
     // Edge normals from the doubled-angle gradient field: two clusters
     // (2-means on the doubled angle, |g|^2-weighted).
@@ -293,6 +306,10 @@ fn fit_lines(pixels: &[Px], mut q: Vector2<f64>, radius: f64, blur: f64) -> Opti
     // The estimate moves little: the disc around the start (grown by the
     // largest move allowed) bounds every iteration's pixels.
     let reach = radius + 1.5;
+    // Edge strength on either side of the corner, per line: an X-corner has
+    // all four half-edges, an L or T junction (the board's rim, clutter)
+    // lacks one.
+    let mut halves = [[0.0f64; 2]; 2];
     let near: Vec<Px> = pixels
         .iter()
         .copied()
@@ -301,6 +318,7 @@ fn fit_lines(pixels: &[Px], mut q: Vector2<f64>, radius: f64, blur: f64) -> Opti
     for _ in 0..4 {
         // Per line: sum w, sum w d, sum w d d^T (upper triangle).
         let mut acc = [[0.0f64; 6]; 2];
+        halves = [[0.0f64; 2]; 2];
         for px in &near {
             let dq = px.p - q;
             if dq.norm_squared() >= r2 {
@@ -313,13 +331,14 @@ fn fit_lines(pixels: &[Px], mut q: Vector2<f64>, radius: f64, blur: f64) -> Opti
             // Flat weight inside the disc (symmetric about q, so no bias); a
             // taper would waste the far, well-separated pixels.
             let w = px.m2;
-            for (k, (own, other, c)) in [(s0.abs(), s1.abs(), c0), (s1.abs(), s0.abs(), c1)]
+            for (k, (own, other, c)) in [(s0.abs(), s1, c0), (s1.abs(), s0, c1)]
                 .into_iter()
                 .enumerate()
             {
-                if own > band || other < keep_out || c < cos_tol {
+                if own > band || other.abs() < keep_out || c < cos_tol {
                     continue;
                 }
+                halves[k][usize::from(other > 0.0)] += w;
                 let a = &mut acc[k];
                 a[0] += w;
                 a[1] += w * dq.x;
@@ -358,7 +377,8 @@ fn fit_lines(pixels: &[Px], mut q: Vector2<f64>, radius: f64, blur: f64) -> Opti
             break;
         }
     }
-    Some(q)
+    let balanced = |h: [f64; 2]| h[0].min(h[1]) >= MIN_HALF_EDGE_BALANCE * h[0].max(h[1]);
+    Some((q, balanced(halves[0]) && balanced(halves[1])))
 }
 
 /// Edge width between two edge-adjacent corners `a` and `b`: the 10-90 %
