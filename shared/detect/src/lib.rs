@@ -319,10 +319,10 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
             }
         }
     }
-    let Some((_, labelled)) = found_grid else {
+    let Some((_, (labelled, sharpness))) = found_grid else {
         return Detection::none(board, reason);
     };
-    refine_and_check(image, labelled, config)
+    refine_and_check(labelled, sharpness, config)
 }
 
 /// How telling a reason is, to report the best one over pyramid levels.
@@ -342,7 +342,7 @@ fn find_grid(
     image: &GrayImage<'_>,
     levels: u32,
     config: &DetectorConfig,
-) -> Result<Vec<(usize, usize, refine::Refined)>, NotFoundReason> {
+) -> Result<(Vec<(usize, usize, refine::Refined)>, Option<f64>), NotFoundReason> {
     let board = config.board;
     let plane = filter::Plane::from_gray_downsampled(image, levels);
     let smooth = plane.gaussian(config.presmooth_sigma);
@@ -381,6 +381,7 @@ fn find_grid(
         seeds += 1;
         let outcome = grower.grow(seed);
         let mut refined = std::collections::HashMap::new();
+        let mut sharpness = None;
         let (g, res) = match outcome {
             Ok(mut g) => {
                 // Refine and verify every cell at full resolution before
@@ -398,7 +399,7 @@ fn find_grid(
                     .iter()
                     .map(|(&k, &i)| (k, full(grower.cands[i].pos)))
                     .collect();
-                refined = refine_cells(image, levels, &init, config);
+                (refined, sharpness) = refine_cells(image, levels, &init, config);
                 let removed: Vec<usize> = g
                     .cells
                     .iter()
@@ -425,10 +426,11 @@ fn find_grid(
                     .iter()
                     .filter_map(|(k, &i)| refined.get(k).map(|f| (i, *f)))
                     .collect();
-                return Ok(l
+                let labelled = l
                     .iter()
                     .filter_map(|l| by_cand.get(&l.cand).map(|f| (l.row, l.col, *f)))
-                    .collect());
+                    .collect();
+                return Ok((labelled, sharpness));
             }
             Err(r) => {
                 // Keep the most telling reason; free the cells for other grids
@@ -460,7 +462,10 @@ fn refine_cells(
     levels: u32,
     init: &std::collections::HashMap<(i32, i32), Vector2<f64>>,
     config: &DetectorConfig,
-) -> std::collections::HashMap<(i32, i32), refine::Refined> {
+) -> (
+    std::collections::HashMap<(i32, i32), refine::Refined>,
+    Option<f64>,
+) {
     let scale = (1u32 << levels) as f64;
     // The edge blur sizes the windows; the initial positions are good
     // enough to measure it (edge midpoints barely move).
@@ -478,9 +483,8 @@ fn refine_cells(
             .partial_cmp(&(b.0.x, b.0.y))
             .unwrap_or(std::cmp::Ordering::Equal)
     });
-    let blur_sigma = edge_width_median(image, &pairs)
-        .map(|w| w / 2.563)
-        .unwrap_or(1.0);
+    let edge_width = edge_width_median(image, &pairs);
+    let blur_sigma = edge_width.map(|w| w / 2.563).unwrap_or(1.0);
     let blur_total =
         (blur_sigma * blur_sigma + config.refine_smooth_sigma * config.refine_smooth_sigma).sqrt();
     let mut out = std::collections::HashMap::new();
@@ -513,13 +517,13 @@ fn refine_cells(
             out.insert((r, c), f);
         }
     }
-    out
+    (out, edge_width)
 }
 
 /// Consistency checks on labelled, refined corners and the result.
 fn refine_and_check(
-    image: &GrayImage<'_>,
     labelled: Vec<(usize, usize, refine::Refined)>,
+    sharpness: Option<f64>,
     config: &DetectorConfig,
 ) -> Detection {
     let board = config.board;
@@ -574,25 +578,6 @@ fn refine_and_check(
     if !found && !partial {
         return Detection::none(board, NotFoundReason::Ambiguous);
     }
-    let mut pairs = Vec::new();
-    for r in 0..board.rows as isize {
-        for c in 0..board.cols as isize {
-            let k = r as usize * board.cols + c as usize;
-            let Some(p) = pos[k].filter(|_| keep[k]) else {
-                continue;
-            };
-            for (dr, dc) in [(0, 1), (1, 0)] {
-                let (r2, c2) = (r + dr, c + dc);
-                if r2 < board.rows as isize && c2 < board.cols as isize {
-                    let k2 = r2 as usize * board.cols + c2 as usize;
-                    if let Some(q) = pos[k2].filter(|_| keep[k2]) {
-                        pairs.push((p, q));
-                    }
-                }
-            }
-        }
-    }
-    let sharpness = edge_width_median(image, &pairs);
     Detection {
         board,
         corners,
