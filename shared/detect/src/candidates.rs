@@ -98,6 +98,16 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
     if !(hi - lo >= 0.5 * min_contrast) {
         return None;
     }
+    // Point symmetry: opposite samples of an X-junction lie in sectors of
+    // one colour (all four pairs, bar those on an edge line); across a
+    // plain edge they lie on opposite sides. Clutter is mostly edges.
+    let mid = 0.5 * (lo + hi);
+    let same_side = (0..4)
+        .filter(|&i| (s[4 * i] > mid) == (s[4 * i + 16] > mid))
+        .count();
+    if same_side < 2 {
+        return None;
+    }
     for k in 0..RING_SAMPLES {
         if k % 4 != 0 {
             let (c, sn) = table[k];

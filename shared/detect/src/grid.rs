@@ -71,6 +71,7 @@ impl Grid {
 /// Tunables of the growth, in detection-level pixels and radians.
 pub(crate) struct GrowParams {
     pub max_dim: usize,
+    pub min_dim: usize,
     pub ring_radius: f64,
     pub min_contrast: f32,
 }
@@ -134,7 +135,11 @@ impl<'a> Grower<'a> {
     /// Try to start a grid at candidate `seed`.
     pub fn seed(&self, seed: usize) -> Option<Grid> {
         let c = &self.cands[seed];
-        let max_dist = (self.smooth.w.max(self.smooth.h) as f64) / 3.0;
+        // Neighbours of a board that fits in the image are at most this far
+        // apart (its shorter side spans the image at most); a tighter
+        // search keeps seeding cheap on clutter.
+        let max_dist = (self.smooth.w.max(self.smooth.h) as f64)
+            / (0.5 * (self.params.min_dim as f64 + 1.0)).max(3.0);
         let e0 = c.edges[0];
         let e1 = c.edges[1];
         let right = self.neighbour_along(seed, &e0, max_dist)?;

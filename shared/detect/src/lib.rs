@@ -365,6 +365,7 @@ fn find_grid(
     order.sort_by(|&a, &b| cands[b].strength.total_cmp(&cands[a].strength));
     let params = grid::GrowParams {
         max_dim: board.cols.max(board.rows),
+        min_dim: board.cols.min(board.rows),
         ring_radius: config.ring_radius,
         min_contrast: config.min_contrast,
     };
