@@ -36,19 +36,23 @@
 //!
 //! # Algorithm (the key design decision: scale-free X-corners, grown grid)
 //!
-//! 1. Work at a detection level halved until the image is at most 1024 px
-//!    wide; blur lightly and take the saddle response `Ixy^2 - Ixx Iyy`.
-//!    An X-junction looks the same at every scale, so one scale serves
-//!    squares of any size.
-//! 2. Local maxima above a threshold (the strongest few thousand at most,
-//!    so time is bounded on clutter) are verified by a ring test that also
-//!    measures both edge directions and the polarity. Few survivors on a
-//!    frame without a board: it is rejected here, in about a millisecond.
+//! 1. Work on a pyramid level: first one where the image is at most 512 px
+//!    (four times cheaper, enough for most boards), then, if nothing was
+//!    found, one at most 1024 px. Blur lightly and take the saddle response
+//!    `Ixy^2 - Ixx Iyy`. An X-junction looks the same at every scale, so one
+//!    scale serves squares of any size.
+//! 2. Local maxima above an absolute and a relative threshold (at most
+//!    1500, so time is bounded on clutter) are verified by a ring test that
+//!    also measures both edge directions and the polarity (with a cheap
+//!    eight-sample pre-test of contrast and point symmetry). Few survivors
+//!    on a frame without a board: it is rejected here, in about a
+//!    millisecond at 1280x720.
 //! 3. A seed with four edge-aligned neighbours grows into a grid cell by
 //!    cell from predicted positions; growth past the requested size means
 //!    "board larger than requested". Partial grids are labelled from border
-//!    evidence (a side whose next line would be inside the image is the
-//!    board's border).
+//!    evidence: a side whose next line would be inside the image (and was
+//!    searched) is the board's border, and the opposite side must run off
+//!    the image; anything else is ambiguous and reported as not found.
 //! 4. Every grid cell is refined at full resolution with a window sized to
 //!    the local square and the blur, and verified as an X-junction (all four
 //!    half-edges present); only then is the grid labelled, so an L or T
