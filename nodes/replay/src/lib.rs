@@ -46,6 +46,8 @@ pub enum ReplayError {
     },
     #[error("{path} is neither a folder of images nor an .mcap recording")]
     UnknownSource { path: PathBuf },
+    #[error("params.poses = {path}: replaying a poses file beside a folder of images is not built yet (record poses into an MCAP instead)")]
+    PosesUnsupported { path: PathBuf },
     #[error(transparent)]
     Recording(#[from] rigcal_recording::RecordingError),
     #[error("this node's params are not replay params")]
@@ -104,6 +106,10 @@ impl Planned {
 /// The messages a folder source yields: cameras interleaved by index (left
 /// 0, right 0, left 1, ...), then one end-of-stream per camera.
 pub fn plan_folder(folder: &Path, params: &ReplayParams) -> Result<Vec<Planned>, ReplayError> {
+    if let Some(path) = &params.poses {
+        // Refuse rather than silently replay without the poses.
+        return Err(ReplayError::PosesUnsupported { path: path.clone() });
+    }
     let mut names: Vec<String> = std::fs::read_dir(folder)
         .map_err(|source| ReplayError::Folder {
             path: folder.to_path_buf(),
