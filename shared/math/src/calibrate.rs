@@ -224,6 +224,8 @@ pub enum CalibrationWarning {
     ClosedFormFallback,
     /// The optimizer stopped at its iteration limit.
     NotConverged { iterations: usize },
+    /// Some combination of parameters has no information at all.
+    SingularCovariance,
 }
 
 impl CalibrationWarning {
@@ -235,6 +237,7 @@ impl CalibrationWarning {
             CalibrationWarning::UndeterminedParameter { .. } => "undetermined_parameter",
             CalibrationWarning::ClosedFormFallback => "closed_form_fallback",
             CalibrationWarning::NotConverged { .. } => "not_converged",
+            CalibrationWarning::SingularCovariance => "singular_covariance",
         }
     }
 }
@@ -267,6 +270,10 @@ impl std::fmt::Display for CalibrationWarning {
             CalibrationWarning::NotConverged { iterations } => {
                 write!(f, "the optimizer did not converge within {iterations} iterations")
             }
+            CalibrationWarning::SingularCovariance => write!(
+                f,
+                "the data do not determine every parameter (singular information matrix): fix parameters or use a simpler model"
+            ),
         }
     }
 }
@@ -1000,6 +1007,7 @@ fn finish(
             }
         } else {
             covariance.fill(f64::INFINITY);
+            warnings.push(CalibrationWarning::SingularCovariance);
         }
     }
     for (i, &f) in param.fixed.iter().enumerate() {
