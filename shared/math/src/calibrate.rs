@@ -1036,7 +1036,10 @@ fn finish(
     let std: Vec<f64> = (0..n_params)
         .map(|i| covariance[(i, i)].max(0.0).sqrt())
         .collect();
-    if !(std[0] <= options.focal_rel_std_warning * camera.fx) {
+    // With a singular information matrix every parameter would be flagged:
+    // the one warning above says it all.
+    let singular = warnings.contains(&CalibrationWarning::SingularCovariance);
+    if !singular && !(std[0] <= options.focal_rel_std_warning * camera.fx) {
         warnings.push(CalibrationWarning::IllConditionedFocalLength {
             fx: camera.fx,
             std_dev: std[0],
@@ -1044,7 +1047,7 @@ fn finish(
     }
     let params = camera.params();
     for i in 4..n_params {
-        if !param.fixed[i] && !(std[i] < params[i].abs()) {
+        if !singular && !param.fixed[i] && !(std[i] < params[i].abs()) {
             warnings.push(CalibrationWarning::UndeterminedParameter {
                 name: camera.model.param_names()[i],
                 value: params[i],

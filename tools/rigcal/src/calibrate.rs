@@ -307,11 +307,12 @@ fn aggregate_runs(
 
 fn print_summary(file: &CalibrationFile, path: &Path) {
     let used = file.views.iter().filter(|v| v.used).count();
+    // A null sigma (not determined by the data) prints as inf.
     let sd = |k: &str| {
         file.std_dev
             .get(k)
             .and_then(|v| v.as_f64())
-            .unwrap_or(f64::NAN)
+            .unwrap_or(f64::INFINITY)
     };
     let k = &file.camera_matrix;
     println!(
