@@ -436,7 +436,16 @@ pub(crate) fn label(
             };
             if let (Some(a), Some(b)) = (a, b) {
                 let p = 2.0 * a - b;
-                if inside(p) {
+                // Testable only where a corner would have been grown *and*
+                // refined: a full-resolution window of about a square must
+                // fit, so the strip within one spacing of the edge decides
+                // nothing.
+                let step = (a - b).norm();
+                let deep = p.x >= step
+                    && p.y >= step
+                    && p.x <= smooth.w as f64 - 1.0 - step
+                    && p.y <= smooth.h as f64 - 1.0 - step;
+                if inside(p) && deep {
                     testable += 1;
                 } else if p.x < 0.0
                     || p.y < 0.0
