@@ -473,6 +473,7 @@ pub(crate) fn label(
 
     let mut options = Vec::new();
     let mut fits_any = false;
+    let mut fits = 0;
     for transposed in [false, true] {
         let (full_r, full_c) = if transposed {
             (board.cols, board.rows)
@@ -483,6 +484,7 @@ pub(crate) fn label(
             continue;
         }
         fits_any = true;
+        fits += 1;
         if let (Some(or), Some(oc)) = (
             axis_offset(nr, full_r, top, bottom),
             axis_offset(nc, full_c, left, right),
@@ -496,7 +498,10 @@ pub(crate) fn label(
     if !fits_any {
         return Err(NotFoundReason::LargerThanRequested);
     }
-    if options.len() != 1 {
+    // Which grid axis is the board's column axis must follow from the
+    // counts alone: when the visible part would fit either way, border
+    // evidence is all that is left, and it is too fragile to stake labels on.
+    if options.len() != 1 || fits > 1 {
         return Err(NotFoundReason::Ambiguous);
     }
     let (transposed, off_r, off_c) = options[0];
