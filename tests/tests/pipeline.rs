@@ -80,6 +80,44 @@ fn default_pipeline_equals_rigcal_calibrate_and_is_byte_identical_twice() {
     }
 }
 
+/// The default pipeline also reports the left-to-right transform of the
+/// stereo pair: about 100 mm (OpenCV's stereoCalibrate: 100.1 mm; Bouguet's
+/// toolbox: 99.8 mm), with a standard deviation.
+#[test]
+fn default_pipeline_reports_the_stereo_baseline() {
+    let sb = Sandbox::new("stereo");
+    let out = sb.path("out");
+    let o = sb.run(&["run", "pipeline.toml", "--out", out.to_str().unwrap()], T);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let right: serde_json::Value =
+        serde_json::from_slice(&read(&out.join("right/calibration.json"))).unwrap();
+    let e = &right["extrinsics"][0];
+    assert_eq!(
+        (
+            e["parent"].as_str(),
+            e["child"].as_str(),
+            e["method"].as_str()
+        ),
+        (Some("camera_left"), Some("camera_right"), Some("stereo"))
+    );
+    let t: Vec<f64> = (0..3)
+        .map(|k| e["matrix"][k][3].as_f64().unwrap())
+        .collect();
+    let baseline_mm = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt() * 1e3;
+    assert!(
+        (baseline_mm - 100.1).abs() < 0.5,
+        "baseline {baseline_mm} mm"
+    );
+    let sd = e["std_dev"]["x_mm"].as_f64().unwrap();
+    assert!(sd > 0.0 && sd < 0.5, "sigma x {sd} mm");
+    let left: serde_json::Value =
+        serde_json::from_slice(&read(&out.join("left/calibration.json"))).unwrap();
+    assert!(
+        left["extrinsics"].as_array().unwrap().is_empty(),
+        "the reference camera has no camera-to-camera entry"
+    );
+}
+
 #[test]
 fn check_accepts_the_default_pipeline() {
     let sb = Sandbox::new("check");

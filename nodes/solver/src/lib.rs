@@ -9,6 +9,12 @@
 //! give the same numbers. Views enter the solve in sequence order, whatever
 //! order (or how many times) they arrived in.
 //!
+//! With several cameras, results are held until every camera is solved;
+//! then each other camera's pose relative to the first configured one
+//! (`rigcal_math::stereo`, frames paired by sequence number, jointly with
+//! both intrinsics) is added to that camera's `extrinsics` (or, when it
+//! cannot be computed, to `extrinsics_skipped` with the reason).
+//!
 //! Key design decision: the journal (`<run_dir>/<node>.journal.jsonl`, one
 //! JSON line per accepted view or end of stream) is written and flushed
 //! *before* the acknowledgement goes out. Replay in lockstep resends what
@@ -25,9 +31,12 @@ use std::time::{Duration, Instant};
 
 use nalgebra::Vector2;
 use rigcal_math::calibrate::{calibrate, CalibrationOptions, FixedParameters};
+use rigcal_math::extrinsics::Method;
+use rigcal_math::stereo::stereo_calibrate;
 use rigcal_math::{Board, CameraModel, ViewObservation};
 use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, PortType, SolverParams};
+use rigcal_report::extrinsics::{ExtrinsicEntry, SkippedMethod};
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
 use serde::{Deserialize, Serialize};
 
@@ -88,6 +97,7 @@ pub enum Accepted {
 #[derive(Debug, Default, Clone)]
 struct CameraViews {
     image_size: Option<[u32; 2]>,
+    /// Sequence number -> corners, the frame pairing key across cameras.
     views: BTreeMap<u64, Vec<Option<[f64; 2]>>>,
     seen: std::collections::BTreeSet<u64>,
     ended: bool,
@@ -109,6 +119,8 @@ pub struct SolverStep {
     board: Board,
     options: CalibrationOptions,
     cameras: BTreeMap<String, CameraViews>,
+    /// Camera ids in configuration order (the first is the stereo reference).
+    order: Vec<String>,
 }
 
 impl SolverStep {
@@ -130,6 +142,7 @@ impl SolverStep {
             },
             ..CalibrationOptions::default()
         };
+        let order = cameras.to_vec();
         let cameras = cameras
             .iter()
             .map(|c| (c.clone(), CameraViews::default()))
@@ -139,6 +152,7 @@ impl SolverStep {
             board,
             options,
             cameras,
+            order,
         })
     }
 
@@ -285,6 +299,89 @@ impl SolverStep {
     }
 }
 
+impl SolverStep {
+    /// Every other camera's pose relative to the first configured camera,
+    /// keyed by the child camera: an `extrinsics` entry, or why not.
+    pub fn camera_to_camera(&self) -> Vec<(String, Result<ExtrinsicEntry, SkippedMethod>)> {
+        let Some(reference) = self.order.first() else {
+            return Vec::new();
+        };
+        let observations = |cam: &CameraViews, seqs: &[u64]| -> Vec<ViewObservation> {
+            seqs.iter()
+                .map(|seq| ViewObservation {
+                    name: format!("{seq:04}"),
+                    corners: cam.views[seq]
+                        .iter()
+                        .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
+                        .collect(),
+                })
+                .collect()
+        };
+        let reference_views = &self.cameras[reference];
+        let mut out = Vec::new();
+        for id in self.order.iter().skip(1) {
+            let child = format!("camera_{id}");
+            let cam = &self.cameras[id];
+            let (Some(size0), Some(size1)) = (reference_views.image_size, cam.image_size) else {
+                out.push((
+                    id.clone(),
+                    Err(SkippedMethod::new(
+                        Method::Stereo,
+                        &child,
+                        "a camera has no views",
+                    )),
+                ));
+                continue;
+            };
+            let common: Vec<u64> = reference_views
+                .views
+                .keys()
+                .filter(|s| cam.views.contains_key(s))
+                .copied()
+                .collect();
+            let a = observations(reference_views, &common);
+            let b = observations(cam, &common);
+            let entry = stereo_calibrate(&self.board, [size0, size1], [&a, &b], &self.options)
+                .map(|s| ExtrinsicEntry::new(&s.extrinsic, &format!("camera_{reference}"), &child))
+                .map_err(|e| SkippedMethod::new(Method::Stereo, &child, e.to_string()));
+            out.push((id.clone(), entry));
+        }
+        out
+    }
+}
+
+/// Add camera-to-camera results to the held per-camera documents.
+fn add_camera_to_camera(step: &SolverStep, held: &mut [CameraResult]) {
+    for (camera, entry) in step.camera_to_camera() {
+        let Some(r) = held.iter_mut().find(|r| r.camera == camera) else {
+            continue;
+        };
+        let Ok(doc) = &r.document else { continue };
+        let Ok(mut file) = serde_json::from_str::<rigcal_report::calibration::CalibrationFile>(doc)
+        else {
+            continue;
+        };
+        match entry {
+            Ok(e) => {
+                eprintln!(
+                    "camera `{camera}`: {} -> {} baseline {:.2} mm",
+                    e.parent,
+                    e.child,
+                    (e.matrix[0][3].powi(2) + e.matrix[1][3].powi(2) + e.matrix[2][3].powi(2))
+                        .sqrt()
+                        * 1e3
+                );
+                file.extrinsics.push(e);
+            }
+            Err(skip) => {
+                eprintln!("camera `{camera}`: stereo not computed: {}", skip.reason);
+                file.extrinsics_skipped.push(skip);
+            }
+        }
+        r.document = Ok(file.to_json());
+    }
+}
+
 /// The append-only journal of accepted views.
 pub struct Journal {
     path: PathBuf,
@@ -379,9 +476,20 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
 
     let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
     let mut published = 0u64;
+    let mut held: Vec<CameraResult> = Vec::new();
     loop {
         for camera in step.due() {
-            let r = step.solve(&camera);
+            held.push(step.solve(&camera));
+        }
+        // Publish once every camera is solved, with camera-to-camera added.
+        let ready = if step.all_solved() && !held.is_empty() {
+            add_camera_to_camera(&step, &mut held);
+            std::mem::take(&mut held)
+        } else {
+            Vec::new()
+        };
+        for r in ready {
+            let camera = r.camera.clone();
             wait_for_consumers(&rt, &results)?;
             let header = ResultHeader {
                 version: ResultHeader::VERSION,
