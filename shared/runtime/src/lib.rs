@@ -37,6 +37,7 @@
 //! ```
 
 mod ports;
+pub mod testing;
 
 use std::io::Write;
 use std::path::PathBuf;

@@ -1,0 +1,44 @@
+//! Test support shared by the node crates' own tests.
+
+use std::process::Command;
+
+/// A node binary's own contract: usage on `--help`, a clear refusal (exit 2)
+/// without `--config`, and a clear error naming the file (exit 1, no panic)
+/// for a malformed or missing config. `exe` is the path of the binary
+/// (`env!("CARGO_BIN_EXE_...")`).
+pub fn check_node_cli(exe: &str) {
+    let help = Command::new(exe).arg("--help").output().unwrap();
+    assert!(help.status.success());
+    assert!(String::from_utf8_lossy(&help.stdout).contains("--config"));
+
+    let none = Command::new(exe).output().unwrap();
+    assert_eq!(none.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&none.stderr).contains("missing --config"));
+
+    let name = std::path::Path::new(exe)
+        .file_name()
+        .map_or("node".into(), |n| n.to_string_lossy().into_owned());
+    let dir = std::env::temp_dir().join(format!("{name}-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("node.json");
+    std::fs::write(&bad, "{ not json").unwrap();
+    let out = Command::new(exe)
+        .arg("--config")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("node.json") && stderr.contains("malformed"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let missing = Command::new(exe)
+        .arg("--config")
+        .arg(dir.join("nope.json"))
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("nope.json"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
