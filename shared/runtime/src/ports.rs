@@ -1,7 +1,7 @@
 //! Typed ports: fixed-size messages ([`Output`], [`Input`]) and byte slices
 //! with a typed header ([`SliceOutput`], [`SliceInput`]: frames, results).
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::collections::HashMap;
 use std::fmt::Debug;
 use std::sync::atomic::Ordering;
@@ -81,6 +81,43 @@ struct Endpoint<'rt> {
 }
 
 impl Endpoint<'_> {
+    /// Refuses a payload larger than the port's configured `max_bytes`.
+    fn check_len(&self, len: usize) -> Result<(), RuntimeError> {
+        if len as u64 > self.cfg.max_bytes {
+            return Err(self.err(format!(
+                "a payload of {len} bytes exceeds the port's max_bytes = {}",
+                self.cfg.max_bytes
+            )));
+        }
+        Ok(())
+    }
+
+    /// After a send: count it and wake the subscribers.
+    fn sent(&self, notifier: &Notifier<Ipc>) -> Result<(), RuntimeError> {
+        self.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
+        notifier
+            .notify()
+            .map_err(|e| self.err(format!("cannot notify: {e:?}")))?;
+        Ok(())
+    }
+
+    /// After a receive: a message of another layout version is dropped and
+    /// counted (reported once per port); otherwise it is counted and its
+    /// sequence gaps are added to the drops. Returns whether to deliver it.
+    fn admit<M: PortMessage>(&self, m: &M, gaps: &GapCounter, skew_reported: &Cell<bool>) -> bool {
+        if let Err(skew) = m.check_version() {
+            self.rt.stats.dropped.fetch_add(1, Ordering::Relaxed);
+            if !skew_reported.replace(true) {
+                eprintln!("{}: dropping messages: {}", self.cfg.port, skew);
+            }
+            return false;
+        }
+        self.rt.stats.received.fetch_add(1, Ordering::Relaxed);
+        let missed = gaps.observe(m.stream(), m.seq());
+        self.rt.stats.dropped.fetch_add(missed, Ordering::Relaxed);
+        true
+    }
+
     fn err(&self, what: impl Into<String>) -> RuntimeError {
         RuntimeError::Port {
             node: self.rt.config.node_id.clone(),
@@ -198,11 +235,7 @@ impl<T: PortMessage> Output<'_, T> {
             .write_payload(value)
             .send()
             .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
-        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
-        self.notifier
-            .notify()
-            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
-        Ok(())
+        self.ep.sent(&self.notifier)
     }
 
     /// Subscribers connected right now.
@@ -223,7 +256,7 @@ pub struct Input<'rt, T: PortMessage> {
     subscriber: Subscriber<Ipc, T, ()>,
     listener: Listener<Ipc>,
     gaps: GapCounter,
-    skew_reported: std::cell::Cell<bool>,
+    skew_reported: Cell<bool>,
 }
 
 impl<T: PortMessage> Input<'_, T> {
@@ -239,21 +272,9 @@ impl<T: PortMessage> Input<'_, T> {
                 return Ok(None);
             };
             let value = *sample.payload();
-            if let Err(skew) = value.check_version() {
-                self.ep.rt.stats.dropped.fetch_add(1, Ordering::Relaxed);
-                if !self.skew_reported.replace(true) {
-                    eprintln!("{}: dropping messages: {}", self.ep.cfg.port, skew);
-                }
-                continue;
+            if self.ep.admit(&value, &self.gaps, &self.skew_reported) {
+                return Ok(Some(value));
             }
-            self.ep.rt.stats.received.fetch_add(1, Ordering::Relaxed);
-            let missed = self.gaps.observe(value.stream(), value.seq());
-            self.ep
-                .rt
-                .stats
-                .dropped
-                .fetch_add(missed, Ordering::Relaxed);
-            return Ok(Some(value));
         }
     }
 
@@ -292,26 +313,10 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
         len: usize,
         fill: impl FnOnce(&mut [u8]),
     ) -> Result<(), RuntimeError> {
-        if len as u64 > self.ep.cfg.max_bytes {
-            return Err(self.ep.err(format!(
-                "a payload of {len} bytes exceeds the port's max_bytes = {}",
-                self.ep.cfg.max_bytes
-            )));
-        }
-        let mut sample = self
-            .publisher
-            .loan_slice(len)
-            .map_err(|e| self.ep.err(format!("cannot loan {len} bytes: {e:?}")))?;
-        *sample.user_header_mut() = header;
-        fill(sample.payload_mut());
-        sample
-            .send()
-            .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
-        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
-        self.notifier
-            .notify()
-            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
-        Ok(())
+        self.send_filled(len, |bytes| {
+            fill(bytes);
+            header
+        })
     }
 
     /// Loans `len` bytes, lets `fill` write them in place and return the
@@ -322,12 +327,7 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
         len: usize,
         fill: impl FnOnce(&mut [u8]) -> H,
     ) -> Result<(), RuntimeError> {
-        if len as u64 > self.ep.cfg.max_bytes {
-            return Err(self.ep.err(format!(
-                "a payload of {len} bytes exceeds the port's max_bytes = {}",
-                self.ep.cfg.max_bytes
-            )));
-        }
+        self.ep.check_len(len)?;
         let mut sample = self
             .publisher
             .loan_slice(len)
@@ -336,11 +336,7 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
         sample
             .send()
             .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
-        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
-        self.notifier
-            .notify()
-            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
-        Ok(())
+        self.ep.sent(&self.notifier)
     }
 
     /// Copies `bytes` into a loaned slice, then takes the header from
@@ -350,13 +346,7 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
         bytes: &[u8],
         header: impl FnOnce() -> H,
     ) -> Result<(), RuntimeError> {
-        if bytes.len() as u64 > self.ep.cfg.max_bytes {
-            return Err(self.ep.err(format!(
-                "a payload of {} bytes exceeds the port's max_bytes = {}",
-                bytes.len(),
-                self.ep.cfg.max_bytes
-            )));
-        }
+        self.ep.check_len(bytes.len())?;
         let sample = self.publisher.loan_slice_uninit(bytes.len()).map_err(|e| {
             self.ep
                 .err(format!("cannot loan {} bytes: {e:?}", bytes.len()))
@@ -366,36 +356,12 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
         sample
             .send()
             .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
-        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
-        self.notifier
-            .notify()
-            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
-        Ok(())
+        self.ep.sent(&self.notifier)
     }
 
     /// Sends a copy of `bytes` (one copy: into shared memory).
     pub fn send_copy(&self, header: H, bytes: &[u8]) -> Result<(), RuntimeError> {
-        if bytes.len() as u64 > self.ep.cfg.max_bytes {
-            return Err(self.ep.err(format!(
-                "a payload of {} bytes exceeds the port's max_bytes = {}",
-                bytes.len(),
-                self.ep.cfg.max_bytes
-            )));
-        }
-        let mut sample = self.publisher.loan_slice_uninit(bytes.len()).map_err(|e| {
-            self.ep
-                .err(format!("cannot loan {} bytes: {e:?}", bytes.len()))
-        })?;
-        *sample.user_header_mut() = header;
-        let sample = sample.write_from_slice(bytes);
-        sample
-            .send()
-            .map_err(|e| self.ep.err(format!("cannot send: {e:?}")))?;
-        self.ep.rt.stats.sent.fetch_add(1, Ordering::Relaxed);
-        self.notifier
-            .notify()
-            .map_err(|e| self.ep.err(format!("cannot notify: {e:?}")))?;
-        Ok(())
+        self.send_copy_then(bytes, || header)
     }
 
     pub fn subscriber_count(&self) -> usize {
@@ -415,6 +381,7 @@ pub struct SliceInput<'rt, H: PortMessage + Default> {
     subscriber: Subscriber<Ipc, [u8], H>,
     listener: Listener<Ipc>,
     gaps: GapCounter,
+    skew_reported: Cell<bool>,
 }
 
 /// A received slice: header and payload both still in shared memory.
@@ -434,19 +401,9 @@ impl<H: PortMessage + Default> SliceInput<'_, H> {
                 return Ok(None);
             };
             let header = *sample.user_header();
-            if let Err(skew) = header.check_version() {
-                self.ep.rt.stats.dropped.fetch_add(1, Ordering::Relaxed);
-                eprintln!("{}: dropping a sample: {skew}", self.ep.cfg.port);
-                continue;
+            if self.ep.admit(&header, &self.gaps, &self.skew_reported) {
+                return Ok(Some(sample));
             }
-            self.ep.rt.stats.received.fetch_add(1, Ordering::Relaxed);
-            let missed = self.gaps.observe(header.stream(), header.seq());
-            self.ep
-                .rt
-                .stats
-                .dropped
-                .fetch_add(missed, Ordering::Relaxed);
-            return Ok(Some(sample));
         }
     }
 
@@ -605,6 +562,7 @@ impl Runtime {
             subscriber,
             listener,
             gaps: GapCounter::default(),
+            skew_reported: false.into(),
         })
     }
 }
