@@ -3,13 +3,34 @@
 
 use nalgebra::Isometry3;
 use rigcal_math::extrinsics::{
-    joint, paper, transform_error, ExtrinsicError, JointKind, NoiseModel,
+    joint, paper, transform_error, Extrinsic, ExtrinsicError, ExtrinsicView, JointKind, NoiseModel,
 };
 use rigcal_math::synth::{self, nominal_mount_rotation, SessionSpec};
 use rigcal_math::Board;
 
 fn board() -> Board {
     Board::new(9, 6, 0.03).unwrap()
+}
+
+/// The paper's method on a session of `spec` (nominal rotation, |z| > 1).
+fn run_paper(spec: &SessionSpec, views: &[ExtrinsicView]) -> Result<Extrinsic, ExtrinsicError> {
+    paper(
+        &spec.camera,
+        &board(),
+        &spec.rig,
+        views,
+        &nominal_mount_rotation(),
+        1.0,
+    )
+}
+
+/// A joint estimator on a session of `spec`, with the spec's noise model.
+fn run_joint(
+    kind: JointKind,
+    spec: &SessionSpec,
+    views: &[ExtrinsicView],
+) -> Result<Extrinsic, ExtrinsicError> {
+    joint(kind, &spec.camera, &board(), &spec.rig, views, &spec.noise)
 }
 
 #[test]
@@ -25,24 +46,8 @@ fn noise_free_sessions_recover_the_truth() {
         ..base
     };
     let s = synth::session(&mut synth::rng(1), &spec, &board());
-    let a = paper(
-        &spec.camera,
-        &board(),
-        &spec.rig,
-        &s.views,
-        &nominal_mount_rotation(),
-        1.0,
-    )
-    .unwrap();
-    let b = joint(
-        JointKind::Se3,
-        &spec.camera,
-        &board(),
-        &spec.rig,
-        &s.views,
-        &spec.noise,
-    )
-    .unwrap();
+    let a = run_paper(&spec, &s.views).unwrap();
+    let b = run_joint(JointKind::Se3, &spec, &s.views).unwrap();
     for e in [&a, &b] {
         let (dt, dr) = transform_error(&e.parent_from_child, &spec.base_from_camera);
         assert!(dt.norm() < 1e-6, "{:?}: {dt}", e.method);
@@ -55,29 +60,13 @@ fn noise_free_sessions_recover_the_truth() {
         ..SessionSpec::paper_like()
     };
     let s = synth::session(&mut synth::rng(2), &spec, &board());
-    let b = joint(
-        JointKind::Se3,
-        &spec.camera,
-        &board(),
-        &spec.rig,
-        &s.views,
-        &spec.noise,
-    )
-    .unwrap();
+    let b = run_joint(JointKind::Se3, &spec, &s.views).unwrap();
     let (dt, dr) = transform_error(&b.parent_from_child, &spec.base_from_camera);
     assert!(
         dt.norm() < 1e-6 && dr.norm().to_degrees() < 1e-6,
         "{dt} {dr}"
     );
-    let a = paper(
-        &spec.camera,
-        &board(),
-        &spec.rig,
-        &s.views,
-        &nominal_mount_rotation(),
-        1.0,
-    )
-    .unwrap();
+    let a = run_paper(&spec, &s.views).unwrap();
     let (dt, _) = transform_error(&a.parent_from_child, &spec.base_from_camera);
     assert!(
         dt.norm() > 0.01,
@@ -101,15 +90,7 @@ fn rms_over(spec: &SessionSpec, kind: JointKind, seeds: u64) -> Rms {
     };
     for seed in 0..seeds {
         let s = synth::session(&mut synth::rng(77 + seed), spec, &board());
-        let e = joint(
-            kind,
-            &spec.camera,
-            &board(),
-            &spec.rig,
-            &s.views,
-            &spec.noise,
-        )
-        .unwrap();
+        let e = run_joint(kind, &spec, &s.views).unwrap();
         let (dt, dr) = transform_error(&e.parent_from_child, &spec.base_from_camera);
         let sd = e.std_dev;
         let sdt = [sd.x_mm.unwrap(), sd.y_mm.unwrap(), sd.z_mm.unwrap()];
@@ -202,15 +183,7 @@ fn bad_views_are_named_and_skipped() {
     for c in s.views[3].corners.iter_mut().flatten() {
         c.y += shift;
     }
-    let b = joint(
-        JointKind::Se3,
-        &spec.camera,
-        &board(),
-        &spec.rig,
-        &s.views,
-        &spec.noise,
-    )
-    .unwrap();
+    let b = run_joint(JointKind::Se3, &spec, &s.views).unwrap();
     let notes = b.notes.join("\n");
     assert!(
         notes.contains(&s.views[0].name) && notes.contains("not finite"),
@@ -224,27 +197,11 @@ fn bad_views_are_named_and_skipped() {
         notes.contains(&s.views[3].name) && notes.contains("inconsistent with the rig"),
         "{notes}"
     );
-    let a = paper(
-        &spec.camera,
-        &board(),
-        &spec.rig,
-        &s.views,
-        &nominal_mount_rotation(),
-        1.0,
-    )
-    .unwrap();
+    let a = run_paper(&spec, &s.views).unwrap();
     assert!(a.notes.join("\n").contains("no depth"), "{:?}", a.notes);
 
     let few = &s.views[4..5];
-    let err = joint(
-        JointKind::Se3,
-        &spec.camera,
-        &board(),
-        &spec.rig,
-        few,
-        &spec.noise,
-    )
-    .unwrap_err();
+    let err = run_joint(JointKind::Se3, &spec, &few).unwrap_err();
     assert!(
         matches!(err, ExtrinsicError::TooFewViews { got: 1, .. }),
         "{err}"
