@@ -137,6 +137,16 @@ pub struct ExtrinsicView {
     pub corner_depth_m: Option<Vec<Option<f64>>>,
 }
 
+impl ExtrinsicView {
+    /// The view as the intrinsics solver takes it (its corners only).
+    pub fn observation(&self) -> crate::calibrate::ViewObservation {
+        crate::calibrate::ViewObservation {
+            name: self.name.clone(),
+            corners: self.corners.clone(),
+        }
+    }
+}
+
 /// Measurement noise (1 sigma).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NoiseModel {

@@ -216,13 +216,7 @@ fn rig_views_alone_are_flagged_and_turns_fix_the_focal_length() {
         calibrate, CalibrationOptions, CalibrationWarning, ViewObservation,
     };
     let as_views = |s: &synth::Session| -> Vec<ViewObservation> {
-        s.views
-            .iter()
-            .map(|v| ViewObservation {
-                name: v.name.clone(),
-                corners: v.corners.clone(),
-            })
-            .collect()
+        s.views.iter().map(ExtrinsicView::observation).collect()
     };
     let spec = SessionSpec::paper_like();
     let mut worst_flat: f64 = 0.0;

@@ -387,14 +387,7 @@ pub fn solve(
     let mut notes = assembler.notes.clone();
     let mut cameras: BTreeMap<String, Camera> = BTreeMap::new();
     for (id, cv) in &assembler.cameras {
-        let views: Vec<ViewObservation> = cv
-            .views
-            .iter()
-            .map(|v| ViewObservation {
-                name: v.name.clone(),
-                corners: v.corners.clone(),
-            })
-            .collect();
+        let views: Vec<ViewObservation> = cv.views.iter().map(ExtrinsicView::observation).collect();
         match calibrate(board, cv.image_size, &views, options) {
             Ok(cal) => {
                 let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();
@@ -519,14 +512,8 @@ pub fn solve(
             let mut b = Vec::new();
             for (k, seq) in ref_views.frame_seq.iter().enumerate() {
                 if let Some(j) = cv.frame_seq.iter().position(|s| s == seq) {
-                    a.push(ViewObservation {
-                        name: ref_views.views[k].name.clone(),
-                        corners: ref_views.views[k].corners.clone(),
-                    });
-                    b.push(ViewObservation {
-                        name: cv.views[j].name.clone(),
-                        corners: cv.views[j].corners.clone(),
-                    });
+                    a.push(ref_views.views[k].observation());
+                    b.push(cv.views[j].observation());
                 }
             }
             match stereo_calibrate(

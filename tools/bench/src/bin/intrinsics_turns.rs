@@ -3,6 +3,7 @@
 //! (no turns, 10 near-fronto-parallel views) is ill-conditioned; oblique
 //! views from turns fix it.
 use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
+use rigcal_math::extrinsics::ExtrinsicView;
 use rigcal_math::synth::{self, SessionSpec};
 use rigcal_math::Board;
 
@@ -26,14 +27,8 @@ fn main() {
         for seed in 0..20 {
             let s = synth::session(&mut synth::rng(600 + seed), &spec, &board);
             nviews += s.views.len();
-            let views: Vec<ViewObservation> = s
-                .views
-                .iter()
-                .map(|v| ViewObservation {
-                    name: v.name.clone(),
-                    corners: v.corners.clone(),
-                })
-                .collect();
+            let views: Vec<ViewObservation> =
+                s.views.iter().map(ExtrinsicView::observation).collect();
             let cal = calibrate(
                 &board,
                 spec.image_size,
