@@ -493,7 +493,7 @@ pub fn calibrate(
     let mut warnings = Vec::new();
     let model = options.model;
     let (mut camera, init) = match options.initial {
-        Some(c) => (c.with_model_keeping(model), InitMethod::Provided),
+        Some(c) => (c.with_model(model), InitMethod::Provided),
         None => {
             let (k, method) = match zhang::initial_intrinsics(&homographies, image_size) {
                 Some(found) => found,
@@ -598,18 +598,6 @@ pub fn calibrate(
         total_iterations,
         init,
     ))
-}
-
-impl Camera {
-    /// This camera's intrinsics under `model`, keeping distortion terms that
-    /// the two models share.
-    fn with_model_keeping(&self, model: CameraModel) -> Camera {
-        if self.model == model {
-            *self
-        } else {
-            self.with_model(model)
-        }
-    }
 }
 
 /// Zhang's linear least squares for k1, k2 with the initial poses.

@@ -224,8 +224,12 @@ impl Camera {
         nalgebra::Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
     }
 
-    /// The same camera with another model's distortion set to zero.
+    /// The same camera under `model`: itself when the model is the same,
+    /// else with the distortion terms the two models share (none with kb4).
     pub fn with_model(&self, model: CameraModel) -> Self {
+        if self.model == model {
+            return *self;
+        }
         let mut c = *self;
         c.model = model;
         c.distortion = [0.0; 8];

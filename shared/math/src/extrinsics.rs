@@ -40,8 +40,8 @@
 //! left-perturbation tangent of CONVENTIONS.md).
 
 use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion,
-    Vector2, Vector3, Vector6,
+    DVector, Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2,
+    Vector3, Vector6,
 };
 
 use crate::aggregate::zscore_filtered_mean;
@@ -621,12 +621,9 @@ impl BlockProblem for JointProblem<'_> {
         n
     }
 
-    fn step(&self, index: usize) -> f64 {
-        if index < 6 || index >= 6 + 3 * self.n_stations {
-            1e-7
-        } else {
-            1e-7
-        }
+    /// Every coordinate is of order metres or radians: one small step.
+    fn step(&self, _index: usize) -> f64 {
+        1e-7
     }
 }
 
@@ -1007,11 +1004,6 @@ fn reprojection_sum_squares(p: &JointProblem<'_>, s: &JointState) -> f64 {
         }
     }
     sq
-}
-
-/// Dense covariance helper for callers that hold a DMatrix.
-pub fn block6(c: &DMatrix<f64>, offset: usize) -> Matrix6<f64> {
-    Matrix6::from_fn(|i, j| c[(offset + i, offset + j)])
 }
 
 /// Hand-eye (method c) from a session: wheel-odometry base poses and PnP

@@ -39,11 +39,6 @@ pub fn from_rvec_tvec(v: &Vector6<f64>) -> Isometry3<f64> {
     )
 }
 
-/// Angle between two rotations, radians.
-pub fn rotation_angle_between(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
-    a.angle_to(b)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -65,7 +65,7 @@ struct State {
     camera0_from_board: Vec<Isometry3<f64>>,
 }
 
-struct Problem<'a> {
+struct Problem {
     model: [crate::CameraModel; 2],
     object: Vec<Point3<f64>>,
     /// (camera, frame, corner, pixel)
@@ -74,10 +74,9 @@ struct Problem<'a> {
     n_params: [usize; 2],
     block_params: Vec<Vec<usize>>,
     frames: usize,
-    _marker: std::marker::PhantomData<&'a ()>,
 }
 
-impl Problem<'_> {
+impl Problem {
     fn rel_offset(&self) -> usize {
         self.n_params[0] + self.n_params[1]
     }
@@ -87,7 +86,7 @@ impl Problem<'_> {
     }
 }
 
-impl BlockProblem for Problem<'_> {
+impl BlockProblem for Problem {
     type State = State;
 
     fn dimension(&self) -> usize {
@@ -250,7 +249,6 @@ pub fn stereo_calibrate(
         n_params,
         block_params: Vec::new(),
         frames: frames.len(),
-        _marker: std::marker::PhantomData,
     };
     let fixed: [Vec<bool>; 2] = [mono0.fixed.clone(), mono1.fixed.clone()];
     problem.block_params = problem
