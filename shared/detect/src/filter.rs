@@ -43,7 +43,11 @@ thread_local! {
     static POOL: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// A zeroed buffer of `len` floats, from the pool when possible.
+/// A buffer of `len` floats from the pool when possible. Its contents are
+/// whatever the previous plane left (valid floats, never uninitialized
+/// memory): callers that do not overwrite every element must zero it.
+/// Zeroing megabyte planes that are about to be overwritten showed in
+/// profiles of frames without a board.
 fn pooled(len: usize) -> Vec<f32> {
     let mut v = POOL
         .with(|p| {
@@ -57,8 +61,11 @@ fn pooled(len: usize) -> Vec<f32> {
             best.map(|i| p.swap_remove(i))
         })
         .unwrap_or_default();
-    v.clear();
-    v.resize(len, 0.0);
+    if v.len() >= len {
+        v.truncate(len);
+    } else {
+        v.resize(len, 0.0);
+    }
     v
 }
 
@@ -77,7 +84,16 @@ impl Drop for Plane {
 }
 
 impl Plane {
+    /// A zeroed plane.
     pub fn new(w: usize, h: usize) -> Self {
+        let mut p = Self::overwritten(w, h);
+        p.data.fill(0.0);
+        p
+    }
+
+    /// A plane whose every element the caller is about to write (its
+    /// contents are stale values from the pool).
+    fn overwritten(w: usize, h: usize) -> Self {
         Self {
             w,
             h,
@@ -94,11 +110,15 @@ impl Plane {
     }
 }
 
+/// Largest pyramid step done in one pass from the bytes: a block of
+/// `8 x 8` bytes sums to at most 16320, which fits the `u16` accumulators.
+const MAX_DIRECT_LEVELS: u32 = 3;
+
 multiversion! {
     fn downsample(img: &GrayImage<'_>, levels: u32) -> Plane {
         if levels == 0 {
             let (w, h) = (img.width(), img.height());
-            let mut out = Plane::new(w, h);
+            let mut out = Plane::overwritten(w, h);
             for (y, dst) in out.data.chunks_exact_mut(w.max(1)).enumerate().take(h) {
                 for (d, &v) in dst.iter_mut().zip(img.row(y)) {
                     *d = v as f32;
@@ -106,39 +126,68 @@ multiversion! {
             }
             return out;
         }
-        // First halving straight from the bytes, further ones on floats.
-        let (w, h) = (img.width() / 2, img.height() / 2);
-        let mut out = Plane::new(w, h);
+        // One pass from the bytes: the block sums of `2^levels x 2^levels`
+        // bytes, scaled. That is bit-identical to halving repeatedly (every
+        // intermediate average is a small multiple of a power of two, exact
+        // in f32) and reads the image once, in integer lanes that vectorize
+        // on u8 -> u16 widening.
+        let direct = levels.min(MAX_DIRECT_LEVELS);
+        let b = 1usize << direct;
+        let (w, h) = (img.width() >> direct, img.height() >> direct);
+        let mut out = Plane::overwritten(w, h);
+        let scale = 1.0 / (b * b) as f32;
+        let mut acc = vec![0u16; w * b];
+        // Wrapping adds: the sums cannot overflow (see MAX_DIRECT_LEVELS),
+        // and the release profile's overflow checks would keep these loops
+        // scalar.
         for (y, dst) in out.data.chunks_exact_mut(w.max(1)).enumerate().take(h) {
-            let r0 = &img.row(2 * y)[..2 * w];
-            let r1 = &img.row(2 * y + 1)[..2 * w];
-            // Float arithmetic: no overflow checks in the loop, so it vectorizes.
-            for ((d, a), b) in dst.iter_mut().zip(r0.chunks_exact(2)).zip(r1.chunks_exact(2)) {
-                *d = ((a[0] as f32 + a[1] as f32) + (b[0] as f32 + b[1] as f32)) * 0.25;
+            acc.fill(0);
+            for k in 0..b {
+                let src = &img.row(b * y + k)[..w * b];
+                for (a, &v) in acc.iter_mut().zip(src) {
+                    *a = a.wrapping_add(v as u16);
+                }
+            }
+            match b {
+                2 => block_sums::<2>(&acc, dst, scale),
+                4 => block_sums::<4>(&acc, dst, scale),
+                _ => block_sums::<8>(&acc, dst, scale),
             }
         }
-        for _ in 1..levels {
+        for _ in direct..levels {
             out = out.halved();
         }
         out
     }
 }
 
+/// `dst[i] = scale * (sum of acc[B i .. B i + B])`, with the block size a
+/// constant so the loop vectorizes.
+#[inline(always)]
+fn block_sums<const B: usize>(acc: &[u16], dst: &mut [f32], scale: f32) {
+    for (d, block) in dst.iter_mut().zip(acc.chunks_exact(B)) {
+        let s = block.iter().fold(0u16, |s, &v| s.wrapping_add(v));
+        *d = s as f32 * scale;
+    }
+}
+
 impl Plane {
-    /// Average 2x2 blocks.
-    fn halved(&self) -> Plane {
+    /// Average 2x2 blocks: the next pyramid level.
+    pub fn halved(&self) -> Plane {
         let (w, h) = (self.w / 2, self.h / 2);
-        let mut data = Vec::with_capacity(w * h);
-        for y in 0..h {
+        let mut out = Plane::overwritten(w, h);
+        for (y, dst) in out.data.chunks_exact_mut(w.max(1)).enumerate().take(h) {
             let r0 = &self.data[2 * y * self.w..2 * y * self.w + 2 * w];
             let r1 = &self.data[(2 * y + 1) * self.w..(2 * y + 1) * self.w + 2 * w];
-            data.extend(
-                r0.chunks_exact(2)
-                    .zip(r1.chunks_exact(2))
-                    .map(|(a, b)| (a[0] + a[1] + b[0] + b[1]) * 0.25),
-            );
+            for ((d, a), b) in dst
+                .iter_mut()
+                .zip(r0.chunks_exact(2))
+                .zip(r1.chunks_exact(2))
+            {
+                *d = (a[0] + a[1] + b[0] + b[1]) * 0.25;
+            }
         }
-        Plane { w, h, data }
+        out
     }
 
     #[inline]
@@ -195,7 +244,7 @@ multiversion! {
             k.iter().map(|v| (v / s) as f32).collect()
         };
         let (w, h) = (src.w, src.h);
-        let mut tmp = Plane::new(w, h);
+        let mut tmp = Plane::overwritten(w, h);
         let mut padded = vec![0f32; w + 2 * radius];
         for y in 0..h {
             let src = &src.data[y * w..(y + 1) * w];
@@ -205,6 +254,15 @@ multiversion! {
                 padded[radius + w + i] = src[w - 1];
             }
             let dst = &mut tmp.data[y * w..(y + 1) * w];
+            if let Ok(k) = <[f32; 5]>::try_from(&kernel[..]) {
+                // The detector's pre-smoothing (sigma 1): one pass per row
+                // instead of one per tap.
+                let taps: [&[f32]; 5] = std::array::from_fn(|t| &padded[t..t + w]);
+                for (x, d) in dst.iter_mut().enumerate() {
+                    *d = taps5(&k, [taps[0][x], taps[1][x], taps[2][x], taps[3][x], taps[4][x]]);
+                }
+                continue;
+            }
             dst.iter_mut().for_each(|d| *d = 0.0);
             for (k, &kv) in kernel.iter().enumerate() {
                 for (d, &p) in dst.iter_mut().zip(&padded[k..k + w]) {
@@ -212,20 +270,43 @@ multiversion! {
                 }
             }
         }
-        let mut out = Plane::new(w, h);
+        let mut out = Plane::overwritten(w, h);
+        let row = |k: usize, y: usize| {
+            let sy = (y as isize + k as isize - radius as isize).clamp(0, h as isize - 1) as usize;
+            &tmp.data[sy * w..(sy + 1) * w]
+        };
         for y in 0..h {
             let dst = &mut out.data[y * w..(y + 1) * w];
-            for (k, &kv) in kernel.iter().enumerate() {
-                let sy =
-                    (y as isize + k as isize - radius as isize).clamp(0, h as isize - 1) as usize;
-                let src = &tmp.data[sy * w..(sy + 1) * w];
-                for (d, &p) in dst.iter_mut().zip(src) {
-                    *d += kv * p;
+            if let Ok(k) = <[f32; 5]>::try_from(&kernel[..]) {
+                let taps: [&[f32]; 5] = std::array::from_fn(|t| row(t, y));
+                for (x, d) in dst.iter_mut().enumerate() {
+                    *d = taps5(&k, [taps[0][x], taps[1][x], taps[2][x], taps[3][x], taps[4][x]]);
+                }
+                continue;
+            }
+            // Zeroed row by row, while it is in cache.
+            dst.fill(0.0);
+            for k in 0..kernel.len() {
+                for (d, &p) in dst.iter_mut().zip(row(k, y)) {
+                    *d += kernel[k] * p;
                 }
             }
         }
         out
     }
+}
+
+/// A five-tap filter, accumulated in the order of the general loop (from
+/// zero, tap by tap; no FMA), so both give the same bits.
+#[inline(always)]
+fn taps5(k: &[f32; 5], p: [f32; 5]) -> f32 {
+    let mut d = 0.0f32;
+    d += k[0] * p[0];
+    d += k[1] * p[1];
+    d += k[2] * p[2];
+    d += k[3] * p[3];
+    d += k[4] * p[4];
+    d
 }
 
 multiversion! {
@@ -236,21 +317,27 @@ multiversion! {
     /// The one-pixel border is zero.
     fn saddle_response(src: &Plane) -> Plane {
         let (w, h) = (src.w, src.h);
-        let mut out = Plane::new(w, h);
         if w < 3 || h < 3 {
-            return out;
+            return Plane::new(w, h);
         }
+        let mut out = Plane::overwritten(w, h);
+        out.data[..w].fill(0.0);
+        out.data[(h - 1) * w..].fill(0.0);
         for y in 1..h - 1 {
             let up = &src.data[(y - 1) * w..y * w];
             let mid = &src.data[y * w..(y + 1) * w];
             let dn = &src.data[(y + 1) * w..(y + 2) * w];
             let dst = &mut out.data[y * w..(y + 1) * w];
+            dst[0] = 0.0;
+            dst[w - 1] = 0.0;
             for x in 1..w - 1 {
                 let c = mid[x];
                 let ixx = mid[x + 1] - 2.0 * c + mid[x - 1];
                 let iyy = dn[x] - 2.0 * c + up[x];
                 let ixy = 0.25 * (dn[x + 1] - dn[x - 1] - up[x + 1] + up[x - 1]);
-                dst[x] = (ixy * ixy - ixx * iyy).max(0.0);
+                let v = ixy * ixy - ixx * iyy;
+                // A select, not `f32::max` (whose NaN rule stops vectorization).
+                dst[x] = if v > 0.0 { v } else { 0.0 };
             }
         }
         out
@@ -284,6 +371,25 @@ mod tests {
         }
         // The centre of the first 2x2 block is at 0.5 in full resolution.
         assert_eq!(level_to_full(0.0, 1), 0.5);
+    }
+
+    /// The one-pass block sums give the same bits as halving level by
+    /// level (the coarse detection level is the finer one halved).
+    #[test]
+    fn direct_downsampling_equals_repeated_halving() {
+        let (w, h) = (203, 117);
+        let data: Vec<u8> = (0..w * h).map(|i| ((i * 7919) % 256) as u8).collect();
+        let img = GrayImage::new(&data, w, h, w).unwrap();
+        let one = downsample(&img, 1);
+        for levels in 2..=5 {
+            let mut halved = one.halved();
+            for _ in 2..levels {
+                halved = halved.halved();
+            }
+            let direct = downsample(&img, levels);
+            assert_eq!((direct.w, direct.h), (halved.w, halved.h));
+            assert_eq!(direct.data, halved.data, "level {levels}");
+        }
     }
 
     #[test]

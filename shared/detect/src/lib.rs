@@ -310,8 +310,19 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
     }
     let mut reason = NotFoundReason::NoCorners;
     let mut found_grid = None;
+    // The finer level is read from the image once; the coarser one is its
+    // halving (bit-identical to downsampling the image directly, see
+    // `filter`), so a frame that needs both levels reads the image once.
+    let fine = filter::Plane::from_gray_downsampled(image, finest);
     for &levels in &attempts {
-        match find_grid(image, levels, config) {
+        let coarser;
+        let plane = if levels == finest {
+            &fine
+        } else {
+            coarser = fine.halved();
+            &coarser
+        };
+        match find_grid(image, plane, levels, config) {
             Ok(g) => {
                 found_grid = Some((levels, g));
                 break;
@@ -341,16 +352,16 @@ fn reason_rank(r: NotFoundReason) -> u8 {
     }
 }
 
-/// Find, refine and label a grid at pyramid level `levels`.
+/// Find, refine and label a grid at pyramid level `levels` (`plane` is the
+/// image at that level).
 fn find_grid(
     image: &GrayImage<'_>,
+    plane: &filter::Plane,
     levels: u32,
     config: &DetectorConfig,
 ) -> Result<(Vec<(usize, usize, refine::Refined)>, Option<f64>), NotFoundReason> {
     let board = config.board;
-    let plane = filter::Plane::from_gray_downsampled(image, levels);
     let smooth = plane.gaussian(config.presmooth_sigma);
-    drop(plane);
     let response = smooth.saddle_response();
     let cands = candidates::find_candidates(
         &smooth,
