@@ -41,6 +41,10 @@ pub const TEXT_CAPACITY: usize = 120;
 /// Downstream nodes forward it so the solver knows when a recording ended.
 pub const FLAG_END_OF_STREAM: u32 = 1;
 
+/// Set on a `CalibrationResult` that is the run's summary (every extrinsic
+/// and every method that could not run) rather than one camera's result.
+pub const FLAG_SUMMARY: u32 = 2;
+
 /// What every wire type declares about itself.
 pub trait WireType {
     /// The iceoryx2 type name; includes the version so services of two
@@ -554,6 +558,40 @@ pub struct Ack {
     pub camera_id: CameraId,
 }
 wire_type!(Ack, "rigcal/Ack/v1", 1);
+
+code_enum!(
+    /// Which stream an [`Ack`] acknowledges (kept in bits 8..16 of its
+    /// `flags`): frames and corners are keyed by camera and frame sequence,
+    /// the others by their own sequence number.
+    AckStream, "ack stream" {
+        /// A camera's frame or its corners (`camera_id` is the camera).
+        Frame = 0,
+        /// A localization pose (`Pose` in the `map` frame).
+        PoseMap = 1,
+        /// A wheel-odometry pose (`odom` frame).
+        PoseOdom = 2,
+        Lift = 3,
+        Command = 4,
+    }
+);
+
+impl Ack {
+    /// The acknowledgement of message `seq` of `stream` (`camera_id` names
+    /// the camera for [`AckStream::Frame`], and is empty otherwise).
+    pub fn new(stream: AckStream, camera_id: CameraId, seq: u64, flags: u32) -> Self {
+        Self {
+            version: Self::VERSION,
+            flags: (flags & !0xff00) | (stream.code() << 8),
+            seq,
+            camera_id,
+        }
+    }
+
+    /// The stream acknowledged; an unknown code reads as an error.
+    pub fn stream(&self) -> Result<AckStream, UnknownCode> {
+        AckStream::try_from((self.flags >> 8) & 0xff)
+    }
+}
 
 /// The wire types by the name `pipeline.toml` uses for them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

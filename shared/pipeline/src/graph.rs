@@ -10,7 +10,7 @@ use toml::Spanned;
 
 use crate::line_col;
 use crate::model::*;
-use crate::params::{NodeParams, Pace};
+use crate::params::{NodeParams, Pace, SolverParams};
 
 /// One thing wrong with the graph, at `line` of the file, about `subject`
 /// (`node.port`, `node` or a top-level key).
@@ -81,6 +81,9 @@ pub enum GraphErrorKind {
     BadCamera {
         message: String,
     },
+    BadScene {
+        message: String,
+    },
     UnknownCamera {
         camera: String,
         known: Vec<String>,
@@ -125,6 +128,7 @@ impl fmt::Display for GraphError {
             BadParams { message } => write!(f, "bad params: {message}"),
             BadBoard { message } => write!(f, "{message}"),
             BadCamera { message } => write!(f, "{message}"),
+            BadScene { message } => write!(f, "{message}"),
             UnknownCamera { camera, known } => write!(f, "camera `{camera}` is not in [[cameras]] ({})", names(known)),
             Cycle { path } => write!(f, "the graph has a cycle: {}", path.join(" -> ")),
             BadId => write!(f, "ids may hold only a-z, 0-9, '_' and '-', and start with a letter"),
@@ -159,13 +163,17 @@ fn valid_id(id: &str) -> bool {
             .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-')
 }
 
+/// The id of registered depth frames: a replay output of this name carries
+/// the recording's depth stream, not a camera's images.
+pub const DEPTH_STREAM: &str = "depth";
+
 /// What a kind's input ports may carry.
 fn accepted_inputs(kind: NodeKind, port: &str) -> Option<&'static [PortType]> {
     use PortType::*;
     match kind {
         NodeKind::Replay => (port == "ack").then_some(&[Ack][..]),
         NodeKind::Detector => Some(&[Frame]),
-        NodeKind::Solver => Some(&[Corners, Pose, LiftState]),
+        NodeKind::Solver => Some(&[Corners, Pose, LiftState, Command, Frame]),
         NodeKind::Publisher => Some(&[CalibrationResult]),
         NodeKind::Recorder => Some(&[
             Frame,
@@ -183,8 +191,8 @@ fn accepted_outputs(kind: NodeKind) -> (&'static [PortType], &'static str) {
     use PortType::*;
     match kind {
         NodeKind::Replay => (
-            &[Frame, Corners, Pose, LiftState],
-            "outputs Frame, Corners, Pose or LiftState",
+            &[Frame, Corners, Pose, LiftState, Command],
+            "outputs Frame, Corners, Pose, LiftState or Command",
         ),
         NodeKind::Detector => (&[Corners], "outputs Corners"),
         NodeKind::Solver => (
@@ -255,6 +263,17 @@ pub(crate) fn validate(
                 GraphErrorKind::BadId,
             );
         }
+        if c.id == DEPTH_STREAM {
+            cx.push(
+                format!("cameras.{}", c.id),
+                cameras_line,
+                GraphErrorKind::BadCamera {
+                    message: format!(
+                        "camera id `{DEPTH_STREAM}` is reserved for the registered depth stream"
+                    ),
+                },
+            );
+        }
         if !camera_ids.insert(c.id.clone()) {
             cx.push(
                 format!("cameras.{}", c.id),
@@ -275,6 +294,38 @@ pub(crate) fn validate(
         );
     }
     let camera_list: Vec<String> = camera_ids.iter().cloned().collect();
+
+    // The scene: its own strict parse happened above; here its meaning.
+    let scene_line = raw.scene.as_ref().map(|s| cx.line(s));
+    let scene = raw.scene.map(Spanned::into_inner);
+    if let (Some(sc), Some(line)) = (&scene, scene_line) {
+        match rigcal_session::Scene::from_config(sc) {
+            Ok(_) => {}
+            Err(e) => cx.push(
+                "scene",
+                line,
+                GraphErrorKind::BadScene {
+                    message: e.to_string(),
+                },
+            ),
+        }
+        if let Some(b) = &sc.board {
+            if (b.cols, b.rows) != (board.cols as usize, board.rows as usize)
+                || b.square_m != board.square_m
+            {
+                cx.push(
+                    "scene.board",
+                    line,
+                    GraphErrorKind::BadScene {
+                        message: format!(
+                            "{}x{} with {} m squares contradicts [board] ({}x{}, {} m); leave it out or make them agree",
+                            b.cols, b.rows, b.square_m, board.cols, board.rows, board.square_m
+                        ),
+                    },
+                );
+            }
+        }
+    }
 
     // Nodes, one by one.
     let mut nodes = Vec::new();
@@ -374,7 +425,13 @@ pub(crate) fn validate(
                 ),
                 _ => {}
             }
-            if kind == NodeKind::Replay && s.ty == PortType::Frame && !camera_ids.contains(name) {
+            // A replay Frame output is a camera's, or the registered depth
+            // stream (`depth`, recorded under that id).
+            if kind == NodeKind::Replay
+                && s.ty == PortType::Frame
+                && !camera_ids.contains(name)
+                && name != DEPTH_STREAM
+            {
                 cx.push(
                     subject.clone(),
                     oline,
@@ -522,6 +579,37 @@ pub(crate) fn validate(
                             },
                         );
                     }
+                    // In lockstep every message waits for its
+                    // acknowledgement, so what goes past the detector must
+                    // reach the acknowledging node itself.
+                    let acker = inputs
+                        .iter()
+                        .find(|p| p.ty == PortType::Ack)
+                        .and_then(|a| by_id.get(a.from_node.as_str()).map(|&j| (a, j)));
+                    if let (Pace::Lockstep, Some((ack, j))) = (p.pace, acker) {
+                        for o in outputs.iter().filter(|o| {
+                            matches!(
+                                o.spec.ty,
+                                PortType::Pose | PortType::LiftState | PortType::Command
+                            )
+                        }) {
+                            let read = all_inputs[j]
+                                .iter()
+                                .any(|i| i.from_node == *id && i.from_output == o.name);
+                            if !read {
+                                cx.push(
+                                    format!("{id}.{}", o.name),
+                                    o.line,
+                                    GraphErrorKind::BadParams {
+                                        message: format!(
+                                            "in lockstep each {} waits for its acknowledgement, but `{}` (which sends the acks) does not read this output",
+                                            o.spec.ty, ack.from_node
+                                        ),
+                                    },
+                                );
+                            }
+                        }
+                    }
                     if p.source.as_os_str().is_empty() {
                         cx.push(
                             format!("{id}.params.source"),
@@ -603,6 +691,53 @@ pub(crate) fn validate(
                             ty: PortType::CalibrationResult,
                         },
                     );
+                }
+                let session_inputs: Vec<&Input> = inputs
+                    .iter()
+                    .filter(|p| {
+                        matches!(
+                            p.ty,
+                            PortType::Pose | PortType::LiftState | PortType::Command
+                        )
+                    })
+                    .collect();
+                if let (Some(p), None) = (session_inputs.first(), &scene) {
+                    cx.push(
+                        format!("{id}.{}", p.port),
+                        p.line,
+                        GraphErrorKind::BadScene {
+                            message: format!(
+                                "robot poses, lift states and commands are used with the rig geometry, and this pipeline has no [scene] ({} input)",
+                                p.ty
+                            ),
+                        },
+                    );
+                }
+                let frames: Vec<&Input> =
+                    inputs.iter().filter(|p| p.ty == PortType::Frame).collect();
+                if frames.len() > 1 {
+                    cx.push(
+                        format!("{id}.{}", frames[1].port),
+                        frames[1].line,
+                        GraphErrorKind::BadParams {
+                            message: "a solver takes one Frame input (the depth registered to its reference camera)".into(),
+                        },
+                    );
+                }
+                if let NodeParams::Solver(SolverParams {
+                    reference: Some(r), ..
+                }) = params
+                {
+                    if !camera_ids.contains(r) {
+                        cx.push(
+                            format!("{id}.params.reference"),
+                            line,
+                            GraphErrorKind::UnknownCamera {
+                                camera: r.clone(),
+                                known: camera_list.clone(),
+                            },
+                        );
+                    }
                 }
             }
             NodeKind::Publisher => {
@@ -726,6 +861,7 @@ pub(crate) fn validate(
         runtime: raw.runtime,
         board,
         cameras,
+        scene,
         nodes: out_nodes,
         order,
     })

@@ -55,7 +55,7 @@ mod resolve;
 
 use std::path::{Path, PathBuf};
 
-pub use graph::{GraphError, GraphErrorKind};
+pub use graph::{GraphError, GraphErrorKind, DEPTH_STREAM};
 pub use model::*;
 pub use params::*;
 pub use resolve::*;

@@ -126,6 +126,10 @@ pub(crate) struct RawPipeline {
     pub runtime: RuntimeSection,
     pub board: Spanned<BoardSpec>,
     pub cameras: Spanned<Vec<CameraSpec>>,
+    /// The robot calibration scene (rig geometry, nominal mount, noise):
+    /// parsed strictly by `rigcal_session`, whose solve uses it.
+    #[serde(default)]
+    pub scene: Option<Spanned<rigcal_session::SceneConfig>>,
     pub nodes: BTreeMap<String, RawNode>,
 }
 
@@ -239,6 +243,9 @@ pub struct Pipeline {
     pub runtime: RuntimeSection,
     pub board: BoardSpec,
     pub cameras: Vec<CameraSpec>,
+    /// The `[scene]` section, validated (`rigcal_session::Scene::from_config`
+    /// accepts it).
+    pub scene: Option<rigcal_session::SceneConfig>,
     /// Every node of the file, active or not, in file (alphabetical) order.
     pub nodes: Vec<Node>,
     /// Indices into `nodes` of the active nodes, producers first.

@@ -110,6 +110,11 @@ pub struct SolverParams {
     pub target_views: Option<usize>,
     /// Views need at least this many corners to be accepted.
     pub min_corners: usize,
+    /// The camera whose base extrinsic is estimated directly and against
+    /// which the others' camera-to-camera poses are given; a `Frame` input
+    /// (Depth16) is depth registered to it. Default: the first of
+    /// `[[cameras]]`.
+    pub reference: Option<String>,
 }
 
 impl Default for SolverParams {
@@ -119,6 +124,7 @@ impl Default for SolverParams {
             fix_k3: false,
             target_views: None,
             min_corners: 6,
+            reference: None,
         }
     }
 }

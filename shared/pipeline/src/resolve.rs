@@ -64,6 +64,9 @@ pub struct ResolvedNode {
     pub params: NodeParams,
     pub board: BoardSpec,
     pub cameras: Vec<String>,
+    /// The pipeline's `[scene]`, when it has one.
+    #[serde(default)]
+    pub scene: Option<rigcal_session::SceneConfig>,
     pub inputs: Vec<ResolvedPort>,
     pub outputs: Vec<ResolvedPort>,
     pub run: RunContext,
@@ -146,6 +149,7 @@ impl Pipeline {
             params,
             board: self.board,
             cameras: self.cameras.iter().map(|c| c.id.clone()).collect(),
+            scene: self.scene.clone(),
             inputs,
             outputs,
             run: run.clone(),

@@ -687,3 +687,13 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
     }
     Ok(rec)
 }
+
+/// The recording of a session folder (`rigcal synth session --out DIR`
+/// writes `DIR/session.mcap`); `None` for anything else.
+pub fn session_recording(path: &Path) -> Option<PathBuf> {
+    let p = path.join(SESSION_RECORDING);
+    (path.is_dir() && p.is_file()).then_some(p)
+}
+
+/// The file name of a session folder's recording.
+pub const SESSION_RECORDING: &str = "session.mcap";

@@ -55,6 +55,7 @@ fn node(
             square_m: 0.025,
         },
         cameras: vec!["left".into()],
+        scene: None,
         inputs,
         outputs,
         run: RunContext {

@@ -27,11 +27,11 @@ use rigcal_math::stereo::stereo_calibrate;
 use rigcal_math::{Board, Camera};
 use rigcal_report::calibration::CalibrationFile;
 use rigcal_report::extrinsics::{ExtrinsicEntry, SkippedMethod};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// A pose in a config file: translation (m) and rotation
 /// `R = Rz(yaw) Ry(pitch) Rx(roll)` (degrees).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseConfig {
     pub xyz_m: [f64; 3],
@@ -58,7 +58,7 @@ impl PoseConfig {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigConfig {
     pub map_from_rig: PoseConfig,
@@ -67,9 +67,10 @@ pub struct RigConfig {
     pub height_range_m: [f64; 2],
 }
 
-/// Measurement noise (1 sigma) as configured.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// Measurement noise (1 sigma) as configured; keys left out keep their
+/// defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct NoiseConfig {
     pub corner_px: f64,
     pub loc_xy_m: f64,
@@ -94,7 +95,7 @@ impl Default for NoiseConfig {
 }
 
 /// The `[scene]` section.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SceneConfig {
     pub rig: RigConfig,
@@ -109,7 +110,7 @@ pub struct SceneConfig {
     pub board: Option<BoardConfig>,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BoardConfig {
     pub cols: usize,
@@ -135,14 +136,16 @@ pub enum SceneError {
     Invalid(String),
 }
 
+/// A document holding a `[scene]` table; other tables (the rest of a
+/// pipeline.toml) are left to their own parser.
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct SceneDocument {
     scene: SceneConfig,
 }
 
 impl Scene {
-    /// Parse a TOML document that holds a `[scene]` table (and nothing else).
+    /// Parse the `[scene]` table of a TOML document (a scene file or a whole
+    /// pipeline.toml; the scene itself is parsed strictly).
     pub fn from_toml(text: &str) -> Result<Self, SceneError> {
         let doc: SceneDocument =
             toml::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))?;
@@ -246,52 +249,146 @@ impl Scene {
     }
 }
 
-/// The sequencer's view of the procedure, as the assembler needs it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Event<'a> {
+/// A message of the session, as the assembler needs it. Owned and
+/// serializable, so the solver node can journal exactly what it will solve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Event {
     /// The robot was sent to a waypoint: a new station begins.
     GoToWaypoint { waypoint: u32 },
-    /// A localization (map) pose of the base.
-    Localization { pose: Planar },
+    /// A localization (map) pose of the base: x, y (m), yaw (rad).
+    Localization { x: f64, y: f64, yaw: f64 },
     /// A wheel-odometry pose of the base.
-    Odometry { pose: Planar },
+    Odometry { x: f64, y: f64, yaw: f64 },
     /// The lift reports its height.
     Lift { height_m: f64 },
     /// Corners of one camera's frame (row-major, `None` = not seen).
     Corners {
-        camera: &'a str,
+        camera: String,
         frame_seq: u64,
         image_size: [u32; 2],
-        corners: &'a [Option<Vector2<f64>>],
+        corners: Vec<Option<[f64; 2]>>,
     },
-    /// A registered depth value per corner of the last frame of `camera`.
+    /// The registered depth (camera z, m) at each corner of frame
+    /// `frame_seq` of `camera`; paired by frame, whatever its stamp.
     CornerDepth {
-        camera: &'a str,
+        camera: String,
         frame_seq: u64,
-        depth_m: &'a [Option<f64>],
+        depth_m: Vec<Option<f64>>,
     },
+}
+
+impl Event {
+    pub fn localization(p: Planar) -> Self {
+        Self::Localization {
+            x: p.x,
+            y: p.y,
+            yaw: p.yaw,
+        }
+    }
+
+    pub fn odometry(p: Planar) -> Self {
+        Self::Odometry {
+            x: p.x,
+            y: p.y,
+            yaw: p.yaw,
+        }
+    }
+
+    pub fn corners(
+        camera: &str,
+        frame_seq: u64,
+        image_size: [u32; 2],
+        corners: &[Option<Vector2<f64>>],
+    ) -> Self {
+        Self::Corners {
+            camera: camera.to_string(),
+            frame_seq,
+            image_size,
+            corners: corners.iter().map(|c| c.map(|v| [v.x, v.y])).collect(),
+        }
+    }
+
+    /// Order among events with the same stamp: what a view depends on
+    /// (waypoint, poses, lift) comes before the view.
+    fn rank(&self) -> u8 {
+        match self {
+            Self::GoToWaypoint { .. } => 0,
+            Self::Localization { .. } | Self::Odometry { .. } => 1,
+            Self::Lift { .. } => 2,
+            Self::Corners { .. } => 3,
+            Self::CornerDepth { .. } => 4,
+        }
+    }
+}
+
+/// Depth at each corner from a registered Depth16 image (little-endian
+/// millimetres of camera z, 0 = no return), nearest pixel. Corners outside
+/// the image or without a return get `None`; an image whose buffer does not
+/// hold `width x height` samples gives `None` everywhere.
+pub fn sample_depth16(
+    pixels: &[u8],
+    width: u32,
+    height: u32,
+    corners: &[Option<[f64; 2]>],
+) -> Vec<Option<f64>> {
+    let (w, h) = (width as usize, height as usize);
+    let whole = w.checked_mul(h).and_then(|n| n.checked_mul(2)) == Some(pixels.len());
+    corners
+        .iter()
+        .map(|c| {
+            let [x, y] = (*c)?;
+            if !whole || !(x.is_finite() && y.is_finite()) {
+                return None;
+            }
+            let (u, v) = (x.round(), y.round());
+            if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
+                return None;
+            }
+            let i = 2 * (v as usize * w + u as usize);
+            let mm = u16::from_le_bytes([pixels[i], pixels[i + 1]]);
+            (mm > 0).then_some(mm as f64 * 1e-3)
+        })
+        .collect()
 }
 
 /// The views of one camera.
 #[derive(Debug, Clone, Default)]
 pub struct CameraViews {
     pub image_size: [u32; 2],
+    /// Every view with a board, in stamp order (intrinsics and
+    /// camera-to-camera use them all), with its frame sequence number.
+    pub all: Vec<(u64, ViewObservation)>,
+    /// The views taken with a waypoint, localization and lift height known
+    /// (the camera-to-base methods use them).
     pub views: Vec<ExtrinsicView>,
-    /// Frame sequence number of each view (pairs cameras by frame).
+    /// Frame sequence number of each of `views`.
     pub frame_seq: Vec<u64>,
 }
 
-/// Groups messages into views. See the crate docs.
+/// Groups stamped messages into views. See the crate docs.
+///
+/// Messages may arrive in any order (a detector adds latency to corners
+/// that poses do not have): [`SessionAssembler::push`] only stores them, and
+/// [`SessionAssembler::assemble`] replays them sorted by stamp (ties: what a
+/// view depends on first, then arrival order). A view belongs to the last
+/// waypoint command, localization pose and lift height stamped at or before
+/// it.
 #[derive(Debug, Clone, Default)]
 pub struct SessionAssembler {
-    station: Option<usize>,
-    waypoint: usize,
-    localization: Option<Planar>,
-    odometry: Option<Planar>,
-    height_m: Option<f64>,
-    pub cameras: BTreeMap<String, CameraViews>,
+    events: Vec<(u64, Event)>,
     /// Why messages could not be used (for the result's notes).
     pub notes: Vec<String>,
+}
+
+/// What [`SessionAssembler::assemble`] made of the messages.
+#[derive(Debug, Clone, Default)]
+pub struct Assembled {
+    pub cameras: BTreeMap<String, CameraViews>,
+    pub notes: Vec<String>,
+    /// Per camera: views without a waypoint, localization or lift height
+    /// before them (fine at a desk; a gap in a robot session).
+    pub without_context: BTreeMap<String, usize>,
 }
 
 impl SessionAssembler {
@@ -299,59 +396,93 @@ impl SessionAssembler {
         Self::default()
     }
 
-    pub fn push(&mut self, event: Event<'_>) {
-        match event {
-            Event::GoToWaypoint { waypoint } => {
-                self.station = Some(self.station.map_or(0, |s| s + 1));
-                self.waypoint = waypoint as usize;
-                self.localization = None;
-                self.odometry = None;
-            }
-            Event::Localization { pose } => self.localization = Some(pose),
-            Event::Odometry { pose } => self.odometry = Some(pose),
-            Event::Lift { height_m } => self.height_m = Some(height_m),
-            Event::Corners {
-                camera,
-                frame_seq,
-                image_size,
-                corners,
-            } => {
-                let (Some(station), Some(loc), Some(h)) =
-                    (self.station, self.localization, self.height_m)
-                else {
-                    self.notes.push(format!(
-                        "{camera} frame {frame_seq}: no waypoint, localization or lift height before it; not used for the extrinsics"
-                    ));
-                    return;
-                };
-                let entry = self.cameras.entry(camera.to_string()).or_default();
-                entry.image_size = image_size;
-                entry.views.push(ExtrinsicView {
-                    name: format!("{camera}#{frame_seq}"),
-                    station,
-                    waypoint: self.waypoint,
-                    map_from_base: loc,
-                    odom_from_base: self.odometry,
-                    lift_height_m: h,
-                    corners: corners.to_vec(),
-                    corner_depth_m: None,
-                });
-                entry.frame_seq.push(frame_seq);
-            }
-            Event::CornerDepth {
+    pub fn push(&mut self, stamp_ns: u64, event: Event) {
+        self.events.push((stamp_ns, event));
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.events.is_empty()
+    }
+
+    pub fn assemble(&self) -> Assembled {
+        let mut order: Vec<usize> = (0..self.events.len()).collect();
+        order.sort_by_key(|&i| (self.events[i].0, self.events[i].1.rank(), i));
+        let mut depth: BTreeMap<(&str, u64), &Vec<Option<f64>>> = BTreeMap::new();
+        for (_, e) in &self.events {
+            if let Event::CornerDepth {
                 camera,
                 frame_seq,
                 depth_m,
-            } => {
-                if let Some(c) = self.cameras.get_mut(camera) {
-                    if c.frame_seq.last() == Some(&frame_seq) {
-                        if let Some(v) = c.views.last_mut() {
-                            v.corner_depth_m = Some(depth_m.to_vec());
-                        }
-                    }
-                }
+            } = e
+            {
+                depth.insert((camera.as_str(), *frame_seq), depth_m);
             }
         }
+        let mut out = Assembled {
+            cameras: BTreeMap::new(),
+            notes: self.notes.clone(),
+            without_context: BTreeMap::new(),
+        };
+        let mut station: Option<usize> = None;
+        let mut waypoint = 0usize;
+        let mut localization: Option<Planar> = None;
+        let mut odometry: Option<Planar> = None;
+        let mut height_m: Option<f64> = None;
+
+        for i in order {
+            match &self.events[i].1 {
+                Event::GoToWaypoint { waypoint: w } => {
+                    station = Some(station.map_or(0, |s| s + 1));
+                    waypoint = *w as usize;
+                    localization = None;
+                    odometry = None;
+                }
+                Event::Localization { x, y, yaw } => localization = Some(Planar::new(*x, *y, *yaw)),
+                Event::Odometry { x, y, yaw } => odometry = Some(Planar::new(*x, *y, *yaw)),
+                Event::Lift { height_m: h } => height_m = Some(*h),
+                Event::Corners {
+                    camera,
+                    frame_seq,
+                    image_size,
+                    corners,
+                } => {
+                    let corners: Vec<Option<Vector2<f64>>> = corners
+                        .iter()
+                        .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
+                        .collect();
+                    let name = format!("{camera}-{frame_seq:04}");
+                    let entry = out.cameras.entry(camera.clone()).or_default();
+                    entry.image_size = *image_size;
+                    entry.all.push((
+                        *frame_seq,
+                        ViewObservation {
+                            name: name.clone(),
+                            corners: corners.clone(),
+                        },
+                    ));
+                    let (Some(station), Some(loc), Some(h)) = (station, localization, height_m)
+                    else {
+                        *out.without_context.entry(camera.clone()).or_default() += 1;
+                        continue;
+                    };
+                    entry.views.push(ExtrinsicView {
+                        name,
+                        station,
+                        waypoint,
+                        map_from_base: loc,
+                        odom_from_base: odometry,
+                        lift_height_m: h,
+                        corners,
+                        corner_depth_m: depth
+                            .get(&(camera.as_str(), *frame_seq))
+                            .map(|d| d.to_vec()),
+                    });
+                    entry.frame_seq.push(*frame_seq);
+                }
+                Event::CornerDepth { .. } => {}
+            }
+        }
+        out
     }
 }
 
@@ -364,6 +495,19 @@ pub struct SessionResult {
     pub extrinsics: Vec<ExtrinsicEntry>,
     pub skipped: Vec<SkippedMethod>,
     pub notes: Vec<String>,
+}
+
+impl SessionResult {
+    /// The run's summary document (`summary.json`): every extrinsic, every
+    /// method that could not run and why, and the notes.
+    pub fn summary_json(&self) -> String {
+        let summary = serde_json::json!({
+            "extrinsics": self.extrinsics,
+            "extrinsics_skipped": self.skipped,
+            "notes": self.notes,
+        });
+        serde_json::to_string_pretty(&summary).expect("a summary always serializes") + "\n"
+    }
 }
 
 fn frame_name(camera: &str) -> String {
@@ -381,13 +525,21 @@ pub fn solve(
     options: &CalibrationOptions,
     reference: Option<&str>,
 ) -> SessionResult {
+    let assembled = assembler.assemble();
     let mut files = BTreeMap::new();
     let mut extrinsics_all = Vec::new();
     let mut skipped = Vec::new();
-    let mut notes = assembler.notes.clone();
+    let mut notes = assembled.notes.clone();
+    if scene.is_some() {
+        for (camera, n) in &assembled.without_context {
+            notes.push(format!(
+                "camera {camera}: {n} view(s) had no waypoint, localization or lift height before them; used for the intrinsics only"
+            ));
+        }
+    }
     let mut cameras: BTreeMap<String, Camera> = BTreeMap::new();
-    for (id, cv) in &assembler.cameras {
-        let views: Vec<ViewObservation> = cv.views.iter().map(ExtrinsicView::observation).collect();
+    for (id, cv) in &assembled.cameras {
+        let views: Vec<ViewObservation> = cv.all.iter().map(|(_, v)| v.clone()).collect();
         match calibrate(board, cv.image_size, &views, options) {
             Ok(cal) => {
                 let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();
@@ -433,7 +585,7 @@ pub fn solve(
     if let (Some(scene), Some(camera), Some(cv)) = (
         scene,
         cameras.get(&reference),
-        assembler.cameras.get(&reference),
+        assembled.cameras.get(&reference),
     ) {
         match scene.nominal_rotation {
             Some(nominal) => {
@@ -502,18 +654,18 @@ pub fn solve(
     }
     // Camera-to-camera: every other camera against the reference, frames
     // paired by sequence number.
-    if let Some(ref_views) = assembler.cameras.get(&reference) {
-        for (id, cv) in &assembler.cameras {
+    if let Some(ref_views) = assembled.cameras.get(&reference) {
+        for (id, cv) in &assembled.cameras {
             if *id == reference {
                 continue;
             }
             let child = frame_name(id);
             let mut a = Vec::new();
             let mut b = Vec::new();
-            for (k, seq) in ref_views.frame_seq.iter().enumerate() {
-                if let Some(j) = cv.frame_seq.iter().position(|s| s == seq) {
-                    a.push(ref_views.views[k].observation());
-                    b.push(cv.views[j].observation());
+            for (seq, view) in &ref_views.all {
+                if let Some((_, other)) = cv.all.iter().find(|(s, _)| s == seq) {
+                    a.push(view.clone());
+                    b.push(other.clone());
                 }
             }
             match stereo_calibrate(
@@ -600,25 +752,33 @@ height_range_m = [0.0, 0.3]
         };
         let mut asm = SessionAssembler::new();
         let mut last_station = usize::MAX;
+        // Pushed in reverse: the assembler orders by stamp, not arrival.
+        let mut events = Vec::new();
         for (i, v) in s.views.iter().enumerate() {
+            let t = 1000 * i as u64;
             if v.station != last_station {
                 last_station = v.station;
-                asm.push(Event::GoToWaypoint {
-                    waypoint: v.waypoint as u32,
-                });
-                asm.push(Event::Localization {
-                    pose: v.map_from_base,
-                });
+                events.push((
+                    t,
+                    Event::GoToWaypoint {
+                        waypoint: v.waypoint as u32,
+                    },
+                ));
+                events.push((t, Event::localization(v.map_from_base)));
             }
-            asm.push(Event::Lift {
-                height_m: v.lift_height_m,
-            });
-            asm.push(Event::Corners {
-                camera: "rgb",
-                frame_seq: i as u64,
-                image_size: spec.image_size,
-                corners: &v.corners,
-            });
+            events.push((
+                t + 1,
+                Event::Lift {
+                    height_m: v.lift_height_m,
+                },
+            ));
+            events.push((
+                t + 2,
+                Event::corners("rgb", i as u64, spec.image_size, &v.corners),
+            ));
+        }
+        for (t, e) in events.into_iter().rev() {
+            asm.push(t, e);
         }
         let r = solve(
             &scene.board,
