@@ -1,7 +1,9 @@
 //! The publisher node: writes each camera's result to
 //! `<out_dir>/<camera>/calibration.json`, atomically (temp file + rename,
 //! `rigcal_report::write_atomic`), so a crash at any point leaves either the
-//! previous file or the new one, never half of one. It exits once every
+//! previous file or the new one, never half of one. The run's summary
+//! (a result flagged `FLAG_SUMMARY`) goes to `<out_dir>/summary.json`. It
+//! exits once every
 //! camera of the pipeline has a result, non-zero when one of them failed.
 //! (Publishing to zenoh / ROS 2 is the bridge's job, a later node.)
 
@@ -24,6 +26,9 @@ pub enum PublisherError {
 }
 
 /// Where a camera's result goes.
+/// The run's summary (every extrinsic and what could not run).
+pub const SUMMARY_FILE: &str = "summary.json";
+
 pub fn result_path(out_dir: &Path, camera: &str) -> PathBuf {
     out_dir.join(camera).join("calibration.json")
 }
@@ -38,7 +43,11 @@ pub fn publish(
     if header.ok == 0 {
         return Ok(Err(String::from_utf8_lossy(document).into_owned()));
     }
-    let path = result_path(out_dir, camera);
+    let path = if header.flags & FLAG_SUMMARY != 0 {
+        out_dir.join(SUMMARY_FILE)
+    } else {
+        result_path(out_dir, camera)
+    };
     rigcal_report::write_atomic(&path, document)?;
     Ok(Ok(path))
 }
@@ -70,6 +79,12 @@ pub fn run(rt: Runtime) -> Result<(), PublisherError> {
                     while let Some(sample) = inputs[i].receive()? {
                         let header = *sample.user_header();
                         let r = publish(&out_dir, &header, sample.payload())?;
+                        if header.flags & FLAG_SUMMARY != 0 {
+                            if let Ok(path) = &r {
+                                println!("wrote {}", path.display());
+                            }
+                            continue;
+                        }
                         match &r {
                             Ok(path) => {
                                 println!("camera `{}`: wrote {}", header.camera_id, path.display())

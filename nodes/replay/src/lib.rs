@@ -2,9 +2,10 @@
 //! live camera (and odometry) would use, so downstream nodes cannot tell
 //! replay from live.
 //!
-//! Sources: an MCAP recording (see `rigcal-recording`), or a plain folder of
-//! images with a file-name pattern per camera (`left = "left*.jpg"`), taken
-//! in name order and stamped `frame_interval_ms` apart.
+//! Sources: an MCAP recording (see `rigcal-recording`), a session folder
+//! holding `session.mcap` (what `rigcal synth session` writes), or a plain
+//! folder of images with a file-name pattern per camera (`left =
+//! "left*.jpg"`), taken in name order and stamped `frame_interval_ms` apart.
 //!
 //! Pacing (`pace`): `recorded` sleeps to the recorded stamps divided by
 //! `speed`; `lockstep` sends one message, then waits for the consumer's
@@ -171,9 +172,11 @@ pub fn plan(
     if !src.exists() {
         return Err(ReplayError::MissingSource { path: src.clone() });
     }
-    if src.is_dir() {
+    let session = rigcal_recording::session_recording(src);
+    if src.is_dir() && session.is_none() {
         return Ok((plan_folder(src, params)?, None));
     }
+    let src = session.as_deref().unwrap_or(src);
     if src.extension().is_some_and(|e| e == "mcap") {
         let read = rigcal_recording::read_recording(src)?;
         let mut plan: Vec<Planned> = Vec::new();
@@ -196,7 +199,9 @@ pub fn plan(
         }
         return Ok((plan, read.damage));
     }
-    Err(ReplayError::UnknownSource { path: src.clone() })
+    Err(ReplayError::UnknownSource {
+        path: src.to_path_buf(),
+    })
 }
 
 /// Decodes an image file to Gray8 (the detector's input). A file that cannot
@@ -212,13 +217,15 @@ struct Outputs<'rt> {
     corners: Option<rigcal_runtime::Output<'rt, Corners>>,
     poses: Option<rigcal_runtime::Output<'rt, Pose>>,
     lift: Option<rigcal_runtime::Output<'rt, LiftState>>,
+    commands: Option<rigcal_runtime::Output<'rt, Command>>,
 }
 
 /// What was sent, so lockstep knows which acknowledgement to wait for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Sent {
-    Acked(CameraId, u64),
-    Unacked,
+    /// Sent; in lockstep, wait for this acknowledgement.
+    Acked(AckStream, CameraId, u64),
+    /// Not sent: no output carries it.
     Skipped,
 }
 
@@ -249,7 +256,7 @@ fn send(out: &Outputs<'_>, item: &Planned) -> Result<Sent, ReplayError> {
                     port.send_copy(header, &[])?;
                 }
             }
-            Ok(Sent::Acked(id(camera), *seq))
+            Ok(Sent::Acked(AckStream::Frame, id(camera), *seq))
         }
         Planned::EndOfStream {
             camera,
@@ -259,7 +266,7 @@ fn send(out: &Outputs<'_>, item: &Planned) -> Result<Sent, ReplayError> {
             let mut sent = Sent::Skipped;
             if let Some((_, port)) = out.frames.iter().find(|(c, _)| c == camera) {
                 port.send_copy(FrameHeader::end_of_stream(*seq, *stamp_ns, id(camera)), &[])?;
-                sent = Sent::Acked(id(camera), *seq);
+                sent = Sent::Acked(AckStream::Frame, id(camera), *seq);
             }
             if let (Some(port), true) = (&out.corners, out.frames.iter().all(|(c, _)| c != camera))
             {
@@ -267,7 +274,7 @@ fn send(out: &Outputs<'_>, item: &Planned) -> Result<Sent, ReplayError> {
                 let mut c = Corners::empty(&h, 0, 0);
                 c.flags = FLAG_END_OF_STREAM;
                 port.send(c)?;
-                sent = Sent::Acked(id(camera), *seq);
+                sent = Sent::Acked(AckStream::Frame, id(camera), *seq);
             }
             Ok(sent)
         }
@@ -280,7 +287,7 @@ fn send(out: &Outputs<'_>, item: &Planned) -> Result<Sent, ReplayError> {
                 return Ok(Sent::Skipped);
             };
             port.send_copy(*header, pixels)?;
-            Ok(Sent::Acked(header.camera_id, header.seq))
+            Ok(Sent::Acked(AckStream::Frame, header.camera_id, header.seq))
         }
         Planned::Item(ReplayItem::Corners(c)) => match &out.corners {
             // Corners go straight to the solver only when no frame output
@@ -292,29 +299,43 @@ fn send(out: &Outputs<'_>, item: &Planned) -> Result<Sent, ReplayError> {
                     .all(|(cam, _)| cam != c.camera_id.as_str()) =>
             {
                 port.send(**c)?;
-                Ok(Sent::Acked(c.camera_id, c.frame_seq))
+                Ok(Sent::Acked(AckStream::Frame, c.camera_id, c.frame_seq))
             }
             _ => Ok(Sent::Skipped),
         },
+        // Poses, lift states and commands go to the solver, which
+        // acknowledges each once journaled (the validator makes sure the
+        // acknowledging node reads them in lockstep).
         Planned::Item(ReplayItem::Pose(p)) => match &out.poses {
             Some(port) => {
                 port.send(*p)?;
-                Ok(Sent::Unacked)
+                let stream = match p.frame() {
+                    Ok(PoseFrame::Odom) => AckStream::PoseOdom,
+                    _ => AckStream::PoseMap,
+                };
+                Ok(Sent::Acked(stream, CameraId::default(), p.seq))
             }
             None => Ok(Sent::Skipped),
         },
         Planned::Item(ReplayItem::Lift(l)) => match &out.lift {
             Some(port) => {
                 port.send(*l)?;
-                Ok(Sent::Unacked)
+                Ok(Sent::Acked(AckStream::Lift, CameraId::default(), l.seq))
             }
             None => Ok(Sent::Skipped),
         },
-        // Outputs of the pipeline itself (results, acknowledgements,
-        // commands) are recomputed by the replayed run, not replayed.
-        Planned::Item(ReplayItem::Command(_) | ReplayItem::Ack(_) | ReplayItem::Result { .. }) => {
-            Ok(Sent::Skipped)
-        }
+        // A recorded session's sequencer commands stand in for the
+        // sequencer when replayed.
+        Planned::Item(ReplayItem::Command(c)) => match &out.commands {
+            Some(port) => {
+                port.send(*c)?;
+                Ok(Sent::Acked(AckStream::Command, CameraId::default(), c.seq))
+            }
+            None => Ok(Sent::Skipped),
+        },
+        // Outputs of the pipeline itself (results, acknowledgements) are
+        // recomputed by the replayed run, not replayed.
+        Planned::Item(ReplayItem::Ack(_) | ReplayItem::Result { .. }) => Ok(Sent::Skipped),
     }
 }
 
@@ -332,6 +353,7 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
         corners: None,
         poses: None,
         lift: None,
+        commands: None,
     };
     for p in rt.config().outputs.clone() {
         match p.ty {
@@ -341,6 +363,7 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
             PortType::Corners => out.corners = Some(rt.output::<Corners>(&p.port)?),
             PortType::Pose => out.poses = Some(rt.output::<Pose>(&p.port)?),
             PortType::LiftState => out.lift = Some(rt.output::<LiftState>(&p.port)?),
+            PortType::Command => out.commands = Some(rt.output::<Command>(&p.port)?),
             _ => {}
         }
     }
@@ -409,14 +432,16 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
         }
         last_send = Instant::now();
         let sent = send(&out, item)?;
-        if let (Pace::Lockstep, Some(ack), Sent::Acked(cam, seq)) = (params.pace, &ack, sent) {
+        if let (Pace::Lockstep, Some(ack), Sent::Acked(stream, cam, seq)) =
+            (params.pace, &ack, sent)
+        {
             let mut since = Instant::now();
             'acked: loop {
                 match rt.wait(&[ack.listener()], Duration::from_millis(50))? {
                     Wake::Stop => return Ok(()),
                     _ => {
                         while let Some(a) = ack.receive()? {
-                            if a.camera_id == cam && a.seq == seq {
+                            if a.stream() == Ok(stream) && a.camera_id == cam && a.seq == seq {
                                 break 'acked;
                             }
                         }
@@ -424,7 +449,7 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
                 }
                 if since.elapsed() > ack_timeout {
                     eprintln!(
-                        "no acknowledgement of {cam} #{seq} within {} ms: sending it again",
+                        "no acknowledgement of {stream:?} {cam} #{seq} within {} ms: sending it again",
                         params.ack_timeout_ms
                     );
                     send(&out, item)?;

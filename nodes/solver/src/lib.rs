@@ -1,43 +1,50 @@
-//! The solver node: accumulates the views of every camera, journals each
-//! accepted view before acknowledging it, and calibrates each camera when
-//! its recording ended (or once `target_views` views are in).
+//! The solver node: accumulates every message of a calibration session —
+//! corners per camera, and on a robot the sequencer's waypoint commands,
+//! localization and odometry poses, lift states and registered depth —
+//! journals each before acknowledging it, and when every camera's stream
+//! ended (or reached `target_views`) solves the whole session at once:
+//! intrinsics per camera, camera-to-camera, and with a `[scene]` the
+//! camera-to-base extrinsic by every method (`rigcal_session::solve`).
 //!
-//! Contract: the calibration is `rigcal_math::calibrate::calibrate` with the
-//! options `rigcal calibrate` builds from the same settings, and the result
-//! document is `rigcal_report::CalibrationFile` — the very code path of the
-//! command line, so a pipeline run and `rigcal calibrate` on the same images
-//! give the same numbers. Views enter the solve in sequence order, whatever
-//! order (or how many times) they arrived in.
+//! Contract: the solve is `rigcal_session::solve`, the very function of
+//! `rigcal solve-session`, and intrinsics use the options `rigcal calibrate`
+//! builds from the same settings, so a pipeline run, the offline session
+//! solve and `rigcal calibrate` on the same views give the same numbers.
+//! Views are associated with poses and lift heights by stamp, not by
+//! arrival (the detector delays corners; poses are not delayed), and enter
+//! the solve in stamp order whatever order, or how many times, they
+//! arrived in.
 //!
-//! With several cameras, results are held until every camera is solved;
-//! then each other camera's pose relative to the first configured one
-//! (`rigcal_math::stereo`, frames paired by sequence number, jointly with
-//! both intrinsics) is added to that camera's `extrinsics` (or, when it
-//! cannot be computed, to `extrinsics_skipped` with the reason).
+//! Results: one `CalibrationResult` per camera (its calibration.json with
+//! the extrinsics whose child it is), preceded by the run's summary (flag
+//! [`FLAG_SUMMARY`]: every extrinsic, every method that could not run and
+//! why, and the notes).
 //!
 //! Key design decision: the journal (`<run_dir>/<node>.journal.jsonl`, one
-//! JSON line per accepted view or end of stream) is written and flushed
+//! JSON line per accepted message or end of stream) is written and flushed
 //! *before* the acknowledgement goes out. Replay in lockstep resends what
 //! was not acknowledged, so a solver killed at any instant and restarted
 //! by the launcher reloads the journal, ignores the duplicates, and loses
 //! nothing. (A flushed write survives the death of the process; surviving
 //! a power cut would also need an fsync, which a calibration run does not
-//! warrant per view.)
+//! warrant per message.) One exception: a depth frame that arrives before
+//! its camera's corners is held in memory until they come (bounded), and is
+//! lost if the solver dies in between; the journal keeps depth only as the
+//! sampled value at each corner.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use nalgebra::Vector2;
-use rigcal_math::calibrate::{calibrate, CalibrationOptions, FixedParameters};
-use rigcal_math::extrinsics::Method;
-use rigcal_math::stereo::stereo_calibrate;
-use rigcal_math::{Board, CameraModel, ViewObservation};
+use nalgebra::UnitQuaternion;
+use rigcal_math::calibrate::{CalibrationOptions, FixedParameters};
+use rigcal_math::extrinsics::Planar;
+use rigcal_math::{Board, CameraModel};
 use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, PortType, SolverParams};
-use rigcal_report::extrinsics::{ExtrinsicEntry, SkippedMethod};
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
+use rigcal_session::{sample_depth16, Event, Scene, SessionAssembler};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error)]
@@ -50,6 +57,8 @@ pub enum SolverNodeError {
     Board(String),
     #[error("unknown camera model {0:?}")]
     Model(String),
+    #[error("{0}")]
+    Scene(String),
     #[error("journal {path}: {source}")]
     Journal {
         path: PathBuf,
@@ -64,44 +73,55 @@ pub enum SolverNodeError {
     },
 }
 
-/// One journal line.
+/// One journal line: the message's identity (for duplicates) and what the
+/// session solve takes from it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct JournalEntry {
-    pub camera: String,
+    /// [`AckStream`] code of the message.
+    pub stream: u32,
+    /// Camera (or depth source) id for frames and corners; empty otherwise.
+    pub id: String,
     pub seq: u64,
     pub stamp_ns: u64,
-    /// Set for a view; absent for an end of stream.
+    /// The session event; absent for a camera's end of stream.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub view: Option<JournalView>,
+    pub event: Option<Event>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct JournalView {
-    pub image_size: [u32; 2],
-    pub corners: Vec<Option<[f64; 2]>>,
+impl JournalEntry {
+    fn key(&self) -> (u32, String, u64) {
+        (self.stream, self.id.clone(), self.seq)
+    }
 }
 
-/// What [`SolverStep::accept`] did with a message.
+/// A message the solver takes.
+#[derive(Debug, Clone, Copy)]
+pub enum Message<'a> {
+    Corners(&'a Corners),
+    Pose(&'a Pose),
+    Lift(&'a LiftState),
+    Command(&'a Command),
+    /// A registered depth frame (Depth16) of the reference camera.
+    Depth(&'a FrameHeader, &'a [u8]),
+}
+
+/// What [`SolverStep::accept`] made of a message.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Accepted {
-    /// Seen before (a resend after a restart): acknowledge again, nothing else.
-    Duplicate,
-    /// New view, to journal.
-    View(JournalEntry),
-    /// End of a camera's stream, to journal.
-    End(JournalEntry),
-    /// Not a usable view (no board, too few corners, wrong camera or board).
-    Rejected(String),
+pub struct Outcome {
+    /// Entries to journal before acknowledging (none for a duplicate or an
+    /// unusable message).
+    pub journal: Vec<JournalEntry>,
+    /// The acknowledgement to send once journaled.
+    pub ack: Ack,
+    /// Why the message was not used, when it was not.
+    pub rejected: Option<String>,
 }
 
 #[derive(Debug, Default, Clone)]
-struct CameraViews {
-    image_size: Option<[u32; 2]>,
-    /// Sequence number -> corners, the frame pairing key across cameras.
-    views: BTreeMap<u64, Vec<Option<[f64; 2]>>>,
-    seen: std::collections::BTreeSet<u64>,
+struct CameraState {
+    views: usize,
     ended: bool,
-    solved: bool,
     last_stamp: u64,
 }
 
@@ -113,14 +133,38 @@ pub struct CameraResult {
     pub document: Result<String, String>,
 }
 
-/// The solver as a step function over corner messages.
+/// Everything one session solve publishes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Results {
+    /// The summary document (summary.json).
+    pub summary: String,
+    pub cameras: Vec<CameraResult>,
+}
+
+/// Depth frames held until their corners arrive.
+const MAX_PENDING_DEPTH: usize = 8;
+
+/// The solver as a step function over messages.
 pub struct SolverStep {
     params: SolverParams,
     board: Board,
     options: CalibrationOptions,
-    cameras: BTreeMap<String, CameraViews>,
-    /// Camera ids in configuration order (the first is the stereo reference).
-    order: Vec<String>,
+    scene: Option<Scene>,
+    reference: String,
+    cameras: BTreeMap<String, CameraState>,
+    seen: BTreeSet<(u32, String, u64)>,
+    session: SessionAssembler,
+    /// The reference camera's corners by frame, for pairing depth.
+    reference_corners: BTreeMap<u64, Vec<Option<[f64; 2]>>>,
+    /// Depth frames (stream id, seq) -> (width, height, pixels) whose corners
+    /// have not arrived.
+    pending_depth: BTreeMap<u64, (String, u64, u32, u32, Vec<u8>)>,
+    solved: bool,
+}
+
+fn planar(position: &[f64; 3], q: &[f64; 4]) -> Planar {
+    let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
+    Planar::new(position[0], position[1], rot.euler_angles().2)
 }
 
 impl SolverStep {
@@ -128,6 +172,7 @@ impl SolverStep {
         params: SolverParams,
         board: &rigcal_pipeline::BoardSpec,
         cameras: &[String],
+        scene: Option<&rigcal_session::SceneConfig>,
     ) -> Result<Self, SolverNodeError> {
         let board = Board::new(board.cols as usize, board.rows as usize, board.square_m)
             .map_err(|e| SolverNodeError::Board(e.to_string()))?;
@@ -142,44 +187,150 @@ impl SolverStep {
             },
             ..CalibrationOptions::default()
         };
-        let order = cameras.to_vec();
-        let cameras = cameras
-            .iter()
-            .map(|c| (c.clone(), CameraViews::default()))
-            .collect();
+        let scene = scene
+            .map(Scene::from_config)
+            .transpose()
+            .map_err(|e| SolverNodeError::Scene(e.to_string()))?;
+        let reference = params
+            .reference
+            .clone()
+            .or_else(|| cameras.first().cloned())
+            .unwrap_or_default();
         Ok(Self {
             params,
             board,
             options,
-            cameras,
-            order,
+            scene,
+            reference,
+            cameras: cameras
+                .iter()
+                .map(|c| (c.clone(), CameraState::default()))
+                .collect(),
+            seen: BTreeSet::new(),
+            session: SessionAssembler::new(),
+            reference_corners: BTreeMap::new(),
+            pending_depth: BTreeMap::new(),
+            solved: false,
         })
     }
 
-    /// Classifies one corner message (and records it unless duplicate or
-    /// rejected).
-    pub fn accept(&mut self, c: &Corners) -> Accepted {
-        let camera = c.camera_id.as_str().to_string();
-        let Some(cam) = self.cameras.get_mut(&camera) else {
-            return Accepted::Rejected(format!("corners of unknown camera `{camera}`"));
+    /// Classifies one message, records what it adds, and says what to
+    /// journal and acknowledge.
+    pub fn accept(&mut self, m: Message<'_>) -> Outcome {
+        let (stream, id, seq, flags) = match m {
+            Message::Corners(c) => (AckStream::Frame, c.camera_id, c.frame_seq, c.flags),
+            Message::Depth(h, _) => (AckStream::Frame, h.camera_id, h.seq, h.flags),
+            Message::Pose(p) => (
+                match p.frame() {
+                    Ok(PoseFrame::Odom) => AckStream::PoseOdom,
+                    _ => AckStream::PoseMap,
+                },
+                CameraId::default(),
+                p.seq,
+                0,
+            ),
+            Message::Lift(l) => (AckStream::Lift, CameraId::default(), l.seq, 0),
+            Message::Command(c) => (AckStream::Command, CameraId::default(), c.seq, 0),
         };
-        if cam.seen.contains(&c.frame_seq) {
-            return Accepted::Duplicate;
+        let mut out = Outcome {
+            journal: Vec::new(),
+            ack: Ack::new(stream, id, seq, flags),
+            rejected: None,
+        };
+        let key = (stream.code(), id.as_str().to_string(), seq);
+        if self.seen.contains(&key) {
+            return out;
+        }
+        let entry = |stamp_ns: u64, event: Option<Event>| JournalEntry {
+            stream: key.0,
+            id: key.1.clone(),
+            seq,
+            stamp_ns,
+            event,
+        };
+        let result: Result<Vec<JournalEntry>, String> = match m {
+            Message::Corners(c) => self.corners(c).map(|event| {
+                let mut e = vec![entry(c.stamp_ns, event)];
+                if let Some(d) = self.depth_for_new_corners(c) {
+                    e.push(d);
+                }
+                e
+            }),
+            Message::Depth(h, pixels) => self.depth(h, pixels),
+            Message::Pose(p) => {
+                if !(p.position.iter().chain(&p.orientation_xyzw)).all(|v| v.is_finite()) {
+                    Err(format!("pose {} is not finite", p.seq))
+                } else {
+                    let pose = planar(&p.position, &p.orientation_xyzw);
+                    match p.frame() {
+                        Ok(PoseFrame::Map) => {
+                            Ok(vec![entry(p.stamp_ns, Some(Event::localization(pose)))])
+                        }
+                        Ok(PoseFrame::Odom) => {
+                            Ok(vec![entry(p.stamp_ns, Some(Event::odometry(pose)))])
+                        }
+                        Err(e) => Err(format!("pose {}: {e}", p.seq)),
+                    }
+                }
+            }
+            Message::Lift(l) => match l.motion() {
+                Ok(LiftMotion::Idle) if l.height_mm.is_finite() => Ok(vec![entry(
+                    l.stamp_ns,
+                    Some(Event::Lift {
+                        height_m: l.height_mm * 1e-3,
+                    }),
+                )]),
+                Ok(LiftMotion::Idle) => Err(format!("lift state {}: height is not finite", l.seq)),
+                // A moving lift's height is not where the board will be.
+                Ok(LiftMotion::Moving) => Ok(Vec::new()),
+                Ok(LiftMotion::Fault) => Err(format!(
+                    "lift state {}: fault: {}",
+                    l.seq,
+                    l.last_error().unwrap_or("no text")
+                )),
+                Err(e) => Err(format!("lift state {}: {e}", l.seq)),
+            },
+            Message::Command(c) => match c.kind() {
+                Ok(CommandKind::GoToWaypoint) => Ok(vec![entry(
+                    c.stamp_ns,
+                    Some(Event::GoToWaypoint {
+                        waypoint: c.waypoint,
+                    }),
+                )]),
+                Ok(_) => Ok(Vec::new()),
+                Err(e) => Err(format!("command {}: {e}", c.seq)),
+            },
+        };
+        match result {
+            Ok(entries) => {
+                for e in &entries {
+                    self.apply(e);
+                }
+                // Marked seen even when nothing is journaled: a resend is
+                // a duplicate.
+                self.seen.insert(key);
+                out.journal = entries;
+            }
+            Err(why) => {
+                self.seen.insert(key);
+                out.rejected = Some(why);
+            }
+        }
+        out
+    }
+
+    /// A corners message as a session event (`None`: end of stream).
+    fn corners(&self, c: &Corners) -> Result<Option<Event>, String> {
+        let camera = c.camera_id.as_str();
+        if !self.cameras.contains_key(camera) {
+            return Err(format!("corners of unknown camera `{camera}`"));
         }
         if c.is_end_of_stream() {
-            let entry = JournalEntry {
-                camera,
-                seq: c.frame_seq,
-                stamp_ns: c.stamp_ns,
-                view: None,
-            };
-            self.apply(&entry);
-            return Accepted::End(entry);
+            return Ok(None);
         }
         if (c.board_cols, c.board_rows) != (self.board.cols() as u32, self.board.rows() as u32) {
-            cam.seen.insert(c.frame_seq);
-            return Accepted::Rejected(format!(
-                "frame {} has a {}x{} board, not {}x{}",
+            return Err(format!(
+                "{camera} frame {} has a {}x{} board, not {}x{}",
                 c.frame_seq,
                 c.board_cols,
                 c.board_rows,
@@ -187,202 +338,198 @@ impl SolverStep {
                 self.board.rows()
             ));
         }
-        let points = c.points();
+        let points: Vec<Option<[f64; 2]>> = c
+            .points()
+            .into_iter()
+            .map(|p| {
+                p.filter(|(x, y)| x.is_finite() && y.is_finite())
+                    .map(|(x, y)| [x, y])
+            })
+            .collect();
         let count = points.iter().filter(|p| p.is_some()).count();
         if count < self.params.min_corners.max(4) {
-            cam.seen.insert(c.frame_seq);
-            return Accepted::Rejected(format!(
-                "frame {}: {count} corners (need {})",
+            return Err(format!(
+                "{camera} frame {}: {count} corners (need {})",
                 c.frame_seq, self.params.min_corners
             ));
         }
-        let entry = JournalEntry {
-            camera,
-            seq: c.frame_seq,
-            stamp_ns: c.stamp_ns,
-            view: Some(JournalView {
-                image_size: [c.image_width, c.image_height],
-                corners: points.into_iter().map(|p| p.map(|(x, y)| [x, y])).collect(),
+        Ok(Some(Event::Corners {
+            camera: camera.to_string(),
+            frame_seq: c.frame_seq,
+            image_size: [c.image_width, c.image_height],
+            corners: points,
+        }))
+    }
+
+    /// A depth frame: sampled at its corners when they are here, else held.
+    fn depth(&mut self, h: &FrameHeader, pixels: &[u8]) -> Result<Vec<JournalEntry>, String> {
+        if h.is_end_of_stream() {
+            return Ok(Vec::new());
+        }
+        match h.pixel_format() {
+            Ok(PixelFormat::Depth16) => {}
+            Ok(other) => {
+                return Err(format!(
+                    "depth input: frame {} of `{}` is {other:?}, not Depth16",
+                    h.seq, h.camera_id
+                ))
+            }
+            Err(e) => return Err(format!("depth input: frame {}: {e}", h.seq)),
+        }
+        if let Some(corners) = self.reference_corners.get(&h.seq) {
+            return Ok(vec![self.depth_entry(
+                h.camera_id.as_str(),
+                h.seq,
+                h.stamp_ns,
+                h.width,
+                h.height,
+                pixels,
+                corners,
+            )]);
+        }
+        self.pending_depth.insert(
+            h.seq,
+            (
+                h.camera_id.as_str().to_string(),
+                h.stamp_ns,
+                h.width,
+                h.height,
+                pixels.to_vec(),
+            ),
+        );
+        while self.pending_depth.len() > MAX_PENDING_DEPTH {
+            self.pending_depth.pop_first();
+        }
+        Ok(Vec::new())
+    }
+
+    /// The depth entry of reference-camera corners that just arrived, when
+    /// their depth frame came first.
+    fn depth_for_new_corners(&mut self, c: &Corners) -> Option<JournalEntry> {
+        if c.camera_id.as_str() != self.reference || c.is_end_of_stream() {
+            return None;
+        }
+        let (id, stamp, w, h, pixels) = self.pending_depth.remove(&c.frame_seq)?;
+        let corners: Vec<Option<[f64; 2]>> = c
+            .points()
+            .into_iter()
+            .map(|p| p.map(|(x, y)| [x, y]))
+            .collect();
+        Some(self.depth_entry(&id, c.frame_seq, stamp, w, h, &pixels, &corners))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn depth_entry(
+        &self,
+        id: &str,
+        seq: u64,
+        stamp_ns: u64,
+        width: u32,
+        height: u32,
+        pixels: &[u8],
+        corners: &[Option<[f64; 2]>],
+    ) -> JournalEntry {
+        JournalEntry {
+            stream: AckStream::Frame.code(),
+            id: id.to_string(),
+            seq,
+            stamp_ns,
+            event: Some(Event::CornerDepth {
+                camera: self.reference.clone(),
+                frame_seq: seq,
+                depth_m: sample_depth16(pixels, width, height, corners),
             }),
-        };
-        self.apply(&entry);
-        Accepted::View(entry)
+        }
     }
 
     /// Records a (journaled) entry.
     pub fn apply(&mut self, e: &JournalEntry) {
-        let Some(cam) = self.cameras.get_mut(&e.camera) else {
-            return;
-        };
-        cam.seen.insert(e.seq);
-        cam.last_stamp = cam.last_stamp.max(e.stamp_ns);
-        match &e.view {
-            Some(v) => {
-                cam.image_size.get_or_insert(v.image_size);
-                cam.views.insert(e.seq, v.corners.clone());
+        self.seen.insert(e.key());
+        match &e.event {
+            None => {
+                if let Some(cam) = self.cameras.get_mut(&e.id) {
+                    cam.ended = true;
+                    cam.last_stamp = cam.last_stamp.max(e.stamp_ns);
+                }
             }
-            None => cam.ended = true,
+            Some(event) => {
+                if let Event::Corners {
+                    camera, corners, ..
+                } = event
+                {
+                    if let Some(cam) = self.cameras.get_mut(camera) {
+                        cam.views += 1;
+                        cam.last_stamp = cam.last_stamp.max(e.stamp_ns);
+                    }
+                    if *camera == self.reference {
+                        self.reference_corners.insert(e.seq, corners.clone());
+                    }
+                }
+                self.session.push(e.stamp_ns, event.clone());
+            }
         }
     }
 
-    /// Cameras ready to solve now (ended, or at the target), not yet solved.
-    pub fn due(&self) -> Vec<String> {
-        self.cameras
-            .iter()
-            .filter(|(_, c)| {
-                !c.solved
-                    && (c.ended || self.params.target_views.is_some_and(|t| c.views.len() >= t))
-            })
-            .map(|(k, _)| k.clone())
-            .collect()
+    /// True once every camera ended (or reached the target) and the session
+    /// has not been solved yet.
+    pub fn due(&self) -> bool {
+        !self.solved
+            && self
+                .cameras
+                .values()
+                .all(|c| c.ended || self.params.target_views.is_some_and(|t| c.views >= t))
     }
 
-    pub fn all_solved(&self) -> bool {
-        self.cameras.values().all(|c| c.solved)
+    pub fn solved(&self) -> bool {
+        self.solved
     }
 
     pub fn view_count(&self, camera: &str) -> usize {
-        self.cameras.get(camera).map_or(0, |c| c.views.len())
+        self.cameras.get(camera).map_or(0, |c| c.views)
     }
 
-    /// Calibrates `camera` with its views in sequence order.
-    pub fn solve(&mut self, camera: &str) -> CameraResult {
-        let Some(cam) = self.cameras.get_mut(camera) else {
-            return CameraResult {
-                camera: camera.into(),
-                stamp_ns: 0,
-                document: Err(format!("unknown camera `{camera}`")),
-            };
-        };
-        cam.solved = true;
-        let stamp_ns = cam.last_stamp;
-        let Some(image_size) = cam.image_size else {
-            return CameraResult {
-                camera: camera.into(),
-                stamp_ns,
-                document: Err(format!(
-                    "camera `{camera}`: no view with a board was received"
-                )),
-            };
-        };
-        let names: Vec<String> = cam
-            .views
-            .keys()
-            .map(|seq| format!("{camera}-{seq:04}"))
-            .collect();
-        let views: Vec<ViewObservation> = cam
-            .views
+    /// Solves the session: every camera's document (or why not) and the
+    /// summary.
+    pub fn solve(&mut self) -> Results {
+        self.solved = true;
+        let r = rigcal_session::solve(
+            &self.board,
+            self.scene.as_ref(),
+            &self.session,
+            &self.options,
+            Some(&self.reference),
+        );
+        let cameras = self
+            .cameras
             .iter()
-            .zip(&names)
-            .map(|((_, corners), name)| ViewObservation {
-                name: name.clone(),
-                corners: corners
-                    .iter()
-                    .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
-                    .collect(),
+            .map(|(id, state)| {
+                let document = match r.files.get(id) {
+                    Some(f) => Ok(f.to_json()),
+                    None if state.views == 0 => {
+                        Err(format!("camera `{id}`: no view with a board was received"))
+                    }
+                    None => Err(r
+                        .notes
+                        .iter()
+                        .find(|n| n.starts_with(&format!("camera {id}:")))
+                        .cloned()
+                        .unwrap_or_else(|| format!("camera `{id}`: no result"))),
+                };
+                CameraResult {
+                    camera: id.clone(),
+                    stamp_ns: state.last_stamp,
+                    document,
+                }
             })
             .collect();
-        let document = match calibrate(&self.board, image_size, &views, &self.options) {
-            Ok(cal) => {
-                let mut file =
-                    rigcal_report::calibration::CalibrationFile::new(&cal, &names, &self.options);
-                file.camera = Some(camera.to_string());
-                Ok(file.to_json())
-            }
-            Err(e) => Err(format!("camera `{camera}`: calibration failed: {e}")),
-        };
-        CameraResult {
-            camera: camera.into(),
-            stamp_ns,
-            document,
+        Results {
+            summary: r.summary_json(),
+            cameras,
         }
     }
 }
 
-impl SolverStep {
-    /// Every other camera's pose relative to the first configured camera,
-    /// keyed by the child camera: an `extrinsics` entry, or why not.
-    pub fn camera_to_camera(&self) -> Vec<(String, Result<ExtrinsicEntry, SkippedMethod>)> {
-        let Some(reference) = self.order.first() else {
-            return Vec::new();
-        };
-        let observations = |cam: &CameraViews, seqs: &[u64]| -> Vec<ViewObservation> {
-            seqs.iter()
-                .map(|seq| ViewObservation {
-                    name: format!("{seq:04}"),
-                    corners: cam.views[seq]
-                        .iter()
-                        .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
-                        .collect(),
-                })
-                .collect()
-        };
-        let reference_views = &self.cameras[reference];
-        let mut out = Vec::new();
-        for id in self.order.iter().skip(1) {
-            let child = format!("camera_{id}");
-            let cam = &self.cameras[id];
-            let (Some(size0), Some(size1)) = (reference_views.image_size, cam.image_size) else {
-                out.push((
-                    id.clone(),
-                    Err(SkippedMethod::new(
-                        Method::Stereo,
-                        &child,
-                        "a camera has no views",
-                    )),
-                ));
-                continue;
-            };
-            let common: Vec<u64> = reference_views
-                .views
-                .keys()
-                .filter(|s| cam.views.contains_key(s))
-                .copied()
-                .collect();
-            let a = observations(reference_views, &common);
-            let b = observations(cam, &common);
-            let entry = stereo_calibrate(&self.board, [size0, size1], [&a, &b], &self.options)
-                .map(|s| ExtrinsicEntry::new(&s.extrinsic, &format!("camera_{reference}"), &child))
-                .map_err(|e| SkippedMethod::new(Method::Stereo, &child, e.to_string()));
-            out.push((id.clone(), entry));
-        }
-        out
-    }
-}
-
-/// Add camera-to-camera results to the held per-camera documents.
-fn add_camera_to_camera(step: &SolverStep, held: &mut [CameraResult]) {
-    for (camera, entry) in step.camera_to_camera() {
-        let Some(r) = held.iter_mut().find(|r| r.camera == camera) else {
-            continue;
-        };
-        let Ok(doc) = &r.document else { continue };
-        let Ok(mut file) = serde_json::from_str::<rigcal_report::calibration::CalibrationFile>(doc)
-        else {
-            continue;
-        };
-        match entry {
-            Ok(e) => {
-                eprintln!(
-                    "camera `{camera}`: {} -> {} baseline {:.2} mm",
-                    e.parent,
-                    e.child,
-                    (e.matrix[0][3].powi(2) + e.matrix[1][3].powi(2) + e.matrix[2][3].powi(2))
-                        .sqrt()
-                        * 1e3
-                );
-                file.extrinsics.push(e);
-            }
-            Err(skip) => {
-                eprintln!("camera `{camera}`: stereo not computed: {}", skip.reason);
-                file.extrinsics_skipped.push(skip);
-            }
-        }
-        r.document = Ok(file.to_json());
-    }
-}
-
-/// The append-only journal of accepted views.
+/// The append-only journal of accepted messages.
 pub struct Journal {
     path: PathBuf,
     file: std::fs::File,
@@ -432,13 +579,64 @@ impl Journal {
     }
 }
 
-/// Runs until every camera is solved and published, then keeps
+/// The solver's input ports, by what they carry.
+enum Port<'rt> {
+    Corners(rigcal_runtime::Input<'rt, Corners>),
+    Pose(rigcal_runtime::Input<'rt, Pose>),
+    Lift(rigcal_runtime::Input<'rt, LiftState>),
+    Command(rigcal_runtime::Input<'rt, Command>),
+    Depth(rigcal_runtime::SliceInput<'rt, FrameHeader>),
+}
+
+impl Port<'_> {
+    /// Hands every waiting message to `f`.
+    fn drain(
+        &self,
+        mut f: impl FnMut(Message<'_>) -> Result<(), SolverNodeError>,
+    ) -> Result<(), SolverNodeError> {
+        match self {
+            Self::Corners(p) => {
+                while let Some(m) = p.receive()? {
+                    f(Message::Corners(&m))?
+                }
+            }
+            Self::Pose(p) => {
+                while let Some(m) = p.receive()? {
+                    f(Message::Pose(&m))?
+                }
+            }
+            Self::Lift(p) => {
+                while let Some(m) = p.receive()? {
+                    f(Message::Lift(&m))?
+                }
+            }
+            Self::Command(p) => {
+                while let Some(m) = p.receive()? {
+                    f(Message::Command(&m))?
+                }
+            }
+            Self::Depth(p) => {
+                while let Some(s) = p.receive()? {
+                    f(Message::Depth(s.user_header(), s.payload()))?
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs until the session is solved and published, then keeps
 /// acknowledging resends until the launcher stops it.
 pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
     let NodeParams::Solver(params) = rt.config().params.clone() else {
         return Err(SolverNodeError::WrongParams);
     };
-    let mut step = SolverStep::new(params, &rt.config().board, &rt.config().cameras)?;
+    let mut step = SolverStep::new(
+        params,
+        &rt.config().board,
+        &rt.config().cameras,
+        rt.config().scene.as_ref(),
+    )?;
     let journal_path = rt
         .run_dir()?
         .join(format!("{}.journal.jsonl", rt.node_id()));
@@ -454,11 +652,16 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
         step.apply(e);
     }
 
-    let mut inputs = Vec::new();
+    let mut ports = Vec::new();
     for p in rt.config().inputs.clone() {
-        if p.ty == PortType::Corners {
-            inputs.push(rt.input::<Corners>(&p.port)?);
-        }
+        ports.push(match p.ty {
+            PortType::Corners => Port::Corners(rt.input::<Corners>(&p.port)?),
+            PortType::Pose => Port::Pose(rt.input::<Pose>(&p.port)?),
+            PortType::LiftState => Port::Lift(rt.input::<LiftState>(&p.port)?),
+            PortType::Command => Port::Command(rt.input::<Command>(&p.port)?),
+            PortType::Frame => Port::Depth(rt.slice_input::<FrameHeader>(&p.port)?),
+            _ => continue,
+        });
     }
     let result_port = rt
         .config()
@@ -474,50 +677,53 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
     };
     rt.report_ready();
 
-    let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
+    let listeners: Vec<_> = ports
+        .iter()
+        .map(|p| match p {
+            Port::Corners(p) => p.listener(),
+            Port::Pose(p) => p.listener(),
+            Port::Lift(p) => p.listener(),
+            Port::Command(p) => p.listener(),
+            Port::Depth(p) => p.listener(),
+        })
+        .collect();
     let mut published = 0u64;
-    let mut held: Vec<CameraResult> = Vec::new();
     loop {
-        for camera in step.due() {
-            held.push(step.solve(&camera));
-        }
-        // Publish once every camera is solved, with camera-to-camera added.
-        let ready = if step.all_solved() && !held.is_empty() {
-            add_camera_to_camera(&step, &mut held);
-            std::mem::take(&mut held)
-        } else {
-            Vec::new()
-        };
-        for r in ready {
-            let camera = r.camera.clone();
+        if step.due() {
+            let r = step.solve();
             wait_for_consumers(&rt, &results)?;
-            let header = ResultHeader {
-                version: ResultHeader::VERSION,
-                encoding: ResultEncoding::Json.code(),
-                seq: published,
-                stamp_ns: r.stamp_ns,
-                camera_id: CameraId::new(&camera).unwrap_or_default(),
-                flags: 0,
-                ok: r.document.is_ok() as u32,
+            let last_stamp = r.cameras.iter().map(|c| c.stamp_ns).max().unwrap_or(0);
+            let mut send = |camera: &str, flags: u32, body: Result<&str, &str>| {
+                let header = ResultHeader {
+                    version: ResultHeader::VERSION,
+                    encoding: ResultEncoding::Json.code(),
+                    seq: published,
+                    stamp_ns: last_stamp,
+                    camera_id: CameraId::new(camera).unwrap_or_default(),
+                    flags,
+                    ok: body.is_ok() as u32,
+                };
+                published += 1;
+                let (Ok(b) | Err(b)) = body;
+                results.send_copy(header, b.as_bytes())
             };
-            let body = match &r.document {
-                Ok(doc) => doc.clone(),
-                Err(e) => {
+            send("summary", FLAG_SUMMARY, Ok(&r.summary))?;
+            for c in &r.cameras {
+                if let Err(e) = &c.document {
                     eprintln!("{e}");
-                    e.clone()
                 }
-            };
-            results.send_copy(header, body.as_bytes())?;
-            published += 1;
-            eprintln!(
-                "camera `{camera}`: {} views, result published",
-                step.view_count(&camera)
-            );
+                send(&c.camera, 0, c.document.as_deref().map_err(String::as_str))?;
+                eprintln!(
+                    "camera `{}`: {} views, result published",
+                    c.camera,
+                    step.view_count(&c.camera)
+                );
+            }
         }
         match rt.wait(&listeners, Duration::from_millis(500))? {
             Wake::Stop => {
                 rt.report_status(
-                    if step.all_solved() {
+                    if step.solved() {
                         "solved"
                     } else {
                         "stopped before solving"
@@ -529,26 +735,24 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
             Wake::Timeout => {}
             Wake::Ready(fired) => {
                 for i in fired {
-                    while let Some(c) = inputs[i].receive()? {
-                        match step.accept(&c) {
-                            Accepted::View(e) | Accepted::End(e) => journal.append(&e)?,
-                            Accepted::Duplicate => {}
-                            Accepted::Rejected(why) => eprintln!("view not used: {why}"),
+                    ports[i].drain(|m| {
+                        let outcome = step.accept(m);
+                        for e in &outcome.journal {
+                            journal.append(e)?;
+                        }
+                        if let Some(why) = &outcome.rejected {
+                            eprintln!("not used: {why}");
                         }
                         if let Some(a) = &acks {
-                            a.send(Ack {
-                                version: Ack::VERSION,
-                                flags: c.flags,
-                                seq: c.frame_seq,
-                                camera_id: c.camera_id,
-                            })?;
+                            a.send(outcome.ack)?;
                         }
-                    }
+                        Ok(())
+                    })?;
                 }
             }
         }
         rt.report_status(
-            if step.all_solved() {
+            if step.solved() {
                 "solved"
             } else {
                 "accumulating"
@@ -582,6 +786,14 @@ fn wait_for_consumers(
 mod tests {
     use super::*;
 
+    fn board() -> rigcal_pipeline::BoardSpec {
+        rigcal_pipeline::BoardSpec {
+            cols: 9,
+            rows: 6,
+            square_m: 0.025,
+        }
+    }
+
     fn corners(cam: &str, seq: u64, pts: &[(f64, f64)]) -> Corners {
         let h = FrameHeader::new(
             seq,
@@ -604,60 +816,62 @@ mod tests {
         c
     }
 
+    fn grid() -> Vec<(f64, f64)> {
+        (0..54)
+            .map(|i| ((i % 9) as f64 * 10.0, (i / 9) as f64 * 10.0))
+            .collect()
+    }
+
+    fn eos(cam: &str, seq: u64) -> Corners {
+        let mut e = corners(cam, seq, &[]);
+        e.flags = FLAG_END_OF_STREAM;
+        e
+    }
+
     #[test]
     fn duplicates_are_ignored_and_the_journal_restores_state() {
-        let board = rigcal_pipeline::BoardSpec {
-            cols: 9,
-            rows: 6,
-            square_m: 0.025,
-        };
-        let mut step = SolverStep::new(SolverParams::default(), &board, &["left".into()]).unwrap();
-        let pts: Vec<(f64, f64)> = (0..54)
-            .map(|i| ((i % 9) as f64 * 10.0, (i / 9) as f64 * 10.0))
-            .collect();
+        let mut step =
+            SolverStep::new(SolverParams::default(), &board(), &["left".into()], None).unwrap();
+        let pts = grid();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("j.jsonl");
         let (mut journal, old) = Journal::open(&path).unwrap();
         assert!(old.is_empty());
         for seq in [0, 1, 1, 0, 2] {
-            if let Accepted::View(e) = step.accept(&corners("left", seq, &pts)) {
-                journal.append(&e).unwrap();
+            let c = corners("left", seq, &pts);
+            let o = step.accept(Message::Corners(&c));
+            assert_eq!((o.ack.seq, o.ack.stream()), (seq, Ok(AckStream::Frame)));
+            for e in &o.journal {
+                journal.append(e).unwrap();
             }
         }
         assert_eq!(step.view_count("left"), 3);
-        assert!(matches!(
-            step.accept(&corners("left", 3, &pts[..3])),
-            Accepted::Rejected(_)
-        ));
-        assert!(matches!(
-            step.accept(&corners("nope", 3, &pts)),
-            Accepted::Rejected(_)
-        ));
-        let mut eos = corners("left", 4, &[]);
-        eos.flags = FLAG_END_OF_STREAM;
-        let Accepted::End(e) = step.accept(&eos) else {
-            panic!()
-        };
-        journal.append(&e).unwrap();
-        assert_eq!(step.due(), ["left"]);
+        let few = corners("left", 3, &pts[..3]);
+        assert!(step.accept(Message::Corners(&few)).rejected.is_some());
+        let stranger = corners("nope", 3, &pts);
+        assert!(step.accept(Message::Corners(&stranger)).rejected.is_some());
+        assert!(!step.due());
+        let end = eos("left", 4);
+        let o = step.accept(Message::Corners(&end));
+        assert_eq!(o.journal.len(), 1);
+        journal.append(&o.journal[0]).unwrap();
+        assert!(step.due());
         // A torn last line (killed mid-write) is skipped.
         std::fs::OpenOptions::new()
             .append(true)
             .open(&path)
             .unwrap()
-            .write_all(b"{\"camera\":\"le")
+            .write_all(b"{\"stream\":0,\"id\":\"le")
             .unwrap();
         let (_, entries) = Journal::open(&path).unwrap();
         assert_eq!(entries.len(), 4);
         let mut restored =
-            SolverStep::new(SolverParams::default(), &board, &["left".into()]).unwrap();
+            SolverStep::new(SolverParams::default(), &board(), &["left".into()], None).unwrap();
         entries.iter().for_each(|e| restored.apply(e));
         assert_eq!(restored.view_count("left"), 3);
-        assert_eq!(restored.due(), ["left"]);
-        assert_eq!(
-            restored.accept(&corners("left", 1, &pts)),
-            Accepted::Duplicate
-        );
+        assert!(restored.due());
+        let again = corners("left", 1, &pts);
+        assert!(restored.accept(Message::Corners(&again)).journal.is_empty());
     }
 
     #[test]
@@ -671,22 +885,24 @@ mod tests {
             123456.78901234567,
         ];
         let e = JournalEntry {
-            camera: "c".into(),
+            stream: 0,
+            id: "c".into(),
             seq: 0,
             stamp_ns: 0,
-            view: Some(JournalView {
+            event: Some(Event::Corners {
+                camera: "c".into(),
+                frame_seq: 0,
                 image_size: [1, 1],
                 corners: awkward.iter().map(|&v| Some([v, -v])).collect(),
             }),
         };
         let back: JournalEntry = serde_json::from_str(&serde_json::to_string(&e).unwrap()).unwrap();
-        for (a, b) in e
-            .view
-            .unwrap()
-            .corners
-            .iter()
-            .zip(back.view.unwrap().corners)
-        {
+        let (Some(Event::Corners { corners: a, .. }), Some(Event::Corners { corners: b, .. })) =
+            (&e.event, &back.event)
+        else {
+            panic!("{back:?}")
+        };
+        for (a, b) in a.iter().zip(b) {
             let (a, b) = (a.unwrap(), b.unwrap());
             assert_eq!(a[0].to_bits(), b[0].to_bits());
             assert_eq!(a[1].to_bits(), b[1].to_bits());
@@ -695,17 +911,76 @@ mod tests {
 
     #[test]
     fn a_camera_without_views_gives_an_error_result_not_a_panic() {
-        let board = rigcal_pipeline::BoardSpec {
-            cols: 9,
-            rows: 6,
-            square_m: 0.025,
+        let mut step =
+            SolverStep::new(SolverParams::default(), &board(), &["left".into()], None).unwrap();
+        step.accept(Message::Corners(&eos("left", 0)));
+        assert!(step.due());
+        let r = step.solve();
+        assert!(r.cameras[0]
+            .document
+            .as_ref()
+            .unwrap_err()
+            .contains("no view"));
+        assert!(step.solved() && !step.due());
+    }
+
+    fn pose(frame: PoseFrame, seq: u64, x: f64) -> Pose {
+        Pose {
+            version: Pose::VERSION,
+            frame: frame.code(),
+            seq,
+            stamp_ns: seq * 100,
+            position: [x, 0.0, 0.0],
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            covariance: [0.0; 36],
+        }
+    }
+
+    #[test]
+    fn poses_lift_and_depth_are_journaled_acknowledged_and_bad_ones_named() {
+        let mut step =
+            SolverStep::new(SolverParams::default(), &board(), &["rgb".into()], None).unwrap();
+        let map = pose(PoseFrame::Map, 1, 2.0);
+        let odom = pose(PoseFrame::Odom, 1, 0.5);
+        let a = step.accept(Message::Pose(&map));
+        let b = step.accept(Message::Pose(&odom));
+        // Same sequence number, two streams: neither is a duplicate.
+        assert_eq!((a.journal.len(), b.journal.len()), (1, 1));
+        assert_eq!(b.ack.stream(), Ok(AckStream::PoseOdom));
+        let mut nan = pose(PoseFrame::Map, 2, f64::NAN);
+        nan.position[1] = f64::NAN;
+        let o = step.accept(Message::Pose(&nan));
+        assert!(o.rejected.unwrap().contains("not finite"));
+        assert_eq!(o.ack.seq, 2, "a bad message is still acknowledged");
+        // Depth before its corners is held, then sampled when they come.
+        let h = FrameHeader::new(
+            5,
+            500,
+            CameraId::new("depth").unwrap(),
+            640,
+            480,
+            PixelFormat::Depth16,
+        );
+        let pixels: Vec<u8> = (0..640 * 480).flat_map(|_| 1234u16.to_le_bytes()).collect();
+        assert!(step.accept(Message::Depth(&h, &pixels)).journal.is_empty());
+        let c = corners("rgb", 5, &grid());
+        let o = step.accept(Message::Corners(&c));
+        assert_eq!(o.journal.len(), 2);
+        let Some(Event::CornerDepth { depth_m, .. }) = &o.journal[1].event else {
+            panic!("{:?}", o.journal)
         };
-        let mut step = SolverStep::new(SolverParams::default(), &board, &["left".into()]).unwrap();
-        let mut eos = corners("left", 0, &[]);
-        eos.flags = FLAG_END_OF_STREAM;
-        step.accept(&eos);
-        let r = step.solve("left");
-        assert!(r.document.unwrap_err().contains("no view"));
-        assert!(step.all_solved());
+        assert!(depth_m.iter().all(|d| *d == Some(1.234)));
+        // The depth frame is now a duplicate.
+        assert!(step.accept(Message::Depth(&h, &pixels)).journal.is_empty());
+        let gray = FrameHeader::new(
+            6,
+            600,
+            CameraId::new("depth").unwrap(),
+            640,
+            480,
+            PixelFormat::Gray8,
+        );
+        let o = step.accept(Message::Depth(&gray, &pixels[..640 * 480]));
+        assert!(o.rejected.unwrap().contains("not Depth16"));
     }
 }

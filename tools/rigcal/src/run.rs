@@ -37,11 +37,12 @@ use rigcal_pipeline::{
 
 #[derive(clap::Args)]
 pub struct RunArgs {
-    /// The pipeline file.
-    #[arg(default_value = "pipeline.toml")]
-    pub pipeline: PathBuf,
-    /// Replay this recording (an .mcap file or a folder of images) instead
-    /// of the one the pipeline names.
+    /// The pipeline file. Default: `pipeline.toml`, or with `--recording
+    /// DIR` of a session folder, the folder's own `DIR/pipeline.toml`.
+    pub pipeline: Option<PathBuf>,
+    /// Replay this recording (an .mcap file, a session folder holding
+    /// `session.mcap`, or a folder of images) instead of the one the
+    /// pipeline names.
     #[arg(long)]
     pub recording: Option<PathBuf>,
     /// Write results here instead of the pipeline's `runtime.out_dir`.
@@ -121,7 +122,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     if let (Some(kind), Some(config)) = (&args.node, &args.config) {
         return run_node(kind, config);
     }
-    let mut pipeline = match rigcal_pipeline::load(&args.pipeline) {
+    let loaded = match (&args.pipeline, &args.recording) {
+        (Some(p), _) => rigcal_pipeline::load(p),
+        (None, Some(rec)) => match recorded_pipeline(rec) {
+            Some((text, path)) => {
+                eprintln!("rigcal run: the session's pipeline {}", path.display());
+                rigcal_pipeline::parse(&text, &path)
+            }
+            None => rigcal_pipeline::load(Path::new(DEFAULT_PIPELINE)),
+        },
+        (None, None) => rigcal_pipeline::load(Path::new(DEFAULT_PIPELINE)),
+    };
+    let mut pipeline = match loaded {
         Ok(p) => p,
         Err(e) => {
             eprintln!("rigcal run: {e}");
@@ -676,6 +688,17 @@ fn resolve_executables(p: &Pipeline) -> anyhow::Result<BTreeMap<String, NodeExe>
 fn is_executable(p: &Path) -> bool {
     use std::os::unix::fs::PermissionsExt;
     std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+}
+
+const DEFAULT_PIPELINE: &str = "pipeline.toml";
+
+/// The pipeline of a session folder (`DIR/pipeline.toml` beside
+/// `DIR/session.mcap`, as `rigcal synth session` writes them), which
+/// replays that session. A bare recording gets the default pipeline.
+fn recorded_pipeline(recording: &Path) -> Option<(String, PathBuf)> {
+    rigcal_recording::session_recording(recording)?;
+    let path = recording.join(crate::synth::SESSION_PIPELINE);
+    std::fs::read_to_string(&path).ok().map(|t| (t, path))
 }
 
 /// Fails early, naming the file, when a replay source is missing, not a

@@ -22,9 +22,9 @@ use rigcal_detect::{
     detect_chessboard, rgb_to_gray, BoardSize, DetectorConfig, GrayBuffer, GrayImage,
 };
 use rigcal_math::extrinsics::Planar;
-use rigcal_messages::{CommandKind, PixelFormat, PoseFrame};
+use rigcal_messages::{CommandKind, LiftMotion, PixelFormat, PoseFrame};
 use rigcal_recording::{read_recording, ReplayItem};
-use rigcal_session::{solve, Event, Scene, SessionAssembler};
+use rigcal_session::{sample_depth16, solve, Event, Scene, SessionAssembler};
 
 #[derive(clap::Args, Debug)]
 pub struct SolveSessionArgs {
@@ -77,19 +77,25 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     let size = BoardSize::new(scene.board.cols(), scene.board.rows())?;
     let config = DetectorConfig::new(size);
     let mut asm = SessionAssembler::new();
-    // Depth frames are registered to the first camera that has one paired
-    // frame; keep the last depth image until its frame's corners arrive.
+    // Depth frames are registered to the reference camera (the first camera
+    // with a board unless --reference says otherwise) and paired with its
+    // frame of the same sequence number.
     let mut depth: BTreeMap<u64, (u32, u32, Vec<u8>)> = BTreeMap::new();
-    let mut first_camera: Option<String> = None;
+    let mut reference_corners: BTreeMap<u64, Vec<Option<[f64; 2]>>> = BTreeMap::new();
+    let mut first_camera: Option<String> = args.reference.clone();
     let bar = indicatif::ProgressBar::new(rec.items.len() as u64);
     for item in &rec.items {
         bar.inc(1);
+        let stamp = item.stamp_ns();
         match item {
             ReplayItem::Command(c) => {
                 if let Ok(CommandKind::GoToWaypoint) = c.kind() {
-                    asm.push(Event::GoToWaypoint {
-                        waypoint: c.waypoint,
-                    });
+                    asm.push(
+                        stamp,
+                        Event::GoToWaypoint {
+                            waypoint: c.waypoint,
+                        },
+                    );
                 }
             }
             ReplayItem::Pose(p) => {
@@ -105,14 +111,23 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                 }
                 let pose = planar(&p.position, &p.orientation_xyzw);
                 match p.frame() {
-                    Ok(PoseFrame::Map) => asm.push(Event::Localization { pose }),
-                    Ok(PoseFrame::Odom) => asm.push(Event::Odometry { pose }),
+                    Ok(PoseFrame::Map) => asm.push(stamp, Event::localization(pose)),
+                    Ok(PoseFrame::Odom) => asm.push(stamp, Event::odometry(pose)),
                     Err(e) => asm.notes.push(format!("pose {}: {e}", p.seq)),
                 }
             }
-            ReplayItem::Lift(l) => asm.push(Event::Lift {
-                height_m: l.height_mm * 1e-3,
-            }),
+            ReplayItem::Lift(l) => match l.motion() {
+                Ok(LiftMotion::Idle) if l.height_mm.is_finite() => asm.push(
+                    stamp,
+                    Event::Lift {
+                        height_m: l.height_mm * 1e-3,
+                    },
+                ),
+                Ok(LiftMotion::Moving) => {}
+                _ => asm
+                    .notes
+                    .push(format!("lift state {} not usable; ignored", l.seq)),
+            },
             ReplayItem::Frame { header, pixels } => {
                 let format = match header.pixel_format() {
                     Ok(f) => f,
@@ -122,7 +137,24 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                     }
                 };
                 if format == PixelFormat::Depth16 {
-                    depth.insert(header.seq, (header.width, header.height, pixels.clone()));
+                    match reference_corners.get(&header.seq) {
+                        Some(corners) => asm.push(
+                            stamp,
+                            Event::CornerDepth {
+                                camera: first_camera.clone().unwrap_or_default(),
+                                frame_seq: header.seq,
+                                depth_m: sample_depth16(
+                                    pixels,
+                                    header.width,
+                                    header.height,
+                                    corners,
+                                ),
+                            },
+                        ),
+                        None => {
+                            depth.insert(header.seq, (header.width, header.height, pixels.clone()));
+                        }
+                    }
                     continue;
                 }
                 if args.recorded_corners {
@@ -166,7 +198,9 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                 push_corners(
                     &mut asm,
                     &mut first_camera,
-                    &depth,
+                    &mut depth,
+                    &mut reference_corners,
+                    stamp,
                     header.camera_id.as_str(),
                     header.seq,
                     [header.width, header.height],
@@ -192,7 +226,9 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                 push_corners(
                     &mut asm,
                     &mut first_camera,
-                    &depth,
+                    &mut depth,
+                    &mut reference_corners,
+                    stamp,
                     c.camera_id.as_str(),
                     c.frame_seq,
                     [c.image_width, c.image_height],
@@ -203,13 +239,10 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
         }
     }
     bar.finish_and_clear();
-    if asm.cameras.is_empty() {
-        bail!(
-            "{}: no views with a board and a robot pose",
-            args.recording.display()
-        );
+    if asm.is_empty() {
+        bail!("{}: no views with a board", args.recording.display());
     }
-    let reference = args.reference.clone().or(first_camera);
+    let reference = first_camera;
     let result = solve(
         &scene.board,
         Some(&scene),
@@ -239,61 +272,43 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     for s in &result.skipped {
         println!("  {} for {}: not run: {}", s.method, s.child, s.reason);
     }
-    let summary = serde_json::json!({
-        "recording": args.recording.display().to_string(),
-        "extrinsics": result.extrinsics,
-        "extrinsics_skipped": result.skipped,
-        "notes": result.notes,
-    });
     rigcal_report::write_atomic(
         &args.out.join("summary.json"),
-        (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
+        result.summary_json().as_bytes(),
     )?;
     Ok(ExitCode::SUCCESS)
 }
 
-/// Push a camera's corners, and for the first camera the registered depth
-/// at each corner of the same frame.
+/// Push a camera's corners, and for the reference camera (the first one
+/// unless given) the registered depth at each corner of the same frame
+/// when that frame came first.
+#[allow(clippy::too_many_arguments)]
 fn push_corners(
     asm: &mut SessionAssembler,
-    first_camera: &mut Option<String>,
-    depth: &BTreeMap<u64, (u32, u32, Vec<u8>)>,
+    reference: &mut Option<String>,
+    depth: &mut BTreeMap<u64, (u32, u32, Vec<u8>)>,
+    reference_corners: &mut BTreeMap<u64, Vec<Option<[f64; 2]>>>,
+    stamp_ns: u64,
     camera: &str,
     seq: u64,
     image_size: [u32; 2],
     corners: &[Option<Vector2<f64>>],
 ) {
-    asm.push(Event::Corners {
-        camera,
-        frame_seq: seq,
-        image_size,
-        corners,
-    });
-    let first = first_camera.get_or_insert_with(|| camera.to_string());
-    if first != camera {
+    asm.push(stamp_ns, Event::corners(camera, seq, image_size, corners));
+    let reference = reference.get_or_insert_with(|| camera.to_string());
+    if reference != camera {
         return;
     }
-    if let Some((w, h, d)) = depth.get(&seq) {
-        if [*w, *h] != image_size {
-            return;
-        }
-        let depth_m: Vec<Option<f64>> = corners
-            .iter()
-            .map(|c| {
-                let c = (*c)?;
-                let (u, v) = (c.x.round() as i64, c.y.round() as i64);
-                if u < 0 || v < 0 || u >= *w as i64 || v >= *h as i64 {
-                    return None;
-                }
-                let i = 2 * (v as usize * *w as usize + u as usize);
-                let mm = u16::from_le_bytes([d[i], d[i + 1]]);
-                (mm > 0).then_some(mm as f64 * 1e-3)
-            })
-            .collect();
-        asm.push(Event::CornerDepth {
-            camera,
-            frame_seq: seq,
-            depth_m: &depth_m,
-        });
+    let corners: Vec<Option<[f64; 2]>> = corners.iter().map(|c| c.map(|v| [v.x, v.y])).collect();
+    if let Some((w, h, d)) = depth.remove(&seq) {
+        asm.push(
+            stamp_ns,
+            Event::CornerDepth {
+                camera: camera.to_string(),
+                frame_seq: seq,
+                depth_m: sample_depth16(&d, w, h, &corners),
+            },
+        );
     }
+    reference_corners.insert(seq, corners);
 }

@@ -263,15 +263,27 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
     let path = a.out.join("session.mcap");
-    let scene = scene_toml(&spec, &a);
-    let mut w = RecordingWriter::create(&path, &scene, "synth-session")?;
+    let pipeline = session_pipeline(&spec, &a, &units);
+    // The pipeline that replays this session is its metadata (what `rigcal
+    // run --recording DIR` runs) and sits beside it for editing.
+    rigcal_pipeline::parse(&pipeline, &a.out.join(SESSION_PIPELINE))
+        .context("the generated session pipeline")?;
+    rigcal_report::write_atomic(&a.out.join(SESSION_PIPELINE), pipeline.as_bytes())?;
+    let mut w = RecordingWriter::create(&path, &pipeline, "synth-session")?;
     let (width, height) = (spec.image_size[0], spec.image_size[1]);
     let bar = indicatif::ProgressBar::new(session.views.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("rendering {bar:30} {pos}/{len}")
             .expect("template"),
     );
+    // Frames are numbered by view; every other stream counts its own
+    // messages, so a gap in any sequence is a real loss.
     let mut seq = 0u64;
+    let (mut n_command, mut n_map, mut n_odom, mut n_lift) = (0u64, 0u64, 0u64, 0u64);
+    let next = |n: &mut u64| {
+        *n += 1;
+        *n
+    };
     let mut t_ns = 1_000_000_000u64;
     let mut last_station = usize::MAX;
     let mut noise_rng = synth::rng(a.seed ^ 0x5eed);
@@ -283,7 +295,7 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
             let truth = session.true_map_from_base[vi];
             w.write_command(&command(
                 CommandKind::GoToWaypoint,
-                seq,
+                next(&mut n_command),
                 t_ns,
                 view.waypoint as u32,
                 0.0,
@@ -292,7 +304,7 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
             t_ns += 2_000_000_000;
             w.write_pose(&pose_message(
                 PoseFrame::Map,
-                seq,
+                next(&mut n_map),
                 t_ns,
                 &view.map_from_base,
                 loc_xy,
@@ -301,7 +313,7 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
             if let Some(o) = view.odom_from_base {
                 w.write_pose(&pose_message(
                     PoseFrame::Odom,
-                    seq,
+                    next(&mut n_odom),
                     t_ns,
                     &o,
                     odom_xy,
@@ -313,18 +325,18 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
         let h_mm = view.lift_height_m * 1e3;
         w.write_command(&command(
             CommandKind::LiftTo,
-            seq,
+            next(&mut n_command),
             t_ns,
             view.waypoint as u32,
             h_mm,
             &view.map_from_base,
         ))?;
         t_ns += 1_000_000_000;
-        w.write_lift(&lift_state(seq, t_ns, h_mm))?;
+        w.write_lift(&lift_state(next(&mut n_lift), t_ns, h_mm))?;
         t_ns += 100_000_000;
         w.write_command(&command(
             CommandKind::CaptureNow,
-            seq,
+            next(&mut n_command),
             t_ns,
             view.waypoint as u32,
             h_mm,
@@ -498,9 +510,18 @@ fn render_depth(
     out
 }
 
-/// The scene as the `[scene]` section rigcal reads back
-/// (`rigcal_session::Scene`), stored as the recording's pipeline metadata.
-fn scene_toml(spec: &SessionSpec, a: &SessionArgs) -> String {
+/// The pipeline file a session folder holds.
+pub const SESSION_PIPELINE: &str = "pipeline.toml";
+
+/// The replay pipeline of a simulated session: every camera through the
+/// detector, depth, poses, lift states and commands straight to the solver,
+/// lockstep; the `[scene]` is the simulated rig with the nominal mount the
+/// paper assumes.
+fn session_pipeline(
+    spec: &SessionSpec,
+    a: &SessionArgs,
+    units: &[(String, Camera, Isometry3<f64>, PixelFormat)],
+) -> String {
     let scene = rigcal_session::Scene {
         rig: spec.rig,
         nominal_rotation: Some(synth::nominal_mount_rotation()),
@@ -511,11 +532,56 @@ fn scene_toml(spec: &SessionSpec, a: &SessionArgs) -> String {
         },
         board: Board::new(9, 6, 0.03).expect("the paper's board"),
     };
-    format!(
-        "# Simulated by `rigcal synth session --seed {}`.\n{}",
-        a.seed,
-        scene.to_toml()
-    )
+    let (w, h) = (spec.image_size[0] as u64, spec.image_size[1] as u64);
+    let ids: Vec<&str> = units.iter().map(|u| u.0.as_str()).collect();
+    let mut t = format!(
+        "# Replays the simulated session written by `rigcal synth session --seed {}`\n\
+         # (session.mcap beside this file):  rigcal run --recording DIR --out OUT\n\n\
+         [pipeline]\nname = \"synth-session\"\nmode = \"replay\"\n\n\
+         [runtime]\niceoryx2_prefix = \"rigcal_session_\"\niceoryx2_root = \"/tmp/rigcal-iceoryx2/synth-session\"\nout_dir = \"out\"\n\n\
+         [board]\ncols = 9\nrows = 6\nsquare_m = 0.03\n\n",
+        a.seed
+    );
+    for id in &ids {
+        t += &format!("[[cameras]]\nid = \"{id}\"\n\n");
+    }
+    t += &scene.to_toml();
+    t += "\n[nodes.replay]\nkind = \"replay\"\n";
+    t += &format!(
+        "params = {{ source = \"{}\", pace = \"lockstep\", ack_timeout_ms = 3000 }}\n",
+        rigcal_recording::SESSION_RECORDING
+    );
+    t += "inputs = { ack = \"solver/acks\" }\n";
+    for (id, _, _, format) in units {
+        let bytes = w * h * if *format == PixelFormat::Rgb8 { 3 } else { 1 };
+        t += &format!(
+            "outputs.{id} = {{ type = \"Frame\", max_bytes = {bytes}, queue_depth = 2, subscribers = 2 }}\n"
+        );
+    }
+    t += &format!(
+        "outputs.depth = {{ type = \"Frame\", max_bytes = {}, queue_depth = 2, subscribers = 2 }}\n",
+        w * h * 2
+    );
+    t += "outputs.poses = { type = \"Pose\", queue_depth = 16, subscribers = 2 }\n";
+    t += "outputs.lift = { type = \"LiftState\", queue_depth = 16, subscribers = 2 }\n";
+    t += "outputs.commands = { type = \"Command\", queue_depth = 16, subscribers = 2 }\n";
+    t += "\n[nodes.detector]\nkind = \"detector\"\nrestart = \"on-failure\"\ninputs = { ";
+    t += &ids
+        .iter()
+        .map(|id| format!("{id} = \"replay/{id}\""))
+        .collect::<Vec<_>>()
+        .join(", ");
+    t += " }\noutputs.corners = { type = \"Corners\", queue_depth = 8, subscribers = 2 }\n";
+    t += &format!(
+        "\n[nodes.solver]\nkind = \"solver\"\nrestart = \"on-failure\"\nparams = {{ model = \"{}\", reference = \"{}\" }}\n",
+        units[0].1.model.name(),
+        units[0].0
+    );
+    t += "inputs = { corners = \"detector/corners\", depth = \"replay/depth\", poses = \"replay/poses\", lift = \"replay/lift\", commands = \"replay/commands\" }\n";
+    t += "outputs.result = { type = \"CalibrationResult\", max_bytes = 1048576, queue_depth = 8, subscribers = 2, history = 8 }\n";
+    t += "outputs.acks = { type = \"Ack\", queue_depth = 16, subscribers = 2 }\n";
+    t += "\n[nodes.publisher]\nkind = \"publisher\"\ninputs = { result = \"solver/result\" }\n";
+    t
 }
 
 fn truth_json(

@@ -1,0 +1,195 @@
+//! A simulated robot session through the real pipeline: `rigcal synth
+//! session`, then `rigcal run --recording DIR` (replay -> detector ->
+//! solver with depth, poses, lift states and commands -> publisher) gives
+//! camera-to-base and camera-to-camera with uncertainties, the same bytes
+//! as the offline `rigcal solve-session`, and survives a killed solver.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Duration;
+
+use rigcal_tests::*;
+use serde_json::Value;
+
+const T: Duration = Duration::from_secs(180);
+
+fn synth(sb: &Sandbox, seed: &str) -> PathBuf {
+    let dir = sb.path("session");
+    let o = sb.run(
+        &[
+            "synth",
+            "session",
+            "--out",
+            dir.to_str().unwrap(),
+            "--seed",
+            seed,
+            "--cameras",
+            "rgb,ir_left",
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    dir
+}
+
+fn json(p: &Path) -> Value {
+    serde_json::from_slice(&read(p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn entry<'a>(doc: &'a Value, parent: &str, child: &str, method: &str) -> &'a Value {
+    doc["extrinsics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["parent"] == parent && e["child"] == child && e["method"] == method)
+        .unwrap_or_else(|| panic!("no {method} {parent} -> {child} in {doc:#}"))
+}
+
+fn translation(e: &Value) -> [f64; 3] {
+    let m = &e["matrix"];
+    [0, 1, 2].map(|i| m[i][3].as_f64().unwrap())
+}
+
+#[test]
+fn a_simulated_session_replays_end_to_end_like_the_offline_solve() {
+    let sb = Sandbox::new("session");
+    let dir = synth(&sb, "11");
+    let out = sb.path("out");
+    let o = sb.run(
+        &[
+            "run",
+            "--recording",
+            dir.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    assert!(log.contains("the session's pipeline"), "{log}");
+
+    let summary = json(&out.join("summary.json"));
+    let truth = json(&dir.join("truth.json"));
+    let true_mount = translation(entry(&truth, "base", "camera_rgb", "truth"));
+    for method in ["paper", "se3", "fused"] {
+        entry(&summary, "base", "camera_rgb", method);
+    }
+    // SE(3): the height is fixed by the rig to well under a millimetre;
+    // x and y within four of the standard deviations it reports.
+    let se3 = entry(&summary, "base", "camera_rgb", "se3");
+    let t = translation(se3);
+    let sd = &se3["std_dev"];
+    assert!(
+        (t[2] - true_mount[2]).abs() < 1e-3,
+        "z {t:?} vs {true_mount:?}"
+    );
+    for (i, key) in [(0, "x_mm"), (1, "y_mm")] {
+        let s = sd[key].as_f64().unwrap() * 1e-3;
+        assert!(s > 0.0 && s < 0.02, "{key} {s}");
+        assert!(
+            (t[i] - true_mount[i]).abs() < 4.0 * s,
+            "{key}: {} vs {} (sd {s})",
+            t[i],
+            true_mount[i]
+        );
+    }
+    // Camera-to-camera from the frames both cameras saw.
+    let stereo = entry(&summary, "camera_rgb", "camera_ir_left", "stereo");
+    let true_stereo = translation(entry(&truth, "camera_rgb", "camera_ir_left", "truth"));
+    let s = translation(stereo);
+    let err = (0..3)
+        .map(|i| (s[i] - true_stereo[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(err < 1e-3, "stereo {s:?} vs {true_stereo:?}");
+    // Each camera's calibration.json holds the extrinsics of which it is the child.
+    let rgb = json(&out.join("rgb/calibration.json"));
+    let ir = json(&out.join("ir_left/calibration.json"));
+    assert!(rgb["extrinsics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|e| e["child"] == "camera_rgb"));
+    entry(&ir, "camera_rgb", "camera_ir_left", "stereo");
+
+    // The offline solve of the same recording gives the same bytes.
+    let offline = sb.path("offline");
+    let o = sb.run(
+        &[
+            "solve-session",
+            "--recording",
+            dir.join("session.mcap").to_str().unwrap(),
+            "--out",
+            offline.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in [
+        "summary.json",
+        "rgb/calibration.json",
+        "ir_left/calibration.json",
+    ] {
+        assert!(
+            read(&out.join(f)) == read(&offline.join(f)),
+            "{f}: the pipeline and solve-session disagree"
+        );
+    }
+}
+
+#[test]
+fn a_solver_killed_mid_session_loses_no_pose_lift_or_view() {
+    let sb = Sandbox::new("session_kill");
+    let dir = synth(&sb, "12");
+    // The session's own pipeline, slowed so the kill lands mid-run.
+    let text = std::fs::read_to_string(dir.join("pipeline.toml")).unwrap();
+    let slow = text.replace(
+        "ack_timeout_ms = 3000 }",
+        "ack_timeout_ms = 800, min_interval_ms = 15 }",
+    );
+    assert_ne!(slow, text, "the session pipeline changed shape");
+    let pipeline = dir.join("slow.toml");
+    std::fs::write(&pipeline, slow).unwrap();
+    let run = |out: &Path| {
+        sb.rigcal(&[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+    };
+    let reference = sb.path("undisturbed");
+    let o = wait_bounded(run(&reference), T);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let out = sb.path("disturbed");
+    let child = run(&out);
+    let launcher = child.id();
+    let journal = out.join(".run").join("solver.journal.jsonl");
+    assert!(
+        wait_until(T, || lines_in(&journal) >= 25),
+        "the journal never reached 25 lines"
+    );
+    let pids = children_named(launcher, "rigcal-solver");
+    assert_eq!(pids.len(), 1, "{pids:?}");
+    kill(pids[0], libc::SIGKILL);
+    let o = wait_bounded(child, T);
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    assert!(log.contains("[solver] resuming from"), "{log}");
+    for f in [
+        "summary.json",
+        "rgb/calibration.json",
+        "ir_left/calibration.json",
+    ] {
+        assert!(
+            read(&out.join(f)) == read(&reference.join(f)),
+            "{f}: the killed solver changed the result\n{log}"
+        );
+    }
+}
