@@ -5,7 +5,9 @@
 //! Sources: an MCAP recording (see `rigcal-recording`), a session folder
 //! holding `session.mcap` (what `rigcal synth session` writes), or a plain
 //! folder of images with a file-name pattern per camera (`left =
-//! "left*.jpg"`), taken in name order and stamped `frame_interval_ms` apart.
+//! "left*.jpg"`), taken in name order and stamped `frame_interval_ms` apart,
+//! optionally with a poses file ([`read_poses_file`]) whose poses go out on
+//! the `Pose` output in stamp order among the images.
 //!
 //! Pacing (`pace`): `recorded` sleeps to the recorded stamps divided by
 //! `speed`; `lockstep` sends one message, then waits for the consumer's
@@ -47,8 +49,8 @@ pub enum ReplayError {
     },
     #[error("{path} is neither a folder of images nor an .mcap recording")]
     UnknownSource { path: PathBuf },
-    #[error("params.poses = {path}: replaying a poses file beside a folder of images is not built yet (record poses into an MCAP instead)")]
-    PosesUnsupported { path: PathBuf },
+    #[error("poses file {path}: {message}")]
+    Poses { path: PathBuf, message: String },
     #[error(transparent)]
     Recording(#[from] rigcal_recording::RecordingError),
     #[error("this node's params are not replay params")]
@@ -107,10 +109,6 @@ impl Planned {
 /// The messages a folder source yields: cameras interleaved by index (left
 /// 0, right 0, left 1, ...), then one end-of-stream per camera.
 pub fn plan_folder(folder: &Path, params: &ReplayParams) -> Result<Vec<Planned>, ReplayError> {
-    if let Some(path) = &params.poses {
-        // Refuse rather than silently replay without the poses.
-        return Err(ReplayError::PosesUnsupported { path: path.clone() });
-    }
     let mut names: Vec<String> = std::fs::read_dir(folder)
         .map_err(|source| ReplayError::Folder {
             path: folder.to_path_buf(),
@@ -152,6 +150,21 @@ pub fn plan_folder(folder: &Path, params: &ReplayParams) -> Result<Vec<Planned>,
             }
         }
     }
+    if let Some(path) = &params.poses {
+        // Poses go out in stamp order among the images; at one stamp the
+        // pose first (a view belongs to the pose at or before it).
+        let poses = read_poses_file(path)?;
+        let mut merged = Vec::with_capacity(plan.len() + poses.len());
+        let mut poses = poses.into_iter().peekable();
+        for item in plan {
+            while let Some(p) = poses.next_if(|p| p.stamp_ns <= item.stamp_ns()) {
+                merged.push(Planned::Item(ReplayItem::Pose(p)));
+            }
+            merged.push(item);
+        }
+        merged.extend(poses.map(|p| Planned::Item(ReplayItem::Pose(p))));
+        plan = merged;
+    }
     for (camera, files) in &per_camera {
         plan.push(Planned::EndOfStream {
             camera: camera.clone(),
@@ -160,6 +173,81 @@ pub fn plan_folder(folder: &Path, params: &ReplayParams) -> Result<Vec<Planned>,
         });
     }
     Ok(plan)
+}
+
+/// One line of a poses file: a robot base pose as the `Pose` message has
+/// it.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoseLine {
+    /// `map` (localization) or `odom` (wheel odometry).
+    frame: String,
+    #[serde(default)]
+    seq: Option<u64>,
+    stamp_ns: u64,
+    position: [f64; 3],
+    orientation_xyzw: [f64; 4],
+    #[serde(default)]
+    covariance: Option<Vec<f64>>,
+}
+
+/// Reads a poses file: JSON lines of `{"frame": "map" | "odom", "seq"?,
+/// "stamp_ns", "position": [x, y, z], "orientation_xyzw": [x, y, z, w],
+/// "covariance"?: 36 values}`, blank lines and `#` comments allowed, sorted
+/// by stamp. `seq` defaults to the line's index among poses of its frame.
+/// Errors name the file and line; non-finite values are refused here
+/// rather than sent.
+pub fn read_poses_file(path: &Path) -> Result<Vec<Pose>, ReplayError> {
+    let err = |message: String| ReplayError::Poses {
+        path: path.to_path_buf(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+    let mut poses = Vec::new();
+    let mut counts = [0u64; 2];
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let at = |m: String| err(format!("line {}: {m}", i + 1));
+        let l: PoseLine = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
+        let frame = match l.frame.as_str() {
+            "map" => PoseFrame::Map,
+            "odom" => PoseFrame::Odom,
+            other => return Err(at(format!("frame {other:?} is neither \"map\" nor \"odom\""))),
+        };
+        let mut covariance = [0.0; 36];
+        if let Some(c) = &l.covariance {
+            if c.len() != 36 {
+                return Err(at(format!("covariance has {} values, not 36", c.len())));
+            }
+            covariance.copy_from_slice(c);
+        }
+        if !l
+            .position
+            .iter()
+            .chain(&l.orientation_xyzw)
+            .chain(&covariance)
+            .all(|v| v.is_finite())
+        {
+            return Err(at("a value is not finite".into()));
+        }
+        let n = &mut counts[(frame == PoseFrame::Odom) as usize];
+        let seq = l.seq.unwrap_or(*n);
+        *n += 1;
+        poses.push(Pose {
+            version: Pose::VERSION,
+            frame: frame.code(),
+            seq,
+            stamp_ns: l.stamp_ns,
+            position: l.position,
+            orientation_xyzw: l.orientation_xyzw,
+            covariance,
+        });
+    }
+    poses.sort_by_key(|p| p.stamp_ns);
+    Ok(poses)
 }
 
 /// The plan of any source, and a note when the source was damaged (a
@@ -527,5 +615,49 @@ mod tests {
         };
         let e = plan_folder(dir.path(), &bad).unwrap_err().to_string();
         assert!(e.contains("camera `c`") && e.contains("none*"), "{e}");
+    }
+
+    #[test]
+    fn a_poses_file_goes_out_among_the_images_by_stamp_and_bad_lines_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        for n in ["left01.jpg", "left02.jpg"] {
+            std::fs::write(dir.path().join(n), b"x").unwrap();
+        }
+        let poses = dir.path().join("poses.jsonl");
+        std::fs::write(
+            &poses,
+            "# map poses\n\
+             {\"frame\": \"map\", \"stamp_ns\": 100000000, \"position\": [1, 2, 0], \"orientation_xyzw\": [0, 0, 0, 1]}\n\
+             {\"frame\": \"odom\", \"stamp_ns\": 0, \"position\": [0, 0, 0], \"orientation_xyzw\": [0, 0, 0, 1]}\n",
+        )
+        .unwrap();
+        let params = ReplayParams {
+            source: dir.path().into(),
+            cameras: [("left".to_string(), "left*.jpg".to_string())].into(),
+            poses: Some(poses.clone()),
+            ..ReplayParams::default()
+        };
+        let plan = plan_folder(dir.path(), &params).unwrap();
+        let desc: Vec<String> = plan
+            .iter()
+            .map(|p| match p {
+                Planned::ImageFile { seq, .. } => format!("img{seq}"),
+                Planned::Item(ReplayItem::Pose(p)) => format!("pose{}@{}", p.frame, p.stamp_ns),
+                Planned::EndOfStream { .. } => "eos".into(),
+                Planned::Item(_) => "item".into(),
+            })
+            .collect();
+        assert_eq!(desc, ["pose2@0", "img0", "pose1@100000000", "img1", "eos"]);
+        std::fs::write(
+            &poses,
+            "{\"frame\": \"map\", \"stamp_ns\": 0, \"position\": [1, 2, 0], \"orientation_xyzw\": [0, 0, 0, 1]}\n\
+             {\"frame\": \"base\", \"stamp_ns\": 0, \"position\": [0, 0, 0], \"orientation_xyzw\": [0, 0, 0, 1]}\n",
+        )
+        .unwrap();
+        let e = plan_folder(dir.path(), &params).unwrap_err().to_string();
+        assert!(e.contains("poses.jsonl") && e.contains("line 2") && e.contains("base"), "{e}");
+        std::fs::write(&poses, "{\"frame\": \"map\", \"stamp_ns\": 0}\n").unwrap();
+        let e = plan_folder(dir.path(), &params).unwrap_err().to_string();
+        assert!(e.contains("line 1") && e.contains("position"), "{e}");
     }
 }

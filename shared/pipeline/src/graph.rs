@@ -621,6 +621,25 @@ pub(crate) fn validate(
                             },
                         );
                     }
+                    if let Some(poses) = &p.poses {
+                        let message = if p.source.extension().is_some_and(|e| e == "mcap") {
+                            Some("a poses file goes beside a folder of images; a recording carries its own poses".to_string())
+                        } else if !has_out(PortType::Pose) {
+                            Some(format!(
+                                "{} needs a Pose output to be sent on",
+                                poses.display()
+                            ))
+                        } else {
+                            None
+                        };
+                        if let Some(message) = message {
+                            cx.push(
+                                format!("{id}.params.poses"),
+                                line,
+                                GraphErrorKind::BadParams { message },
+                            );
+                        }
+                    }
                     if !(p.speed.is_finite() && p.speed > 0.0) {
                         cx.push(
                             format!("{id}.params.speed"),
