@@ -50,7 +50,7 @@ impl DetectorStep {
 
     /// Corners of one frame. Malformed frames (payload shorter than the
     /// header says, unknown pixel format, depth images) give an empty result.
-    pub fn process(&mut self, header: &FrameHeader, pixels: &[u8]) -> Corners {
+    pub fn process(&self, header: &FrameHeader, pixels: &[u8]) -> Corners {
         let mut out = Corners::empty(header, self.cols, self.rows);
         if header.is_end_of_stream() {
             return out;
@@ -121,6 +121,30 @@ impl DetectorStep {
     }
 }
 
+/// Corners of every frame of `batch`, in order; one scoped thread per frame
+/// beyond the first when there are several.
+fn detect_batch(step: &DetectorStep, batch: &[rigcal_runtime::SliceSample<FrameHeader>]) -> Vec<Corners> {
+    if batch.len() == 1 {
+        return vec![step.process(batch[0].user_header(), batch[0].payload())];
+    }
+    let frames: Vec<(&FrameHeader, &[u8])> = batch
+        .iter()
+        .map(|s| (s.user_header(), s.payload()))
+        .collect();
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = frames[1..]
+            .iter()
+            .map(|&(h, p)| scope.spawn(move || step.process(h, p)))
+            .collect();
+        let mut out = vec![step.process(frames[0].0, frames[0].1)];
+        for w in workers {
+            // A panicking detector is a bug; surface it as the node's failure.
+            out.push(w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+        }
+        out
+    })
+}
+
 /// Copies `h` rows of `row_bytes` out of a strided buffer (short buffers
 /// give fewer bytes; the converter then refuses them).
 fn rows_packed(pixels: &[u8], row_bytes: usize, h: usize, stride: usize) -> Vec<u8> {
@@ -136,7 +160,11 @@ fn rows_packed(pixels: &[u8], row_bytes: usize, h: usize, stride: usize) -> Vec<
 /// Runs until SIGINT/SIGTERM (the launcher stops it when the run is over).
 pub fn run(rt: Runtime) -> Result<(), DetectorNodeError> {
     let board = rt.config().board;
-    let mut step = DetectorStep::new(board.cols, board.rows)?;
+    let step = DetectorStep::new(board.cols, board.rows)?;
+    let threads = match &rt.config().params {
+        rigcal_pipeline::NodeParams::Detector(p) => p.threads.max(1),
+        _ => 1,
+    };
     let mut inputs = Vec::new();
     for p in rt.config().inputs.clone() {
         if p.ty == PortType::Frame {
@@ -157,11 +185,25 @@ pub fn run(rt: Runtime) -> Result<(), DetectorNodeError> {
         match rt.wait(&listeners, Duration::from_millis(500))? {
             Wake::Stop => break,
             Wake::Timeout => {}
-            Wake::Ready(fired) => {
-                for i in fired {
-                    while let Some(sample) = inputs[i].receive()? {
-                        let corners = step.process(sample.user_header(), sample.payload());
-                        drop(sample);
+            Wake::Ready(_) => {
+                // Take what is waiting on every input (up to `threads`
+                // frames), detect them in parallel, publish in arrival
+                // order. The workers borrow the shared-memory payloads; no
+                // pixel is copied.
+                loop {
+                    let mut batch = Vec::with_capacity(threads);
+                    'fill: for input in &inputs {
+                        while batch.len() < threads {
+                            match input.receive()? {
+                                Some(sample) => batch.push(sample),
+                                None => continue 'fill,
+                            }
+                        }
+                    }
+                    if batch.is_empty() {
+                        break;
+                    }
+                    for corners in detect_batch(&step, &batch) {
                         output.send(corners)?;
                     }
                 }
@@ -179,7 +221,7 @@ mod tests {
 
     #[test]
     fn end_of_stream_is_forwarded_and_bad_frames_are_empty() {
-        let mut step = DetectorStep::new(9, 6).unwrap();
+        let step = DetectorStep::new(9, 6).unwrap();
         let cam = CameraId::new("left").unwrap();
         let eos = FrameHeader::end_of_stream(26, 5, cam);
         let c = step.process(&eos, &[]);
@@ -213,7 +255,7 @@ mod tests {
             img.height as u32,
             PixelFormat::Gray8,
         );
-        let mut step = DetectorStep::new(9, 6).unwrap();
+        let step = DetectorStep::new(9, 6).unwrap();
         let c = step.process(&h, &img.data);
         assert_eq!((c.found, c.count), (1, 54));
         let t = view.corners[0].unwrap();
