@@ -162,3 +162,61 @@ fn record_of_replay_holds_the_same_messages() {
     );
     assert!(!log.contains("panicked"), "{log}");
 }
+
+#[test]
+fn recorded_results_carry_camera_info_for_ros_tools() {
+    let sb = Sandbox::new("caminfo");
+    let rec = sb.path("results.mcap");
+    let mut text = default_pipeline_with(&[]);
+    text += &format!(
+        "\n[nodes.recorder]\nkind = \"recorder\"\nparams = {{ path = {:?} }}\ninputs = {{ result = \"solver/result\" }}\n",
+        rec.display().to_string()
+    );
+    let p = sb.pipeline("p.toml", &text);
+    let out = sb.path("out");
+    let o = sb.run(
+        &["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = read(&rec);
+    let stream = mcap::MessageStream::new(&bytes).unwrap();
+    let mut seen = Vec::new();
+    for m in stream {
+        let m = m.unwrap();
+        if !m.channel.topic.ends_with("/camera_info") {
+            continue;
+        }
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.name, "sensor_msgs/msg/CameraInfo");
+        let camera = m.channel.topic.split('/').nth(2).unwrap().to_string();
+        let mut r = rigcal_recording::cdr::CdrReader::new(&m.data).unwrap();
+        let (_sec, _nsec, frame_id) = (r.i32().unwrap(), r.u32().unwrap(), r.string().unwrap());
+        assert_eq!(frame_id, camera);
+        let (height, width) = (r.u32().unwrap(), r.u32().unwrap());
+        assert_eq!(r.string().unwrap(), "plumb_bob");
+        let n = r.seq_len(16).unwrap();
+        let d: Vec<f64> = (0..n).map(|_| r.f64().unwrap()).collect();
+        let k: Vec<f64> = (0..9).map(|_| r.f64().unwrap()).collect();
+        let cal: serde_json::Value =
+            serde_json::from_slice(&read(&out.join(&camera).join("calibration.json"))).unwrap();
+        assert_eq!([width, height], [640, 480]);
+        let want_k: Vec<f64> = cal["camera_matrix"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()))
+            .collect();
+        assert_eq!(k, want_k, "{camera}");
+        let want_d: Vec<f64> = cal["distortion"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(d, want_d, "{camera}");
+        seen.push(camera);
+    }
+    seen.sort();
+    assert_eq!(seen, ["left", "right"]);
+}

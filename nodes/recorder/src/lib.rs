@@ -63,8 +63,13 @@ impl Tap<'_> {
             ),
             Tap::Result(i) => each!(
                 i,
-                |w: &mut RecordingWriter, s: rigcal_runtime::ports_sample::Result| w
-                    .write_result(s.user_header(), s.payload())
+                |w: &mut RecordingWriter, s: rigcal_runtime::ports_sample::Result| {
+                    w.write_result(s.user_header(), s.payload())?;
+                    match camera_info(s.user_header(), s.payload()) {
+                        Some(info) => w.write_camera_info(&info),
+                        None => Ok(()),
+                    }
+                }
             ),
             Tap::Corners(i) => each!(i, |w: &mut RecordingWriter, m: Corners| w.write_corners(&m)),
             Tap::Pose(i) => each!(i, |w: &mut RecordingWriter, m: Pose| w.write_pose(&m)),
@@ -74,6 +79,24 @@ impl Tap<'_> {
         }
         Ok(n)
     }
+}
+
+/// A camera's successful result as CameraInfo (summaries, failures and
+/// documents that do not parse as calibration.json give none).
+fn camera_info(h: &ResultHeader, document: &[u8]) -> Option<rigcal_recording::CameraInfo> {
+    if h.ok == 0 || h.is_end_of_stream() || h.flags & FLAG_SUMMARY != 0 {
+        return None;
+    }
+    let f: rigcal_report::calibration::CalibrationFile = serde_json::from_slice(document).ok()?;
+    Some(rigcal_recording::CameraInfo {
+        camera: h.camera_id.as_str().to_string(),
+        seq: h.seq,
+        stamp_ns: h.stamp_ns,
+        image_size: f.image_size,
+        model: f.model,
+        camera_matrix: f.camera_matrix,
+        distortion: f.distortion,
+    })
 }
 
 pub fn run(rt: Runtime) -> Result<(), RecorderError> {

@@ -142,6 +142,30 @@ pub struct RecordingWriter {
     channels: BTreeMap<String, u16>,
 }
 
+/// A camera's intrinsics as `sensor_msgs/msg/CameraInfo` carries them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraInfo {
+    pub camera: String,
+    pub seq: u64,
+    pub stamp_ns: u64,
+    /// Width, height.
+    pub image_size: [u32; 2],
+    /// rigcal's model name (brown5, brown8, kb4).
+    pub model: String,
+    pub camera_matrix: [[f64; 3]; 3],
+    /// OpenCV order.
+    pub distortion: Vec<f64>,
+}
+
+/// The ROS `distortion_model` of a rigcal camera model.
+pub fn ros_distortion_model(model: &str) -> &'static str {
+    match model {
+        "brown8" => "rational_polynomial",
+        "kb4" => "equidistant",
+        _ => "plumb_bob",
+    }
+}
+
 fn stamp(w: &mut CdrWriter, ns: u64, frame_id: &str) {
     w.i32((ns / 1_000_000_000) as i32);
     w.u32((ns % 1_000_000_000) as u32);
@@ -379,6 +403,47 @@ impl RecordingWriter {
         w.bytes(document);
         let topic = format!("/rigcal/{}/calibration", h.camera_id);
         self.put(&topic, &CALIBRATION_RESULT, h.seq, h.stamp_ns, &w.finish())
+    }
+
+    /// Writes a camera's calibration as `sensor_msgs/msg/CameraInfo` on
+    /// `/rigcal/<camera>/camera_info`, so ROS tools (image_proc, Foxglove)
+    /// can rectify the recorded images: `d` in OpenCV order with the ROS
+    /// distortion model of `model` (brown5: plumb_bob, brown8:
+    /// rational_polynomial, kb4: equidistant), `r` the identity and `p` =
+    /// [K | 0] (a monocular camera).
+    pub fn write_camera_info(&mut self, info: &CameraInfo) -> Result<(), RecordingError> {
+        let mut w = CdrWriter::new();
+        stamp(&mut w, info.stamp_ns, &info.camera);
+        w.u32(info.image_size[1]);
+        w.u32(info.image_size[0]);
+        w.string(ros_distortion_model(&info.model));
+        w.seq_len(info.distortion.len());
+        for &v in &info.distortion {
+            w.f64(v);
+        }
+        let k = &info.camera_matrix;
+        for row in k {
+            for &v in row {
+                w.f64(v);
+            }
+        }
+        for i in 0..9 {
+            w.f64(if i % 4 == 0 { 1.0 } else { 0.0 });
+        }
+        for row in k {
+            for &v in row {
+                w.f64(v);
+            }
+            w.f64(0.0);
+        }
+        w.u32(0); // binning_x
+        w.u32(0); // binning_y
+        for _ in 0..4 {
+            w.u32(0); // roi: x_offset, y_offset, height, width
+        }
+        w.bool(false); // roi.do_rectify
+        let topic = format!("/rigcal/{}/camera_info", info.camera);
+        self.put(&topic, &CAMERA_INFO, info.seq, info.stamp_ns, &w.finish())
     }
 
     /// Writes the summary and footer. A writer dropped without `finish`
