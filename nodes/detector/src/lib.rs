@@ -123,7 +123,10 @@ impl DetectorStep {
 
 /// Corners of every frame of `batch`, in order; one scoped thread per frame
 /// beyond the first when there are several.
-fn detect_batch(step: &DetectorStep, batch: &[rigcal_runtime::SliceSample<FrameHeader>]) -> Vec<Corners> {
+fn detect_batch(
+    step: &DetectorStep,
+    batch: &[rigcal_runtime::SliceSample<FrameHeader>],
+) -> Vec<Corners> {
     if batch.len() == 1 {
         return vec![step.process(batch[0].user_header(), batch[0].payload())];
     }

@@ -215,7 +215,11 @@ pub fn read_poses_file(path: &Path) -> Result<Vec<Pose>, ReplayError> {
         let frame = match l.frame.as_str() {
             "map" => PoseFrame::Map,
             "odom" => PoseFrame::Odom,
-            other => return Err(at(format!("frame {other:?} is neither \"map\" nor \"odom\""))),
+            other => {
+                return Err(at(format!(
+                    "frame {other:?} is neither \"map\" nor \"odom\""
+                )))
+            }
         };
         let mut covariance = [0.0; 36];
         if let Some(c) = &l.covariance {
@@ -655,7 +659,10 @@ mod tests {
         )
         .unwrap();
         let e = plan_folder(dir.path(), &params).unwrap_err().to_string();
-        assert!(e.contains("poses.jsonl") && e.contains("line 2") && e.contains("base"), "{e}");
+        assert!(
+            e.contains("poses.jsonl") && e.contains("line 2") && e.contains("base"),
+            "{e}"
+        );
         std::fs::write(&poses, "{\"frame\": \"map\", \"stamp_ns\": 0}\n").unwrap();
         let e = plan_folder(dir.path(), &params).unwrap_err().to_string();
         assert!(e.contains("line 1") && e.contains("position"), "{e}");
