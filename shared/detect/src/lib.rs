@@ -504,6 +504,7 @@ fn refine_cells(
     let blur_total =
         (blur_sigma * blur_sigma + config.refine_smooth_sigma * config.refine_smooth_sigma).sqrt();
     let mut out = std::collections::HashMap::new();
+    let mut scratch = refine::Scratch::default();
     for (&(r, c), &p) in init {
         let spacing = [(0, 1), (0, -1), (1, 0), (-1, 0)]
             .iter()
@@ -523,6 +524,7 @@ fn refine_cells(
             .max(2.5);
         let max_shift = (0.5 * scale + 1.5).min(radius);
         if let Some(f) = refine::refine_corner(
+            &mut scratch,
             image,
             p,
             radius,

@@ -37,14 +37,82 @@ pub(crate) struct Refined {
     pub sigma_px: f64,
 }
 
-/// One pixel of the refinement window.
-#[derive(Debug, Clone, Copy)]
-struct Px {
-    p: Vector2<f64>,
-    g: Vector2<f64>,
-    m2: f64,
-    /// `g / |g|`.
-    gu: Vector2<f64>,
+/// The pixels of one refinement window with a usable gradient, as
+/// structure-of-arrays of `f32` (so the per-pixel loops vectorize eight
+/// wide), positions relative to the window's centre pixel (small integers,
+/// exact). Padded with zero-gradient pixels to a multiple of [`LANES`];
+/// those weigh nothing in any sum.
+#[derive(Debug, Default)]
+struct Pixels {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    /// `|g|^2`.
+    m2: Vec<f32>,
+}
+
+/// Lanes of the per-pixel loops (AVX2 holds eight f32).
+const LANES: usize = 8;
+
+/// Pixels summed in `f32` lanes before the partial sums go into `f64`:
+/// short runs keep the rounding of the sums far below 1e-5 px.
+const BLOCK: usize = 16 * LANES;
+
+impl Pixels {
+    fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.gx.clear();
+        self.gy.clear();
+        self.m2.clear();
+    }
+
+    #[inline(always)]
+    fn push(&mut self, x: f32, y: f32, gx: f32, gy: f32, m2: f32) {
+        self.x.push(x);
+        self.y.push(y);
+        self.gx.push(gx);
+        self.gy.push(gy);
+        self.m2.push(m2);
+    }
+
+    /// Pad to a multiple of [`LANES`] with pixels that weigh nothing.
+    fn pad(&mut self) {
+        while self.x.len() % LANES != 0 {
+            self.push(0.0, 0.0, 0.0, 0.0, 0.0);
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Pixel `i`: position, gradient (as f64).
+    #[inline(always)]
+    fn get(&self, i: usize) -> (Vector2<f64>, Vector2<f64>) {
+        (
+            Vector2::new(self.x[i] as f64, self.y[i] as f64),
+            Vector2::new(self.gx[i] as f64, self.gy[i] as f64),
+        )
+    }
+}
+
+/// Buffers reused from one corner to the next (a frame refines dozens of
+/// corners; fresh allocations per corner showed in profiles).
+#[derive(Debug, Default)]
+pub(crate) struct Scratch {
+    kernel: Vec<f32>,
+    kernel_sigma: f64,
+    row: Vec<f32>,
+    hpass: Vec<f32>,
+    sm: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    m2: Vec<f32>,
+    pixels: Pixels,
+    near: Pixels,
+    doubled: (Vec<f32>, Vec<f32>),
 }
 
 /// Refine a corner near `init`.
@@ -55,6 +123,7 @@ struct Px {
 /// when the window does not fit in the image, the structure is not a corner
 /// or the estimate wanders off.
 pub(crate) fn refine_corner(
+    scratch: &mut Scratch,
     img: &GrayImage<'_>,
     init: Vector2<f64>,
     radius: f64,
@@ -73,10 +142,30 @@ pub(crate) fn refine_corner(
     if cx - ri - pad < 0 || cy - ri - pad < 0 || cx + ri + pad > w - 1 || cy + ri + pad > h - 1 {
         return None;
     }
-    let pixels = window_gradients(img, cx, cy, ri, kr, smooth_sigma, init, radius + max_shift);
+    // Everything below works relative to the centre pixel.
+    let centre = Vector2::new(cx as f64, cy as f64);
+    let init_rel = init - centre;
+    window_gradients(
+        scratch,
+        img,
+        cx,
+        cy,
+        ri,
+        kr,
+        smooth_sigma,
+        init_rel,
+        radius + max_shift,
+    );
+    let Scratch {
+        pixels,
+        near,
+        doubled,
+        ..
+    } = scratch;
     if pixels.len() < 8 {
         return None;
     }
+    pixels.pad();
     let ro = radius.min((3.0 * blur).max(6.0));
     let hole = (2.0 * blur * blur).max(1e-9);
     let weight = |d2: f64, r2: f64| {
@@ -85,25 +174,26 @@ pub(crate) fn refine_corner(
     };
     // The line fit starts from the grid's estimate (good to a pixel or two,
     // well inside its capture range); stage 1 is the fallback when it fails.
-    let q = match fit_lines(&pixels, init, radius, blur) {
+    let q = match fit_lines(pixels, near, doubled, init_rel, radius, blur) {
         // An L or T junction is no chessboard corner, however well it fits.
         Some((_, false)) => return None,
-        Some((lines, true)) if (lines - init).norm() <= max_shift => lines,
+        Some((lines, true)) if (lines - init_rel).norm() <= max_shift => lines,
         _ => {
-            let mut q = init;
+            let mut q = init_rel;
             let mut converged = false;
             for _ in 0..10 {
                 let r2 = ro * ro;
                 let mut a = Matrix2::<f64>::zeros();
                 let mut b = Vector2::<f64>::zeros();
-                for px in &pixels {
-                    let d2 = (px.p - q).norm_squared();
-                    if d2 >= r2 {
+                for i in 0..pixels.len() {
+                    let (p, g) = pixels.get(i);
+                    let d2 = (p - q).norm_squared();
+                    if d2 >= r2 || pixels.m2[i] == 0.0 {
                         continue;
                     }
-                    let ggt = px.g * px.g.transpose() * weight(d2, r2);
+                    let ggt = g * g.transpose() * weight(d2, r2);
                     a += ggt;
-                    b += ggt * px.p;
+                    b += ggt * p;
                 }
                 let (det, tr) = (a.determinant(), a.trace());
                 // Both edge directions must be present: a near-singular
@@ -112,7 +202,9 @@ pub(crate) fn refine_corner(
                     return None;
                 }
                 let next = a.try_inverse()? * b;
-                if !(next.x.is_finite() && next.y.is_finite()) || (next - init).norm() > max_shift {
+                if !(next.x.is_finite() && next.y.is_finite())
+                    || (next - init_rel).norm() > max_shift
+                {
                     return None;
                 }
                 let step = (next - q).norm();
@@ -130,33 +222,73 @@ pub(crate) fn refine_corner(
     };
     // Uncertainty: sandwich estimator with the stage-1 residuals g . (q - p).
     let r2 = ro * ro;
-    let mut a = Matrix2::<f64>::zeros();
-    let mut m = Matrix2::<f64>::zeros();
-    for px in &pixels {
-        let dq = px.p - q;
-        let d2 = dq.norm_squared();
+    let (mut a, mut m) = ([0.0f64; 3], [0.0f64; 3]);
+    for i in 0..pixels.len() {
+        let (p, g) = pixels.get(i);
+        let (dx, dy) = (p.x - q.x, p.y - q.y);
+        let d2 = dx * dx + dy * dy;
         if d2 >= r2 {
             continue;
         }
+        let (gx, gy) = (g.x, g.y);
         let wgt = weight(d2, r2);
-        let ggt = px.g * px.g.transpose();
-        a += wgt * ggt;
-        let e = px.g.dot(&dq) * wgt;
-        m += e * e * ggt;
+        let (xx, xy, yy) = (gx * gx, gx * gy, gy * gy);
+        a[0] += wgt * xx;
+        a[1] += wgt * xy;
+        a[2] += wgt * yy;
+        let e = (gx * dx + gy * dy) * wgt;
+        let e2 = e * e;
+        m[0] += e2 * xx;
+        m[1] += e2 * xy;
+        m[2] += e2 * yy;
     }
+    let a = Matrix2::new(a[0], a[1], a[1], a[2]);
+    let m = Matrix2::new(m[0], m[1], m[1], m[2]);
     let ai = a.try_inverse()?;
     let cov = ai * m * ai;
     let sigma_px = (0.5 * cov.trace()).max(0.0).sqrt();
-    Some(Refined { pos: q, sigma_px })
+    Some(Refined {
+        pos: q + centre,
+        sigma_px,
+    })
+}
+
+/// Separable-filter tap loop over one row: `out[i] = sum_k kernel[k] *
+/// src[i + k]`, accumulated from zero tap by tap (no FMA) so every kernel
+/// length gives the bits of the plain loop; five taps (sigma 1) unrolled.
+#[inline(always)]
+fn filter_row(kernel: &[f32], src: &[f32], out: &mut [f32]) {
+    if let Ok(k) = <&[f32; 5]>::try_from(kernel) {
+        let n = out.len();
+        let t: [&[f32]; 5] = std::array::from_fn(|j| &src[j..j + n]);
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut d = 0.0f32;
+            d += k[0] * t[0][i];
+            d += k[1] * t[1][i];
+            d += k[2] * t[2][i];
+            d += k[3] * t[3][i];
+            d += k[4] * t[4][i];
+            *o = d;
+        }
+        return;
+    }
+    let n = out.len();
+    out.fill(0.0);
+    for (k, &kv) in kernel.iter().enumerate() {
+        for (o, &v) in out.iter_mut().zip(&src[k..k + n]) {
+            *o += kv * v;
+        }
+    }
 }
 
 crate::filter::multiversion! {
 /// Gradients (central differences of the patch blurred with `sigma`) of
-/// the pixels within `reach` of `centre`, from the box of half-size `ri`
-/// around `(cx, cy)`. The caller has checked that the box plus `kr + 1`
-/// fits in the image.
+/// the pixels within `reach` of `centre` (relative to `(cx, cy)`), from the
+/// box of half-size `ri` around `(cx, cy)`, into `scratch.pixels`. The
+/// caller has checked that the box plus `kr + 1` fits in the image.
 #[allow(clippy::too_many_arguments)]
 fn window_gradients(
+    scratch: &mut Scratch,
     img: &GrayImage<'_>,
     cx: i64,
     cy: i64,
@@ -165,33 +297,48 @@ fn window_gradients(
     sigma: f64,
     centre: Vector2<f64>,
     reach: f64,
-) -> Vec<Px> {
+) -> () {
     let side = (2 * ri + 1) as usize;
     let pad = kr + 1;
     let pside = side + 2 * pad as usize;
-    let kernel: Vec<f32> = {
+    if scratch.kernel.len() != (2 * kr + 1) as usize || scratch.kernel_sigma != sigma {
         let k: Vec<f64> = (-kr..=kr).map(|d| (-((d * d) as f64) / (2.0 * sigma * sigma)).exp()).collect();
         let s: f64 = k.iter().sum();
-        k.iter().map(|v| (v / s) as f32).collect()
-    };
+        scratch.kernel = k.iter().map(|v| (v / s) as f32).collect();
+        scratch.kernel_sigma = sigma;
+    }
+    let Scratch { kernel, row, hpass, sm, gx: gxs, gy: gys, m2: m2s, pixels, .. } = scratch;
     let (x0, y0) = ((cx - ri - pad) as usize, (cy - ri - pad) as usize);
     // `inner` = side + 2: the box grown by one pixel for the differences.
     let inner = pside - 2 * kr as usize;
-    let mut hpass = vec![0f32; pside * inner];
-    let mut row = vec![0f32; pside];
+    hpass.resize(pside * inner, 0.0);
+    row.resize(pside, 0.0);
     for (j, out) in hpass.chunks_exact_mut(inner).enumerate() {
         for (r, &v) in row.iter_mut().zip(&img.row(y0 + j)[x0..x0 + pside]) {
             *r = v as f32;
         }
-        for (k, &kv) in kernel.iter().enumerate() {
-            for (o, &v) in out.iter_mut().zip(&row[k..k + inner]) {
-                *o += kv * v;
-            }
-        }
+        filter_row(kernel, row, out);
     }
-    let mut sm = vec![0f32; inner * inner];
+    sm.resize(inner * inner, 0.0);
+    let nk = kernel.len();
     for (j, out) in sm.chunks_exact_mut(inner).enumerate() {
-        for (k, &kv) in kernel.iter().enumerate() {
+        // Vertical pass: the same tap loop, over rows.
+        if let Ok(k) = <&[f32; 5]>::try_from(&kernel[..]) {
+            let t: [&[f32]; 5] = std::array::from_fn(|m| &hpass[(j + m) * inner..(j + m + 1) * inner]);
+            for (i, o) in out.iter_mut().enumerate() {
+                let mut d = 0.0f32;
+                d += k[0] * t[0][i];
+                d += k[1] * t[1][i];
+                d += k[2] * t[2][i];
+                d += k[3] * t[3][i];
+                d += k[4] * t[4][i];
+                *o = d;
+            }
+            continue;
+        }
+        out.fill(0.0);
+        for k in 0..nk {
+            let kv = kernel[k];
             let src = &hpass[(j + k) * inner..(j + k + 1) * inner];
             for (o, &v) in out.iter_mut().zip(src) {
                 *o += kv * v;
@@ -199,55 +346,88 @@ fn window_gradients(
         }
     }
     let reach2 = reach * reach;
-    // Gradients first (vectorizable), then keep the strong ones.
-    let mut gxs = vec![0f32; side * side];
-    let mut gys = vec![0f32; side * side];
-    let mut g_max = 0f32;
-    for j in 0..side {
-        let (up, mid, dn) = (&sm[j * inner..(j + 1) * inner], &sm[(j + 1) * inner..(j + 2) * inner], &sm[(j + 2) * inner..(j + 3) * inner]);
-        let gxr = &mut gxs[j * side..(j + 1) * side];
-        let gyr = &mut gys[j * side..(j + 1) * side];
+    // Gradients first (vectorizable: every slice has the length `side`, so
+    // no bounds checks in the loop), then keep the strong ones.
+    gxs.resize(side * side, 0.0);
+    gys.resize(side * side, 0.0);
+    m2s.resize(side * side, 0.0);
+    let rows = gxs.chunks_exact_mut(side).zip(gys.chunks_exact_mut(side)).zip(m2s.chunks_exact_mut(side));
+    for (j, ((gxr, gyr), m2r)) in rows.enumerate() {
+        let up = &sm[j * inner + 1..][..side];
+        let left = &sm[(j + 1) * inner..][..side];
+        let right = &sm[(j + 1) * inner + 2..][..side];
+        let dn = &sm[(j + 2) * inner + 1..][..side];
         for i in 0..side {
-            let gx = 0.5 * (mid[i + 2] - mid[i]);
-            let gy = 0.5 * (dn[i + 1] - up[i + 1]);
+            let gx = 0.5 * (right[i] - left[i]);
+            let gy = 0.5 * (dn[i] - up[i]);
             gxr[i] = gx;
             gyr[i] = gy;
-            let m = gx * gx + gy * gy;
-            // A select, not `f32::max` (whose NaN rule stops vectorization).
-            g_max = if m > g_max { m } else { g_max };
+            m2r[i] = gx * gx + gy * gy;
         }
     }
+    let g_max = lane_max(m2s);
     // Flat pixels carry nothing but noise (and cost time): only pixels with
     // a real gradient are kept (a symmetric threshold, so no bias).
     let floor = 0.02 * g_max;
-    let mut out = Vec::with_capacity(side * side / 2);
+    pixels.clear();
     if g_max <= 0.0 {
-        return out;
+        return;
     }
+    // Branch-free compaction: every candidate pixel is written at the end
+    // and the end advances only for those kept (which pixels pass is
+    // unpredictable, and mispredicted branches cost more than the stores).
+    let cap = side * side;
+    for v in [&mut pixels.x, &mut pixels.y, &mut pixels.gx, &mut pixels.gy, &mut pixels.m2] {
+        v.resize(cap, 0.0);
+    }
+    let mut n = 0usize;
+    let ri = ri as isize;
     for j in 0..side {
-        let y = (cy - ri + j as i64) as f64;
+        let y = (j as isize - ri) as f64;
         let dy = y - centre.y;
-        if dy * dy >= reach2 {
+        let left = reach2 - dy * dy;
+        if left <= 0.0 {
             continue;
         }
-        for i in 0..side {
-            let (gx, gy) = (gxs[j * side + i], gys[j * side + i]);
-            let m2f = gx * gx + gy * gy;
-            if m2f <= floor {
-                continue;
-            }
-            let x = (cx - ri + i as i64) as f64;
+        // The columns that can be inside the disc (the exact test follows).
+        let span = left.sqrt();
+        let lo = ((centre.x - span).floor() as isize + ri).max(0) as usize;
+        let hi = ((centre.x + span).ceil() as isize + ri + 1).clamp(0, side as isize) as usize;
+        let row = j * side;
+        for i in lo.min(hi)..hi {
+            let m2f = m2s[row + i];
+            let x = (i as isize - ri) as f64;
             let dx = x - centre.x;
-            if dx * dx + dy * dy >= reach2 {
-                continue;
-            }
-            let (gx, gy, m2) = (gx as f64, gy as f64, m2f as f64);
-            let inv = 1.0 / m2.sqrt();
-            out.push(Px { p: Vector2::new(x, y), g: Vector2::new(gx, gy), m2, gu: Vector2::new(gx * inv, gy * inv) });
+            let keep = (m2f > floor) & (dx * dx + dy * dy < reach2);
+            pixels.x[n] = x as f32;
+            pixels.y[n] = y as f32;
+            pixels.gx[n] = gxs[row + i];
+            pixels.gy[n] = gys[row + i];
+            pixels.m2[n] = m2f;
+            n += keep as usize;
         }
     }
-    out
+    for v in [&mut pixels.x, &mut pixels.y, &mut pixels.gx, &mut pixels.gy, &mut pixels.m2] {
+        v.truncate(n);
+    }
 }
+}
+
+/// Largest element (0 for none), lane-wise so it vectorizes.
+#[inline(always)]
+fn lane_max(v: &[f32]) -> f32 {
+    let mut m = [0f32; LANES];
+    let mut chunks = v.chunks_exact(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            // A select, not `f32::max` (whose NaN rule stops vectorization).
+            m[l] = if c[l] > m[l] { c[l] } else { m[l] };
+        }
+    }
+    for &x in chunks.remainder() {
+        m[0] = if x > m[0] { x } else { m[0] };
+    }
+    m.iter().fold(0f32, |a, &b| if b > a { b } else { a })
 }
 
 /// Weaker half-edge over stronger one, per line, below which the corner is
@@ -256,23 +436,39 @@ const MIN_HALF_EDGE_BALANCE: f64 = 0.3;
 
 /// Iterated two-line fit starting at `q` (see the module docs): the corner
 /// and whether all four half-edges are there (an X-junction). `None` when
-/// it fails.
+/// it fails. `near` is scratch space.
 fn fit_lines(
-    pixels: &[Px],
+    pixels: &Pixels,
+    near: &mut Pixels,
+    doubled: &mut (Vec<f32>, Vec<f32>),
     mut q: Vector2<f64>,
     radius: f64,
     blur: f64,
 ) -> Option<(Vector2<f64>, bool)> {
     let r2 = radius * radius;
+    // The estimate moves little: the disc around the start (grown by the
+    // largest move allowed) bounds every iteration's pixels.
+    let reach = radius + 1.5;
+    near.clear();
+    for i in 0..pixels.len() {
+        let (dx, dy) = (pixels.x[i] as f64 - q.x, pixels.y[i] as f64 - q.y);
+        if dx * dx + dy * dy < reach * reach && pixels.m2[i] > 0.0 {
+            near.push(
+                pixels.x[i],
+                pixels.y[i],
+                pixels.gx[i],
+                pixels.gy[i],
+                pixels.m2[i],
+            );
+        }
+    }
+    near.pad();
     // Edge normals from the doubled-angle gradient field: two clusters
     // (2-means on the doubled angle, |g|^2-weighted).
-    let doubled: Vec<Vector2<f64>> = pixels
-        .iter()
-        .filter(|p| (p.p - q).norm_squared() < r2)
-        .map(|p| Vector2::new(p.g.x * p.g.x - p.g.y * p.g.y, 2.0 * p.g.x * p.g.y))
-        .collect();
     let mut normals = {
-        let sum: Vector2<f64> = doubled.iter().sum();
+        let (d0, d1) = (&mut doubled.0, &mut doubled.1);
+        doubled_gradients(near, q, r2, d0, d1);
+        let sum = doubled_sums(d0, d1, None);
         let m = if sum.norm() > 0.0 {
             sum / sum.norm()
         } else {
@@ -281,10 +477,9 @@ fn fit_lines(
         let o = Vector2::new(-m.y, m.x);
         let mut c = [o, -o];
         for _ in 0..3 {
-            let mut acc = [Vector2::zeros(), Vector2::zeros()];
-            for d in &doubled {
-                acc[usize::from(d.dot(&c[0]) < d.dot(&c[1]))] += d;
-            }
+            // Those nearer c[1] (the rest is the total minus them).
+            let a1 = doubled_sums(d0, d1, Some(c[0] - c[1]));
+            let acc = [sum - a1, a1];
             for k in 0..2 {
                 if acc[k].norm() > 0.0 {
                     c[k] = acc[k] / acc[k].norm();
@@ -303,54 +498,17 @@ fn fit_lines(
     let band = 3.0 * blur + 1.0;
     let keep_out = blur + 1.0;
     let cos_tol = 30f64.to_radians().cos();
-    // The estimate moves little: the disc around the start (grown by the
-    // largest move allowed) bounds every iteration's pixels.
-    let reach = radius + 1.5;
+    let cos2 = cos_tol * cos_tol;
     // Edge strength on either side of the corner, per line: an X-corner has
     // all four half-edges, an L or T junction (the board's rim, clutter)
     // lacks one.
     let mut halves = [[0.0f64; 2]; 2];
-    let near: Vec<Px> = pixels
-        .iter()
-        .copied()
-        .filter(|p| (p.p - q).norm_squared() < reach * reach)
-        .collect();
     for _ in 0..4 {
-        // Per line: sum w, sum w d, sum w d d^T (upper triangle).
-        let mut acc = [[0.0f64; 6]; 2];
-        halves = [[0.0f64; 2]; 2];
-        for px in &near {
-            let dq = px.p - q;
-            if dq.norm_squared() >= r2 {
-                continue;
-            }
-            let s0 = normals[0].dot(&dq);
-            let s1 = normals[1].dot(&dq);
-            let c0 = px.gu.dot(&normals[0]).abs();
-            let c1 = px.gu.dot(&normals[1]).abs();
-            // Flat weight inside the disc (symmetric about q, so no bias); a
-            // taper would waste the far, well-separated pixels.
-            let w = px.m2;
-            for (k, (own, other, c)) in [(s0.abs(), s1, c0), (s1.abs(), s0, c1)]
-                .into_iter()
-                .enumerate()
-            {
-                if own > band || other.abs() < keep_out || c < cos_tol {
-                    continue;
-                }
-                halves[k][usize::from(other > 0.0)] += w;
-                let a = &mut acc[k];
-                a[0] += w;
-                a[1] += w * dq.x;
-                a[2] += w * dq.y;
-                a[3] += w * dq.x * dq.x;
-                a[4] += w * dq.x * dq.y;
-                a[5] += w * dq.y * dq.y;
-            }
-        }
+        let sums = line_sums(near, q, normals, r2, band, keep_out, cos2);
+        halves = [[sums[0][6], sums[0][7]], [sums[1][6], sums[1][7]]];
         let mut centre = [Vector2::zeros(); 2];
         for k in 0..2 {
-            let a = &acc[k];
+            let a = &sums[k];
             if a[0] <= 0.0 {
                 return None;
             }
@@ -379,6 +537,142 @@ fn fit_lines(
     }
     let balanced = |h: [f64; 2]| h[0].min(h[1]) >= MIN_HALF_EDGE_BALANCE * h[0].max(h[1]);
     Some((q, balanced(halves[0]) && balanced(halves[1])))
+}
+
+crate::filter::multiversion! {
+/// The doubled-angle gradients `(gx^2 - gy^2, 2 gx gy)` of the pixels
+/// within `sqrt(r2)` of `q` (zero elsewhere) into `d0`, `d1`.
+fn doubled_gradients(px: &Pixels, q: Vector2<f64>, r2: f64, d0: &mut Vec<f32>, d1: &mut Vec<f32>) -> () {
+    let (qx, qy, r2) = (q.x as f32, q.y as f32, r2 as f32);
+    d0.clear();
+    d1.clear();
+    d0.resize(px.len(), 0.0);
+    d1.resize(px.len(), 0.0);
+    let it = d0.iter_mut().zip(d1.iter_mut()).zip(px.x.iter().zip(&px.y)).zip(px.gx.iter().zip(&px.gy));
+    for (((a, b), (&x, &y)), (&gx, &gy)) in it {
+        let (dx, dy) = (x - qx, y - qy);
+        let inside = dx * dx + dy * dy < r2;
+        *a = if inside { gx * gx - gy * gy } else { 0.0 };
+        *b = if inside { 2.0 * gx * gy } else { 0.0 };
+    }
+}
+}
+
+crate::filter::multiversion! {
+/// Sum of the doubled gradients `d`; with `split`, only of those with
+/// `d . split < 0` (2-means: those nearer the second centre).
+fn doubled_sums(d0: &[f32], d1: &[f32], split: Option<Vector2<f64>>) -> Vector2<f64> {
+    let (sx, sy) = split.map_or((0.0, 0.0), |s| (s.x as f32, s.y as f32));
+    // Without a split every pixel counts: `d . split = 0` is kept too.
+    let limit = if split.is_some() { 0.0f32 } else { f32::INFINITY };
+    let mut total = Vector2::zeros();
+    for (b0, b1) in d0.chunks(BLOCK).zip(d1.chunks(BLOCK)) {
+        let mut acc = [[0f32; LANES]; 2];
+        for (a, b) in b0.chunks_exact(LANES).zip(b1.chunks_exact(LANES)) {
+            let a: &[f32; LANES] = a.try_into().expect("chunk of LANES");
+            let b: &[f32; LANES] = b.try_into().expect("chunk of LANES");
+            for l in 0..LANES {
+                // A bit mask, not a branch or select: this vectorizes.
+                let keep = 0u32.wrapping_sub((a[l] * sx + b[l] * sy < limit) as u32);
+                acc[0][l] += f32::from_bits(a[l].to_bits() & keep);
+                acc[1][l] += f32::from_bits(b[l].to_bits() & keep);
+            }
+        }
+        total += Vector2::new(lane_sum(&acc[0]), lane_sum(&acc[1]));
+    }
+    total
+}
+}
+
+/// Sum of the lanes, in f64.
+#[inline(always)]
+fn lane_sum(v: &[f32; LANES]) -> f64 {
+    v.iter().map(|&x| x as f64).sum()
+}
+
+crate::filter::multiversion! {
+/// One pass of the two-line fit: per line `k`, the `|g|^2`-weighted sums
+/// over its edge band (`[sum w, sum w dx, sum w dy, sum w dx^2, sum w dx dy,
+/// sum w dy^2, half-edge on the negative side, on the positive side]`,
+/// offsets from `q`). Branch-free over [`LANES`] lanes so it vectorizes.
+#[allow(clippy::too_many_arguments)]
+fn line_sums(
+    px: &Pixels,
+    q: Vector2<f64>,
+    normals: [Vector2<f64>; 2],
+    r2: f64,
+    band: f64,
+    keep_out: f64,
+    cos2: f64,
+) -> [[f64; 8]; 2] {
+    let (qx, qy) = (q.x as f32, q.y as f32);
+    let (n0x, n0y, n1x, n1y) = (normals[0].x as f32, normals[0].y as f32, normals[1].x as f32, normals[1].y as f32);
+    let (r2, band, keep_out, cos2) = (r2 as f32, band as f32, keep_out as f32, cos2 as f32);
+    let mut out = [[0.0f64; 8]; 2];
+    for block in 0..px.len().div_ceil(BLOCK) {
+        let range = block * BLOCK..(block * BLOCK + BLOCK).min(px.len());
+        // Per line: sum w, w dx, w dy, w dx^2, w dx dy, w dy^2 and the
+        // half-edge on the positive side, lane by lane.
+        let mut acc = [[[0f32; LANES]; 7]; 2];
+        let chunks = px.x[range.clone()]
+            .chunks_exact(LANES)
+            .zip(px.y[range.clone()].chunks_exact(LANES))
+            .zip(px.gx[range.clone()].chunks_exact(LANES))
+            .zip(px.gy[range.clone()].chunks_exact(LANES))
+            .zip(px.m2[range].chunks_exact(LANES));
+        for ((((x, y), gx), gy), m2) in chunks {
+            // Every step lane-wise and branch-free (`&`, selects), so the
+            // compiler keeps the lanes in one vector register.
+            let mut dx = [0f32; LANES];
+            let mut dy = [0f32; LANES];
+            let mut w = [[0f32; LANES]; 2];
+            let mut pos = [[0f32; LANES]; 2];
+            for l in 0..LANES {
+                dx[l] = x[l] - qx;
+                dy[l] = y[l] - qy;
+                let inside = dx[l] * dx[l] + dy[l] * dy[l] < r2;
+                let s0 = n0x * dx[l] + n0y * dy[l];
+                let s1 = n1x * dx[l] + n1y * dy[l];
+                let g0 = gx[l] * n0x + gy[l] * n0y;
+                let g1 = gx[l] * n1x + gy[l] * n1y;
+                // |g . n| >= cos_tol |g|, squared.
+                let c = cos2 * m2[l];
+                let keep0 = inside & (s0.abs() <= band) & (s1.abs() >= keep_out) & (g0 * g0 >= c);
+                let keep1 = inside & (s1.abs() <= band) & (s0.abs() >= keep_out) & (g1 * g1 >= c);
+                w[0][l] = if keep0 { m2[l] } else { 0.0 };
+                w[1][l] = if keep1 { m2[l] } else { 0.0 };
+                pos[0][l] = if s1 > 0.0 { w[0][l] } else { 0.0 };
+                pos[1][l] = if s0 > 0.0 { w[1][l] } else { 0.0 };
+            }
+            for k in 0..2 {
+                let a = &mut acc[k];
+                for l in 0..LANES {
+                    let wk = w[k][l];
+                    let (wx, wy) = (wk * dx[l], wk * dy[l]);
+                    a[0][l] += wk;
+                    a[1][l] += wx;
+                    a[2][l] += wy;
+                    a[3][l] += wx * dx[l];
+                    a[4][l] += wx * dy[l];
+                    a[5][l] += wy * dy[l];
+                    a[6][l] += pos[k][l];
+                }
+            }
+        }
+        for k in 0..2 {
+            for j in 0..7 {
+                out[k][j] += lane_sum(&acc[k][j]);
+            }
+        }
+    }
+    for o in &mut out {
+        // Negative side = all - positive side (it is only compared with
+        // the positive one, so the rounding does not matter).
+        o[7] = o[6];
+        o[6] = o[0] - o[7];
+    }
+    out
+}
 }
 
 /// Edge width between two edge-adjacent corners `a` and `b`: the 10-90 %
@@ -465,7 +759,16 @@ mod tests {
             let t = v.corners[22].unwrap();
             let init = Vector2::new(t[0] + 0.7, t[1] - 0.5);
             let blur = (2.5f64 * 2.5 + 1.0).sqrt();
-            let r = refine_corner(&v.image.view(), init, 20.0, 3.0, 1.0, blur).expect("refined");
+            let r = refine_corner(
+                &mut Scratch::default(),
+                &v.image.view(),
+                init,
+                20.0,
+                3.0,
+                1.0,
+                blur,
+            )
+            .expect("refined");
             e2 += (r.pos - Vector2::new(t[0], t[1])).norm_squared();
         }
         let rms = (e2 / 10.0).sqrt();
@@ -477,9 +780,10 @@ mod tests {
     fn refinement_refuses_windows_off_the_image() {
         let data = vec![0u8; 32 * 32];
         let img = GrayImage::new(&data, 32, 32, 32).unwrap();
-        assert!(refine_corner(&img, Vector2::new(2.0, 2.0), 6.0, 2.0, 1.0, 1.5).is_none());
-        assert!(refine_corner(&img, Vector2::new(f64::NAN, 2.0), 6.0, 2.0, 1.0, 1.5).is_none());
-        assert!(refine_corner(&img, Vector2::new(16.0, 16.0), 6.0, 2.0, 1.0, 1.5).is_none());
+        let s = &mut Scratch::default();
+        assert!(refine_corner(s, &img, Vector2::new(2.0, 2.0), 6.0, 2.0, 1.0, 1.5).is_none());
+        assert!(refine_corner(s, &img, Vector2::new(f64::NAN, 2.0), 6.0, 2.0, 1.0, 1.5).is_none());
+        assert!(refine_corner(s, &img, Vector2::new(16.0, 16.0), 6.0, 2.0, 1.0, 1.5).is_none());
     }
 
     #[test]
