@@ -1,5 +1,6 @@
 //! Loop the detector over bench images for a profiler:
-//! `detect_profile DIR PREFIX [SECONDS]` (PGM files from `detect_bench`).
+//! `detect_profile DIR PREFIX [SECONDS]` (PGM files from `detect_bench`,
+//! e.g. those `tools/bench/detect_vs_opencv.py` leaves in its output folder).
 use std::time::Instant;
 
 use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig, GrayBuffer};
@@ -31,26 +32,34 @@ fn main() -> anyhow::Result<()> {
         });
     }
     let cfg = DetectorConfig::new(BoardSize::new(9, 6)?);
-    // Per image: the fastest of many runs (robust to a loaded machine),
-    // then the median over images; plus the plain mean for profiling.
+    // Like the benchmark: each image seven times in a row (median), then
+    // the median over images; rounds repeat until the time is up, and the
+    // fastest round is reported (robust to a loaded machine).
     let t = Instant::now();
-    let mut best = vec![f64::INFINITY; imgs.len()];
-    let mut n = 0usize;
+    let mut rounds = Vec::new();
     let mut found = 0usize;
-    while t.elapsed().as_secs_f64() < secs {
-        for (k, img) in imgs.iter().enumerate() {
-            let s = Instant::now();
-            found += detect_chessboard(&img.view(), &cfg).found as usize;
-            best[k] = best[k].min(s.elapsed().as_secs_f64() * 1e3);
-            n += 1;
+    while t.elapsed().as_secs_f64() < secs || rounds.is_empty() {
+        let mut per_image = Vec::new();
+        for img in &imgs {
+            let mut ts = Vec::new();
+            for _ in 0..7 {
+                let s = Instant::now();
+                found += detect_chessboard(&img.view(), &cfg).found as usize;
+                ts.push(s.elapsed().as_secs_f64() * 1e3);
+            }
+            ts.sort_by(f64::total_cmp);
+            per_image.push(ts[3]);
         }
+        per_image.sort_by(f64::total_cmp);
+        rounds.push(per_image[per_image.len() / 2]);
     }
-    best.sort_by(f64::total_cmp);
+    rounds.sort_by(f64::total_cmp);
     println!(
-        "{prefix:8} {} images, {n} runs, mean {:.3} ms, median of per-image best {:.3} ms, found {found}",
+        "{prefix:8} {} images, {} rounds, best round {:.3} ms, median round {:.3} ms, found {found}",
         imgs.len(),
-        t.elapsed().as_secs_f64() * 1e3 / n as f64,
-        best[best.len() / 2]
+        rounds.len(),
+        rounds[0],
+        rounds[rounds.len() / 2]
     );
     Ok(())
 }

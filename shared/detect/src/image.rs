@@ -76,6 +76,11 @@ impl<'a> GrayImage<'a> {
         &self.data[start..start + self.width]
     }
 
+    /// The underlying bytes (row `y` starts at `y * stride`).
+    pub(crate) fn data(&self) -> &'a [u8] {
+        self.data
+    }
+
     /// The pixel at (x, y); callers keep x < width, y < height.
     #[inline]
     pub fn get(&self, x: usize, y: usize) -> u8 {

@@ -693,15 +693,38 @@ pub(crate) fn edge_width(img: &GrayImage<'_>, a: Vector2<f64>, b: Vector2<f64>) 
     let count = (2.0 * half / step) as usize + 1;
     // Average three parallel profiles spread along the edge: noise would
     // otherwise steepen the measured slope.
-    let mut prof = vec![0f64; count];
+    let mut prof = [0f64; MAX_PROFILE];
+    let prof = &mut prof[..count];
     let spread = 0.12 * len;
-    for o in -1..=1 {
-        let base = mid + t * (spread * o as f64);
-        for (k, v) in prof.iter_mut().enumerate() {
-            let s = -half + k as f64 * step;
+    // Every sample lies in the box of the profiles' end points: one bounds
+    // test for all of them (the sampling loop is this function's cost).
+    let ends = [-1.0, 1.0].map(|o| {
+        let base = mid + t * (spread * o);
+        [
+            base + n * -half,
+            base + n * (-half + (count - 1) as f64 * step),
+        ]
+    });
+    // (A margin for the rounding of the points in between.)
+    let (wm, hm) = (
+        img.width() as f64 - 1.0 - 1e-6,
+        img.height() as f64 - 1.0 - 1e-6,
+    );
+    let inside = ends
+        .iter()
+        .flatten()
+        .all(|p| p.x >= 0.0 && p.y >= 0.0 && p.x < wm && p.y < hm);
+    if !inside {
+        return None;
+    }
+    let bases = [-1.0, 0.0, 1.0].map(|o| mid + t * (spread * o));
+    for (k, v) in prof.iter_mut().enumerate() {
+        let s = -half + k as f64 * step;
+        let at = |base: Vector2<f64>| {
             let p = base + n * s;
-            *v += sample_u8(img, p.x, p.y)? / 3.0;
-        }
+            bilinear_u8(img, p.x, p.y)
+        };
+        *v = (at(bases[0]) + at(bases[1]) + at(bases[2])) / 3.0;
     }
     let lo = 0.5 * (prof[0] + prof[1]);
     let hi = 0.5 * (prof[count - 1] + prof[count - 2]);
@@ -721,25 +744,30 @@ pub(crate) fn edge_width(img: &GrayImage<'_>, a: Vector2<f64>, b: Vector2<f64>) 
     Some(2.563 * sigma)
 }
 
-/// Bilinear sample of an 8-bit image; `None` outside.
-pub(crate) fn sample_u8(img: &GrayImage<'_>, x: f64, y: f64) -> Option<f64> {
-    if !(x >= 0.0 && y >= 0.0) {
-        return None;
-    }
+/// Samples of an edge profile at most: `2 * 10 / 0.5 + 1`.
+const MAX_PROFILE: usize = 41;
+
+/// Bilinear sample of an 8-bit image at a point the caller has checked
+/// (`0 <= x, x + 1 < width`, same for y).
+#[inline(always)]
+fn bilinear_u8(img: &GrayImage<'_>, x: f64, y: f64) -> f64 {
     // Non-negative: truncation is floor (and much cheaper than `floor()` on
     // the baseline x86-64 target).
     let x0 = x as usize;
     let y0 = y as usize;
-    if x0 + 1 >= img.width() || y0 + 1 >= img.height() {
-        return None;
-    }
     let fx = x - x0 as f64;
     let fy = y - y0 as f64;
-    let r0 = img.row(y0);
-    let r1 = img.row(y0 + 1);
-    let top = r0[x0] as f64 * (1.0 - fx) + r0[x0 + 1] as f64 * fx;
-    let bot = r1[x0] as f64 * (1.0 - fx) + r1[x0 + 1] as f64 * fx;
-    Some(top * (1.0 - fy) + bot * fy)
+    // Wrapping index arithmetic: in range by the caller's check (and the
+    // slice indexing below still checks), while the release profile's
+    // overflow checks made this the loop's cost.
+    let (data, stride) = (img.data(), img.stride());
+    let i = y0.wrapping_mul(stride).wrapping_add(x0);
+    let (a, b) = (data[i] as f64, data[i.wrapping_add(1)] as f64);
+    let j = i.wrapping_add(stride);
+    let (c, d) = (data[j] as f64, data[j.wrapping_add(1)] as f64);
+    let top = a * (1.0 - fx) + b * fx;
+    let bot = c * (1.0 - fx) + d * fx;
+    top * (1.0 - fy) + bot * fy
 }
 
 #[cfg(test)]
