@@ -77,6 +77,19 @@ impl Pixels {
         self.m2.push(m2);
     }
 
+    /// Set the length (new pixels are zero).
+    fn resize(&mut self, n: usize) {
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.gx,
+            &mut self.gy,
+            &mut self.m2,
+        ] {
+            v.resize(n, 0.0);
+        }
+    }
+
     /// Pad to a multiple of [`LANES`] with pixels that weigh nothing.
     fn pad(&mut self) {
         while self.x.len() % LANES != 0 {
@@ -111,9 +124,14 @@ pub(crate) struct Scratch {
     gy: Vec<f32>,
     m2: Vec<f32>,
     pixels: Pixels,
+    /// Box-sized staging for `pixels`.
+    staged: Pixels,
     near: Pixels,
-    doubled: (Vec<f32>, Vec<f32>),
+    doubled: Doubled,
 }
+
+/// Doubled-angle gradients of the fit's pixels, and the 2-means' selection.
+type Doubled = (Vec<f32>, Vec<f32>, (Vec<f32>, Vec<f32>));
 
 /// Refine a corner near `init`.
 ///
@@ -145,17 +163,15 @@ pub(crate) fn refine_corner(
     // Everything below works relative to the centre pixel.
     let centre = Vector2::new(cx as f64, cy as f64);
     let init_rel = init - centre;
-    window_gradients(
-        scratch,
-        img,
-        cx,
-        cy,
-        ri,
-        kr,
-        smooth_sigma,
-        init_rel,
-        radius + max_shift,
-    );
+    let ro = radius.min((3.0 * blur).max(6.0));
+    // The pixels any stage can use: the line fit's disc around the start
+    // (see `fit_lines`), and stage 1's and the uncertainty's smaller disc
+    // around an estimate at most `max_shift` away. (The window test above
+    // keeps the larger box, so which corners are refined does not depend
+    // on this.)
+    let reach = (radius + 1.5).max(ro + max_shift);
+    let ri = reach.ceil() as i64 + 1;
+    window_gradients(scratch, img, cx, cy, ri, kr, smooth_sigma, init_rel, reach);
     let Scratch {
         pixels,
         near,
@@ -166,7 +182,6 @@ pub(crate) fn refine_corner(
         return None;
     }
     pixels.pad();
-    let ro = radius.min((3.0 * blur).max(6.0));
     let hole = (2.0 * blur * blur).max(1e-9);
     let weight = |d2: f64, r2: f64| {
         let t = 1.0 - d2 / r2;
@@ -174,7 +189,7 @@ pub(crate) fn refine_corner(
     };
     // The line fit starts from the grid's estimate (good to a pixel or two,
     // well inside its capture range); stage 1 is the fallback when it fails.
-    let q = match fit_lines(pixels, near, doubled, init_rel, radius, blur) {
+    let q = match fit_lines(pixels, reach, near, doubled, init_rel, radius, blur) {
         // An L or T junction is no chessboard corner, however well it fits.
         Some((_, false)) => return None,
         Some((lines, true)) if (lines - init_rel).norm() <= max_shift => lines,
@@ -260,7 +275,13 @@ pub(crate) fn refine_corner(
 fn filter_row(kernel: &[f32], src: &[f32], out: &mut [f32]) {
     if let Ok(k) = <&[f32; 5]>::try_from(kernel) {
         let n = out.len();
-        let t: [&[f32]; 5] = std::array::from_fn(|j| &src[j..j + n]);
+        let t = [
+            &src[..n],
+            &src[1..n + 1],
+            &src[2..n + 2],
+            &src[3..n + 3],
+            &src[4..n + 4],
+        ];
         for (i, o) in out.iter_mut().enumerate() {
             let mut d = 0.0f32;
             d += k[0] * t[0][i];
@@ -307,24 +328,38 @@ fn window_gradients(
         scratch.kernel = k.iter().map(|v| (v / s) as f32).collect();
         scratch.kernel_sigma = sigma;
     }
-    let Scratch { kernel, row, hpass, sm, gx: gxs, gy: gys, m2: m2s, pixels, .. } = scratch;
+    let Scratch { kernel, row, hpass, sm, gx: gxs, gy: gys, m2: m2s, pixels, staged, .. } = scratch;
     let (x0, y0) = ((cx - ri - pad) as usize, (cy - ri - pad) as usize);
     // `inner` = side + 2: the box grown by one pixel for the differences.
     let inner = pside - 2 * kr as usize;
-    hpass.resize(pside * inner, 0.0);
-    row.resize(pside, 0.0);
-    for (j, out) in hpass.chunks_exact_mut(inner).enumerate() {
+    // Every working row is `stride` long, a whole number of vectors: the
+    // filter loops then have no scalar remainders (on rows this short they
+    // cost as much as the vector part). Columns past the box compute
+    // garbage from the zero padding; nothing valid ever reads them (each
+    // column of a pass depends on the same or the next two columns only).
+    let stride = inner.next_multiple_of(LANES);
+    let taps = kernel.len();
+    row.clear();
+    row.resize(stride + taps, 0.0);
+    hpass.resize(pside * stride, 0.0);
+    for (j, out) in hpass.chunks_exact_mut(stride).enumerate() {
         for (r, &v) in row.iter_mut().zip(&img.row(y0 + j)[x0..x0 + pside]) {
             *r = v as f32;
         }
-        filter_row(kernel, row, out);
+        filter_row(kernel, &row[..stride + taps - 1], out);
     }
-    sm.resize(inner * inner, 0.0);
-    let nk = kernel.len();
-    for (j, out) in sm.chunks_exact_mut(inner).enumerate() {
+    // Two spare columns at the end for the gradients of the last row.
+    sm.resize(inner * stride + LANES, 0.0);
+    for (j, out) in sm.chunks_exact_mut(stride).enumerate().take(inner) {
         // Vertical pass: the same tap loop, over rows.
         if let Ok(k) = <&[f32; 5]>::try_from(&kernel[..]) {
-            let t: [&[f32]; 5] = std::array::from_fn(|m| &hpass[(j + m) * inner..(j + m + 1) * inner]);
+            // (Not `array::map`: it is not inlined into this function.)
+            let rows = &hpass[j * stride..(j + 5) * stride];
+            let (r0, rest) = rows.split_at(stride);
+            let (r1, rest) = rest.split_at(stride);
+            let (r2, rest) = rest.split_at(stride);
+            let (r3, r4) = rest.split_at(stride);
+            let t = [r0, r1, r2, r3, r4];
             for (i, o) in out.iter_mut().enumerate() {
                 let mut d = 0.0f32;
                 d += k[0] * t[0][i];
@@ -337,27 +372,27 @@ fn window_gradients(
             continue;
         }
         out.fill(0.0);
-        for k in 0..nk {
+        for k in 0..taps {
             let kv = kernel[k];
-            let src = &hpass[(j + k) * inner..(j + k + 1) * inner];
+            let src = &hpass[(j + k) * stride..(j + k + 1) * stride];
             for (o, &v) in out.iter_mut().zip(src) {
                 *o += kv * v;
             }
         }
     }
     let reach2 = reach * reach;
-    // Gradients first (vectorizable: every slice has the length `side`, so
-    // no bounds checks in the loop), then keep the strong ones.
-    gxs.resize(side * side, 0.0);
-    gys.resize(side * side, 0.0);
-    m2s.resize(side * side, 0.0);
-    let rows = gxs.chunks_exact_mut(side).zip(gys.chunks_exact_mut(side)).zip(m2s.chunks_exact_mut(side));
+    // Gradients first (whole vectors, no bounds checks in the loop), then
+    // keep the strong ones. Gradient rows have the working stride too.
+    gxs.resize(side * stride, 0.0);
+    gys.resize(side * stride, 0.0);
+    m2s.resize(side * stride, 0.0);
+    let rows = gxs.chunks_exact_mut(stride).zip(gys.chunks_exact_mut(stride)).zip(m2s.chunks_exact_mut(stride));
     for (j, ((gxr, gyr), m2r)) in rows.enumerate() {
-        let up = &sm[j * inner + 1..][..side];
-        let left = &sm[(j + 1) * inner..][..side];
-        let right = &sm[(j + 1) * inner + 2..][..side];
-        let dn = &sm[(j + 2) * inner + 1..][..side];
-        for i in 0..side {
+        let up = &sm[j * stride + 1..][..stride];
+        let left = &sm[(j + 1) * stride..][..stride];
+        let right = &sm[(j + 1) * stride + 2..][..stride];
+        let dn = &sm[(j + 2) * stride + 1..][..stride];
+        for i in 0..stride {
             let gx = 0.5 * (right[i] - left[i]);
             let gy = 0.5 * (dn[i] - up[i]);
             gxr[i] = gx;
@@ -365,7 +400,8 @@ fn window_gradients(
             m2r[i] = gx * gx + gy * gy;
         }
     }
-    let g_max = lane_max(m2s);
+    // Over the box only (the padding columns hold garbage).
+    let g_max = m2s.chunks_exact(stride).map(|r| lane_max(&r[..side])).fold(0f32, |a, b| if b > a { b } else { a });
     // Flat pixels carry nothing but noise (and cost time): only pixels with
     // a real gradient are kept (a symmetric threshold, so no bias).
     let floor = 0.02 * g_max;
@@ -373,14 +409,16 @@ fn window_gradients(
     if g_max <= 0.0 {
         return;
     }
-    // Branch-free compaction: every candidate pixel is written at the end
-    // and the end advances only for those kept (which pixels pass is
-    // unpredictable, and mispredicted branches cost more than the stores).
-    let cap = side * side;
-    for v in [&mut pixels.x, &mut pixels.y, &mut pixels.gx, &mut pixels.gy, &mut pixels.m2] {
-        v.resize(cap, 0.0);
+    // Which pixels pass is unpredictable (mispredicted branches cost more
+    // than the work), so per row a bit mask of the strong ones first, then
+    // a walk over its set bits: the cost follows the kept pixels.
+    // Written in place into box-sized buffers (grown, never shrunk, so not
+    // cleared per corner) and copied over at the end, not pushed: five
+    // capacity checks per pixel showed.
+    if staged.x.len() < side * side {
+        staged.resize(side * side);
     }
-    let mut n = 0usize;
+    let mut n = 0;
     let ri = ri as isize;
     for j in 0..side {
         let y = (j as isize - ri) as f64;
@@ -393,24 +431,55 @@ fn window_gradients(
         let span = left.sqrt();
         let lo = ((centre.x - span).floor() as isize + ri).max(0) as usize;
         let hi = ((centre.x + span).ceil() as isize + ri + 1).clamp(0, side as isize) as usize;
-        let row = j * side;
-        for i in lo.min(hi)..hi {
-            let m2f = m2s[row + i];
-            let x = (i as isize - ri) as f64;
-            let dx = x - centre.x;
-            let keep = (m2f > floor) & (dx * dx + dy * dy < reach2);
-            pixels.x[n] = x as f32;
-            pixels.y[n] = y as f32;
-            pixels.gx[n] = gxs[row + i];
-            pixels.gy[n] = gys[row + i];
-            pixels.m2[n] = m2f;
-            n += keep as usize;
+        let row = &m2s[j * stride..j * stride + side];
+        for word in (lo.min(hi) / 64)..hi.div_ceil(64) {
+            let start = word * 64;
+            let chunk = &row[start..(start + 64).min(side)];
+            let mut bits = strong_mask(chunk, floor);
+            // Only the columns lo..hi.
+            if start < lo {
+                bits &= !0u64 << (lo - start);
+            }
+            if hi < start + 64 {
+                bits &= (1u64 << (hi - start)) - 1;
+            }
+            while bits != 0 {
+                let i = start + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let x = (i as isize - ri) as f64;
+                let dx = x - centre.x;
+                if dx * dx + dy * dy < reach2 {
+                    let k = j * stride + i;
+                    staged.x[n] = x as f32;
+                    staged.y[n] = y as f32;
+                    staged.gx[n] = gxs[k];
+                    staged.gy[n] = gys[k];
+                    staged.m2[n] = m2s[k];
+                    n += 1;
+                }
+            }
         }
     }
-    for v in [&mut pixels.x, &mut pixels.y, &mut pixels.gx, &mut pixels.gy, &mut pixels.m2] {
-        v.truncate(n);
+    for (dst, src) in [
+        (&mut pixels.x, &staged.x),
+        (&mut pixels.y, &staged.y),
+        (&mut pixels.gx, &staged.gx),
+        (&mut pixels.gy, &staged.gy),
+        (&mut pixels.m2, &staged.m2),
+    ] {
+        dst.extend_from_slice(&src[..n]);
     }
 }
+}
+
+/// Bit `i` set where `v[i] > floor` (`v` at most 64 long).
+#[inline(always)]
+fn strong_mask(v: &[f32], floor: f32) -> u64 {
+    let mut bits = 0u64;
+    for (i, &m) in v.iter().enumerate() {
+        bits |= ((m > floor) as u64) << i;
+    }
+    bits
 }
 
 /// Largest element (0 for none), lane-wise so it vectorizes.
@@ -439,36 +508,44 @@ const MIN_HALF_EDGE_BALANCE: f64 = 0.3;
 /// it fails. `near` is scratch space.
 fn fit_lines(
     pixels: &Pixels,
-    near: &mut Pixels,
-    doubled: &mut (Vec<f32>, Vec<f32>),
+    pixels_reach: f64,
+    near_buf: &mut Pixels,
+    doubled: &mut Doubled,
     mut q: Vector2<f64>,
     radius: f64,
     blur: f64,
 ) -> Option<(Vector2<f64>, bool)> {
     let r2 = radius * radius;
     // The estimate moves little: the disc around the start (grown by the
-    // largest move allowed) bounds every iteration's pixels.
+    // largest move allowed) bounds every iteration's pixels. `pixels` are
+    // those within `pixels_reach` of the start: when that is no more, they
+    // are the disc already.
     let reach = radius + 1.5;
-    near.clear();
-    for i in 0..pixels.len() {
-        let (dx, dy) = (pixels.x[i] as f64 - q.x, pixels.y[i] as f64 - q.y);
-        if dx * dx + dy * dy < reach * reach && pixels.m2[i] > 0.0 {
-            near.push(
-                pixels.x[i],
-                pixels.y[i],
-                pixels.gx[i],
-                pixels.gy[i],
-                pixels.m2[i],
-            );
+    let near = if pixels_reach <= reach {
+        pixels
+    } else {
+        near_buf.clear();
+        for i in 0..pixels.len() {
+            let (dx, dy) = (pixels.x[i] as f64 - q.x, pixels.y[i] as f64 - q.y);
+            if dx * dx + dy * dy < reach * reach && pixels.m2[i] > 0.0 {
+                near_buf.push(
+                    pixels.x[i],
+                    pixels.y[i],
+                    pixels.gx[i],
+                    pixels.gy[i],
+                    pixels.m2[i],
+                );
+            }
         }
-    }
-    near.pad();
+        near_buf.pad();
+        &*near_buf
+    };
     // Edge normals from the doubled-angle gradient field: two clusters
     // (2-means on the doubled angle, |g|^2-weighted).
     let mut normals = {
-        let (d0, d1) = (&mut doubled.0, &mut doubled.1);
+        let (d0, d1, kept) = (&mut doubled.0, &mut doubled.1, &mut doubled.2);
         doubled_gradients(near, q, r2, d0, d1);
-        let sum = doubled_sums(d0, d1, None);
+        let sum = doubled_sums(d0, d1, None, kept);
         let m = if sum.norm() > 0.0 {
             sum / sum.norm()
         } else {
@@ -478,7 +555,7 @@ fn fit_lines(
         let mut c = [o, -o];
         for _ in 0..3 {
             // Those nearer c[1] (the rest is the total minus them).
-            let a1 = doubled_sums(d0, d1, Some(c[0] - c[1]));
+            let a1 = doubled_sums(d0, d1, Some(c[0] - c[1]), kept);
             let acc = [sum - a1, a1];
             for k in 0..2 {
                 if acc[k].norm() > 0.0 {
@@ -560,28 +637,42 @@ fn doubled_gradients(px: &Pixels, q: Vector2<f64>, r2: f64, d0: &mut Vec<f32>, d
 
 crate::filter::multiversion! {
 /// Sum of the doubled gradients `d`; with `split`, only of those with
-/// `d . split < 0` (2-means: those nearer the second centre).
-fn doubled_sums(d0: &[f32], d1: &[f32], split: Option<Vector2<f64>>) -> Vector2<f64> {
-    let (sx, sy) = split.map_or((0.0, 0.0), |s| (s.x as f32, s.y as f32));
-    // Without a split every pixel counts: `d . split = 0` is kept too.
-    let limit = if split.is_some() { 0.0f32 } else { f32::INFINITY };
-    let mut total = Vector2::zeros();
-    for (b0, b1) in d0.chunks(BLOCK).zip(d1.chunks(BLOCK)) {
-        let mut acc = [[0f32; LANES]; 2];
-        for (a, b) in b0.chunks_exact(LANES).zip(b1.chunks_exact(LANES)) {
-            let a: &[f32; LANES] = a.try_into().expect("chunk of LANES");
-            let b: &[f32; LANES] = b.try_into().expect("chunk of LANES");
+/// `d . split < 0` (2-means: those nearer the second centre). `kept` is
+/// scratch space.
+fn doubled_sums(d0: &[f32], d1: &[f32], split: Option<Vector2<f64>>, kept: &mut (Vec<f32>, Vec<f32>)) -> Vector2<f64> {
+    let Some(split) = split else {
+        return Vector2::new(padded_sum(d0), padded_sum(d1));
+    };
+    let (sx, sy) = (split.x as f32, split.y as f32);
+    // Two passes, each in the shape the compiler vectorizes: element-wise
+    // selects (no reduction), then plain lane sums.
+    let (k0, k1) = (&mut kept.0, &mut kept.1);
+    k0.resize(d0.len(), 0.0);
+    k1.resize(d0.len(), 0.0);
+    for (((o0, o1), &a), &b) in k0.iter_mut().zip(k1.iter_mut()).zip(d0).zip(d1) {
+        let keep = a * sx + b * sy < 0.0;
+        *o0 = if keep { a } else { 0.0 };
+        *o1 = if keep { b } else { 0.0 };
+    }
+    Vector2::new(padded_sum(k0), padded_sum(k1))
+}
+}
+
+/// Sum of a slice whose length is a multiple of [`LANES`], in lanes of
+/// `f32` with partial sums in `f64` every [`BLOCK`] elements.
+#[inline(always)]
+fn padded_sum(v: &[f32]) -> f64 {
+    let mut total = 0.0;
+    for block in v.chunks(BLOCK) {
+        let mut acc = [0f32; LANES];
+        for c in block.chunks_exact(LANES) {
             for l in 0..LANES {
-                // A bit mask, not a branch or select: this vectorizes.
-                let keep = 0u32.wrapping_sub((a[l] * sx + b[l] * sy < limit) as u32);
-                acc[0][l] += f32::from_bits(a[l].to_bits() & keep);
-                acc[1][l] += f32::from_bits(b[l].to_bits() & keep);
+                acc[l] += c[l];
             }
         }
-        total += Vector2::new(lane_sum(&acc[0]), lane_sum(&acc[1]));
+        total += lane_sum(&acc);
     }
     total
-}
 }
 
 /// Sum of the lanes, in f64.
