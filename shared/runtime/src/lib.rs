@@ -44,6 +44,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use iceoryx2::identifiers::UniqueListenerId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use rigcal_pipeline::{Iceoryx2Isolation, ResolvedNode, ResolvedPort};
@@ -139,6 +140,7 @@ pub struct Runtime {
     config: ResolvedNode,
     stats: Stats,
     last_status: std::cell::Cell<Instant>,
+    waits: std::cell::RefCell<WaitSets>,
 }
 
 impl Runtime {
@@ -168,6 +170,7 @@ impl Runtime {
             config,
             stats: Stats::default(),
             last_status: std::cell::Cell::new(Instant::now()),
+            waits: Default::default(),
         })
     }
 
@@ -230,6 +233,12 @@ impl Runtime {
 
     /// Blocks until one of `listeners` fires, `timeout` passes, or a
     /// termination signal arrives. Drains the fired listeners' events.
+    ///
+    /// The WaitSet for a given list of listeners is built on the first call
+    /// and reused by every later call with the same list (a node's loop
+    /// passes the same inputs each time), so a wake-up costs one
+    /// `epoll_wait` and the drain, not a new epoll instance and its
+    /// attachments.
     pub fn wait(
         &self,
         listeners: &[&Listener<Ipc>],
@@ -245,32 +254,20 @@ impl Runtime {
                 Err(_) => Ok(Wake::Stop),
             };
         }
-        let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-            .create::<Ipc>()
-            .map_err(|e| err(format!("cannot create a WaitSet: {e:?}")))?;
-        let mut guards = Vec::with_capacity(listeners.len());
-        for l in listeners {
-            guards.push(
-                waitset
-                    .attach_notification(*l)
-                    .map_err(|e| err(format!("cannot attach a listener to the WaitSet: {e:?}")))?,
-            );
-        }
+        let mut waits = self.waits.borrow_mut();
+        let set = waits.get_or_attach(listeners).map_err(err)?;
         let mut fired = Vec::new();
-        let result = waitset
+        let result = set
+            .waitset
             .wait_and_process_once_with_timeout(
                 |id| {
-                    for (i, g) in guards.iter().enumerate() {
-                        if id.has_event_from(g) {
-                            fired.push(i);
-                        }
-                    }
+                    fired.extend(set.ids.iter().position(|a| *a == id));
                     CallbackProgression::Continue
                 },
                 timeout,
             )
             .map_err(|e| err(format!("WaitSet wait failed: {e:?}")))?;
+        drop(waits);
         for &i in &fired {
             // Consume the notifications; the data is read from the subscriber.
             let _ = listeners[i].try_wait(|_| {});
@@ -310,6 +307,66 @@ impl Runtime {
             self.stats.sent.load(Ordering::Relaxed),
             self.stats.dropped.load(Ordering::Relaxed)
         ));
+    }
+}
+
+/// The WaitSets [`Runtime::wait`] has built, one per list of listeners it
+/// was called with (most recently used first, at most
+/// [`WaitSets::CAPACITY`]).
+#[derive(Default)]
+struct WaitSets(Vec<AttachedWaitSet>);
+
+/// A WaitSet with a fixed list of listeners attached.
+///
+/// The attachment guards are forgotten rather than kept: a guard borrows its
+/// listener, which lives in an `Input` that borrows the `Runtime`, so it
+/// cannot be stored here. Forgetting one only leaves the listener's socket
+/// registered in this WaitSet's epoll instance; the kernel drops that
+/// registration when the socket closes, and the whole instance goes when
+/// this entry is evicted or the runtime is dropped. An entry is only used
+/// for the exact listeners (by their system-wide unique ids) it was built
+/// for, all of which are alive whenever `wait` is called with them.
+struct AttachedWaitSet {
+    key: Vec<UniqueListenerId>,
+    /// Boxed: iceoryx2 puts the WaitSet's address into the attachment ids it
+    /// reports, so it must not move when the `Runtime` does.
+    waitset: Box<WaitSet<Ipc>>,
+    /// Attachment id of `key[i]`.
+    ids: Vec<WaitSetAttachmentId<Ipc>>,
+}
+
+impl WaitSets {
+    /// More distinct listener lists than a node's loops use.
+    const CAPACITY: usize = 4;
+
+    fn get_or_attach(&mut self, listeners: &[&Listener<Ipc>]) -> Result<&AttachedWaitSet, String> {
+        let key: Vec<UniqueListenerId> = listeners.iter().map(|l| l.id()).collect();
+        match self.0.iter().position(|w| w.key == key) {
+            Some(0) => {}
+            Some(i) => {
+                let hit = self.0.remove(i);
+                self.0.insert(0, hit);
+            }
+            None => {
+                let waitset = Box::new(
+                    WaitSetBuilder::new()
+                        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+                        .create::<Ipc>()
+                        .map_err(|e| format!("cannot create a WaitSet: {e:?}"))?,
+                );
+                let mut ids = Vec::with_capacity(listeners.len());
+                for l in listeners {
+                    let guard = waitset
+                        .attach_notification(*l)
+                        .map_err(|e| format!("cannot attach a listener to the WaitSet: {e:?}"))?;
+                    ids.push(WaitSetAttachmentId::from_guard(&guard));
+                    std::mem::forget(guard);
+                }
+                self.0.insert(0, AttachedWaitSet { key, waitset, ids });
+                self.0.truncate(Self::CAPACITY);
+            }
+        }
+        Ok(&self.0[0])
     }
 }
 

@@ -196,6 +196,77 @@ fn fixed_messages_round_trip() {
     assert_eq!(r.points()[3], Some((1.5, 2.5)));
 }
 
+/// `wait` keeps one WaitSet per list of listeners across calls: every call
+/// still reports exactly the inputs that fired, by their index in the list
+/// it was given, whichever lists a node alternates between, and a runtime
+/// whose inputs were dropped and reopened is not confused by the old ones.
+#[test]
+fn waits_reuse_their_waitset_and_report_the_right_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let iso = isolation("waits", dir.path());
+    let _sweep = Sweep(iso.clone());
+    let ports = || {
+        vec![
+            port("a", PortType::Corners, 0),
+            port("b", PortType::Corners, 0),
+        ]
+    };
+    let src = Runtime::open(node("src", &iso, vec![], ports())).unwrap();
+    let dst = Runtime::open(node("dst", &iso, ports(), vec![])).unwrap();
+    let outs = [
+        src.output::<Corners>("a").unwrap(),
+        src.output::<Corners>("b").unwrap(),
+    ];
+    let send = |i: usize, seq: u64| {
+        let h = FrameHeader::new(
+            seq,
+            seq,
+            CameraId::new("left").unwrap(),
+            8,
+            8,
+            PixelFormat::Gray8,
+        );
+        outs[i].send(Corners::empty(&h, 9, 6)).unwrap();
+    };
+    let short = Duration::from_millis(20);
+    let long = Duration::from_secs(5);
+    for round in 0..2 {
+        let ins = [
+            dst.input::<Corners>("a").unwrap(),
+            dst.input::<Corners>("b").unwrap(),
+        ];
+        let both = [ins[0].listener(), ins[1].listener()];
+        let swapped = [ins[1].listener(), ins[0].listener()];
+        for k in 0..5u64 {
+            let seq = round * 100 + k * 4;
+            send(1, seq);
+            assert_eq!(dst.wait(&both, long).unwrap(), Wake::Ready(vec![1]));
+            assert_eq!(ins[1].receive().unwrap().unwrap().frame_seq, seq);
+            // The same input under another index in another list.
+            send(1, seq + 1);
+            assert_eq!(dst.wait(&swapped, long).unwrap(), Wake::Ready(vec![0]));
+            assert_eq!(ins[1].receive().unwrap().unwrap().frame_seq, seq + 1);
+            send(0, seq + 2);
+            assert_eq!(
+                dst.wait(&[ins[0].listener()], long).unwrap(),
+                Wake::Ready(vec![0])
+            );
+            assert_eq!(ins[0].receive().unwrap().unwrap().frame_seq, seq + 2);
+            send(0, seq + 3);
+            send(1, seq + 3);
+            let Wake::Ready(mut fired) = dst.wait(&both, long).unwrap() else {
+                panic!("both inputs were sent to")
+            };
+            fired.sort();
+            assert_eq!(fired, [0, 1]);
+            assert!(ins[0].receive().unwrap().is_some());
+            assert!(ins[1].receive().unwrap().is_some());
+            // Drained: nothing left to wake for.
+            assert_eq!(dst.wait(&both, short).unwrap(), Wake::Timeout);
+        }
+    }
+}
+
 #[test]
 fn wrong_port_type_and_unknown_ports_name_the_port() {
     let dir = tempfile::tempdir().unwrap();
