@@ -37,6 +37,7 @@
 //! ```
 
 mod ports;
+mod scheduling;
 pub mod testing;
 
 use std::io::Write;
@@ -48,6 +49,8 @@ use iceoryx2::identifiers::UniqueListenerId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use rigcal_pipeline::{Iceoryx2Isolation, ResolvedNode, ResolvedPort};
+
+pub use scheduling::{Scheduling, SchedulingError, CPUS_VAR, RT_PRIORITY_VAR};
 
 pub use ports::{
     sample_types as ports_sample, Input, Output, Sequenced, SliceInput, SliceOutput, SliceSample,
@@ -144,12 +147,17 @@ pub struct Runtime {
 }
 
 impl Runtime {
-    /// Creates the iceoryx2 node of `config.node_id` in the run's isolation.
+    /// Creates the iceoryx2 node of `config.node_id` in the run's isolation,
+    /// after applying the CPU affinity and scheduling class the environment
+    /// asks for ([`Scheduling::from_env`]).
     pub fn open(config: ResolvedNode) -> Result<Self, RuntimeError> {
         let setup = |what: String| RuntimeError::Setup {
             node: config.node_id.clone(),
             what,
         };
+        Scheduling::from_env()
+            .and_then(|s| s.apply())
+            .map_err(|e| setup(format!("scheduling: {e}")))?;
         std::fs::create_dir_all(&config.run.iceoryx2.root).map_err(|e| {
             setup(format!(
                 "cannot create the iceoryx2 root {}: {e}",
