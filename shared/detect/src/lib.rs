@@ -506,11 +506,32 @@ fn refine_cells(
     let mut out = std::collections::HashMap::new();
     let mut scratch = refine::Scratch::default();
     for (&(r, c), &p) in init {
-        let spacing = [(0, 1), (0, -1), (1, 0), (-1, 0)]
+        let nb = |dr: i32, dc: i32| init.get(&(r + dr, c + dc)).map(|q| q - p);
+        let mut spacing = [(0, 1), (0, -1), (1, 0), (-1, 0)]
             .iter()
-            .filter_map(|&(dr, dc)| init.get(&(r + dr, c + dc)))
-            .map(|q| (q - p).norm())
+            .filter_map(|&(dr, dc)| nb(dr, dc))
+            .map(|u| u.norm())
             .fold(f64::INFINITY, f64::min);
+        // The thinnest of the four squares around the corner: the height of
+        // the parallelogram between two neighbours along different axes
+        // (|u x v| / max(|u|, |v|), the distance from the corner to a far
+        // side). On square cells it is the spacing; on the thin rhombi of a
+        // steep view it is much less, and once the far sides' blurred edges
+        // reach the line fit's bands around the corner's own edges (3 blur
+        // + 1 wide, see `refine`) they pull the intersection of two nearly
+        // parallel lines off by pixels while the residuals, and so the
+        // quality, look fine. Then the window is sized by that height, so
+        // the far sides stay outside it (or, below the blur limit next, the
+        // corner is left out).
+        let mut height = f64::INFINITY;
+        for u in [nb(0, 1), nb(0, -1)].into_iter().flatten() {
+            for v in [nb(1, 0), nb(-1, 0)].into_iter().flatten() {
+                height = height.min((u.x * v.y - u.y * v.x).abs() / u.norm().max(v.norm()));
+            }
+        }
+        if height < 5.0 * blur_total + 1.0 {
+            spacing = spacing.min(height);
+        }
         // Squares hardly wider than the blur cannot place a corner to a
         // pixel: leave it out rather than report it badly.
         if !spacing.is_finite() || 0.6 * spacing < 1.5 * blur_total + 1.0 {

@@ -11,7 +11,8 @@
 //! contract.
 //!
 //! `RIGCAL_FUZZ_CASES=N` changes the number of random-image cases (default
-//! 4000).
+//! 4000), `RIGCAL_FUZZ_BOARDS=N` that of rendered boards (default 1200, so
+//! the cases named in the history, up to 1204, are among them).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -160,7 +161,7 @@ fn rendered_boards_never_give_a_wrong_corner() {
     let cases: u64 = std::env::var("RIGCAL_FUZZ_BOARDS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(120);
+        .unwrap_or(1200);
     let mut rng = ChaCha8Rng::seed_from_u64(0xB0A2D);
     let (w, h) = (480usize, 360usize);
     let mut found = 0;
@@ -227,9 +228,11 @@ fn rendered_boards_never_give_a_wrong_corner() {
         // consistently), but it must be one of them for every corner.
         // A square board also looks the same turned by 90 degrees.
         let symmetric = (rows + cols) % 2 == 0;
-        // Wrong = more than 1 px off and more than a quarter of the way to
-        // another corner (on squares a few pixels wide, a pixel is the
-        // resolution limit, not a wrong corner).
+        // Wrong = 1 px off or more, or a quarter of the way to another
+        // corner (on squares a few pixels wide). A corner 2 px off on
+        // 9 px squares used to pass as "not wrong" (case 1025: a thin
+        // rhombus whose far sides pulled the line fit); it is not right
+        // either, and nothing the detector reports may be that far off.
         let near_gap = |r: usize, cc: usize| {
             let t = v.corners[r * cols + cc]?;
             let gap = v
@@ -244,7 +247,7 @@ fn rendered_boards_never_give_a_wrong_corner() {
         let ok = |c: &rigcal_detect::Corner, r: usize, cc: usize| {
             near_gap(r, cc).is_some_and(|(t, gap)| {
                 let e = (c.x - t[0]).hypot(c.y - t[1]);
-                e < 1.0 || e < 0.25 * gap
+                e < 1.0 && e < 0.25 * gap
             })
         };
         let matches = |turn: u32| {
