@@ -162,9 +162,72 @@ pub struct SolverStep {
     solved: bool,
 }
 
-fn planar(position: &[f64; 3], q: &[f64; 4]) -> Planar {
+/// The base pose of a `Pose` in the plane: x, y and the yaw of its
+/// quaternion.
+pub fn planar(p: &Pose) -> Planar {
+    let q = &p.orientation_xyzw;
     let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
-    Planar::new(position[0], position[1], rot.euler_angles().2)
+    Planar::new(p.position[0], p.position[1], rot.euler_angles().2)
+}
+
+/// The stamp of a pose, lift state or command (0 for other messages).
+pub fn robot_stamp(m: Message<'_>) -> u64 {
+    match m {
+        Message::Pose(p) => p.stamp_ns,
+        Message::Lift(l) => l.stamp_ns,
+        Message::Command(c) => c.stamp_ns,
+        Message::Corners(_) | Message::Depth(..) => 0,
+    }
+}
+
+/// What a pose, lift state or command adds to a session, with its stamp:
+/// localization / odometry poses, the height of an idle lift, waypoint
+/// commands. `Ok(None)`: nothing to add (a moving lift, a capture or lift
+/// command, or a corners or depth message, which need the solver's state);
+/// `Err`: why the message cannot be used (non-finite values, a lift
+/// fault, unknown codes). `rigcal solve-session` reads recordings with it.
+pub fn robot_event(m: Message<'_>) -> Result<Option<(u64, Event)>, String> {
+    match m {
+        Message::Pose(p) => {
+            if !(p.position.iter().chain(&p.orientation_xyzw)).all(|v| v.is_finite()) {
+                return Err(format!("pose {} is not finite", p.seq));
+            }
+            let pose = planar(p);
+            match p.frame() {
+                Ok(PoseFrame::Map) => Ok(Some((p.stamp_ns, Event::localization(pose)))),
+                Ok(PoseFrame::Odom) => Ok(Some((p.stamp_ns, Event::odometry(pose)))),
+                Err(e) => Err(format!("pose {}: {e}", p.seq)),
+            }
+        }
+        Message::Lift(l) => match l.motion() {
+            Ok(LiftMotion::Idle) if l.height_mm.is_finite() => Ok(Some((
+                l.stamp_ns,
+                Event::Lift {
+                    height_m: l.height_mm * 1e-3,
+                },
+            ))),
+            Ok(LiftMotion::Idle) => Err(format!("lift state {}: height is not finite", l.seq)),
+            // A moving lift's height is not where the board will be.
+            Ok(LiftMotion::Moving) => Ok(None),
+            Ok(LiftMotion::Fault) => Err(format!(
+                "lift state {}: fault: {}",
+                l.seq,
+                l.last_error().unwrap_or("no text")
+            )),
+            Err(e) => Err(format!("lift state {}: {e}", l.seq)),
+        },
+        Message::Command(c) => match c.kind() {
+            Ok(CommandKind::GoToWaypoint) => Ok(Some((
+                c.stamp_ns,
+                Event::GoToWaypoint {
+                    waypoint: c.waypoint,
+                },
+            ))),
+            Ok(_) => Ok(None),
+            Err(e) => Err(format!("command {}: {e}", c.seq)),
+        },
+        Message::Corners(_) | Message::Depth(..) => Ok(None),
+    }
 }
 
 impl SolverStep {
@@ -257,49 +320,23 @@ impl SolverStep {
                 e
             }),
             Message::Depth(h, pixels) => self.depth(h, pixels),
-            Message::Pose(p) => {
-                if !(p.position.iter().chain(&p.orientation_xyzw)).all(|v| v.is_finite()) {
-                    Err(format!("pose {} is not finite", p.seq))
-                } else {
-                    let pose = planar(&p.position, &p.orientation_xyzw);
-                    match p.frame() {
-                        Ok(PoseFrame::Map) => {
-                            Ok(vec![entry(p.stamp_ns, Some(Event::localization(pose)))])
-                        }
-                        Ok(PoseFrame::Odom) => {
-                            Ok(vec![entry(p.stamp_ns, Some(Event::odometry(pose)))])
-                        }
-                        Err(e) => Err(format!("pose {}: {e}", p.seq)),
-                    }
+            // A robot message that cannot be used is journaled as a note,
+            // so the result says so as the offline solve does.
+            Message::Pose(_) | Message::Lift(_) | Message::Command(_) => Ok(match robot_event(m) {
+                Ok(e) => e
+                    .map(|(stamp, event)| entry(stamp, Some(event)))
+                    .into_iter()
+                    .collect(),
+                Err(why) => {
+                    out.rejected = Some(why.clone());
+                    vec![entry(
+                        robot_stamp(m),
+                        Some(Event::Note {
+                            text: format!("{why}; ignored"),
+                        }),
+                    )]
                 }
-            }
-            Message::Lift(l) => match l.motion() {
-                Ok(LiftMotion::Idle) if l.height_mm.is_finite() => Ok(vec![entry(
-                    l.stamp_ns,
-                    Some(Event::Lift {
-                        height_m: l.height_mm * 1e-3,
-                    }),
-                )]),
-                Ok(LiftMotion::Idle) => Err(format!("lift state {}: height is not finite", l.seq)),
-                // A moving lift's height is not where the board will be.
-                Ok(LiftMotion::Moving) => Ok(Vec::new()),
-                Ok(LiftMotion::Fault) => Err(format!(
-                    "lift state {}: fault: {}",
-                    l.seq,
-                    l.last_error().unwrap_or("no text")
-                )),
-                Err(e) => Err(format!("lift state {}: {e}", l.seq)),
-            },
-            Message::Command(c) => match c.kind() {
-                Ok(CommandKind::GoToWaypoint) => Ok(vec![entry(
-                    c.stamp_ns,
-                    Some(Event::GoToWaypoint {
-                        waypoint: c.waypoint,
-                    }),
-                )]),
-                Ok(_) => Ok(Vec::new()),
-                Err(e) => Err(format!("command {}: {e}", c.seq)),
-            },
+            }),
         };
         match result {
             Ok(entries) => {

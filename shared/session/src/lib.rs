@@ -269,6 +269,9 @@ pub enum Event {
         image_size: [u32; 2],
         corners: Vec<Option<[f64; 2]>>,
     },
+    /// Why a message of the session could not be used (goes into the
+    /// result's notes, in stamp order).
+    Note { text: String },
     /// The registered depth (camera z, m) at each corner of frame
     /// `frame_seq` of `camera`; paired by frame, whatever its stamp.
     CornerDepth {
@@ -318,6 +321,7 @@ impl Event {
             Self::Lift { .. } => 2,
             Self::Corners { .. } => 3,
             Self::CornerDepth { .. } => 4,
+            Self::Note { .. } => 5,
         }
     }
 }
@@ -480,6 +484,7 @@ impl SessionAssembler {
                     entry.frame_seq.push(*frame_seq);
                 }
                 Event::CornerDepth { .. } => {}
+                Event::Note { text } => out.notes.push(text.clone()),
             }
         }
         out

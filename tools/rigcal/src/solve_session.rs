@@ -17,14 +17,14 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
-use nalgebra::{UnitQuaternion, Vector2};
+use nalgebra::Vector2;
 use rigcal_detect::{
     detect_chessboard, rgb_to_gray, BoardSize, DetectorConfig, GrayBuffer, GrayImage,
 };
-use rigcal_math::extrinsics::Planar;
-use rigcal_messages::{CommandKind, LiftMotion, PixelFormat, PoseFrame};
+use rigcal_messages::PixelFormat;
 use rigcal_recording::{read_recording, ReplayItem};
 use rigcal_session::{sample_depth16, solve, Event, Scene, SessionAssembler};
+use rigcal_solver::{robot_event, robot_stamp, Message};
 
 #[derive(clap::Args, Debug)]
 pub struct SolveSessionArgs {
@@ -42,11 +42,6 @@ pub struct SolveSessionArgs {
     reference: Option<String>,
     #[arg(long, default_value = "out")]
     out: PathBuf,
-}
-
-fn planar(position: &[f64; 3], q: &[f64; 4]) -> Planar {
-    let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
-    Planar::new(position[0], position[1], rot.euler_angles().2)
 }
 
 pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
@@ -88,46 +83,9 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
         bar.inc(1);
         let stamp = item.stamp_ns();
         match item {
-            ReplayItem::Command(c) => {
-                if let Ok(CommandKind::GoToWaypoint) = c.kind() {
-                    asm.push(
-                        stamp,
-                        Event::GoToWaypoint {
-                            waypoint: c.waypoint,
-                        },
-                    );
-                }
-            }
-            ReplayItem::Pose(p) => {
-                if !(p
-                    .position
-                    .iter()
-                    .chain(&p.orientation_xyzw)
-                    .all(|v| v.is_finite()))
-                {
-                    asm.notes
-                        .push(format!("pose {} is not finite; ignored", p.seq));
-                    continue;
-                }
-                let pose = planar(&p.position, &p.orientation_xyzw);
-                match p.frame() {
-                    Ok(PoseFrame::Map) => asm.push(stamp, Event::localization(pose)),
-                    Ok(PoseFrame::Odom) => asm.push(stamp, Event::odometry(pose)),
-                    Err(e) => asm.notes.push(format!("pose {}: {e}", p.seq)),
-                }
-            }
-            ReplayItem::Lift(l) => match l.motion() {
-                Ok(LiftMotion::Idle) if l.height_mm.is_finite() => asm.push(
-                    stamp,
-                    Event::Lift {
-                        height_m: l.height_mm * 1e-3,
-                    },
-                ),
-                Ok(LiftMotion::Moving) => {}
-                _ => asm
-                    .notes
-                    .push(format!("lift state {} not usable; ignored", l.seq)),
-            },
+            ReplayItem::Pose(p) => push_robot(&mut asm, Message::Pose(p)),
+            ReplayItem::Lift(l) => push_robot(&mut asm, Message::Lift(l)),
+            ReplayItem::Command(c) => push_robot(&mut asm, Message::Command(c)),
             ReplayItem::Frame { header, pixels } => {
                 let format = match header.pixel_format() {
                     Ok(f) => f,
@@ -277,6 +235,21 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
         result.summary_json().as_bytes(),
     )?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// Push what a pose, lift state or command adds (the solver node's own
+/// reading of it), or note why it cannot be used.
+fn push_robot(asm: &mut SessionAssembler, m: Message<'_>) {
+    match robot_event(m) {
+        Ok(Some((stamp, event))) => asm.push(stamp, event),
+        Ok(None) => {}
+        Err(why) => asm.push(
+            robot_stamp(m),
+            Event::Note {
+                text: format!("{why}; ignored"),
+            },
+        ),
+    }
 }
 
 /// Push a camera's corners, and for the reference camera (the first one
