@@ -2,35 +2,53 @@
 //! Depth16 frames at a fixed rate to two subscriber processes, first over
 //! iceoryx2 through `rigcal-runtime`'s ports (zero-copy shared memory, event
 //! service + WaitSet wake-ups, exactly what the pipeline nodes use), then
-//! the same frames over a zenoh loopback session (TCP on 127.0.0.1, peer
-//! mode, no scouting), in the same run.
+//! the same frames over a zenoh loopback session, in the same run.
 //!
 //! ```text
-//! transport-bench [--seconds 60] [--fps 30] [--only iceoryx2|zenoh] [--json FILE]
+//! rigcal-transport-bench [--seconds 60] [--fps 30] [--only iceoryx2|zenoh]
+//!                        [--cpus LIST] [--rt-priority N] [--json FILE]
 //! ```
 //!
-//! What is measured, per transport:
+//! What is measured, per transport, stream and subscriber:
 //! - publish-to-receive latency: the source stamps each frame with
-//!   CLOCK_MONOTONIC *after* the frame's bytes are in the transport's buffer
-//!   (iceoryx2: copied into the loaned shared-memory slice; zenoh: copied
-//!   into the message buffer), the subscriber subtracts that from the clock
-//!   when its wait returns with the frame. The copy is timed apart.
-//! - drops: frames the subscribers never saw (sequence gaps + missing tail).
+//!   CLOCK_MONOTONIC (vDSO, ~60 ns here) *after* the frame's bytes are in the
+//!   transport's buffer (iceoryx2: copied into the loaned shared-memory
+//!   slice; zenoh: copied into the message buffer), the subscriber subtracts
+//!   that from the clock when the frame is in its hands. The copy is timed
+//!   apart, and so is the publish call (stamp to `send` returning, which
+//!   includes waking the subscribers).
+//! - drops: frames a subscriber never saw.
 //! - CPU: user + system time of each process (from `wait4`'s rusage) over
-//!   the wall time, as a share of one core; for the source, the time spent
-//!   copying frames is reported apart.
+//!   the wall time, as a share of one core; the transport's share is the
+//!   source's minus its copying, plus the subscribers'.
 //!
-//! Every process is a child of this one (`transport-bench role ...`), so the
-//! accounting covers exactly one role each.
+//! Placement (`--cpus`, `--rt-priority`) is what `rigcal-runtime` offers
+//! every node ([`rigcal_runtime::Scheduling`]): the bench hands it to each
+//! process through the same environment a launcher would, the source at
+//! `SCHED_FIFO` N and the subscribers at N+1 (a consumer preempts its
+//! producer), and applies it to both transports alike.
+//!
+//! zenoh is configured for a fair comparison: peer mode, TCP on 127.0.0.1
+//! only, multicast and gossip scouting off, reliable, congestion control
+//! `Block` (a full queue stalls the publisher instead of dropping, as
+//! iceoryx2's subscribers here never lose a frame either), express (no
+//! batching delay); zenoh's shared-memory transport is not built (the
+//! `shared-memory` feature is off), so frames cross the loopback socket.
+//!
+//! Every process is a child of this one (`rigcal-transport-bench role ...`),
+//! so the accounting covers exactly one role each.
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use rigcal_runtime::Scheduling;
 
 const W: u32 = 1280;
 const H: u32 = 720;
+const STREAMS: [&str; 2] = ["RGB8", "Depth16"];
+const SUBSCRIBERS: usize = 2;
 
 fn now_ns() -> u64 {
     let mut ts = libc::timespec {
@@ -42,14 +60,14 @@ fn now_ns() -> u64 {
 }
 
 /// Deterministic frame content (so nothing can be elided).
-fn frames() -> (Vec<u8>, Vec<u8>) {
+fn frames() -> [Vec<u8>; 2] {
     let rgb: Vec<u8> = (0..(W * H * 3) as usize)
         .map(|i| (i * 7 % 251) as u8)
         .collect();
     let depth: Vec<u8> = (0..(W * H * 2) as usize)
         .map(|i| (i * 13 % 241) as u8)
         .collect();
-    (rgb, depth)
+    [rgb, depth]
 }
 
 struct Args {
@@ -57,27 +75,53 @@ struct Args {
     fps: f64,
     only: Option<String>,
     json: Option<String>,
+    /// Placement of the source; the subscribers get one priority more.
+    source: Scheduling,
 }
+
+impl Args {
+    fn sink_scheduling(&self) -> Scheduling {
+        Scheduling {
+            cpus: self.source.cpus.clone(),
+            realtime_priority: self.source.realtime_priority.map(|p| p + 1),
+        }
+    }
+
+    fn placement(&self) -> String {
+        let cpus = self
+            .source
+            .cpus
+            .as_ref()
+            .map(|c| format!("pinned to CPU {c:?}"))
+            .unwrap_or_else(|| "no CPU pinning".into());
+        let prio = self
+            .source
+            .realtime_priority
+            .map(|p| format!("SCHED_FIFO {p} (source) / {} (subscribers)", p + 1))
+            .unwrap_or_else(|| "default fair scheduling".into());
+        format!("{cpus}, {prio}")
+    }
+}
+
+const USAGE: &str = "rigcal-transport-bench [--seconds 60] [--fps 30] [--only iceoryx2|zenoh] \
+[--cpus LIST] [--rt-priority N] [--json FILE]
+
+  --cpus LIST       pin every process to these CPUs (taskset syntax: 0 or 0,1 or 0-1)
+  --rt-priority N   SCHED_FIFO: source at N, subscribers at N+1 (1..98; needs CAP_SYS_NICE)";
 
 fn parse_args() -> anyhow::Result<(Option<Vec<String>>, Args)> {
     let argv: Vec<String> = std::env::args().skip(1).collect();
-    if argv.first().map(String::as_str) == Some("role") {
-        return Ok((
-            Some(argv[1..].to_vec()),
-            Args {
-                seconds: 0.0,
-                fps: 0.0,
-                only: None,
-                json: None,
-            },
-        ));
-    }
     let mut a = Args {
         seconds: 60.0,
         fps: 30.0,
         only: None,
         json: None,
+        source: Scheduling::default(),
     };
+    if argv.first().map(String::as_str) == Some("role") {
+        return Ok((Some(argv[1..].to_vec()), a));
+    }
+    let (mut cpus, mut prio) = (None, None);
     let mut it = argv.into_iter();
     while let Some(k) = it.next() {
         let mut v = || it.next().with_context(|| format!("{k} needs a value"));
@@ -86,14 +130,32 @@ fn parse_args() -> anyhow::Result<(Option<Vec<String>>, Args)> {
             "--fps" => a.fps = v()?.parse()?,
             "--only" => a.only = Some(v()?),
             "--json" => a.json = Some(v()?),
+            "--cpus" => cpus = Some(v()?),
+            "--rt-priority" => prio = Some(v()?),
             "-h" | "--help" => {
-                println!("transport-bench [--seconds 60] [--fps 30] [--only iceoryx2|zenoh] [--json FILE]");
+                println!("{USAGE}");
                 std::process::exit(0);
             }
-            other => bail!("unknown argument {other:?}"),
+            other => bail!("unknown argument {other:?}\n{USAGE}"),
+        }
+    }
+    a.source =
+        Scheduling::parse(cpus.as_deref(), prio.as_deref()).context("--cpus / --rt-priority")?;
+    if a.source.realtime_priority == Some(99) {
+        bail!("--rt-priority 99 leaves no higher priority for the subscribers");
+    }
+    if let Some(o) = &a.only {
+        if o != "iceoryx2" && o != "zenoh" {
+            bail!("--only takes iceoryx2 or zenoh, not {o:?}");
         }
     }
     Ok((None, a))
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "?".into())
 }
 
 fn main() -> anyhow::Result<()> {
@@ -101,70 +163,138 @@ fn main() -> anyhow::Result<()> {
     if let Some(role) = role {
         return run_role(&role);
     }
+    let load_before = load_average();
     let mut reports = Vec::new();
     for transport in ["iceoryx2", "zenoh"] {
         if args.only.as_deref().is_some_and(|o| o != transport) {
             continue;
         }
         eprintln!(
-            "{transport}: {} s at {} fps, RGB8 + Depth16 1280x720 to 2 subscribers ...",
-            args.seconds, args.fps
+            "{transport}: {} s at {} fps, RGB8 + Depth16 1280x720 to {SUBSCRIBERS} subscribers ({}) ...",
+            args.seconds,
+            args.fps,
+            args.placement()
         );
         reports.push(run_transport(transport, &args)?);
     }
-    let mut json = String::from("[\n");
-    for (i, r) in reports.iter().enumerate() {
-        println!("{}", r.table());
-        json.push_str(&r.json());
-        json.push_str(if i + 1 < reports.len() { ",\n" } else { "\n" });
+    let load_after = load_average();
+    println!(
+        "{} s at {} fps; {}; load average (1/5/15 min) {load_before} before, {load_after} after",
+        args.seconds,
+        args.fps,
+        args.placement()
+    );
+    println!("{}", table(&reports));
+    for r in &reports {
+        println!("{}", r.summary());
     }
-    json.push(']');
     if let Some(p) = &args.json {
+        let body: Vec<String> = reports.iter().map(Report::json).collect();
+        let json = format!(
+            "{{\"seconds\":{},\"fps\":{},\"placement\":\"{}\",\"load_before\":\"{load_before}\",\"load_after\":\"{load_after}\",\"transports\":[\n{}\n]}}\n",
+            args.seconds,
+            args.fps,
+            args.placement(),
+            body.join(",\n")
+        );
         std::fs::write(p, json).with_context(|| format!("writing {p}"))?;
     }
     Ok(())
 }
 
-#[derive(Default, Debug)]
-struct SinkReport {
+/// Latency percentiles of one stream at one subscriber, in microseconds.
+#[derive(Default, Debug, Clone, Copy)]
+struct Latency {
     received: u64,
-    drops: u64,
     p50_us: f64,
     p99_us: f64,
     max_us: f64,
+}
+
+impl Latency {
+    fn of(mut ns: Vec<u64>) -> Self {
+        ns.sort_unstable();
+        Self {
+            received: ns.len() as u64,
+            p50_us: percentile(&ns, 0.50),
+            p99_us: percentile(&ns, 0.99),
+            max_us: ns.last().map_or(f64::NAN, |v| *v as f64 / 1000.0),
+        }
+    }
+
+    fn lines(&self, key: &str) -> String {
+        format!(
+            "{key}.received={}\n{key}.p50_us={}\n{key}.p99_us={}\n{key}.max_us={}",
+            self.received, self.p50_us, self.p99_us, self.max_us
+        )
+    }
+
+    fn parse(kv: &Kv, key: &str) -> Self {
+        Self {
+            received: kv.get(&format!("{key}.received")) as u64,
+            p50_us: kv.get(&format!("{key}.p50_us")),
+            p99_us: kv.get(&format!("{key}.p99_us")),
+            max_us: kv.get(&format!("{key}.max_us")),
+        }
+    }
+
+    fn json(&self) -> String {
+        format!(
+            "{{\"received\":{},\"p50_us\":{:.2},\"p99_us\":{:.2},\"max_us\":{:.2}}}",
+            self.received, self.p50_us, self.p99_us, self.max_us
+        )
+    }
+}
+
+#[derive(Debug)]
+struct SinkReport {
+    streams: [Latency; 2],
+    drops: u64,
     cpu_share: f64,
 }
 
 struct Report {
     transport: String,
+    /// Frames sent per stream.
     sent: u64,
     seconds: f64,
     source_cpu_share: f64,
     source_copy_share: f64,
-    copy_us_median: f64,
+    /// Per stream: median copy into the transport's buffer, and the publish
+    /// call (stamp to send returned) p50 / p99, in microseconds.
+    copy_us_median: [f64; 2],
+    publish_us: [(f64, f64); 2],
     sinks: Vec<SinkReport>,
 }
 
 impl Report {
-    fn table(&self) -> String {
+    /// The transport's CPU: the source without its copying, plus the
+    /// subscribers.
+    fn transport_cpu_share(&self) -> f64 {
+        self.source_cpu_share - self.source_copy_share
+            + self.sinks.iter().map(|k| k.cpu_share).sum::<f64>()
+    }
+
+    fn summary(&self) -> String {
         let mut s = format!(
-            "{}: {} frames sent in {:.1} s; source CPU {:.2}% of a core, of which copying frames {:.2}% (median copy {:.0} us per frame)\n",
+            "{}: {} frames per stream in {:.1} s; source CPU {:.2}% of a core, of which copying {:.2}%; \
+             subscribers {}; transport total {:.2}% of a core\n",
             self.transport,
             self.sent,
             self.seconds,
             self.source_cpu_share * 100.0,
             self.source_copy_share * 100.0,
-            self.copy_us_median
+            self.sinks
+                .iter()
+                .map(|k| format!("{:.2}%", k.cpu_share * 100.0))
+                .collect::<Vec<_>>()
+                .join(" + "),
+            self.transport_cpu_share() * 100.0,
         );
-        for (i, k) in self.sinks.iter().enumerate() {
+        for (i, name) in STREAMS.iter().enumerate() {
             s.push_str(&format!(
-                "  subscriber {i}: received {} dropped {}  latency p50 {:.1} us  p99 {:.1} us  max {:.1} us  CPU {:.2}% of a core\n",
-                k.received,
-                k.drops,
-                k.p50_us,
-                k.p99_us,
-                k.max_us,
-                k.cpu_share * 100.0
+                "  {name}: copy into the transport median {:.0} us; publish call p50 {:.1} us, p99 {:.1} us\n",
+                self.copy_us_median[i], self.publish_us[i].0, self.publish_us[i].1
             ));
         }
         s
@@ -174,23 +304,76 @@ impl Report {
         let sinks: Vec<String> = self
             .sinks
             .iter()
-            .map(|k| format!("{{\"received\":{},\"drops\":{},\"p50_us\":{:.2},\"p99_us\":{:.2},\"max_us\":{:.2},\"cpu_share\":{:.5}}}", k.received, k.drops, k.p50_us, k.p99_us, k.max_us, k.cpu_share))
+            .map(|k| {
+                format!(
+                    "{{\"drops\":{},\"cpu_share\":{:.5},\"rgb8\":{},\"depth16\":{}}}",
+                    k.drops,
+                    k.cpu_share,
+                    k.streams[0].json(),
+                    k.streams[1].json()
+                )
+            })
             .collect();
         format!(
-            "  {{\"transport\":\"{}\",\"sent\":{},\"seconds\":{:.3},\"source_cpu_share\":{:.5},\"source_copy_share\":{:.5},\"copy_us_median\":{:.2},\"subscribers\":[{}]}}",
+            "  {{\"transport\":\"{}\",\"sent_per_stream\":{},\"seconds\":{:.3},\"source_cpu_share\":{:.5},\"source_copy_share\":{:.5},\"transport_cpu_share\":{:.5},\
+             \"copy_us_median\":{{\"rgb8\":{:.2},\"depth16\":{:.2}}},\"publish_call_us\":{{\"rgb8\":[{:.2},{:.2}],\"depth16\":[{:.2},{:.2}]}},\"subscribers\":[{}]}}",
             self.transport,
             self.sent,
             self.seconds,
             self.source_cpu_share,
             self.source_copy_share,
-            self.copy_us_median,
+            self.transport_cpu_share(),
+            self.copy_us_median[0],
+            self.copy_us_median[1],
+            self.publish_us[0].0,
+            self.publish_us[0].1,
+            self.publish_us[1].0,
+            self.publish_us[1].1,
             sinks.join(",")
         )
     }
 }
 
+/// Both transports side by side: one row per stream and subscriber.
+fn table(reports: &[Report]) -> String {
+    let mut s =
+        String::from("transport  stream    sub  received  drops   p50 us   p99 us   max us\n");
+    for r in reports {
+        for (i, name) in STREAMS.iter().enumerate() {
+            for (k, sink) in r.sinks.iter().enumerate() {
+                let l = sink.streams[i];
+                s.push_str(&format!(
+                    "{:<10} {:<9} {:>3} {:>9} {:>6} {:>8.1} {:>8.1} {:>8.1}\n",
+                    r.transport,
+                    name,
+                    k,
+                    l.received,
+                    r.sent.saturating_sub(l.received),
+                    l.p50_us,
+                    l.p99_us,
+                    l.max_us
+                ));
+            }
+        }
+    }
+    s
+}
+
+/// `key=value` lines a role printed.
+struct Kv(Vec<String>);
+
+impl Kv {
+    fn get(&self, key: &str) -> f64 {
+        self.0
+            .iter()
+            .find_map(|l| l.strip_prefix(key)?.strip_prefix('='))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(f64::NAN)
+    }
+}
+
 /// Waits for a child and returns (stdout lines, user+sys CPU seconds).
-fn reap(mut child: Child) -> anyhow::Result<(Vec<String>, f64)> {
+fn reap(mut child: Child) -> anyhow::Result<(Kv, f64)> {
     let stdout = child.stdout.take().context("no stdout")?;
     let lines: Vec<String> = BufReader::new(stdout)
         .lines()
@@ -209,26 +392,34 @@ fn reap(mut child: Child) -> anyhow::Result<(Vec<String>, f64)> {
         );
     }
     let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    Ok((lines, secs(usage.ru_utime) + secs(usage.ru_stime)))
+    Ok((Kv(lines), secs(usage.ru_utime) + secs(usage.ru_stime)))
 }
 
-fn spawn_role(args: &[String]) -> anyhow::Result<Child> {
+/// Starts a role with its placement in the environment, as a launcher
+/// would give a node.
+fn spawn_role(args: &[String], placement: &Scheduling) -> anyhow::Result<Child> {
     let exe = std::env::current_exe()?;
-    Ok(Command::new(exe)
-        .arg("role")
+    let mut cmd = Command::new(exe);
+    cmd.arg("role")
         .args(args)
+        .env_remove(rigcal_runtime::CPUS_VAR)
+        .env_remove(rigcal_runtime::RT_PRIORITY_VAR)
+        .envs(placement.env())
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()?)
+        .stderr(Stdio::inherit());
+    Ok(cmd.spawn()?)
 }
 
 fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
     let tag = format!("tb{}_", std::process::id());
     let root = std::env::temp_dir().join(format!("rigcal-transport-bench-{}", std::process::id()));
-    let port = {
+    // zenoh: a free loopback port per subscriber.
+    let mut ports = Vec::new();
+    for _ in 0..SUBSCRIBERS {
         let l = std::net::TcpListener::bind("127.0.0.1:0")?;
-        l.local_addr()?.port().to_string()
-    };
+        ports.push(l.local_addr()?.port().to_string());
+    }
+    let ports = ports.join(",");
     let common = |role: &str, id: &str| -> Vec<String> {
         vec![
             transport.into(),
@@ -236,14 +427,14 @@ fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
             id.into(),
             tag.clone(),
             root.display().to_string(),
-            port.clone(),
+            ports.clone(),
             args.seconds.to_string(),
             args.fps.to_string(),
         ]
     };
     let mut sinks = Vec::new();
-    for id in ["0", "1"] {
-        let mut c = spawn_role(&common("sink", id))?;
+    for id in 0..SUBSCRIBERS {
+        let mut c = spawn_role(&common("sink", &id.to_string()), &args.sink_scheduling())?;
         // Each sink says `ready` once subscribed; read it before the source starts.
         let stdout = c.stdout.take().context("no stdout")?;
         let mut reader = BufReader::new(stdout);
@@ -256,29 +447,21 @@ fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
         sinks.push(c);
     }
     let t0 = Instant::now();
-    let source = spawn_role(&common("source", "s"))?;
-    let (src_lines, src_cpu) = reap(source)?;
+    let source = spawn_role(&common("source", "s"), &args.source)?;
+    let (src, src_cpu) = reap(source)?;
     let wall = t0.elapsed().as_secs_f64();
-    let kv = |lines: &[String], key: &str| -> f64 {
-        lines
-            .iter()
-            .find_map(|l| l.strip_prefix(&format!("{key}=")))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(f64::NAN)
-    };
-    let sent = kv(&src_lines, "sent") as u64;
-    let copy_total_s = kv(&src_lines, "copy_total_s");
-    let copy_median_us = kv(&src_lines, "copy_median_us");
-    let send_seconds = kv(&src_lines, "seconds");
+    let sent = src.get("sent") as u64;
     let mut reports = Vec::new();
     for c in sinks {
-        let (lines, cpu) = reap(c)?;
+        let (kv, cpu) = reap(c)?;
+        let streams = [Latency::parse(&kv, "rgb8"), Latency::parse(&kv, "depth16")];
         reports.push(SinkReport {
-            received: kv(&lines, "received") as u64,
-            drops: kv(&lines, "drops") as u64,
-            p50_us: kv(&lines, "p50_us"),
-            p99_us: kv(&lines, "p99_us"),
-            max_us: kv(&lines, "max_us"),
+            // A frame a subscriber did not get is a drop, wherever it was lost.
+            drops: streams
+                .iter()
+                .map(|l| sent.saturating_sub(l.received))
+                .sum(),
+            streams,
             cpu_share: cpu / wall,
         });
     }
@@ -287,17 +470,26 @@ fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
         root: root.clone(),
     });
     let _ = std::fs::remove_dir_all(&root);
-    // A frame a subscriber did not get is a drop, wherever it was lost.
-    for r in &mut reports {
-        r.drops = sent.saturating_sub(r.received);
-    }
     Ok(Report {
         transport: transport.into(),
         sent,
-        seconds: send_seconds,
+        seconds: src.get("seconds"),
         source_cpu_share: src_cpu / wall,
-        source_copy_share: copy_total_s / wall,
-        copy_us_median: copy_median_us,
+        source_copy_share: src.get("copy_total_s") / wall,
+        copy_us_median: [
+            src.get("rgb8.copy_median_us"),
+            src.get("depth16.copy_median_us"),
+        ],
+        publish_us: [
+            (
+                src.get("rgb8.publish_p50_us"),
+                src.get("rgb8.publish_p99_us"),
+            ),
+            (
+                src.get("depth16.publish_p50_us"),
+                src.get("depth16.publish_p99_us"),
+            ),
+        ],
         sinks: reports,
     })
 }
@@ -310,98 +502,114 @@ fn percentile(sorted: &[u64], p: f64) -> f64 {
     sorted[i] as f64 / 1000.0
 }
 
-/// What a sink prints when done.
-fn sink_summary(mut lat_ns: Vec<u64>, received: u64, drops: u64) {
-    lat_ns.sort_unstable();
-    println!("received={received}");
-    println!("drops={drops}");
-    println!("p50_us={}", percentile(&lat_ns, 0.50));
-    println!("p99_us={}", percentile(&lat_ns, 0.99));
-    println!(
-        "max_us={}",
-        lat_ns.last().map_or(f64::NAN, |v| *v as f64 / 1000.0)
-    );
-}
-
-/// Per-stream sequence tracking: gaps, and the tail that never came.
+/// What a sink collects: latencies per stream, and which streams ended.
 #[derive(Default)]
-struct Seqs {
-    next: [u64; 2],
-    drops: u64,
-    received: u64,
+struct SinkLog {
+    latency_ns: [Vec<u64>; 2],
     ended: [bool; 2],
 }
 
-impl Seqs {
-    fn observe(&mut self, stream: usize, seq: u64, end: bool) {
-        if seq > self.next[stream] {
-            self.drops += seq - self.next[stream];
-        }
-        self.next[stream] = self.next[stream].max(seq + 1);
-        if end {
-            self.ended[stream] = true;
-            // The end marker carries the count sent; it is not a frame.
-            self.next[stream] = seq;
-        } else {
-            self.received += 1;
+impl SinkLog {
+    fn with_capacity(frames: usize) -> Self {
+        Self {
+            latency_ns: [Vec::with_capacity(frames), Vec::with_capacity(frames)],
+            ended: [false; 2],
         }
     }
+
+    fn observe(&mut self, stream: usize, stamp_ns: u64, received_ns: u64, end: bool) {
+        if end {
+            self.ended[stream] = true;
+        } else {
+            self.latency_ns[stream].push(received_ns.saturating_sub(stamp_ns));
+        }
+    }
+
     fn done(&self) -> bool {
-        self.ended[0] && self.ended[1]
+        self.ended.iter().all(|e| *e)
+    }
+
+    /// Prints the summary the harness parses.
+    fn print(self) {
+        let [rgb, depth] = self.latency_ns;
+        println!("{}", Latency::of(rgb).lines("rgb8"));
+        println!("{}", Latency::of(depth).lines("depth16"));
     }
 }
 
 fn run_role(a: &[String]) -> anyhow::Result<()> {
-    let [transport, role, id, prefix, root, port, seconds, fps] = a else {
+    let [transport, role, id, prefix, root, ports, seconds, fps] = a else {
         bail!("bad role arguments {a:?}")
     };
     let seconds: f64 = seconds.parse()?;
     let fps: f64 = fps.parse()?;
     match (transport.as_str(), role.as_str()) {
+        // The iceoryx2 roles get their placement from `Runtime::open`, as
+        // every node does.
         ("iceoryx2", "source") => iox::source(prefix, root, seconds, fps),
         ("iceoryx2", "sink") => iox::sink(prefix, root, id, seconds),
-        ("zenoh", "source") => zen::source(port, seconds, fps),
-        ("zenoh", "sink") => zen::sink(port, seconds),
+        (_, _) if transport == "zenoh" => {
+            // Before the session starts its threads, so they inherit it.
+            Scheduling::from_env()?.apply()?;
+            match role.as_str() {
+                "source" => zen::source(ports, seconds, fps),
+                _ => zen::sink(ports, id.parse()?, seconds),
+            }
+        }
         _ => bail!("unknown role {transport} {role}"),
     }
 }
 
+/// What one `send` took: the copy into the transport's buffer, and the
+/// publish call after the stamp.
+struct Sent {
+    copy: Duration,
+    publish: Duration,
+}
+
 /// The source's schedule: `fps` ticks a second for `seconds`, sending
-/// `send(stream, seq)` for both streams each tick; then the end markers.
+/// `send(stream, seq, end)` for both streams each tick; then the end markers.
 fn paced(
     seconds: f64,
     fps: f64,
-    mut send: impl FnMut(usize, u64, bool) -> anyhow::Result<Duration>,
+    mut send: impl FnMut(usize, u64, bool) -> anyhow::Result<Sent>,
 ) -> anyhow::Result<()> {
     let ticks = (seconds * fps).round() as u64;
     let period = Duration::from_secs_f64(1.0 / fps);
     let t0 = Instant::now();
-    let mut copies = Vec::with_capacity(ticks as usize * 2);
+    let mut copies: [Vec<Duration>; 2] = Default::default();
+    let mut publishes: [Vec<u64>; 2] = Default::default();
     for k in 0..ticks {
         let due = period * k as u32;
         let el = t0.elapsed();
         if due > el {
             std::thread::sleep(due - el);
         }
-        copies.push(send(0, k, false)?);
-        copies.push(send(1, k, false)?);
+        for s in 0..2 {
+            let sent = send(s, k, false)?;
+            copies[s].push(sent.copy);
+            publishes[s].push(sent.publish.as_nanos() as u64);
+        }
     }
     let elapsed = t0.elapsed().as_secs_f64();
     std::thread::sleep(Duration::from_millis(200));
     send(0, ticks, true)?;
     send(1, ticks, true)?;
     std::thread::sleep(Duration::from_millis(300));
-    let total: f64 = copies.iter().map(Duration::as_secs_f64).sum();
-    copies.sort();
-    println!("sent={}", ticks * 2);
+    let total: f64 = copies.iter().flatten().map(Duration::as_secs_f64).sum();
+    println!("sent={ticks}");
     println!("seconds={elapsed}");
     println!("copy_total_s={total}");
-    println!(
-        "copy_median_us={}",
-        copies
-            .get(copies.len() / 2)
-            .map_or(f64::NAN, |d| d.as_secs_f64() * 1e6)
-    );
+    for (s, key) in ["rgb8", "depth16"].iter().enumerate() {
+        copies[s].sort();
+        publishes[s].sort_unstable();
+        let median = copies[s]
+            .get(copies[s].len() / 2)
+            .map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
+        println!("{key}.copy_median_us={median}");
+        println!("{key}.publish_p50_us={}", percentile(&publishes[s], 0.50));
+        println!("{key}.publish_p99_us={}", percentile(&publishes[s], 0.99));
+    }
     std::io::stdout().flush()?;
     Ok(())
 }
@@ -420,9 +628,9 @@ mod iox {
             ty: PortType::Frame,
             max_bytes: bytes,
             queue_depth: 4,
-            subscribers: 2,
+            subscribers: SUBSCRIBERS,
             history: 0,
-            consumers: 2,
+            consumers: SUBSCRIBERS,
         }
     }
 
@@ -449,6 +657,7 @@ mod iox {
                 square_m: 0.03,
             },
             cameras: vec!["rgb".into(), "depth".into()],
+            scene: None,
             inputs,
             outputs,
             run: RunContext {
@@ -470,30 +679,35 @@ mod iox {
             rt.slice_output::<FrameHeader>("depth")?,
         ];
         let t0 = Instant::now();
-        while outs.iter().any(|o| o.subscriber_count() < 2) {
+        while outs.iter().any(|o| o.subscriber_count() < SUBSCRIBERS) {
             if t0.elapsed() > Duration::from_secs(10) {
                 bail!("subscribers did not connect");
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        let (rgb, depth) = frames();
+        let data = frames();
         let cams = [CameraId::new("rgb")?, CameraId::new("depth")?];
         let fmt = [PixelFormat::Rgb8, PixelFormat::Depth16];
-        let data = [&rgb, &depth];
         paced(seconds, fps, |s, seq, end| {
-            let t = Instant::now();
             if end {
                 let mut h = FrameHeader::end_of_stream(seq, now_ns(), cams[s]);
                 h.flags = FLAG_END_OF_STREAM;
                 outs[s].send_copy(h, &[])?;
-                return Ok(Duration::ZERO);
+                return Ok(Sent {
+                    copy: Duration::ZERO,
+                    publish: Duration::ZERO,
+                });
             }
-            let mut copied = Duration::ZERO;
-            outs[s].send_copy_then(data[s], || {
-                copied = t.elapsed();
+            let t = Instant::now();
+            let mut stamped = t;
+            outs[s].send_copy_then(&data[s], || {
+                stamped = Instant::now();
                 FrameHeader::new(seq, now_ns(), cams[s], W, H, fmt[s])
             })?;
-            Ok(copied)
+            Ok(Sent {
+                copy: stamped - t,
+                publish: stamped.elapsed(),
+            })
         })?;
         Ok(())
     }
@@ -507,102 +721,130 @@ mod iox {
         println!("ready");
         std::io::stdout().flush()?;
         let listeners = [ins[0].listener(), ins[1].listener()];
-        let mut seqs = Seqs::default();
-        let mut lat = Vec::with_capacity((seconds * 70.0) as usize);
+        let mut log = SinkLog::with_capacity((seconds * 31.0) as usize);
         let deadline = Instant::now() + Duration::from_secs_f64(seconds + 20.0);
-        while !seqs.done() && Instant::now() < deadline {
+        while !log.done() && Instant::now() < deadline {
             match rt.wait(&listeners, Duration::from_millis(200))? {
                 Wake::Stop => break,
                 Wake::Timeout => {}
-                Wake::Ready(_) => {
-                    for (s, inp) in ins.iter().enumerate() {
-                        while let Some(sample) = inp.receive()? {
+                // As the pipeline's nodes read: only the inputs that fired.
+                Wake::Ready(fired) => {
+                    for s in fired {
+                        while let Some(sample) = ins[s].receive()? {
                             let t = now_ns();
                             let h = *sample.user_header();
                             // Touch the pixels as a consumer would (first and last byte).
                             let p = sample.payload();
                             std::hint::black_box((p.first(), p.last()));
-                            if !h.is_end_of_stream() {
-                                lat.push(t.saturating_sub(h.stamp_ns));
-                            }
-                            seqs.observe(s, h.seq, h.is_end_of_stream());
+                            log.observe(s, h.stamp_ns, t, h.is_end_of_stream());
                         }
                     }
                 }
             }
         }
-        let missing_tail: u64 = (0..2).map(|s| if seqs.ended[s] { 0 } else { 1 }).sum();
-        sink_summary(lat, seqs.received, seqs.drops + missing_tail);
+        log.print();
         Ok(())
     }
 }
 
 mod zen {
     use super::*;
-    use std::sync::{Arc, Mutex};
+    use std::sync::{Arc, Condvar, Mutex};
+    use zenoh::qos::CongestionControl;
     use zenoh::Wait;
 
-    fn config(port: &str, listen: bool) -> anyhow::Result<zenoh::Config> {
+    /// Each subscriber listens on its own loopback port (`ports` is
+    /// `P0,P1`); the source, started last, connects to all of them, so no
+    /// one waits out a connect retry.
+    fn config(ports: &str, sink: Option<usize>) -> anyhow::Result<zenoh::Config> {
         let mut c = zenoh::Config::default();
         let e = |e: Box<dyn std::error::Error + Send + Sync>| anyhow::anyhow!("zenoh config: {e}");
         c.insert_json5("mode", "\"peer\"").map_err(e)?;
         c.insert_json5("scouting/multicast/enabled", "false")
             .map_err(e)?;
-        let ep = format!("[\"tcp/127.0.0.1:{port}\"]");
-        if listen {
-            c.insert_json5("listen/endpoints", &ep).map_err(e)?;
-        } else {
-            c.insert_json5("connect/endpoints", &ep).map_err(e)?;
+        c.insert_json5("scouting/gossip/enabled", "false")
+            .map_err(e)?;
+        let endpoint = |p: &str| format!("\"tcp/127.0.0.1:{p}\"");
+        let ports: Vec<&str> = ports.split(',').collect();
+        match sink {
+            Some(i) => {
+                let port = ports.get(i).context("no port for this subscriber")?;
+                c.insert_json5("listen/endpoints", &format!("[{}]", endpoint(port)))
+                    .map_err(e)?;
+            }
+            None => {
+                let all: Vec<String> = ports.iter().map(|p| endpoint(p)).collect();
+                c.insert_json5("listen/endpoints", "[]").map_err(e)?;
+                c.insert_json5("connect/endpoints", &format!("[{}]", all.join(",")))
+                    .map_err(e)?;
+            }
         }
         Ok(c)
     }
 
     const KEYS: [&str; 2] = ["rigcal/bench/rgb", "rigcal/bench/depth"];
+    /// seq (8 bytes), stamp (8), end-of-stream flag (1), then the pixels.
+    const HEADER: usize = 17;
 
-    pub fn source(port: &str, seconds: f64, fps: f64) -> anyhow::Result<()> {
-        let session = zenoh::open(config(port, true)?)
+    pub fn source(ports: &str, seconds: f64, fps: f64) -> anyhow::Result<()> {
+        let session = zenoh::open(config(ports, None)?)
             .wait()
             .map_err(|e| anyhow::anyhow!("zenoh open: {e}"))?;
-        let pubs = [
-            session
-                .declare_publisher(KEYS[0])
-                .wait()
-                .map_err(|e| anyhow::anyhow!("{e}"))?,
-            session
-                .declare_publisher(KEYS[1])
-                .wait()
-                .map_err(|e| anyhow::anyhow!("{e}"))?,
-        ];
-        // Sinks connect to us; give routing a moment to learn both.
-        std::thread::sleep(Duration::from_millis(1500));
-        let (rgb, depth) = frames();
-        let data = [&rgb, &depth];
+        let t0 = Instant::now();
+        while session.info().peers_zid().wait().count() < SUBSCRIBERS {
+            if t0.elapsed() > Duration::from_secs(10) {
+                bail!("zenoh subscribers did not connect");
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let mut pubs = Vec::new();
+        for key in KEYS {
+            pubs.push(
+                session
+                    .declare_publisher(key)
+                    // Stall rather than drop when the queue is full; no
+                    // batching delay.
+                    .congestion_control(CongestionControl::Block)
+                    .express(true)
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+            );
+        }
+        // Connected; give the subscribers' declarations a moment to arrive.
+        std::thread::sleep(Duration::from_millis(500));
+        let data = frames();
         paced(seconds, fps, |s, seq, end| {
             let t = Instant::now();
-            let body: &[u8] = if end { &[] } else { data[s] };
-            let mut buf = Vec::with_capacity(body.len() + 17);
+            let body: &[u8] = if end { &[] } else { &data[s] };
+            let mut buf = Vec::with_capacity(body.len() + HEADER);
             buf.extend_from_slice(&seq.to_le_bytes());
             buf.extend_from_slice(&[0u8; 8]);
             buf.push(end as u8);
             buf.extend_from_slice(body);
-            let copied = t.elapsed();
+            let stamped = Instant::now();
             buf[8..16].copy_from_slice(&now_ns().to_le_bytes());
             pubs[s]
                 .put(buf)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("zenoh put: {e}"))?;
-            Ok(if end { Duration::ZERO } else { copied })
+            Ok(Sent {
+                copy: if end { Duration::ZERO } else { stamped - t },
+                publish: stamped.elapsed(),
+            })
         })?;
         drop(pubs);
         session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(())
     }
 
-    pub fn sink(port: &str, seconds: f64) -> anyhow::Result<()> {
-        let session = zenoh::open(config(port, false)?)
+    pub fn sink(ports: &str, id: usize, seconds: f64) -> anyhow::Result<()> {
+        let session = zenoh::open(config(ports, Some(id))?)
             .wait()
             .map_err(|e| anyhow::anyhow!("zenoh open: {e}"))?;
-        let state = Arc::new(Mutex::new((Seqs::default(), Vec::<u64>::new())));
+        let state = Arc::new((
+            Mutex::new(SinkLog::with_capacity((seconds * 31.0) as usize)),
+            Condvar::new(),
+        ));
         let mut subs = Vec::new();
         for (s, key) in KEYS.iter().enumerate() {
             let st = state.clone();
@@ -612,18 +854,18 @@ mod zen {
                     .callback(move |sample| {
                         let t = now_ns();
                         let bytes = sample.payload().to_bytes();
-                        if bytes.len() < 17 {
+                        if bytes.len() < HEADER {
                             return;
                         }
-                        let seq = u64::from_le_bytes(bytes[0..8].try_into().unwrap());
                         let stamp = u64::from_le_bytes(bytes[8..16].try_into().unwrap());
                         let end = bytes[16] != 0;
                         std::hint::black_box((bytes.first(), bytes.last()));
-                        let mut g = st.lock().unwrap();
-                        if !end {
-                            g.1.push(t.saturating_sub(stamp));
+                        let (log, done) = &*st;
+                        let mut log = log.lock().unwrap();
+                        log.observe(s, stamp, t, end);
+                        if log.done() {
+                            done.notify_all();
                         }
-                        g.0.observe(s, seq, end);
                     })
                     .wait()
                     .map_err(|e| anyhow::anyhow!("{e}"))?,
@@ -631,17 +873,16 @@ mod zen {
         }
         println!("ready");
         std::io::stdout().flush()?;
-        let deadline = Instant::now() + Duration::from_secs_f64(seconds + 20.0);
-        while Instant::now() < deadline {
-            if state.lock().unwrap().0.done() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        let (log, done) = &*state;
+        let timeout = Duration::from_secs_f64(seconds + 20.0);
+        let guard = done
+            .wait_timeout_while(log.lock().unwrap(), timeout, |l| !l.done())
+            .unwrap()
+            .0;
+        drop(guard);
         drop(subs);
-        let (seqs, lat) = std::mem::take(&mut *state.lock().unwrap());
-        let missing_tail: u64 = (0..2).map(|s| if seqs.ended[s] { 0 } else { 1 }).sum();
-        sink_summary(lat, seqs.received, seqs.drops + missing_tail);
+        let log = std::mem::take(&mut *log.lock().unwrap());
+        log.print();
         let _ = session.close().wait();
         Ok(())
     }
