@@ -84,12 +84,25 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
     let mut s = [0f32; RING_SAMPLES];
     let step = std::f64::consts::TAU / RING_SAMPLES as f64;
     let table = ring_table();
+    // Away from the border (nearly always) the clamping of `sample` is a
+    // no-op and can be skipped; a margin covers the rounding of the ring.
+    let inside = x - r >= 1e-6
+        && y - r >= 1e-6
+        && x + r < (img.w as f64 - 1.0) - 1e-6
+        && y + r < (img.h as f64 - 1.0) - 1e-6;
+    let sample = |x: f64, y: f64| {
+        if inside {
+            img.sample_inside(x, y)
+        } else {
+            img.sample(x, y)
+        }
+    };
     // Every fourth sample first: most peaks of a noisy or flat frame fail
     // the contrast test on those alone, at a quarter of the cost.
     let (mut lo, mut hi) = (f32::MAX, f32::MIN);
     for k in (0..RING_SAMPLES).step_by(4) {
         let (c, sn) = table[k];
-        let v = img.sample(x + r * c, y + r * sn);
+        let v = sample(x + r * c, y + r * sn);
         s[k] = v;
         lo = lo.min(v);
         hi = hi.max(v);
@@ -111,7 +124,7 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
     for k in 0..RING_SAMPLES {
         if k % 4 != 0 {
             let (c, sn) = table[k];
-            s[k] = img.sample(x + r * c, y + r * sn);
+            s[k] = sample(x + r * c, y + r * sn);
         }
     }
     let (mut lo, mut hi) = (f32::MAX, f32::MIN);

@@ -141,8 +141,10 @@ multiversion! {
         // and the release profile's overflow checks would keep these loops
         // scalar.
         for (y, dst) in out.data.chunks_exact_mut(w.max(1)).enumerate().take(h) {
-            acc.fill(0);
-            for k in 0..b {
+            for (a, &v) in acc.iter_mut().zip(&img.row(b * y)[..w * b]) {
+                *a = v as u16;
+            }
+            for k in 1..b {
                 let src = &img.row(b * y + k)[..w * b];
                 for (a, &v) in acc.iter_mut().zip(src) {
                     *a = a.wrapping_add(v as u16);
@@ -213,6 +215,24 @@ impl Plane {
         let b = self.at(x1, y0);
         let c = self.at(x0, y1);
         let d = self.at(x1, y1);
+        let top = a + (b - a) * fx;
+        let bot = c + (d - c) * fx;
+        top + (bot - top) * fy
+    }
+
+    /// Bilinear sample at a point with `0 <= x < w - 1` and `0 <= y < h - 1`
+    /// (the caller checks): [`Plane::sample`] without its clamping, same
+    /// value.
+    #[inline]
+    pub fn sample_inside(&self, x: f64, y: f64) -> f32 {
+        // Non-negative: truncation is floor.
+        let x0 = x as usize;
+        let y0 = y as usize;
+        let fx = (x - x0 as f64) as f32;
+        let fy = (y - y0 as f64) as f32;
+        let i = y0 * self.w + x0;
+        let (a, b) = (self.data[i], self.data[i + 1]);
+        let (c, d) = (self.data[i + self.w], self.data[i + self.w + 1]);
         let top = a + (b - a) * fx;
         let bot = c + (d - c) * fx;
         top + (bot - top) * fy
