@@ -348,8 +348,8 @@ impl WaitSets {
     const CAPACITY: usize = 4;
 
     fn get_or_attach(&mut self, listeners: &[&Listener<Ipc>]) -> Result<&AttachedWaitSet, String> {
-        let key: Vec<UniqueListenerId> = listeners.iter().map(|l| l.id()).collect();
-        match self.0.iter().position(|w| w.key == key) {
+        let ids = || listeners.iter().map(|l| l.id());
+        match self.0.iter().position(|w| w.key.iter().copied().eq(ids())) {
             Some(0) => {}
             Some(i) => {
                 let hit = self.0.remove(i);
@@ -362,15 +362,20 @@ impl WaitSets {
                         .create::<Ipc>()
                         .map_err(|e| format!("cannot create a WaitSet: {e:?}"))?,
                 );
-                let mut ids = Vec::with_capacity(listeners.len());
+                let mut attachments = Vec::with_capacity(listeners.len());
                 for l in listeners {
                     let guard = waitset
                         .attach_notification(*l)
                         .map_err(|e| format!("cannot attach a listener to the WaitSet: {e:?}"))?;
-                    ids.push(WaitSetAttachmentId::from_guard(&guard));
+                    attachments.push(WaitSetAttachmentId::from_guard(&guard));
                     std::mem::forget(guard);
                 }
-                self.0.insert(0, AttachedWaitSet { key, waitset, ids });
+                let entry = AttachedWaitSet {
+                    key: ids().collect(),
+                    waitset,
+                    ids: attachments,
+                };
+                self.0.insert(0, entry);
                 self.0.truncate(Self::CAPACITY);
             }
         }
