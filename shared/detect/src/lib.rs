@@ -54,7 +54,9 @@
 //!    searched) is the board's border, and the opposite side must run off
 //!    the image; anything else is ambiguous and reported as not found.
 //! 4. Every grid cell is refined at full resolution with a window sized to
-//!    the local square and the blur, and verified as an X-junction (all four
+//!    the local square (on the thin rhombi of a steep view, to the height
+//!    of the thinnest square around the corner) and the blur, and verified
+//!    as an X-junction (all four
 //!    half-edges present); only then is the grid labelled, so an L or T
 //!    junction at the board's rim can never shift the labels. Then rows and
 //!    columns must be smooth.
@@ -628,7 +630,9 @@ fn refine_and_check(
 }
 
 /// Median edge width (see [`Detection::sharpness`]) over the edges between
-/// pairs of edge-adjacent corners (a spread-out subset of at most 24).
+/// pairs of edge-adjacent corners (all of them below 96 pairs, else every
+/// `n / 48`-th: 48 to 95). The window sizes follow this median closely:
+/// measuring a smaller subset moved the ratchet figures by a few percent.
 fn edge_width_median(image: &GrayImage<'_>, pairs: &[(Vector2<f64>, Vector2<f64>)]) -> Option<f64> {
     let stride = (pairs.len() / 48).max(1);
     let mut widths: Vec<f64> = pairs
