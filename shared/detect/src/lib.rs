@@ -56,10 +56,9 @@
 //! 4. Every grid cell is refined at full resolution with a window sized to
 //!    the local square (on the thin rhombi of a steep view, to the height
 //!    of the thinnest square around the corner) and the blur, and verified
-//!    as an X-junction (all four
-//!    half-edges present); only then is the grid labelled, so an L or T
-//!    junction at the board's rim can never shift the labels. Then rows and
-//!    columns must be smooth.
+//!    as an X-junction (all four half-edges present); only then is the
+//!    grid labelled, so an L or T junction at the board's rim can never
+//!    shift the labels. Then rows and columns must be smooth.
 //!
 //! # Example
 //!
