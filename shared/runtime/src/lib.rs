@@ -9,7 +9,10 @@
 //! publish-subscribe service lives an event service (`<service>/event`): a
 //! publisher notifies after each send, and [`Runtime::wait`] blocks in an
 //! iceoryx2 WaitSet on the listeners until data arrives, a timeout passes or
-//! SIGINT/SIGTERM asks the node to stop — no busy polling.
+//! SIGINT/SIGTERM asks the node to stop — no busy polling. The WaitSet is
+//! built once per list of listeners and reused, so a wake-up is one
+//! `epoll_wait`. Where the process runs (CPU affinity, `SCHED_FIFO`) comes
+//! from its environment; see [`Scheduling`].
 //!
 //! Key design decision: a schema skew between two builds fails when the port
 //! opens (iceoryx2 compares the versioned type name, size and alignment and
