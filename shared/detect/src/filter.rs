@@ -306,9 +306,9 @@ multiversion! {
             }
             // Zeroed row by row, while it is in cache.
             dst.fill(0.0);
-            for k in 0..kernel.len() {
+            for (k, &kv) in kernel.iter().enumerate() {
                 for (d, &p) in dst.iter_mut().zip(row(k, y)) {
-                    *d += kernel[k] * p;
+                    *d += kv * p;
                 }
             }
         }

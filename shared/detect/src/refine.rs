@@ -92,7 +92,7 @@ impl Pixels {
 
     /// Pad to a multiple of [`LANES`] with pixels that weigh nothing.
     fn pad(&mut self) {
-        while self.x.len() % LANES != 0 {
+        while !self.x.len().is_multiple_of(LANES) {
             self.push(0.0, 0.0, 0.0, 0.0, 0.0);
         }
     }
