@@ -254,42 +254,103 @@ pub fn read_poses_file(path: &Path) -> Result<Vec<Pose>, ReplayError> {
     Ok(poses)
 }
 
-/// The plan of any source, and a note when the source was damaged (a
-/// truncated recording replays up to the damage).
-pub fn plan(
-    params: &ReplayParams,
-    cameras: &[String],
-) -> Result<(Vec<Planned>, Option<String>), ReplayError> {
+/// What a source will publish: a folder's messages (computed up front, a
+/// pure function of the folder), or a recording streamed from its file on
+/// each pass (so a recording never has to fit in memory), followed by one
+/// end-of-stream per camera.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    source: PlanSource,
+    /// Messages the plan sends (the progress bar's length).
+    pub total: u64,
+    /// Stamp of the first message (pacing starts there).
+    pub first_stamp_ns: u64,
+    /// Where a damaged recording stops.
+    pub damage: Option<String>,
+}
+
+#[derive(Debug, Clone)]
+enum PlanSource {
+    Items(Vec<Planned>),
+    Recording { path: PathBuf, ends: Vec<Planned> },
+}
+
+impl Plan {
+    pub fn is_empty(&self) -> bool {
+        self.total == 0
+    }
+
+    /// The messages in order. A recording is read again from its file:
+    /// an error here means it changed since it was planned.
+    pub fn items(
+        &self,
+    ) -> Result<Box<dyn Iterator<Item = Result<Planned, ReplayError>> + '_>, ReplayError> {
+        match &self.source {
+            PlanSource::Items(v) => Ok(Box::new(v.iter().cloned().map(Ok))),
+            PlanSource::Recording { path, ends } => {
+                let (_, stream) = rigcal_recording::open_recording(path)?;
+                Ok(Box::new(
+                    stream
+                        .map(|r| r.map(Planned::Item).map_err(ReplayError::from))
+                        .chain(ends.iter().cloned().map(Ok)),
+                ))
+            }
+        }
+    }
+}
+
+/// The plan of any source. A recording is read through once here (to
+/// know its cameras' last frames, its length and any damage) without
+/// keeping its messages.
+pub fn plan(params: &ReplayParams, cameras: &[String]) -> Result<Plan, ReplayError> {
     let src = &params.source;
     if !src.exists() {
         return Err(ReplayError::MissingSource { path: src.clone() });
     }
     let session = rigcal_recording::session_recording(src);
     if src.is_dir() && session.is_none() {
-        return Ok((plan_folder(src, params)?, None));
+        let items = plan_folder(src, params)?;
+        return Ok(Plan {
+            total: items.len() as u64,
+            first_stamp_ns: items.first().map_or(0, Planned::stamp_ns),
+            source: PlanSource::Items(items),
+            damage: None,
+        });
     }
     let src = session.as_deref().unwrap_or(src);
     if src.extension().is_some_and(|e| e == "mcap") {
-        let read = rigcal_recording::read_recording(src)?;
-        let mut plan: Vec<Planned> = Vec::new();
+        let (_, mut stream) = rigcal_recording::open_recording(src)?;
         let mut last: std::collections::BTreeMap<String, (u64, u64)> = Default::default();
-        for item in read.items {
+        let mut total = 0u64;
+        let mut first_stamp_ns = None;
+        for item in stream.by_ref() {
+            let item = item?;
             if let Some(cam) = item.camera() {
                 let e = last.entry(cam.to_string()).or_insert((0, 0));
                 *e = (e.0.max(item.seq() + 1), e.1.max(item.stamp_ns()));
             }
-            plan.push(Planned::Item(item));
+            first_stamp_ns.get_or_insert(item.stamp_ns());
+            total += 1;
         }
-        for cam in cameras {
-            if let Some(&(seq, stamp)) = last.get(cam) {
-                plan.push(Planned::EndOfStream {
+        let ends: Vec<Planned> = cameras
+            .iter()
+            .filter_map(|cam| {
+                last.get(cam).map(|&(seq, stamp)| Planned::EndOfStream {
                     camera: cam.clone(),
                     seq,
                     stamp_ns: stamp,
-                });
-            }
-        }
-        return Ok((plan, read.damage));
+                })
+            })
+            .collect();
+        return Ok(Plan {
+            total: total + ends.len() as u64,
+            first_stamp_ns: first_stamp_ns.unwrap_or(0),
+            damage: stream.damage().map(str::to_string),
+            source: PlanSource::Recording {
+                path: src.to_path_buf(),
+                ends,
+            },
+        });
     }
     Err(ReplayError::UnknownSource {
         path: src.to_path_buf(),
@@ -438,7 +499,7 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
         return Err(ReplayError::WrongParams);
     };
     let cameras = rt.config().cameras.clone();
-    let (plan, damage) = plan(&params, &cameras)?;
+    let plan = plan(&params, &cameras)?;
 
     let mut out = Outputs {
         frames: Vec::new(),
@@ -500,12 +561,13 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
         }
     }
 
-    let total = plan.len() as u64;
+    let total = plan.total;
     let t0 = Instant::now();
-    let first_stamp = plan.first().map_or(0, Planned::stamp_ns);
+    let first_stamp = plan.first_stamp_ns;
     let ack_timeout = Duration::from_millis(params.ack_timeout_ms);
     let mut last_send = Instant::now() - Duration::from_secs(1);
-    for (i, item) in plan.iter().enumerate() {
+    for (i, item) in plan.items()?.enumerate() {
+        let item = &item?;
         if params.pace == Pace::Recorded {
             let due = Duration::from_nanos(
                 ((item.stamp_ns().saturating_sub(first_stamp)) as f64 / params.speed) as u64,
@@ -553,7 +615,7 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
         rt.report_status("replaying", false);
     }
     rt.report_status("done", true);
-    if let Some(d) = damage {
+    if let Some(d) = &plan.damage {
         eprintln!(
             "{}: replayed up to the damage: {d}",
             params.source.display()

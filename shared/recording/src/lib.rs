@@ -636,121 +636,232 @@ fn expected_schema(topic: &str) -> Option<&'static str> {
     })
 }
 
-/// Reads a whole recording. Truncation or corruption ends the read with
-/// [`Recording::damage`] set; a file that is not MCAP at all, or uses
-/// another schema on a rigcal topic, is an error.
+/// Reads a whole recording into memory (tests and small files; replay and
+/// the session solve stream with [`open_recording`]). Truncation or
+/// corruption ends the read with [`Recording::damage`] set; a file that is
+/// not MCAP at all, or uses another schema on a rigcal topic, is an error.
 pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
-    if !path.exists() {
-        return Err(RecordingError::Missing {
-            path: path.to_path_buf(),
-        });
+    let (info, mut stream) = open_recording(path)?;
+    let mut rec = Recording {
+        pipeline_toml: info.pipeline_toml,
+        metadata: info.metadata,
+        ..Recording::default()
+    };
+    for item in stream.by_ref() {
+        rec.items.push(item?);
     }
-    let bytes = std::fs::read(path).map_err(|source| RecordingError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    if !bytes.starts_with(mcap::MAGIC) {
+    rec.damage = stream.damage().map(str::to_string);
+    rec.ignored_topics = stream.ignored_topics().to_vec();
+    Ok(rec)
+}
+
+/// What a recording says about itself (its `rigcal` metadata record).
+#[derive(Debug, Clone, Default)]
+pub struct RecordingInfo {
+    /// The `pipeline.toml` that made it, if the recording says.
+    pub pipeline_toml: Option<String>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// Opens a recording for streaming: its metadata, and the messages one at
+/// a time, read from the file as they are needed (a recording of hours of
+/// images never has to fit in memory).
+pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), RecordingError> {
+    let open = || -> Result<std::io::BufReader<std::fs::File>, RecordingError> {
+        if !path.exists() {
+            return Err(RecordingError::Missing {
+                path: path.to_path_buf(),
+            });
+        }
+        let file = std::fs::File::open(path).map_err(|source| RecordingError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(std::io::BufReader::with_capacity(1 << 20, file))
+    };
+    let mut head = open()?;
+    let mut magic = [0u8; 8];
+    if std::io::Read::read_exact(&mut head, &mut magic).is_err() || magic != *mcap::MAGIC {
         return Err(RecordingError::NotMcap {
             path: path.to_path_buf(),
             what: "it does not start with the MCAP magic bytes".into(),
         });
     }
-    let mut rec = Recording::default();
-    // Metadata records sit in the data section; read them linearly, up to
-    // any damage.
-    if let Ok(reader) = mcap::read::LinearReader::new_with_options(
-        &bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    ) {
-        for record in reader {
-            match record {
-                Ok(mcap::records::Record::Metadata(m)) if m.name == "rigcal" => {
-                    rec.metadata.extend(m.metadata)
-                }
-                Ok(_) => {}
-                Err(_) => break,
-            }
-        }
-    }
-    rec.pipeline_toml = rec.metadata.get("pipeline.toml").cloned();
+    let info = read_info(open()?);
+    let options = mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true);
+    Ok((
+        info,
+        RecordingStream {
+            path: path.to_path_buf(),
+            reader: mcap::io::MessageReader::new_with_options(open()?, options),
+            topics_seen: BTreeMap::new(),
+            ignored_topics: Vec::new(),
+            last: None,
+            count: 0,
+            items: 0,
+            damage: None,
+            done: false,
+        },
+    ))
+}
 
-    let stream =
-        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| RecordingError::NotMcap {
-            path: path.to_path_buf(),
-            what: e.to_string(),
-        })?;
-    let mut topics_seen = BTreeMap::new();
-    let mut last: Option<(String, u64)> = None;
-    let mut count = 0usize;
-    for message in stream {
-        let message = match message {
-            Ok(m) => m,
-            Err(e) => {
-                rec.damage = Some(match &last {
-                    Some((topic, t)) => {
-                        format!("stopped after message {count} ({topic} at log time {t} ns): {e}")
+/// The `rigcal` metadata record. The writer puts it first, so this stops
+/// at the first message; a damaged file gives what was read before.
+fn read_info(mut source: impl std::io::Read) -> RecordingInfo {
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut info = RecordingInfo::default();
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_emit_chunks(false),
+    );
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(LinearReadEvent::ReadRequest(n)) => {
+                let read = loop {
+                    match source.read(reader.insert(n)) {
+                        Ok(k) => break k,
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                        Err(_) => return info,
                     }
-                    None => format!("stopped before the first message: {e}"),
-                });
-                break;
+                };
+                reader.notify_read(read);
             }
-        };
-        let topic = message.channel.topic.clone();
-        let (schema, encoding) = message
-            .channel
-            .schema
-            .as_ref()
-            .map(|s| (s.name.clone(), s.encoding.clone()))
-            .unwrap_or_default();
-        topics_seen
-            .entry(topic.clone())
-            .or_insert_with(|| schema.clone());
-        if let Some(expected) = expected_schema(&topic) {
-            let ok = schema == expected
-                || (expected == "nav_msgs/msg/Odometry"
-                    && schema == "geometry_msgs/msg/PoseStamped");
-            if !ok || message.channel.message_encoding != "cdr" {
-                return Err(RecordingError::WrongSchema {
-                    path: path.to_path_buf(),
-                    topic,
-                    schema,
-                    encoding,
-                    expected,
-                });
-            }
-        }
-        match decode(&schema, message.sequence as u64, &message.data) {
-            Ok(Some(item)) => rec.items.push(item),
-            Ok(None) => {
-                if !rec.ignored_topics.contains(&topic) {
-                    rec.ignored_topics.push(topic.clone());
+            Ok(LinearReadEvent::Record { data, opcode }) => {
+                if opcode == mcap::records::op::MESSAGE {
+                    break;
+                }
+                if let Ok(mcap::records::Record::Metadata(m)) = mcap::parse_record(opcode, data) {
+                    if m.name == "rigcal" {
+                        info.metadata.extend(m.metadata);
+                    }
                 }
             }
-            Err(e) => {
-                rec.damage = Some(format!(
-                    "message {} on {topic} at log time {} ns is corrupt: {e}",
-                    count + 1,
-                    message.log_time
-                ));
-                break;
+            Err(_) => break,
+        }
+    }
+    info.pipeline_toml = info.metadata.get("pipeline.toml").cloned();
+    info
+}
+
+/// The messages of a recording, decoded one at a time in file order. Ends
+/// at the first damage ([`RecordingStream::damage`] says where) or with an
+/// error item for a rigcal topic of the wrong schema, or for a file with no
+/// rigcal topic at all.
+pub struct RecordingStream {
+    path: PathBuf,
+    reader: mcap::io::MessageReader<std::io::BufReader<std::fs::File>>,
+    topics_seen: BTreeMap<String, String>,
+    ignored_topics: Vec<String>,
+    last: Option<(String, u64)>,
+    count: usize,
+    items: usize,
+    damage: Option<String>,
+    done: bool,
+}
+
+impl RecordingStream {
+    /// Where reading stopped early, for a truncated or corrupt file (set
+    /// once the stream has ended).
+    pub fn damage(&self) -> Option<&str> {
+        self.damage.as_deref()
+    }
+
+    /// Topics skipped because rigcal does not use them.
+    pub fn ignored_topics(&self) -> &[String] {
+        &self.ignored_topics
+    }
+
+    fn fail(&mut self, e: RecordingError) -> Option<Result<ReplayItem, RecordingError>> {
+        self.done = true;
+        Some(Err(e))
+    }
+}
+
+impl Iterator for RecordingStream {
+    type Item = Result<ReplayItem, RecordingError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while !self.done {
+            let message = match self.reader.next() {
+                Some(Ok(m)) => m,
+                Some(Err(e)) => {
+                    self.done = true;
+                    self.damage = Some(match &self.last {
+                        Some((topic, t)) => format!(
+                            "stopped after message {} ({topic} at log time {t} ns): {e}",
+                            self.count
+                        ),
+                        None => format!("stopped before the first message: {e}"),
+                    });
+                    return None;
+                }
+                None => {
+                    self.done = true;
+                    if self.items == 0 && !self.topics_seen.is_empty() {
+                        let found = self
+                            .topics_seen
+                            .iter()
+                            .map(|(t, s)| format!("{t} ({s})"))
+                            .collect::<Vec<_>>()
+                            .join(", ");
+                        let path = self.path.clone();
+                        return self.fail(RecordingError::NoRigcalTopics { path, found });
+                    }
+                    return None;
+                }
+            };
+            let topic = message.channel.topic.clone();
+            let (schema, encoding) = message
+                .channel
+                .schema
+                .as_ref()
+                .map(|s| (s.name.clone(), s.encoding.clone()))
+                .unwrap_or_default();
+            self.topics_seen
+                .entry(topic.clone())
+                .or_insert_with(|| schema.clone());
+            if let Some(expected) = expected_schema(&topic) {
+                let ok = schema == expected
+                    || (expected == "nav_msgs/msg/Odometry"
+                        && schema == "geometry_msgs/msg/PoseStamped");
+                if !ok || message.channel.message_encoding != "cdr" {
+                    let path = self.path.clone();
+                    return self.fail(RecordingError::WrongSchema {
+                        path,
+                        topic,
+                        schema,
+                        encoding,
+                        expected,
+                    });
+                }
+            }
+            let decoded = decode(&schema, message.sequence as u64, &message.data);
+            self.count += 1;
+            match decoded {
+                Ok(Some(item)) => {
+                    self.items += 1;
+                    self.last = Some((topic, message.log_time));
+                    return Some(Ok(item));
+                }
+                Ok(None) => {
+                    if !self.ignored_topics.contains(&topic) {
+                        self.ignored_topics.push(topic.clone());
+                    }
+                    self.last = Some((topic, message.log_time));
+                }
+                Err(e) => {
+                    self.done = true;
+                    self.damage = Some(format!(
+                        "message {} on {topic} at log time {} ns is corrupt: {e}",
+                        self.count, message.log_time
+                    ));
+                    return None;
+                }
             }
         }
-        count += 1;
-        last = Some((topic, message.log_time));
+        None
     }
-    if rec.items.is_empty() && rec.damage.is_none() && !topics_seen.is_empty() {
-        let found = topics_seen
-            .iter()
-            .map(|(t, s)| format!("{t} ({s})"))
-            .collect::<Vec<_>>()
-            .join(", ");
-        return Err(RecordingError::NoRigcalTopics {
-            path: path.to_path_buf(),
-            found,
-        });
-    }
-    Ok(rec)
 }
 
 /// The recording of a session folder (`rigcal synth session --out DIR`

@@ -712,7 +712,7 @@ fn check_recordings(p: &Pipeline) -> anyhow::Result<()> {
         params.source = p.resolve_path(&params.source);
         let cameras: Vec<String> = p.cameras.iter().map(|c| c.id.clone()).collect();
         match rigcal_replay::plan(&params, &cameras) {
-            Ok((plan, damage)) => {
+            Ok(plan) => {
                 if plan.is_empty() {
                     bail!(
                         "node `{}`: recording {} holds nothing to replay",
@@ -720,7 +720,7 @@ fn check_recordings(p: &Pipeline) -> anyhow::Result<()> {
                         params.source.display()
                     );
                 }
-                if let Some(d) = damage {
+                if let Some(d) = &plan.damage {
                     eprintln!("rigcal run: warning: recording {} is damaged and will replay only up to it: {d}", params.source.display());
                 }
             }

@@ -22,7 +22,7 @@ use rigcal_detect::{
     detect_chessboard, rgb_to_gray, BoardSize, DetectorConfig, GrayBuffer, GrayImage,
 };
 use rigcal_messages::PixelFormat;
-use rigcal_recording::{read_recording, ReplayItem};
+use rigcal_recording::{open_recording, ReplayItem};
 use rigcal_session::{sample_depth16, solve, Event, Scene, SessionAssembler};
 use rigcal_solver::{robot_event, robot_stamp, Message};
 
@@ -45,13 +45,9 @@ pub struct SolveSessionArgs {
 }
 
 pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
-    let rec = read_recording(&args.recording)?;
-    if let Some(d) = &rec.damage {
-        eprintln!(
-            "warning: {}: {d}; solving with the messages before it",
-            args.recording.display()
-        );
-    }
+    let recording = rigcal_recording::session_recording(&args.recording)
+        .unwrap_or_else(|| args.recording.clone());
+    let (info, mut stream) = open_recording(&recording)?;
     let scene = match &args.scene {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -59,7 +55,7 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
             Scene::from_toml(&text).with_context(|| p.display().to_string())?
         }
         None => {
-            let Some(text) = rec.pipeline_toml.as_deref() else {
+            let Some(text) = info.pipeline_toml.as_deref() else {
                 bail!(
                     "{} holds no pipeline metadata; give --scene",
                     args.recording.display()
@@ -78,8 +74,10 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     let mut depth: BTreeMap<u64, (u32, u32, Vec<u8>)> = BTreeMap::new();
     let mut reference_corners: BTreeMap<u64, Vec<Option<[f64; 2]>>> = BTreeMap::new();
     let mut first_camera: Option<String> = args.reference.clone();
-    let bar = indicatif::ProgressBar::new(rec.items.len() as u64);
-    for item in &rec.items {
+    // Streamed: a recording's images never have to fit in memory at once.
+    let bar = indicatif::ProgressBar::new_spinner();
+    for item in stream.by_ref() {
+        let item = &item?;
         bar.inc(1);
         let stamp = item.stamp_ns();
         match item {
@@ -197,6 +195,12 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
         }
     }
     bar.finish_and_clear();
+    if let Some(d) = stream.damage() {
+        eprintln!(
+            "warning: {}: {d}; solved with the messages before it",
+            recording.display()
+        );
+    }
     if asm.is_empty() {
         bail!("{}: no views with a board", args.recording.display());
     }
