@@ -40,7 +40,7 @@ impl Hasher for CellHasher {
     }
 }
 
-type HashMap<K, V> = StdHashMap<K, V, BuildHasherDefault<CellHasher>>;
+pub(crate) type HashMap<K, V> = StdHashMap<K, V, BuildHasherDefault<CellHasher>>;
 
 use nalgebra::Vector2;
 

@@ -311,18 +311,13 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
     }
     let mut reason = NotFoundReason::NoCorners;
     let mut found_grid = None;
-    // The finer level is read from the image once; the coarser one is its
-    // halving (bit-identical to downsampling the image directly, see
-    // `filter`), so a frame that needs both levels reads the image once.
-    let fine = filter::Plane::from_gray_downsampled(image, finest);
+    // Each level is read from the image directly (block sums, bit-identical
+    // to halving the finer level, see `filter`), and the finer one only
+    // when the coarser found nothing: most boards are found at the coarser
+    // level, and making the finer one first showed in their profiles.
     for &levels in &attempts {
-        let coarser;
-        let plane = if levels == finest {
-            &fine
-        } else {
-            coarser = fine.halved();
-            &coarser
-        };
+        let plane = filter::Plane::from_gray_downsampled(image, levels);
+        let plane = &plane;
         match find_grid(image, plane, levels, config) {
             Ok(g) => {
                 found_grid = Some((levels, g));
@@ -397,7 +392,7 @@ fn find_grid(
         let Some(seed) = grower.seed(s) else { continue };
         seeds += 1;
         let outcome = grower.grow(seed);
-        let mut refined = std::collections::HashMap::new();
+        let mut refined = grid::HashMap::default();
         let mut sharpness = None;
         let (g, res) = match outcome {
             Ok(mut g) => {
@@ -438,7 +433,7 @@ fn find_grid(
         };
         match res {
             Ok(l) => {
-                let by_cand: std::collections::HashMap<usize, refine::Refined> = g
+                let by_cand: grid::HashMap<usize, refine::Refined> = g
                     .cells
                     .iter()
                     .filter_map(|(k, &i)| refined.get(k).map(|f| (i, *f)))
@@ -477,12 +472,9 @@ fn find_grid(
 fn refine_cells(
     image: &GrayImage<'_>,
     levels: u32,
-    init: &std::collections::HashMap<(i32, i32), Vector2<f64>>,
+    init: &grid::HashMap<(i32, i32), Vector2<f64>>,
     config: &DetectorConfig,
-) -> (
-    std::collections::HashMap<(i32, i32), refine::Refined>,
-    Option<f64>,
-) {
+) -> (grid::HashMap<(i32, i32), refine::Refined>, Option<f64>) {
     let scale = (1u32 << levels) as f64;
     // The edge blur sizes the windows; the initial positions are good
     // enough to measure it (edge midpoints barely move).
@@ -504,7 +496,7 @@ fn refine_cells(
     let blur_sigma = edge_width.map(|w| w / 2.563).unwrap_or(1.0);
     let blur_total =
         (blur_sigma * blur_sigma + config.refine_smooth_sigma * config.refine_smooth_sigma).sqrt();
-    let mut out = std::collections::HashMap::new();
+    let mut out = grid::HashMap::default();
     let mut scratch = refine::Scratch::default();
     for (&(r, c), &p) in init {
         let nb = |dr: i32, dc: i32| init.get(&(r + dr, c + dc)).map(|q| q - p);

@@ -117,6 +117,7 @@ impl Pixels {
 pub(crate) struct Scratch {
     kernel: Vec<f32>,
     kernel_sigma: f64,
+    /// The window's bytes as floats, rows `stride + taps` long.
     row: Vec<f32>,
     hpass: Vec<f32>,
     sm: Vec<f32>,
@@ -339,14 +340,23 @@ fn window_gradients(
     // column of a pass depends on the same or the next two columns only).
     let stride = inner.next_multiple_of(LANES);
     let taps = kernel.len();
-    row.clear();
-    row.resize(stride + taps, 0.0);
-    hpass.resize(pside * stride, 0.0);
-    for (j, out) in hpass.chunks_exact_mut(stride).enumerate() {
-        for (r, &v) in row.iter_mut().zip(&img.row(y0 + j)[x0..x0 + pside]) {
+    // All rows converted first, then filtered: filtering a row right after
+    // its (vector) conversion reads it back at unaligned offsets that span
+    // the just-written vectors, which stalls on every load (store-to-load
+    // forwarding fails); that was the most expensive line of this function.
+    let row_len = stride + taps;
+    if row.len() != pside * row_len {
+        row.clear();
+        row.resize(pside * row_len, 0.0);
+    }
+    for (j, r) in row.chunks_exact_mut(row_len).enumerate() {
+        for (r, &v) in r.iter_mut().zip(&img.row(y0 + j)[x0..x0 + pside]) {
             *r = v as f32;
         }
-        filter_row(kernel, &row[..stride + taps - 1], out);
+    }
+    hpass.resize(pside * stride, 0.0);
+    for (out, r) in hpass.chunks_exact_mut(stride).zip(row.chunks_exact(row_len)) {
+        filter_row(kernel, &r[..stride + taps - 1], out);
     }
     // Two spare columns at the end for the gradients of the last row.
     sm.resize(inner * stride + LANES, 0.0);
@@ -809,13 +819,17 @@ pub(crate) fn edge_width(img: &GrayImage<'_>, a: Vector2<f64>, b: Vector2<f64>) 
         return None;
     }
     let bases = [-1.0, 0.0, 1.0].map(|o| mid + t * (spread * o));
+    let (data, stride) = (img.data(), img.stride());
+    // (The same operations in the same order as sampling each point on its
+    // own, in one loop the compiler can keep in registers.)
     for (k, v) in prof.iter_mut().enumerate() {
         let s = -half + k as f64 * step;
-        let at = |base: Vector2<f64>| {
-            let p = base + n * s;
-            bilinear_u8(img, p.x, p.y)
-        };
-        *v = (at(bases[0]) + at(bases[1]) + at(bases[2])) / 3.0;
+        let (sx, sy) = (n.x * s, n.y * s);
+        let mut sum = 0.0;
+        for b in &bases {
+            sum += bilinear_u8(data, stride, b.x + sx, b.y + sy);
+        }
+        *v = sum / 3.0;
     }
     let lo = 0.5 * (prof[0] + prof[1]);
     let hi = 0.5 * (prof[count - 1] + prof[count - 2]);
@@ -841,7 +855,7 @@ const MAX_PROFILE: usize = 41;
 /// Bilinear sample of an 8-bit image at a point the caller has checked
 /// (`0 <= x, x + 1 < width`, same for y).
 #[inline(always)]
-fn bilinear_u8(img: &GrayImage<'_>, x: f64, y: f64) -> f64 {
+fn bilinear_u8(data: &[u8], stride: usize, x: f64, y: f64) -> f64 {
     // Non-negative: truncation is floor (and much cheaper than `floor()` on
     // the baseline x86-64 target).
     let x0 = x as usize;
@@ -851,7 +865,6 @@ fn bilinear_u8(img: &GrayImage<'_>, x: f64, y: f64) -> f64 {
     // Wrapping index arithmetic: in range by the caller's check (and the
     // slice indexing below still checks), while the release profile's
     // overflow checks made this the loop's cost.
-    let (data, stride) = (img.data(), img.stride());
     let i = y0.wrapping_mul(stride).wrapping_add(x0);
     let (a, b) = (data[i] as f64, data[i.wrapping_add(1)] as f64);
     let j = i.wrapping_add(stride);
