@@ -71,6 +71,23 @@ impl Sandbox {
             .unwrap();
         wait_bounded(child, timeout)
     }
+    /// `rigcal run PIPELINE --out OUT`, to the end (bounded).
+    pub fn run_pipeline(&self, pipeline: &Path, out: &Path, timeout: Duration) -> Output {
+        wait_bounded(self.spawn_pipeline(pipeline, out), timeout)
+    }
+    /// `rigcal run PIPELINE --out OUT`, started, its output piped.
+    pub fn spawn_pipeline(&self, pipeline: &Path, out: &Path) -> Child {
+        self.rigcal(&[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+    }
     /// Files this sandbox's prefix left in /dev/shm.
     pub fn shm_leftovers(&self) -> Vec<String> {
         std::fs::read_dir("/dev/shm")

@@ -20,15 +20,7 @@ fn slow_pipeline(sb: &Sandbox) -> std::path::PathBuf {
 
 fn undisturbed(sb: &Sandbox, pipeline: &std::path::Path) -> std::path::PathBuf {
     let out = sb.path("undisturbed");
-    let o = sb.run(
-        &[
-            "run",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        T,
-    );
+    let o = sb.run_pipeline(&pipeline, &out, T);
     assert!(o.status.success(), "{}", stderr(&o));
     out
 }
@@ -60,17 +52,7 @@ fn killed_detector_then_solver_are_restarted_and_lose_no_view() {
     let reference = undisturbed(&sb, &pipeline);
 
     let out = sb.path("disturbed");
-    let child = sb
-        .rigcal(&[
-            "run",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_pipeline(&pipeline, &out);
     let launcher = child.id();
     let journal = out.join(".run").join("solver.journal.jsonl");
     let detector_back = strike(launcher, &journal, 8, "rigcal-detector");
@@ -163,15 +145,7 @@ fn a_killed_run_is_cleaned_up_and_reported_by_the_next() {
         "a killed run leaves shared memory behind"
     );
 
-    let o = sb.run(
-        &[
-            "run",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        T,
-    );
+    let o = sb.run_pipeline(&pipeline, &out, T);
     let log = stderr(&o);
     assert!(o.status.success(), "{log}");
     assert!(
@@ -188,17 +162,7 @@ fn ctrl_c_stops_every_node_gracefully() {
     let sb = Sandbox::new("sigint");
     let pipeline = slow_pipeline(&sb);
     let out = sb.path("out");
-    let child = sb
-        .rigcal(&[
-            "run",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = sb.spawn_pipeline(&pipeline, &out);
     let launcher = child.id();
     assert!(wait_until(T, || lines_in(
         &out.join(".run/solver.journal.jsonl")

@@ -174,10 +174,7 @@ fn recorded_results_carry_camera_info_for_ros_tools() {
     );
     let p = sb.pipeline("p.toml", &text);
     let out = sb.path("out");
-    let o = sb.run(
-        &["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()],
-        T,
-    );
+    let o = sb.run_pipeline(&p, &out, T);
     assert!(o.status.success(), "{}", stderr(&o));
     let bytes = read(&rec);
     let stream = mcap::MessageStream::new(&bytes).unwrap();

@@ -5,7 +5,6 @@
 //! as the offline `rigcal solve-session`, and survives a killed solver.
 
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::time::Duration;
 
 use rigcal_tests::*;
@@ -151,24 +150,12 @@ fn a_solver_killed_mid_session_loses_no_pose_lift_or_view() {
     assert_ne!(slow, text, "the session pipeline changed shape");
     let pipeline = dir.join("slow.toml");
     std::fs::write(&pipeline, slow).unwrap();
-    let run = |out: &Path| {
-        sb.rigcal(&[
-            "run",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-    };
     let reference = sb.path("undisturbed");
-    let o = wait_bounded(run(&reference), T);
+    let o = sb.run_pipeline(&pipeline, &reference, T);
     assert!(o.status.success(), "{}", stderr(&o));
 
     let out = sb.path("disturbed");
-    let child = run(&out);
+    let child = sb.spawn_pipeline(&pipeline, &out);
     let launcher = child.id();
     let journal = out.join(".run").join("solver.journal.jsonl");
     assert!(
