@@ -351,7 +351,10 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
             self.ep
                 .err(format!("cannot loan {} bytes: {e:?}", bytes.len()))
         })?;
-        let mut sample = sample.write_from_slice(bytes);
+        let mut sample = sample;
+        copy_into_shared(sample.payload_mut(), bytes);
+        // SAFETY: copy_into_shared wrote every byte of the payload.
+        let mut sample = unsafe { sample.assume_init() };
         *sample.user_header_mut() = header();
         sample
             .send()
@@ -371,6 +374,62 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
 
     pub fn port(&self) -> &ResolvedPort {
         &self.ep.cfg
+    }
+}
+
+/// Copies `src` into a loaned payload of the same length.
+///
+/// A frame-sized copy writes around the CPU caches (non-temporal stores):
+/// a regular copy of a 2.7 MB frame evicts everything else from the cache
+/// of the core doing it, and the subscribers woken right after it (on that
+/// core, when a producer and its consumers share one) then start from cold
+/// caches. The bytes are for another process anyway, and streaming them
+/// skips reading every destination line before writing it.
+fn copy_into_shared(dst: &mut [std::mem::MaybeUninit<u8>], src: &[u8]) {
+    assert_eq!(dst.len(), src.len());
+    #[cfg(target_arch = "x86_64")]
+    if src.len() >= NON_TEMPORAL_MIN {
+        // SAFETY: both slices are valid for `len` bytes and do not overlap
+        // (one is a fresh loan from shared memory).
+        unsafe { stream_copy(dst.as_mut_ptr().cast(), src.as_ptr(), src.len()) };
+        return;
+    }
+    // SAFETY: MaybeUninit<u8> has u8's layout; same length, no overlap.
+    unsafe { std::ptr::copy_nonoverlapping(src.as_ptr(), dst.as_mut_ptr().cast(), src.len()) };
+}
+
+/// Below this, a copy fits the caches and a consumer gains from finding it
+/// there.
+const NON_TEMPORAL_MIN: usize = 256 * 1024;
+
+/// `len` bytes from `src` to `dst` with SSE2 streaming stores (baseline on
+/// x86_64), then a store fence so the bytes are visible before the sample's
+/// release store publishes it.
+#[cfg(target_arch = "x86_64")]
+unsafe fn stream_copy(dst: *mut u8, src: *const u8, len: usize) {
+    use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm_sfence, _mm_stream_si128};
+    unsafe {
+        // Up to the first 16-byte aligned destination address.
+        let head = dst.align_offset(16).min(len);
+        std::ptr::copy_nonoverlapping(src, dst, head);
+        let mut i = head;
+        while i + 64 <= len {
+            let s = src.add(i) as *const __m128i;
+            let d = dst.add(i) as *mut __m128i;
+            let (a, b, c, e) = (
+                _mm_loadu_si128(s),
+                _mm_loadu_si128(s.add(1)),
+                _mm_loadu_si128(s.add(2)),
+                _mm_loadu_si128(s.add(3)),
+            );
+            _mm_stream_si128(d, a);
+            _mm_stream_si128(d.add(1), b);
+            _mm_stream_si128(d.add(2), c);
+            _mm_stream_si128(d.add(3), e);
+            i += 64;
+        }
+        std::ptr::copy_nonoverlapping(src.add(i), dst.add(i), len - i);
+        _mm_sfence();
     }
 }
 
@@ -572,4 +631,38 @@ pub mod sample_types {
     use super::*;
     pub type Frame = SliceSample<FrameHeader>;
     pub type Result = SliceSample<ResultHeader>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::MaybeUninit;
+
+    /// Every length and misalignment around the streaming path's edges
+    /// (head to 16 bytes, 64-byte body, tail) copies exactly.
+    #[test]
+    fn copies_into_shared_memory_exactly() {
+        let src: Vec<u8> = (0..NON_TEMPORAL_MIN * 2 + 200)
+            .map(|i| (i * 31 % 251) as u8)
+            .collect();
+        let mut dst = vec![MaybeUninit::new(0u8); src.len() + 32];
+        for len in [
+            0,
+            1,
+            63,
+            4096,
+            NON_TEMPORAL_MIN - 1,
+            NON_TEMPORAL_MIN,
+            NON_TEMPORAL_MIN + 77,
+            NON_TEMPORAL_MIN * 2 + 200,
+        ] {
+            for offset in [0, 1, 7, 15, 16, 31] {
+                let d = &mut dst[offset..offset + len];
+                d.iter_mut().for_each(|b| *b = MaybeUninit::new(0xAA));
+                copy_into_shared(d, &src[..len]);
+                let got: Vec<u8> = d.iter().map(|b| unsafe { b.assume_init() }).collect();
+                assert!(got == src[..len], "len {len} offset {offset}");
+            }
+        }
+    }
 }
