@@ -319,7 +319,7 @@ multiversion! {
 /// A five-tap filter, accumulated in the order of the general loop (from
 /// zero, tap by tap; no FMA), so both give the same bits.
 #[inline(always)]
-fn taps5(k: &[f32; 5], p: [f32; 5]) -> f32 {
+pub(crate) fn taps5(k: &[f32; 5], p: [f32; 5]) -> f32 {
     let mut d = 0.0f32;
     d += k[0] * p[0];
     d += k[1] * p[1];

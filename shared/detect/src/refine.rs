@@ -275,6 +275,24 @@ pub(crate) fn refine_corner(
 #[inline(always)]
 fn filter_row(kernel: &[f32], src: &[f32], out: &mut [f32]) {
     if let Ok(k) = <&[f32; 5]>::try_from(kernel) {
+        // Whole vectors of output, each from a fixed-size source window: a
+        // loop over `i` with five shifted slices went scalar for half of
+        // every row.
+        if out.len() % LANES == 0 && src.len() >= out.len() + 4 {
+            for (b, o) in out.chunks_exact_mut(LANES).enumerate() {
+                let at = b * LANES;
+                // Tap by tap over the lanes, from zero: the bits of `taps5`.
+                let mut acc = [0f32; LANES];
+                for (t, &kt) in k.iter().enumerate() {
+                    let w: &[f32; LANES] = src[at + t..at + t + LANES].try_into().unwrap();
+                    for l in 0..LANES {
+                        acc[l] += kt * w[l];
+                    }
+                }
+                o.copy_from_slice(&acc);
+            }
+            return;
+        }
         let n = out.len();
         let t = [
             &src[..n],
@@ -284,13 +302,7 @@ fn filter_row(kernel: &[f32], src: &[f32], out: &mut [f32]) {
             &src[4..n + 4],
         ];
         for (i, o) in out.iter_mut().enumerate() {
-            let mut d = 0.0f32;
-            d += k[0] * t[0][i];
-            d += k[1] * t[1][i];
-            d += k[2] * t[2][i];
-            d += k[3] * t[3][i];
-            d += k[4] * t[4][i];
-            *o = d;
+            *o = crate::filter::taps5(k, [t[0][i], t[1][i], t[2][i], t[3][i], t[4][i]]);
         }
         return;
     }
@@ -369,15 +381,19 @@ fn window_gradients(
             let (r1, rest) = rest.split_at(stride);
             let (r2, rest) = rest.split_at(stride);
             let (r3, r4) = rest.split_at(stride);
-            let t = [r0, r1, r2, r3, r4];
-            for (i, o) in out.iter_mut().enumerate() {
-                let mut d = 0.0f32;
-                d += k[0] * t[0][i];
-                d += k[1] * t[1][i];
-                d += k[2] * t[2][i];
-                d += k[3] * t[3][i];
-                d += k[4] * t[4][i];
-                *o = d;
+            // Vector by vector (indexing five rows by `i` went scalar for
+            // half of every row).
+            for (b, o) in out.chunks_exact_mut(LANES).enumerate() {
+                let at = b * LANES;
+                // Tap by tap over the lanes, from zero: the bits of `taps5`.
+                let mut acc = [0f32; LANES];
+                for (&kt, r) in k.iter().zip([r0, r1, r2, r3, r4]) {
+                    let w: &[f32; LANES] = r[at..at + LANES].try_into().unwrap();
+                    for l in 0..LANES {
+                        acc[l] += kt * w[l];
+                    }
+                }
+                o.copy_from_slice(&acc);
             }
             continue;
         }
@@ -430,6 +446,11 @@ fn window_gradients(
     }
     let mut n = 0;
     let ri = ri as isize;
+    // Slices of known lengths, so one test per pixel covers every index
+    // (ten bounds checks per kept pixel were this loop's cost).
+    let cap = side * side;
+    let (sx, sy) = (&mut staged.x[..cap], &mut staged.y[..cap]);
+    let (sgx, sgy, sm2) = (&mut staged.gx[..cap], &mut staged.gy[..cap], &mut staged.m2[..cap]);
     for j in 0..side {
         let y = (j as isize - ri) as f64;
         let dy = y - centre.y;
@@ -441,7 +462,8 @@ fn window_gradients(
         let span = left.sqrt();
         let lo = ((centre.x - span).floor() as isize + ri).max(0) as usize;
         let hi = ((centre.x + span).ceil() as isize + ri + 1).clamp(0, side as isize) as usize;
-        let row = &m2s[j * stride..j * stride + side];
+        let base = j * stride;
+        let (gxr, gyr, row) = (&gxs[base..base + side], &gys[base..base + side], &m2s[base..base + side]);
         for word in (lo.min(hi) / 64)..hi.div_ceil(64) {
             let start = word * 64;
             let chunk = &row[start..(start + 64).min(side)];
@@ -454,18 +476,23 @@ fn window_gradients(
                 bits &= (1u64 << (hi - start)) - 1;
             }
             while bits != 0 {
-                let i = start + bits.trailing_zeros() as usize;
-                bits &= bits - 1;
-                let x = (i as isize - ri) as f64;
+                // Wrapping: in range (bits only below `hi <= side`), and
+                // the release profile's overflow checks cost here.
+                let i = start.wrapping_add(bits.trailing_zeros() as usize);
+                bits &= bits.wrapping_sub(1);
+                // Never taken: each pixel is kept at most once.
+                if i >= side || n >= cap {
+                    break;
+                }
+                let x = (i as isize).wrapping_sub(ri) as f64;
                 let dx = x - centre.x;
                 if dx * dx + dy * dy < reach2 {
-                    let k = j * stride + i;
-                    staged.x[n] = x as f32;
-                    staged.y[n] = y as f32;
-                    staged.gx[n] = gxs[k];
-                    staged.gy[n] = gys[k];
-                    staged.m2[n] = m2s[k];
-                    n += 1;
+                    sx[n] = x as f32;
+                    sy[n] = y as f32;
+                    sgx[n] = gxr[i];
+                    sgy[n] = gyr[i];
+                    sm2[n] = row[i];
+                    n = n.wrapping_add(1);
                 }
             }
         }
@@ -866,9 +893,10 @@ fn bilinear_u8(data: &[u8], stride: usize, x: f64, y: f64) -> f64 {
     // slice indexing below still checks), while the release profile's
     // overflow checks made this the loop's cost.
     let i = y0.wrapping_mul(stride).wrapping_add(x0);
-    let (a, b) = (data[i] as f64, data[i.wrapping_add(1)] as f64);
     let j = i.wrapping_add(stride);
-    let (c, d) = (data[j] as f64, data[j.wrapping_add(1)] as f64);
+    let (top, bot) = (&data[i..i.wrapping_add(2)], &data[j..j.wrapping_add(2)]);
+    let (a, b) = (top[0] as f64, top[1] as f64);
+    let (c, d) = (bot[0] as f64, bot[1] as f64);
     let top = a * (1.0 - fx) + b * fx;
     let bot = c * (1.0 - fx) + d * fx;
     top * (1.0 - fy) + bot * fy
