@@ -225,14 +225,22 @@ impl Plane {
     /// value.
     #[inline]
     pub fn sample_inside(&self, x: f64, y: f64) -> f32 {
-        // Non-negative: truncation is floor.
-        let x0 = x as usize;
-        let y0 = y as usize;
-        let fx = (x - x0 as f64) as f32;
-        let fy = (y - y0 as f64) as f32;
-        let i = y0 * self.w + x0;
-        let (a, b) = (self.data[i], self.data[i + 1]);
-        let (c, d) = (self.data[i + self.w], self.data[i + self.w + 1]);
+        // Non-negative: truncation is floor. Through i32 (planes are far
+        // smaller than 2^31 a side): f64 <-> usize conversions take a dozen
+        // instructions each on the baseline target, and the release
+        // profile's overflow checks made the index arithmetic cost more
+        // than the sample (in range by the caller's check; the slicing
+        // still checks).
+        let (xi, yi) = (x as i32, y as i32);
+        let fx = (x - xi as f64) as f32;
+        let fy = (y - yi as f64) as f32;
+        let i = (yi as usize).wrapping_mul(self.w).wrapping_add(xi as usize);
+        let j = i.wrapping_add(self.w);
+        let (top, bot) = (
+            &self.data[i..i.wrapping_add(2)],
+            &self.data[j..j.wrapping_add(2)],
+        );
+        let (a, b, c, d) = (top[0], top[1], bot[0], bot[1]);
         let top = a + (b - a) * fx;
         let bot = c + (d - c) * fx;
         top + (bot - top) * fy

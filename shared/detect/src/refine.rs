@@ -884,11 +884,13 @@ const MAX_PROFILE: usize = 41;
 #[inline(always)]
 fn bilinear_u8(data: &[u8], stride: usize, x: f64, y: f64) -> f64 {
     // Non-negative: truncation is floor (and much cheaper than `floor()` on
-    // the baseline x86-64 target).
-    let x0 = x as usize;
-    let y0 = y as usize;
-    let fx = x - x0 as f64;
-    let fy = y - y0 as f64;
+    // the baseline x86-64 target). Through i32 (image sides are far below
+    // 2^31): the conversions between f64 and usize take a dozen
+    // instructions each on that target, those with i32 one or two.
+    let (xi, yi) = (x as i32, y as i32);
+    let fx = x - xi as f64;
+    let fy = y - yi as f64;
+    let (x0, y0) = (xi as usize, yi as usize);
     // Wrapping index arithmetic: in range by the caller's check (and the
     // slice indexing below still checks), while the release profile's
     // overflow checks made this the loop's cost.
