@@ -254,7 +254,17 @@ pub(crate) fn find_candidates(
         let up = &response.data[(y - 1) * w..y * w];
         let dn = &response.data[(y + 1) * w..(y + 2) * w];
         let mut x = border;
-        while x < w - border {
+        let end = w - border;
+        while x < end {
+            // Most of a frame is far below the threshold: skip eight such
+            // pixels at once (each would fail the first test below, so the
+            // peaks found are the same).
+            if let Some(c) = row.get(x..x + 8).filter(|_| x + 8 <= end) {
+                if !c.iter().fold(false, |a, &v| a | (v > min_response)) {
+                    x += 8;
+                    continue;
+                }
+            }
             let v = row[x];
             if v > min_response
                 && v >= row[x - 1]

@@ -82,6 +82,9 @@ pub(crate) struct Grower<'a> {
     smooth: &'a Plane,
     params: GrowParams,
     pub used: Vec<bool>,
+    /// Cells of the grid being grown whose ring test failed, with the
+    /// point and radius it failed at (bits).
+    ring_failed: HashMap<(i32, i32), [u64; 3]>,
 }
 
 const DIR_TOL: f64 = 0.35;
@@ -96,6 +99,7 @@ impl<'a> Grower<'a> {
             smooth,
             params,
             used,
+            ring_failed: HashMap::default(),
         }
     }
 
@@ -283,13 +287,25 @@ impl<'a> Grower<'a> {
         // No candidate (a weak or blurred corner below the response
         // threshold): accept a verified X-corner at the prediction when it
         // is well supported.
-        let ring = ring_test(
+        // Growth retries failed cells after every round that added one, and
+        // the cells just outside the board fail every time: a ring test
+        // that failed at the same point and radius fails again, so it is
+        // not repeated (that was most of the growth's cost).
+        let radius = self.params.ring_radius.min(0.35 * spacing).max(2.0);
+        let key = [pred.x.to_bits(), pred.y.to_bits(), radius.to_bits()];
+        if self.ring_failed.get(&(r, c)) == Some(&key) {
+            return None;
+        }
+        let Some(ring) = ring_test(
             self.smooth,
             pred.x,
             pred.y,
-            self.params.ring_radius.min(0.35 * spacing).max(2.0),
+            radius,
             self.params.min_contrast,
-        )?;
+        ) else {
+            self.ring_failed.insert((r, c), key);
+            return None;
+        };
         let probe = Candidate {
             pos: pred,
             edges: ring.edges,
@@ -315,6 +331,7 @@ impl<'a> Grower<'a> {
         for &i in g.cells.values() {
             self.used[i] = true;
         }
+        self.ring_failed.clear();
         let limit = self.params.max_dim as i32;
         let mut failed: std::collections::HashSet<(i32, i32), BuildHasherDefault<CellHasher>> =
             Default::default();
