@@ -283,8 +283,11 @@ fn filter_row(kernel: &[f32], src: &[f32], out: &mut [f32]) {
                 let at = b * LANES;
                 // Tap by tap over the lanes, from zero: the bits of `taps5`.
                 let mut acc = [0f32; LANES];
+                // One bounds check per vector; the taps' windows into it
+                // are checked at compile time.
+                let window: &[f32; LANES + 4] = src[at..at + LANES + 4].try_into().unwrap();
                 for (t, &kt) in k.iter().enumerate() {
-                    let w: &[f32; LANES] = src[at + t..at + t + LANES].try_into().unwrap();
+                    let w: &[f32; LANES] = window[t..t + LANES].try_into().unwrap();
                     for l in 0..LANES {
                         acc[l] += kt * w[l];
                     }
@@ -418,12 +421,20 @@ fn window_gradients(
         let left = &sm[(j + 1) * stride..][..stride];
         let right = &sm[(j + 1) * stride + 2..][..stride];
         let dn = &sm[(j + 2) * stride + 1..][..stride];
-        for i in 0..stride {
-            let gx = 0.5 * (right[i] - left[i]);
-            let gy = 0.5 * (dn[i] - up[i]);
-            gxr[i] = gx;
-            gyr[i] = gy;
-            m2r[i] = gx * gx + gy * gy;
+        // Vector by vector (a loop over `i` ran partly scalar).
+        for b in 0..stride / LANES {
+            let at = b * LANES;
+            let v = |r: &[f32]| -> [f32; LANES] { r[at..at + LANES].try_into().unwrap() };
+            let (u, l, r, d) = (v(up), v(left), v(right), v(dn));
+            let (mut gx, mut gy, mut m2) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+            for i in 0..LANES {
+                gx[i] = 0.5 * (r[i] - l[i]);
+                gy[i] = 0.5 * (d[i] - u[i]);
+                m2[i] = gx[i] * gx[i] + gy[i] * gy[i];
+            }
+            gxr[at..at + LANES].copy_from_slice(&gx);
+            gyr[at..at + LANES].copy_from_slice(&gy);
+            m2r[at..at + LANES].copy_from_slice(&m2);
         }
     }
     // Over the box only (the padding columns hold garbage).
