@@ -640,9 +640,7 @@ fn fit_lines(
             let c = Vector2::new(a[1], a[2]) / a[0];
             let cov = Matrix2::new(a[3], a[4], a[4], a[5]) / a[0] - c * c.transpose();
             // The normal is the direction of least spread.
-            let e = cov.symmetric_eigen();
-            let idx = usize::from(e.eigenvalues[1] < e.eigenvalues[0]);
-            normals[k] = Vector2::new(e.eigenvectors[(0, idx)], e.eigenvectors[(1, idx)]);
+            normals[k] = least_spread_direction(cov[(0, 0)], cov[(0, 1)], cov[(1, 1)]);
             centre[k] = q + c;
         }
         let m = Matrix2::new(normals[0].x, normals[0].y, normals[1].x, normals[1].y);
@@ -662,6 +660,33 @@ fn fit_lines(
     }
     let balanced = |h: [f64; 2]| h[0].min(h[1]) >= MIN_HALF_EDGE_BALANCE * h[0].max(h[1]);
     Some((q, balanced(halves[0]) && balanced(halves[1])))
+}
+
+/// Unit eigenvector of the smaller eigenvalue of the symmetric matrix
+/// `[[a, b], [b, c]]`, in closed form (nalgebra's iterative solver was a
+/// tenth of the line fit's cost); its sign is arbitrary, as the fit's.
+fn least_spread_direction(a: f64, b: f64, c: f64) -> Vector2<f64> {
+    let half_diff = 0.5 * (a - c);
+    let root = half_diff.hypot(b);
+    let lambda = 0.5 * (a + c) - root;
+    // Of the two forms of the eigenvector, the one with the larger entries
+    // (the better conditioned one).
+    let u = Vector2::new(b, lambda - a);
+    let v = Vector2::new(lambda - c, b);
+    let w = if u.norm_squared() >= v.norm_squared() {
+        u
+    } else {
+        v
+    };
+    let n = w.norm();
+    if n > 0.0 && n.is_finite() {
+        w / n
+    } else if a <= c {
+        // Isotropic or diagonal: an axis.
+        Vector2::new(1.0, 0.0)
+    } else {
+        Vector2::new(0.0, 1.0)
+    }
 }
 
 crate::filter::multiversion! {
