@@ -129,3 +129,39 @@ fn check_accepts_the_default_pipeline() {
         "{stdout}"
     );
 }
+
+/// `cpus` in a node's table places its process: the launcher passes it,
+/// the runtime applies it to every thread.
+#[test]
+fn a_node_runs_on_the_cpus_its_table_names() {
+    let sb = Sandbox::new("cpus");
+    let text = default_pipeline_with(&[
+        (
+            "ack_timeout_ms = 1500 }",
+            "ack_timeout_ms = 1500, min_interval_ms = 40 }",
+        ),
+        ("kind = \"detector\"\n", "kind = \"detector\"\ncpus = [0]\n"),
+    ]);
+    let p = sb.pipeline("pinned.toml", &text);
+    let out = sb.path("out");
+    let child = sb.spawn_pipeline(&p, &out);
+    let launcher = child.id();
+    let allowed = |pid: u32| {
+        std::fs::read_to_string(format!("/proc/{pid}/status"))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+                    .map(|v| v.trim().to_string())
+            })
+    };
+    let mut seen = None;
+    let pinned = wait_until(Duration::from_secs(30), || {
+        let pids = children_named(launcher, "rigcal-detector");
+        seen = pids.first().and_then(|&p| allowed(p));
+        seen.as_deref() == Some("0")
+    });
+    let o = wait_bounded(child, T);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(pinned, "the detector's affinity was {seen:?}, not 0");
+}

@@ -378,6 +378,34 @@ pub(crate) fn validate(
                     .expect("every kind has default params")
             }
         };
+        if let Some(c) = &rn.cpus {
+            if c.get_ref().is_empty() || c.get_ref().iter().any(|&cpu| cpu >= 1024) {
+                cx.push(
+                    format!("{id}.cpus"),
+                    cx.line(c),
+                    GraphErrorKind::BadParams {
+                        message: format!(
+                            "cpus must list at least one CPU, each below 1024, got {:?}",
+                            c.get_ref()
+                        ),
+                    },
+                );
+            }
+        }
+        if let Some(p) = &rn.rt_priority {
+            if !(1..=99).contains(p.get_ref()) {
+                cx.push(
+                    format!("{id}.rt_priority"),
+                    cx.line(p),
+                    GraphErrorKind::BadParams {
+                        message: format!(
+                            "rt_priority is a SCHED_FIFO priority, 1 to 99, got {}",
+                            p.get_ref()
+                        ),
+                    },
+                );
+            }
+        }
         let mut outputs = Vec::new();
         let (accepted, accepts) = accepted_outputs(kind);
         for (name, spec) in &rn.outputs {
@@ -855,6 +883,8 @@ pub(crate) fn validate(
             restart: rn.restart,
             max_restarts: rn.max_restarts.unwrap_or(5),
             required: rn.required.unwrap_or(true),
+            cpus: rn.cpus.as_ref().map(|c| c.get_ref().clone()),
+            rt_priority: rn.rt_priority.as_ref().map(|p| *p.get_ref()),
             params,
             inputs,
             outputs,

@@ -204,6 +204,10 @@ pub(crate) struct RawNode {
     pub restart: RestartPolicy,
     pub max_restarts: Option<u32>,
     pub required: Option<bool>,
+    /// CPUs the node's process may run on (its affinity).
+    pub cpus: Option<Spanned<Vec<u32>>>,
+    /// `SCHED_FIFO` priority, 1 to 99.
+    pub rt_priority: Option<Spanned<u8>>,
     pub params: Option<Spanned<toml::Table>>,
     #[serde(default)]
     pub inputs: BTreeMap<String, Spanned<String>>,
@@ -300,6 +304,10 @@ pub struct Node {
     pub restart: RestartPolicy,
     pub max_restarts: u32,
     pub required: bool,
+    /// CPUs the node may run on; `None`: the launcher's own.
+    pub cpus: Option<Vec<u32>>,
+    /// `SCHED_FIFO` priority; `None`: the normal (fair) class.
+    pub rt_priority: Option<u8>,
     pub params: NodeParams,
     pub inputs: Vec<Input>,
     pub outputs: Vec<Output>,

@@ -2,9 +2,10 @@
 //! its scheduling class. Both are deployment choices, so they come from the
 //! environment the launcher gives each node ([`CPUS_VAR`],
 //! [`RT_PRIORITY_VAR`]) and [`crate::Runtime::open`] applies them before any
-//! port opens; unset means the kernel's defaults. (`pipeline.toml` has no
-//! per-node key for them yet, so today they reach every node of a
-//! `rigcal run` alike, from its own environment.)
+//! port opens; unset means the kernel's defaults. `rigcal run` sets them
+//! per node from the node's `cpus` and `rt_priority` keys in
+//! `pipeline.toml` (a node without them inherits the launcher's
+//! environment).
 //!
 //! Why a node would set them (measured with `tools/transport-bench` on the
 //! 2-vCPU development VM, see its docs): a wake-up that crosses CPUs costs

@@ -103,6 +103,8 @@ struct Supervised {
     restart: RestartPolicy,
     max_restarts: u32,
     required: bool,
+    /// Placement for the node's process (`RIGCAL_CPUS`, `RIGCAL_RT_PRIORITY`).
+    scheduling: Vec<(&'static str, String)>,
     child: Option<Child>,
     state: State,
     restarts: u32,
@@ -236,6 +238,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             restart: node.restart,
             max_restarts: node.max_restarts,
             required: node.required,
+            scheduling: scheduling_env(node),
             child: None,
             state: State::Starting,
             restarts: 0,
@@ -507,6 +510,20 @@ fn describe(status: ExitStatus) -> String {
     }
 }
 
+/// The environment that places a node's process where `pipeline.toml`
+/// says (applied by `rigcal_runtime::Runtime::open`).
+fn scheduling_env(node: &rigcal_pipeline::Node) -> Vec<(&'static str, String)> {
+    let mut env = Vec::new();
+    if let Some(cpus) = &node.cpus {
+        let list: Vec<String> = cpus.iter().map(u32::to_string).collect();
+        env.push((rigcal_runtime::CPUS_VAR, list.join(",")));
+    }
+    if let Some(p) = node.rt_priority {
+        env.push((rigcal_runtime::RT_PRIORITY_VAR, p.to_string()));
+    }
+    env
+}
+
 fn spawn(n: &mut Supervised, index: usize, tx: &Sender<Event>) -> anyhow::Result<()> {
     let mut cmd = match &n.exe {
         NodeExe::File(path) => Command::new(path),
@@ -517,6 +534,7 @@ fn spawn(n: &mut Supervised, index: usize, tx: &Sender<Event>) -> anyhow::Result
             c
         }
     };
+    cmd.envs(n.scheduling.iter().map(|(k, v)| (k, v)));
     cmd.arg("--config")
         .arg(&n.config_path)
         .stdin(Stdio::null())
