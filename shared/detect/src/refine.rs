@@ -278,7 +278,7 @@ fn filter_row(kernel: &[f32], src: &[f32], out: &mut [f32]) {
         // Whole vectors of output, each from a fixed-size source window: a
         // loop over `i` with five shifted slices went scalar for half of
         // every row.
-        if out.len() % LANES == 0 && src.len() >= out.len() + 4 {
+        if out.len().is_multiple_of(LANES) && src.len() >= out.len() + 4 {
             for (b, o) in out.chunks_exact_mut(LANES).enumerate() {
                 let at = b * LANES;
                 // Tap by tap over the lanes, from zero: the bits of `taps5`.
