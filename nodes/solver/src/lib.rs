@@ -44,7 +44,7 @@ use rigcal_math::{Board, CameraModel};
 use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, PortType, SolverParams};
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
-use rigcal_session::{sample_depth16, Event, Scene, SessionAssembler};
+use rigcal_session::{DepthPairing, Event, Scene, SessionAssembler};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error)]
@@ -141,9 +141,6 @@ pub struct Results {
     pub cameras: Vec<CameraResult>,
 }
 
-/// Depth frames held until their corners arrive.
-const MAX_PENDING_DEPTH: usize = 8;
-
 /// The solver as a step function over messages.
 pub struct SolverStep {
     params: SolverParams,
@@ -154,11 +151,9 @@ pub struct SolverStep {
     cameras: BTreeMap<String, CameraState>,
     seen: BTreeSet<(u32, String, u64)>,
     session: SessionAssembler,
-    /// The reference camera's corners by frame, for pairing depth.
-    reference_corners: BTreeMap<u64, Vec<Option<[f64; 2]>>>,
-    /// Depth frames (stream id, seq) -> (width, height, pixels) whose corners
-    /// have not arrived.
-    pending_depth: BTreeMap<u64, (String, u64, u32, u32, Vec<u8>)>,
+    /// Depth frames and the reference camera's corners, paired by frame;
+    /// a pair comes back with the depth frame's id and stamp.
+    depth: DepthPairing<(String, u64)>,
     solved: bool,
 }
 
@@ -168,6 +163,18 @@ pub fn planar(p: &Pose) -> Planar {
     let q = &p.orientation_xyzw;
     let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]));
     Planar::new(p.position[0], p.position[1], rot.euler_angles().2)
+}
+
+/// The journal entry of a depth pair: keyed by the depth frame (id, seq)
+/// so a resent depth frame is a duplicate.
+fn depth_entry((id, stamp_ns): (String, u64), seq: u64, event: Event) -> JournalEntry {
+    JournalEntry {
+        stream: AckStream::Frame.code(),
+        id,
+        seq,
+        stamp_ns,
+        event: Some(event),
+    }
 }
 
 /// The stamp of a pose, lift state or command (0 for other messages).
@@ -264,15 +271,14 @@ impl SolverStep {
             board,
             options,
             scene,
-            reference,
+            reference: reference.clone(),
             cameras: cameras
                 .iter()
                 .map(|c| (c.clone(), CameraState::default()))
                 .collect(),
             seen: BTreeSet::new(),
             session: SessionAssembler::new(),
-            reference_corners: BTreeMap::new(),
-            pending_depth: BTreeMap::new(),
+            depth: DepthPairing::new(Some(reference)),
             solved: false,
         })
     }
@@ -312,13 +318,7 @@ impl SolverStep {
             event,
         };
         let result: Result<Vec<JournalEntry>, String> = match m {
-            Message::Corners(c) => self.corners(c).map(|event| {
-                let mut e = vec![entry(c.stamp_ns, event)];
-                if let Some(d) = self.depth_for_new_corners(c) {
-                    e.push(d);
-                }
-                e
-            }),
+            Message::Corners(c) => self.corners(c).map(|event| vec![entry(c.stamp_ns, event)]),
             Message::Depth(h, pixels) => self.depth(h, pixels),
             // A robot message that cannot be used is journaled as a note,
             // so the result says so as the offline solve does.
@@ -340,9 +340,18 @@ impl SolverStep {
         };
         match result {
             Ok(entries) => {
-                for e in &entries {
-                    self.apply(e);
+                // Reference corners may complete a depth pair: its entry is
+                // journaled right after them.
+                let mut journal = Vec::with_capacity(entries.len() + 1);
+                for e in entries {
+                    let paired = self.apply(&e);
+                    journal.push(e);
+                    if let Some(d) = paired {
+                        self.apply(&d);
+                        journal.push(d);
+                    }
                 }
+                let entries = journal;
                 // Marked seen even when nothing is journaled: a resend is
                 // a duplicate.
                 self.seen.insert(key);
@@ -413,74 +422,19 @@ impl SolverStep {
             }
             Err(e) => return Err(format!("depth input: frame {}: {e}", h.seq)),
         }
-        if let Some(corners) = self.reference_corners.get(&h.seq) {
-            return Ok(vec![self.depth_entry(
-                h.camera_id.as_str(),
-                h.seq,
-                h.stamp_ns,
-                h.width,
-                h.height,
-                pixels,
-                corners,
-            )]);
-        }
-        self.pending_depth.insert(
-            h.seq,
-            (
-                h.camera_id.as_str().to_string(),
-                h.stamp_ns,
-                h.width,
-                h.height,
-                pixels.to_vec(),
-            ),
-        );
-        while self.pending_depth.len() > MAX_PENDING_DEPTH {
-            self.pending_depth.pop_first();
-        }
-        Ok(Vec::new())
-    }
-
-    /// The depth entry of reference-camera corners that just arrived, when
-    /// their depth frame came first.
-    fn depth_for_new_corners(&mut self, c: &Corners) -> Option<JournalEntry> {
-        if c.camera_id.as_str() != self.reference || c.is_end_of_stream() {
-            return None;
-        }
-        let (id, stamp, w, h, pixels) = self.pending_depth.remove(&c.frame_seq)?;
-        let corners: Vec<Option<[f64; 2]>> = c
-            .points()
+        let tag = (h.camera_id.as_str().to_string(), h.stamp_ns);
+        Ok(self
+            .depth
+            .depth(tag, h.seq, h.width, h.height, pixels)
+            .map(|(tag, event)| depth_entry(tag, h.seq, event))
             .into_iter()
-            .map(|p| p.map(|(x, y)| [x, y]))
-            .collect();
-        Some(self.depth_entry(&id, c.frame_seq, stamp, w, h, &pixels, &corners))
+            .collect())
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn depth_entry(
-        &self,
-        id: &str,
-        seq: u64,
-        stamp_ns: u64,
-        width: u32,
-        height: u32,
-        pixels: &[u8],
-        corners: &[Option<[f64; 2]>],
-    ) -> JournalEntry {
-        JournalEntry {
-            stream: AckStream::Frame.code(),
-            id: id.to_string(),
-            seq,
-            stamp_ns,
-            event: Some(Event::CornerDepth {
-                camera: self.reference.clone(),
-                frame_seq: seq,
-                depth_m: sample_depth16(pixels, width, height, corners),
-            }),
-        }
-    }
-
-    /// Records a (journaled) entry.
-    pub fn apply(&mut self, e: &JournalEntry) {
+    /// Records a (journaled) entry; returns the depth entry that reference
+    /// corners complete, when their depth frame came first.
+    pub fn apply(&mut self, e: &JournalEntry) -> Option<JournalEntry> {
+        let mut paired = None;
         self.seen.insert(e.key());
         match &e.event {
             None => {
@@ -498,13 +452,15 @@ impl SolverStep {
                         cam.views += 1;
                         cam.last_stamp = cam.last_stamp.max(e.stamp_ns);
                     }
-                    if *camera == self.reference {
-                        self.reference_corners.insert(e.seq, corners.clone());
-                    }
+                    paired = self
+                        .depth
+                        .corners(camera, e.seq, corners)
+                        .map(|(tag, event)| depth_entry(tag, e.seq, event));
                 }
                 self.session.push(e.stamp_ns, event.clone());
             }
         }
+        paired
     }
 
     /// True once every camera ended (or reached the target) and the session
@@ -546,9 +502,8 @@ impl SolverStep {
                         Err(format!("camera `{id}`: no view with a board was received"))
                     }
                     None => Err(r
-                        .notes
-                        .iter()
-                        .find(|n| n.starts_with(&format!("camera {id}:")))
+                        .failed
+                        .get(id)
                         .cloned()
                         .unwrap_or_else(|| format!("camera `{id}`: no result"))),
                 };
@@ -904,7 +859,9 @@ mod tests {
         assert_eq!(entries.len(), 4);
         let mut restored =
             SolverStep::new(SolverParams::default(), &board(), &["left".into()], None).unwrap();
-        entries.iter().for_each(|e| restored.apply(e));
+        for e in &entries {
+            restored.apply(e);
+        }
         assert_eq!(restored.view_count("left"), 3);
         assert!(restored.due());
         let again = corners("left", 1, &pts);

@@ -12,7 +12,6 @@
 //! corner topics. Writes `DIR/<camera>/calibration.json` per camera and
 //! `DIR/summary.json` with every extrinsic.
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -23,7 +22,7 @@ use rigcal_detect::{
 };
 use rigcal_messages::PixelFormat;
 use rigcal_recording::{open_recording, ReplayItem};
-use rigcal_session::{sample_depth16, solve, Event, Scene, SessionAssembler};
+use rigcal_session::{solve, DepthPairing, Event, Scene, SessionAssembler};
 use rigcal_solver::{robot_event, robot_stamp, Message};
 
 #[derive(clap::Args, Debug)]
@@ -71,19 +70,27 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     // Depth frames are registered to the reference camera (the first camera
     // with a board unless --reference says otherwise) and paired with its
     // frame of the same sequence number.
-    let mut depth: BTreeMap<u64, (u32, u32, Vec<u8>)> = BTreeMap::new();
-    let mut reference_corners: BTreeMap<u64, Vec<Option<[f64; 2]>>> = BTreeMap::new();
-    let mut first_camera: Option<String> = args.reference.clone();
+    let mut depth: DepthPairing<u64> = DepthPairing::new(args.reference.clone());
     // Streamed: a recording's images never have to fit in memory at once.
     let bar = indicatif::ProgressBar::new_spinner();
     for item in stream.by_ref() {
         let item = &item?;
         bar.inc(1);
         let stamp = item.stamp_ns();
-        match item {
-            ReplayItem::Pose(p) => push_robot(&mut asm, Message::Pose(p)),
-            ReplayItem::Lift(l) => push_robot(&mut asm, Message::Lift(l)),
-            ReplayItem::Command(c) => push_robot(&mut asm, Message::Command(c)),
+        // The corners this message gives: (camera, frame, image size, corners).
+        let found = match item {
+            ReplayItem::Pose(p) => {
+                push_robot(&mut asm, Message::Pose(p));
+                None
+            }
+            ReplayItem::Lift(l) => {
+                push_robot(&mut asm, Message::Lift(l));
+                None
+            }
+            ReplayItem::Command(c) => {
+                push_robot(&mut asm, Message::Command(c));
+                None
+            }
             ReplayItem::Frame { header, pixels } => {
                 let format = match header.pixel_format() {
                     Ok(f) => f,
@@ -93,23 +100,9 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                     }
                 };
                 if format == PixelFormat::Depth16 {
-                    match reference_corners.get(&header.seq) {
-                        Some(corners) => asm.push(
-                            stamp,
-                            Event::CornerDepth {
-                                camera: first_camera.clone().unwrap_or_default(),
-                                frame_seq: header.seq,
-                                depth_m: sample_depth16(
-                                    pixels,
-                                    header.width,
-                                    header.height,
-                                    corners,
-                                ),
-                            },
-                        ),
-                        None => {
-                            depth.insert(header.seq, (header.width, header.height, pixels.clone()));
-                        }
+                    let pair = depth.depth(stamp, header.seq, header.width, header.height, pixels);
+                    if let Some((stamp, event)) = pair {
+                        asm.push(stamp, event);
                     }
                     continue;
                 }
@@ -151,17 +144,12 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                 if corners.iter().all(|c| c.is_none()) {
                     continue;
                 }
-                push_corners(
-                    &mut asm,
-                    &mut first_camera,
-                    &mut depth,
-                    &mut reference_corners,
-                    stamp,
-                    header.camera_id.as_str(),
+                Some((
+                    header.camera_id,
                     header.seq,
                     [header.width, header.height],
-                    &corners,
-                );
+                    corners,
+                ))
             }
             ReplayItem::Corners(c) if args.recorded_corners => {
                 let n = (c.board_cols * c.board_rows) as usize;
@@ -179,19 +167,26 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                             .then(|| Vector2::new(k.x, k.y))
                     })
                     .collect();
-                push_corners(
-                    &mut asm,
-                    &mut first_camera,
-                    &mut depth,
-                    &mut reference_corners,
-                    stamp,
-                    c.camera_id.as_str(),
+                Some((
+                    c.camera_id,
                     c.frame_seq,
                     [c.image_width, c.image_height],
-                    &corners,
-                );
+                    corners,
+                ))
             }
-            _ => {}
+            _ => None,
+        };
+        if let Some((camera, seq, size, corners)) = found {
+            let event = Event::corners(camera.as_str(), seq, size, &corners);
+            // The reference camera's corners may complete a depth pair.
+            let pair = match &event {
+                Event::Corners { corners, .. } => depth.corners(camera.as_str(), seq, corners),
+                _ => None,
+            };
+            asm.push(stamp, event);
+            if let Some((depth_stamp, pair)) = pair {
+                asm.push(depth_stamp, pair);
+            }
         }
     }
     bar.finish_and_clear();
@@ -204,7 +199,7 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     if asm.is_empty() {
         bail!("{}: no views with a board", args.recording.display());
     }
-    let reference = first_camera;
+    let reference = depth.camera().map(str::to_string);
     let result = solve(
         &scene.board,
         Some(&scene),
@@ -254,38 +249,4 @@ fn push_robot(asm: &mut SessionAssembler, m: Message<'_>) {
             },
         ),
     }
-}
-
-/// Push a camera's corners, and for the reference camera (the first one
-/// unless given) the registered depth at each corner of the same frame
-/// when that frame came first.
-#[allow(clippy::too_many_arguments)]
-fn push_corners(
-    asm: &mut SessionAssembler,
-    reference: &mut Option<String>,
-    depth: &mut BTreeMap<u64, (u32, u32, Vec<u8>)>,
-    reference_corners: &mut BTreeMap<u64, Vec<Option<[f64; 2]>>>,
-    stamp_ns: u64,
-    camera: &str,
-    seq: u64,
-    image_size: [u32; 2],
-    corners: &[Option<Vector2<f64>>],
-) {
-    asm.push(stamp_ns, Event::corners(camera, seq, image_size, corners));
-    let reference = reference.get_or_insert_with(|| camera.to_string());
-    if reference != camera {
-        return;
-    }
-    let corners: Vec<Option<[f64; 2]>> = corners.iter().map(|c| c.map(|v| [v.x, v.y])).collect();
-    if let Some((w, h, d)) = depth.remove(&seq) {
-        asm.push(
-            stamp_ns,
-            Event::CornerDepth {
-                camera: camera.to_string(),
-                frame_seq: seq,
-                depth_m: sample_depth16(&d, w, h, &corners),
-            },
-        );
-    }
-    reference_corners.insert(seq, corners);
 }
