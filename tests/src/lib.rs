@@ -186,14 +186,24 @@ pub fn kill(pid: u32, signal: i32) {
     unsafe { libc::kill(pid as i32, signal) };
 }
 
-/// The default pipeline's text with its image folder made absolute, so a
+/// The bundled recording the default pipeline replays.
+pub const BUNDLED_RECORDING: &str = "data/opencv-stereo-640x480/stereo.mcap";
+
+/// The default pipeline's text with its recording made absolute, so a
 /// copy works from anywhere, plus replacements.
 pub fn default_pipeline_with(replacements: &[(&str, &str)]) -> String {
     let mut text = std::fs::read_to_string(repo().join("pipeline.toml")).unwrap();
-    let data = repo().join("data/opencv-stereo-640x480");
+    let source = format!("source = {BUNDLED_RECORDING:?}");
+    assert!(
+        text.contains(&source),
+        "the default pipeline no longer replays {BUNDLED_RECORDING}"
+    );
     text = text.replace(
-        "source = \"data/opencv-stereo-640x480\"",
-        &format!("source = {:?}", data.display().to_string()),
+        &source,
+        &format!(
+            "source = {:?}",
+            repo().join(BUNDLED_RECORDING).display().to_string()
+        ),
     );
     for (a, b) in replacements {
         assert!(

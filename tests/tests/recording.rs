@@ -115,9 +115,10 @@ fn record_of_replay_holds_the_same_messages() {
     assert_eq!((header.width, header.height), (640, 480));
     assert_eq!(pixels.len(), 640 * 480);
 
-    // The default pipeline on the recording gives the same calibration as
-    // on the folder.
-    let a = sb.path("from-folder");
+    // The default pipeline (the bundled recording: the JPEGs as
+    // CompressedImage) and x (the same images decoded and recorded raw)
+    // give the same calibration.
+    let a = sb.path("from-bundled");
     let b = sb.path("from-mcap");
     let o = sb.run(&["run", "--out", a.to_str().unwrap()], T);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -136,7 +137,7 @@ fn record_of_replay_holds_the_same_messages() {
         let f = format!("{cam}/calibration.json");
         assert!(
             read(&a.join(&f)) == read(&b.join(&f)),
-            "{cam}: the recording calibrates differently from the folder"
+            "{cam}: the raw recording calibrates differently from the compressed one"
         );
     }
 
@@ -161,6 +162,60 @@ fn record_of_replay_holds_the_same_messages() {
         "{log}"
     );
     assert!(!log.contains("panicked"), "{log}");
+}
+
+/// A recording from elsewhere (a ROS bag of a compressed camera topic) can
+/// hold a JPEG cut short: that frame is skipped with a warning naming it,
+/// and the run calibrates from the rest.
+#[test]
+fn a_broken_jpeg_in_a_recording_is_skipped_and_named() {
+    let sb = Sandbox::new("badjpeg");
+    let bundled = read_recording(&repo().join(BUNDLED_RECORDING)).unwrap();
+    let path = sb.path("broken.mcap");
+    let mut w = rigcal_recording::RecordingWriter::create(&path, "", "broken").unwrap();
+    let mut cut = 0;
+    for item in &bundled.items {
+        let mut item = item.clone();
+        if let ReplayItem::CompressedFrame {
+            camera,
+            seq: 4,
+            data,
+            ..
+        } = &mut item
+        {
+            if camera.as_str() == "left" {
+                data.truncate(data.len() / 2);
+                cut += 1;
+            }
+        }
+        w.write_item(&item).unwrap();
+    }
+    w.finish().unwrap();
+    assert_eq!(cut, 1);
+    let out = sb.path("out");
+    let o = sb.run(
+        &[
+            "run",
+            "--recording",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    assert!(
+        log.contains("skipping unreadable image left frame 4: truncated JPEG"),
+        "{log}"
+    );
+    assert!(!log.contains("panicked"), "{log}");
+    let views = |cam: &str| {
+        let doc: serde_json::Value =
+            serde_json::from_slice(&read(&out.join(cam).join("calibration.json"))).unwrap();
+        doc["views"].as_array().unwrap().len()
+    };
+    assert_eq!((views("left"), views("right")), (12, 13));
 }
 
 #[test]

@@ -357,12 +357,30 @@ pub fn plan(params: &ReplayParams, cameras: &[String]) -> Result<Plan, ReplayErr
     })
 }
 
-/// Decodes an image file to Gray8 (the detector's input). A file that cannot
-/// be decoded is reported and skipped, as `rigcal calibrate` does.
-pub fn decode_gray(path: &Path) -> Result<(u32, u32, Vec<u8>), String> {
-    let img = image::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let gray = img.to_luma8();
-    Ok((gray.width(), gray.height(), gray.into_raw()))
+/// Sends an image decoded to Gray8 (the detector's input) as frame `seq`.
+/// An image that cannot be decoded is reported and skipped, as `rigcal
+/// calibrate` does, but still sent as an empty frame: the sequence has no
+/// gap and lockstep gets its acknowledgement.
+fn send_decoded(
+    port: &SliceOutput<'_, FrameHeader>,
+    camera: CameraId,
+    seq: u64,
+    stamp_ns: u64,
+    source: &dyn std::fmt::Display,
+    decoded: Result<rigcal_imageio::GrayBuffer, rigcal_imageio::DecodeError>,
+) -> Result<Sent, ReplayError> {
+    let gray = decoded.unwrap_or_else(|e| {
+        eprintln!("skipping unreadable image {source}: {e}");
+        rigcal_imageio::GrayBuffer {
+            data: Vec::new(),
+            width: 0,
+            height: 0,
+        }
+    });
+    let (w, h) = (gray.width as u32, gray.height as u32);
+    let header = FrameHeader::new(seq, stamp_ns, camera, w, h, PixelFormat::Gray8);
+    port.send_copy(header, &gray.data)?;
+    Ok(Sent::Acked(AckStream::Frame, camera, seq))
 }
 
 struct Outputs<'rt> {
@@ -394,22 +412,8 @@ fn send(out: &Outputs<'_>, item: &Planned) -> Result<Sent, ReplayError> {
             let Some((_, port)) = out.frames.iter().find(|(c, _)| c == camera) else {
                 return Ok(Sent::Skipped);
             };
-            match decode_gray(path) {
-                Ok((w, h, pixels)) => {
-                    let header =
-                        FrameHeader::new(*seq, *stamp_ns, id(camera), w, h, PixelFormat::Gray8);
-                    port.send_copy(header, &pixels)?;
-                }
-                Err(msg) => {
-                    // Still a frame of the stream: send it empty so the
-                    // sequence has no gap and lockstep gets its ack.
-                    eprintln!("skipping unreadable image {msg}");
-                    let header =
-                        FrameHeader::new(*seq, *stamp_ns, id(camera), 0, 0, PixelFormat::Gray8);
-                    port.send_copy(header, &[])?;
-                }
-            }
-            Ok(Sent::Acked(AckStream::Frame, id(camera), *seq))
+            let decoded = rigcal_imageio::read_gray(path);
+            send_decoded(port, id(camera), *seq, *stamp_ns, &path.display(), decoded)
         }
         Planned::EndOfStream {
             camera,
@@ -441,6 +445,21 @@ fn send(out: &Outputs<'_>, item: &Planned) -> Result<Sent, ReplayError> {
             };
             port.send_copy(*header, pixels)?;
             Ok(Sent::Acked(AckStream::Frame, header.camera_id, header.seq))
+        }
+        Planned::Item(ReplayItem::CompressedFrame {
+            camera,
+            seq,
+            stamp_ns,
+            data,
+            ..
+        }) => {
+            let Some((_, port)) = out.frames.iter().find(|(c, _)| c == camera.as_str()) else {
+                return Ok(Sent::Skipped);
+            };
+            // The bytes say what they are; `format` is only a label.
+            let source = format!("{camera} frame {seq}");
+            let decoded = rigcal_imageio::decode_gray(data);
+            send_decoded(port, *camera, *seq, *stamp_ns, &source, decoded)
         }
         Planned::Item(ReplayItem::Corners(c)) => match &out.corners {
             // Corners go straight to the solver only when no frame output

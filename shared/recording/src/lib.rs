@@ -2,7 +2,8 @@
 //! Foxglove and `ros2 bag` open them.
 //!
 //! Contract: [`RecordingWriter`] writes every wire type as a CDR message
-//! with a `ros2msg` schema: frames as `sensor_msgs/msg/Image`, poses as
+//! with a `ros2msg` schema: frames as `sensor_msgs/msg/Image` (or, for
+//! encoded camera images, `sensor_msgs/msg/CompressedImage`), poses as
 //! `nav_msgs/msg/Odometry`, corners, lift states, commands, acknowledgements
 //! and results as `rigcal_msgs/msg/*`. The MCAP `sequence` of a message is
 //! its wire sequence number, the log time its stamp. A metadata record named
@@ -15,7 +16,8 @@
 //! record is readable (chunks would lose the whole open chunk), and no C
 //! compression library is built.
 //!
-//! Topics: `/rigcal/<camera>/image_raw`, `/rigcal/<camera>/corners`,
+//! Topics: `/rigcal/<camera>/image_raw`, `/rigcal/<camera>/image_raw/compressed`,
+//! `/rigcal/<camera>/corners`,
 //! `/rigcal/<camera>/calibration`, `/rigcal/<camera>/ack`, `/rigcal/odom`,
 //! `/rigcal/lift/state`, `/rigcal/commands`.
 //!
@@ -77,6 +79,17 @@ pub enum ReplayItem {
         header: FrameHeader,
         pixels: Vec<u8>,
     },
+    /// An encoded image (JPEG or PNG bytes as the camera or a file gave
+    /// them); replay decodes it to a frame.
+    CompressedFrame {
+        camera: CameraId,
+        seq: u64,
+        stamp_ns: u64,
+        /// The message's `format` ("jpeg", "png", or image_transport's
+        /// "mono8; jpeg compressed mono8" form).
+        format: String,
+        data: Vec<u8>,
+    },
     Corners(Box<Corners>),
     Pose(Pose),
     Lift(LiftState),
@@ -92,6 +105,7 @@ impl ReplayItem {
     pub fn stamp_ns(&self) -> u64 {
         match self {
             Self::Frame { header, .. } => header.stamp_ns,
+            Self::CompressedFrame { stamp_ns, .. } => *stamp_ns,
             Self::Corners(c) => c.stamp_ns,
             Self::Pose(p) => p.stamp_ns,
             Self::Lift(l) => l.stamp_ns,
@@ -103,6 +117,7 @@ impl ReplayItem {
     pub fn seq(&self) -> u64 {
         match self {
             Self::Frame { header, .. } => header.seq,
+            Self::CompressedFrame { seq, .. } => *seq,
             Self::Corners(c) => c.frame_seq,
             Self::Pose(p) => p.seq,
             Self::Lift(l) => l.seq,
@@ -115,6 +130,7 @@ impl ReplayItem {
     pub fn camera(&self) -> Option<&str> {
         match self {
             Self::Frame { header, .. } => Some(header.camera_id.as_str()),
+            Self::CompressedFrame { camera, .. } => Some(camera.as_str()),
             Self::Corners(c) => Some(c.camera_id.as_str()),
             _ => None,
         }
@@ -288,6 +304,25 @@ impl RecordingWriter {
         self.put(&topic, &IMAGE, h.seq, h.stamp_ns, &w.finish())
     }
 
+    /// An encoded image as `sensor_msgs/msg/CompressedImage` on
+    /// `/rigcal/<camera>/image_raw/compressed`, its bytes as given (no
+    /// re-encoding: a JPEG file is recorded byte for byte).
+    pub fn write_compressed_frame(
+        &mut self,
+        camera: &CameraId,
+        seq: u64,
+        stamp_ns: u64,
+        format: &str,
+        data: &[u8],
+    ) -> Result<(), RecordingError> {
+        let mut w = CdrWriter::with_capacity(data.len() + 64);
+        stamp(&mut w, stamp_ns, camera.as_str());
+        w.string(format);
+        w.bytes(data);
+        let topic = format!("/rigcal/{camera}/image_raw/compressed");
+        self.put(&topic, &COMPRESSED_IMAGE, seq, stamp_ns, &w.finish())
+    }
+
     pub fn write_corners(&mut self, c: &Corners) -> Result<(), RecordingError> {
         if c.is_end_of_stream() {
             return Ok(());
@@ -446,6 +481,27 @@ impl RecordingWriter {
         self.put(&topic, &CAMERA_INFO, info.seq, info.stamp_ns, &w.finish())
     }
 
+    /// Any message read back from a recording, written again as it was
+    /// recorded.
+    pub fn write_item(&mut self, item: &ReplayItem) -> Result<(), RecordingError> {
+        match item {
+            ReplayItem::Frame { header, pixels } => self.write_frame(header, pixels),
+            ReplayItem::CompressedFrame {
+                camera,
+                seq,
+                stamp_ns,
+                format,
+                data,
+            } => self.write_compressed_frame(camera, *seq, *stamp_ns, format, data),
+            ReplayItem::Corners(c) => self.write_corners(c),
+            ReplayItem::Pose(p) => self.write_pose(p),
+            ReplayItem::Lift(l) => self.write_lift(l),
+            ReplayItem::Command(c) => self.write_command(c),
+            ReplayItem::Ack(a) => self.write_ack(a),
+            ReplayItem::Result { header, document } => self.write_result(header, document),
+        }
+    }
+
     /// Writes the summary and footer. A writer dropped without `finish`
     /// (a killed recorder) leaves a file [`read_recording`] still reads.
     pub fn finish(mut self) -> Result<(), RecordingError> {
@@ -492,6 +548,18 @@ fn decode(schema: &str, seq: u64, data: &[u8]) -> Result<Option<ReplayItem>, Cdr
                 });
             }
             ReplayItem::Frame { header, pixels }
+        }
+        "sensor_msgs/msg/CompressedImage" => {
+            let (stamp_ns, frame) = read_stamp(&mut r)?;
+            let format = r.string()?;
+            let data = r.bytes()?.to_vec();
+            ReplayItem::CompressedFrame {
+                camera: id(&frame),
+                seq,
+                stamp_ns,
+                format,
+                data,
+            }
         }
         "rigcal_msgs/msg/Corners" => {
             let (stamp_ns, frame) = read_stamp(&mut r)?;
@@ -629,6 +697,7 @@ fn expected_schema(topic: &str) -> Option<&'static str> {
         "lift/state" => "rigcal_msgs/msg/LiftState",
         "commands" => "rigcal_msgs/msg/Command",
         _ if t.ends_with("/image_raw") => "sensor_msgs/msg/Image",
+        _ if t.ends_with("/image_raw/compressed") => "sensor_msgs/msg/CompressedImage",
         _ if t.ends_with("/corners") => "rigcal_msgs/msg/Corners",
         _ if t.ends_with("/calibration") => "rigcal_msgs/msg/CalibrationResult",
         _ if t.ends_with("/ack") => "rigcal_msgs/msg/Ack",

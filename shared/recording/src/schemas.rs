@@ -20,6 +20,16 @@ pub static IMAGE: RosSchema = RosSchema {
     ),
 };
 
+/// An encoded image as image_transport's `compressed` plugin publishes
+/// it (`format` "jpeg" or "png").
+pub static COMPRESSED_IMAGE: RosSchema = RosSchema {
+    name: "sensor_msgs/msg/CompressedImage",
+    text: concat!(
+        "std_msgs/Header header\nstring format\nuint8[] data\n",
+        deps!()
+    ),
+};
+
 pub static CORNERS: RosSchema = RosSchema {
     name: "rigcal_msgs/msg/Corners",
     text: concat!(

@@ -38,6 +38,15 @@ fn sample_items() -> Vec<ReplayItem> {
         header: d,
         pixels: vec![1, 0, 2, 0, 3, 0, 4, 0],
     });
+    // An encoded image is carried byte for byte (these bytes are not a
+    // JPEG: the recording does not decode, replay does).
+    items.push(ReplayItem::CompressedFrame {
+        camera: cam,
+        seq: 3,
+        stamp_ns: 3_000_000_007,
+        format: "jpeg".into(),
+        data: vec![0xFF, 0xD8, 1, 2, 3, 0xFF, 0xD9],
+    });
     let mut cov = [0.0; 36];
     cov[0] = 1e-4;
     items.push(ReplayItem::Pose(Pose {
@@ -96,16 +105,7 @@ fn sample_items() -> Vec<ReplayItem> {
 fn write(path: &std::path::Path, items: &[ReplayItem]) {
     let mut w = RecordingWriter::create(path, "[pipeline]\nname = \"x\"\n", "x").unwrap();
     for item in items {
-        match item {
-            ReplayItem::Frame { header, pixels } => w.write_frame(header, pixels),
-            ReplayItem::Corners(c) => w.write_corners(c),
-            ReplayItem::Pose(p) => w.write_pose(p),
-            ReplayItem::Lift(l) => w.write_lift(l),
-            ReplayItem::Command(c) => w.write_command(c),
-            ReplayItem::Ack(a) => w.write_ack(a),
-            ReplayItem::Result { header, document } => w.write_result(header, document),
-        }
-        .unwrap();
+        w.write_item(item).unwrap();
     }
     w.finish().unwrap();
 }

@@ -18,15 +18,13 @@
 //!
 //! [`detect_files`] is the same loop for other subcommands (`calibrate`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use rigcal_detect::{
-    detect_chessboard, rgb_to_gray, BoardSize, Detection, DetectorConfig, GrayBuffer,
-};
+use rigcal_detect::{detect_chessboard, BoardSize, Detection, DetectorConfig};
 use rigcal_report::corners::{BoardSpec, CornersFile, CornersView};
 
 /// Arguments of `rigcal detect`.
@@ -51,16 +49,6 @@ fn parse_board(s: &str) -> Result<BoardSize, String> {
         format!("'{s}' is not a board size COLSxROWS with 2..64 inner corners each (e.g. 9x6)")
     })
 }
-
-/// Extensions a directory listing picks up.
-const IMAGE_EXTENSIONS: &[&str] = &[
-    "jpg", "jpeg", "png", "pgm", "ppm", "pnm", "pbm", "tif", "tiff", "bmp",
-];
-
-/// Largest image side accepted; larger files are refused before decoding.
-const MAX_SIDE: u32 = 32_768;
-/// Largest decoding allocation (a 16k x 16k RGB image needs 768 MiB).
-const MAX_ALLOC: u64 = 1 << 30;
 
 /// What happened to one input file.
 pub enum FileOutcome {
@@ -90,7 +78,7 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
             let mut files: Vec<PathBuf> = std::fs::read_dir(input)
                 .with_context(|| format!("cannot list {}", input.display()))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.is_file() && has_image_extension(p))
+                .filter(|p| p.is_file() && rigcal_imageio::has_image_extension(p))
                 .collect();
             files.sort();
             out.extend(files);
@@ -99,40 +87,6 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
         }
     }
     Ok(out)
-}
-
-fn has_image_extension(p: &Path) -> bool {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
-}
-
-/// Decode an image file to 8-bit gray (RGB with OpenCV's BT.601 weights).
-pub fn load_gray(path: &Path) -> Result<GrayBuffer, String> {
-    let mut reader = image::ImageReader::open(path).map_err(|e| format!("cannot open: {e}"))?;
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_SIDE);
-    limits.max_image_height = Some(MAX_SIDE);
-    limits.max_alloc = Some(MAX_ALLOC);
-    reader.limits(limits);
-    let reader = reader
-        .with_guessed_format()
-        .map_err(|e| format!("cannot read: {e}"))?;
-    if reader.format().is_none() {
-        return Err("not an image file (unknown format)".into());
-    }
-    let img = reader.decode().map_err(|e| format!("cannot decode: {e}"))?;
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    if img.color().has_color() {
-        let rgb = img.to_rgb8();
-        rgb_to_gray(rgb.as_raw(), w, h).map_err(|e| e.to_string())
-    } else {
-        Ok(GrayBuffer {
-            data: img.to_luma8().into_raw(),
-            width: w,
-            height: h,
-        })
-    }
 }
 
 /// Detect the board in every file; `report` is called after each one.
@@ -148,7 +102,7 @@ pub fn detect_files(
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| path.display().to_string());
-        let outcome = match load_gray(path) {
+        let outcome = match rigcal_imageio::read_gray(path).map_err(|e| e.to_string()) {
             Ok(gray) => {
                 let start = Instant::now();
                 let detection = detect_chessboard(&gray.view(), &config);

@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod calibrate;
 mod check;
+mod convert;
 mod detect;
 mod run;
 mod solve_session;
@@ -30,6 +31,8 @@ struct Cli {
 enum Command {
     /// Calibrate one camera from images or a corners.json file.
     Calibrate(calibrate::CalibrateArgs),
+    /// Turn a folder of images (and poses) into an MCAP recording to replay.
+    Convert(convert::ConvertArgs),
     /// Validate a pipeline.toml (syntax, types, graph) without running it.
     Check(check::CheckArgs),
     /// Find the chessboard in images; --json prints corners.json.
@@ -53,6 +56,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Check(args) => check::run(args),
+        Command::Convert(args) => convert::run(args),
         Command::Detect(args) => detect::run(args),
         Command::Run(args) => run::run(args),
         Command::Synth(args) => synth::run(args),

@@ -20,7 +20,7 @@ use nalgebra::Vector2;
 use rigcal_detect::{
     detect_chessboard, rgb_to_gray, BoardSize, DetectorConfig, GrayBuffer, GrayImage,
 };
-use rigcal_messages::PixelFormat;
+use rigcal_messages::{CameraId, PixelFormat};
 use rigcal_recording::{open_recording, ReplayItem};
 use rigcal_session::{solve, DepthPairing, Event, Scene, SessionAssembler};
 use rigcal_solver::{robot_event, robot_stamp, Message};
@@ -127,29 +127,14 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                         continue;
                     }
                 };
-                let gray = match gray {
-                    Ok(g) => g,
-                    Err(e) => {
-                        asm.notes
-                            .push(format!("frame {} of {}: {e}", header.seq, header.camera_id));
-                        continue;
-                    }
-                };
-                let det = detect_chessboard(&gray.view(), &config);
-                let corners: Vec<Option<Vector2<f64>>> = det
-                    .grid()
-                    .iter()
-                    .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
-                    .collect();
-                if corners.iter().all(|c| c.is_none()) {
-                    continue;
-                }
-                Some((
-                    header.camera_id,
-                    header.seq,
-                    [header.width, header.height],
-                    corners,
-                ))
+                let gray = gray.map_err(|e| e.to_string());
+                detect_view(&mut asm, &config, header.camera_id, header.seq, gray)
+            }
+            ReplayItem::CompressedFrame {
+                camera, seq, data, ..
+            } if !args.recorded_corners => {
+                let gray = rigcal_imageio::decode_gray(data).map_err(|e| e.to_string());
+                detect_view(&mut asm, &config, *camera, *seq, gray)
             }
             ReplayItem::Corners(c) if args.recorded_corners => {
                 let n = (c.board_cols * c.board_rows) as usize;
@@ -238,6 +223,37 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
 
 /// Push what a pose, lift state or command adds (the solver node's own
 /// reading of it), or note why it cannot be used.
+/// A view's corners: camera, frame, image size, corners (row-major).
+type View = (CameraId, u64, [u32; 2], Vec<Option<Vector2<f64>>>);
+
+/// The corners of one decoded frame, or a note on why there are none.
+fn detect_view(
+    asm: &mut SessionAssembler,
+    config: &DetectorConfig,
+    camera: CameraId,
+    seq: u64,
+    gray: Result<GrayBuffer, String>,
+) -> Option<View> {
+    let gray = match gray {
+        Ok(g) => g,
+        Err(e) => {
+            asm.notes.push(format!("frame {seq} of {camera}: {e}"));
+            return None;
+        }
+    };
+    let det = detect_chessboard(&gray.view(), config);
+    let corners: Vec<Option<Vector2<f64>>> = det
+        .grid()
+        .iter()
+        .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
+        .collect();
+    if corners.iter().all(|c| c.is_none()) {
+        return None;
+    }
+    let size = [gray.width as u32, gray.height as u32];
+    Some((camera, seq, size, corners))
+}
+
 fn push_robot(asm: &mut SessionAssembler, m: Message<'_>) {
     match robot_event(m) {
         Ok(Some((stamp, event))) => asm.push(stamp, event),

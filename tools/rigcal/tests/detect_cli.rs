@@ -64,9 +64,12 @@ fn bad_images_are_named_one_by_one_and_never_panic() {
     assert!(!out.contains("panicked"), "{out}");
     assert!(line_about(&out, &path("empty.png")).contains("unreadable"));
     assert!(line_about(&out, &path("notes.jpg")).contains("unreadable"));
-    // A truncated file is decoded as far as it goes, or refused: either
-    // way it has its own line and no wrong corners reach the output.
-    line_about(&out, &path("truncated.jpg"));
+    // A truncated JPEG is refused, not decoded with grey filling the
+    // missing rows (a board in the half that is there would be "found").
+    assert!(
+        line_about(&out, &path("truncated.jpg")).contains("truncated JPEG"),
+        "{out}"
+    );
     assert!(line_about(&out, &path("one.png")).contains("too small"));
     assert!(line_about(&out, &path("huge.png")).contains("not found"));
     assert!(line_about(&out, &good).contains("found 54/54"));
