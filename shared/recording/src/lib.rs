@@ -436,6 +436,7 @@ impl RecordingWriter {
                 .unwrap_or("?"),
         );
         w.bytes(document);
+        w.u32(h.flags);
         let topic = format!("/rigcal/{}/calibration", h.camera_id);
         self.put(&topic, &CALIBRATION_RESULT, h.seq, h.stamp_ns, &w.finish())
     }
@@ -667,6 +668,8 @@ fn decode(schema: &str, seq: u64, data: &[u8]) -> Result<Option<ReplayItem>, Cdr
             let ok = r.bool()? as u32;
             let enc = r.string()?;
             let document = r.bytes()?.to_vec();
+            // Older rigcal recordings have no flags: a camera result.
+            let flags = r.u32().unwrap_or(0);
             let encoding = if enc == "json" {
                 ResultEncoding::Json
             } else {
@@ -679,7 +682,7 @@ fn decode(schema: &str, seq: u64, data: &[u8]) -> Result<Option<ReplayItem>, Cdr
                     seq,
                     stamp_ns,
                     camera_id: id(&cam),
-                    flags: 0,
+                    flags,
                     ok,
                 },
                 document,

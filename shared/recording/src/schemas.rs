@@ -80,7 +80,7 @@ pub static ACK: RosSchema = RosSchema {
 pub static CALIBRATION_RESULT: RosSchema = RosSchema {
     name: "rigcal_msgs/msg/CalibrationResult",
     text: concat!(
-        "# The calibration.json document of one camera (ok = false: the error text).\nstd_msgs/Header header\nuint64 seq\nbool ok\nstring encoding\nuint8[] document\n",
+        "# The calibration.json document of one camera (ok = false: the error text).\n# flags: 2 = the session summary (summary.json), not a camera's result.\nstd_msgs/Header header\nuint64 seq\nbool ok\nstring encoding\nuint8[] document\nuint32 flags\n",
         deps!()
     ),
 };

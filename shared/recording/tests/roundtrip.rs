@@ -99,6 +99,19 @@ fn sample_items() -> Vec<ReplayItem> {
         },
         document: b"{\"rms_px\": 0.1}".to_vec(),
     });
+    // The session summary is told from a camera's result by its flag.
+    items.push(ReplayItem::Result {
+        header: ResultHeader {
+            version: ResultHeader::VERSION,
+            encoding: ResultEncoding::Json.code(),
+            seq: 1,
+            stamp_ns: 15,
+            camera_id: CameraId::new("summary").unwrap(),
+            flags: FLAG_SUMMARY,
+            ok: 1,
+        },
+        document: b"{\"extrinsics\": []}".to_vec(),
+    });
     items
 }
 
