@@ -289,7 +289,9 @@ impl FrameHeader {
             camera_id,
             width,
             height,
-            stride: width * format.bytes_per_pixel(),
+            // Saturating: a width from outside (a corrupt recording) must
+            // not panic here; such a stride fails every payload check.
+            stride: width.saturating_mul(format.bytes_per_pixel()),
             flags: 0,
         }
     }

@@ -540,6 +540,12 @@ fn decode(schema: &str, seq: u64, data: &[u8]) -> Result<Option<ReplayItem>, Cdr
                 at: 0,
                 what: "unsupported image encoding",
             })?;
+            if (width as u64) * (format.bytes_per_pixel() as u64) > step as u64 {
+                return Err(CdrError {
+                    at: 0,
+                    what: "image step shorter than a row",
+                });
+            }
             let mut header = FrameHeader::new(seq, stamp_ns, id(&frame), width, height, format);
             header.stride = step;
             if pixels.len() < header.payload_len() {
@@ -727,6 +733,9 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
     Ok(rec)
 }
 
+/// The longest record a recording may hold (an 8K RGB frame is 100 MB).
+pub const MAX_RECORD_BYTES: u64 = 1 << 30;
+
 /// What a recording says about itself (its `rigcal` metadata record).
 #[derive(Debug, Clone, Default)]
 pub struct RecordingInfo {
@@ -759,8 +768,16 @@ pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), R
             what: "it does not start with the MCAP magic bytes".into(),
         });
     }
-    let info = read_info(open()?);
-    let options = mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true);
+    // No record is longer than the file: a corrupt length field then ends
+    // the read as damage instead of asking for terabytes.
+    let limit = std::fs::metadata(path)
+        .map(|m| m.len())
+        .unwrap_or(0)
+        .min(MAX_RECORD_BYTES) as usize;
+    let info = read_info(open()?, limit);
+    let options = mcap::sans_io::LinearReaderOptions::default()
+        .with_skip_end_magic(true)
+        .with_record_length_limit(limit);
     Ok((
         info,
         RecordingStream {
@@ -779,13 +796,14 @@ pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), R
 
 /// The `rigcal` metadata record. The writer puts it first, so this stops
 /// at the first message; a damaged file gives what was read before.
-fn read_info(mut source: impl std::io::Read) -> RecordingInfo {
+fn read_info(mut source: impl std::io::Read, record_length_limit: usize) -> RecordingInfo {
     use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
     let mut info = RecordingInfo::default();
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
-            .with_emit_chunks(false),
+            .with_emit_chunks(false)
+            .with_record_length_limit(record_length_limit),
     );
     while let Some(event) = reader.next_event() {
         match event {

@@ -221,3 +221,51 @@ fn wrong_schema_missing_and_foreign_files_are_clear_errors() {
         "{e}"
     );
 }
+
+/// Corruption anywhere (flipped bytes, not just a cut): never a panic or an
+/// unbounded allocation; the read either fails naming the file or yields
+/// messages and, when it stops early, says where.
+#[test]
+fn corrupted_bytes_anywhere_never_panic() {
+    use rand::{Rng, SeedableRng};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("all.mcap");
+    write(&path, &sample_items());
+    let bytes = std::fs::read(&path).unwrap();
+    let bad = dir.path().join("bad.mcap");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let (mut read, mut damaged) = (0, 0);
+    // RIGCAL_FUZZ_ROUNDS raises the count for a longer search.
+    let rounds = std::env::var("RIGCAL_FUZZ_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1500);
+    for _ in 0..rounds {
+        let mut b = bytes.clone();
+        for _ in 0..rng.random_range(1..=4) {
+            let at = rng.random_range(8..b.len());
+            // Length fields are the dangerous ones: often write 0xFF runs.
+            if rng.random_bool(0.5) {
+                let end = (at + 4).min(b.len());
+                b[at..end].fill(0xFF);
+            } else {
+                b[at] ^= 1 << rng.random_range(0..8);
+            }
+        }
+        std::fs::write(&bad, &b).unwrap();
+        match read_recording(&bad) {
+            Ok(rec) => {
+                read += 1;
+                if let Some(d) = &rec.damage {
+                    damaged += 1;
+                    assert!(d.contains("stopped") || d.contains("corrupt"), "{d}");
+                }
+            }
+            Err(e) => assert!(e.to_string().contains("bad.mcap"), "{e}"),
+        }
+    }
+    assert!(
+        read > 100 && damaged > 100,
+        "read {read}, damaged {damaged}"
+    );
+}
