@@ -218,6 +218,51 @@ fn a_broken_jpeg_in_a_recording_is_skipped_and_named() {
     assert_eq!((views("left"), views("right")), (12, 13));
 }
 
+/// A recording that lacks one of the pipeline's cameras: the camera it has
+/// is calibrated and written, the run fails naming the missing one, and
+/// the publisher is not restarted into waiting for ever.
+#[test]
+fn a_camera_missing_from_the_recording_fails_the_run_and_keeps_the_other() {
+    let sb = Sandbox::new("onecam");
+    let rec = sb.path("left-only.mcap");
+    let data = repo().join("data/opencv-stereo-640x480");
+    let o = sb.run(
+        &[
+            "convert",
+            data.to_str().unwrap(),
+            "--camera",
+            "left=left*.jpg",
+            "--out",
+            rec.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = sb.path("out");
+    let t0 = std::time::Instant::now();
+    let o = sb.run(
+        &[
+            "run",
+            "--recording",
+            rec.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    let log = stderr(&o);
+    assert!(!o.status.success(), "{log}");
+    assert!(
+        log.contains("camera `right`: no view with a board was received")
+            && log.contains("node `publisher` finished without all its results"),
+        "{log}"
+    );
+    assert!(!log.contains("restarting node `publisher`"), "{log}");
+    assert!(t0.elapsed() < Duration::from_secs(30), "{log}");
+    assert!(out.join("left/calibration.json").is_file());
+    assert!(out.join("summary.json").is_file());
+}
+
 #[test]
 fn recorded_results_carry_camera_info_for_ros_tools() {
     let sb = Sandbox::new("caminfo");

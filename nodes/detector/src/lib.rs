@@ -30,6 +30,8 @@ pub enum DetectorNodeError {
     },
 }
 
+impl rigcal_runtime::NodeError for DetectorNodeError {}
+
 /// The detector as a step function.
 pub struct DetectorStep {
     config: DetectorConfig,

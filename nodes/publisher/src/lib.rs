@@ -25,6 +25,15 @@ pub enum PublisherError {
     Failed(usize, String),
 }
 
+/// A camera without a result is the run's outcome, not a fault: the
+/// results that came are written, and a restart would wait for ever for
+/// ones the solver will not send again.
+impl rigcal_runtime::NodeError for PublisherError {
+    fn is_final(&self) -> bool {
+        matches!(self, Self::Failed(..))
+    }
+}
+
 /// Where a camera's result goes.
 /// The run's summary (every extrinsic and what could not run).
 pub const SUMMARY_FILE: &str = "summary.json";

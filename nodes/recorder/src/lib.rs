@@ -20,6 +20,8 @@ pub enum RecorderError {
     Recording(#[from] RecordingError),
 }
 
+impl rigcal_runtime::NodeError for RecorderError {}
+
 enum Tap<'rt> {
     Frame(rigcal_runtime::SliceInput<'rt, FrameHeader>),
     Result(rigcal_runtime::SliceInput<'rt, ResultHeader>),

@@ -21,6 +21,7 @@
 //! ([`plan`], a pure function of the source), the publishing loop only walks
 //! it — so the order is the same on every run.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -63,6 +64,8 @@ pub enum ReplayError {
         waited_ms: u64,
     },
 }
+
+impl rigcal_runtime::NodeError for ReplayError {}
 
 /// `*` matches any run of characters; everything else literally.
 pub fn wildcard_match(pattern: &str, name: &str) -> bool {
@@ -255,53 +258,141 @@ pub fn read_poses_file(path: &Path) -> Result<Vec<Pose>, ReplayError> {
 }
 
 /// What a source will publish: a folder's messages (computed up front, a
-/// pure function of the folder), or a recording streamed from its file on
-/// each pass (so a recording never has to fit in memory), followed by one
-/// end-of-stream per camera.
+/// pure function of the folder), or a recording streamed from its file (so
+/// a recording never has to fit in memory, and is read once), followed by
+/// one end-of-stream per configured camera.
 #[derive(Debug, Clone)]
 pub struct Plan {
     source: PlanSource,
-    /// Messages the plan sends (the progress bar's length).
-    pub total: u64,
-    /// Stamp of the first message (pacing starts there).
-    pub first_stamp_ns: u64,
-    /// Where a damaged recording stops.
-    pub damage: Option<String>,
+    /// Messages the plan sends (the progress bar's length): known for a
+    /// folder and for a finished recording (from its summary section);
+    /// `None` for a recording without one (a recorder killed mid-write),
+    /// whose length only reading it tells.
+    pub total: Option<u64>,
 }
 
 #[derive(Debug, Clone)]
 enum PlanSource {
     Items(Vec<Planned>),
-    Recording { path: PathBuf, ends: Vec<Planned> },
+    Recording { path: PathBuf, cameras: Vec<String> },
 }
 
 impl Plan {
+    /// True when the source is known to hold nothing to replay.
     pub fn is_empty(&self) -> bool {
-        self.total == 0
+        self.total == Some(0)
     }
 
-    /// The messages in order. A recording is read again from its file:
-    /// an error here means it changed since it was planned.
-    pub fn items(
-        &self,
-    ) -> Result<Box<dyn Iterator<Item = Result<Planned, ReplayError>> + '_>, ReplayError> {
-        match &self.source {
-            PlanSource::Items(v) => Ok(Box::new(v.iter().cloned().map(Ok))),
-            PlanSource::Recording { path, ends } => {
+    /// The messages in order. A recording is opened again: an error here
+    /// means it changed since it was planned.
+    pub fn items(&self) -> Result<PlanItems<'_>, ReplayError> {
+        Ok(PlanItems(match &self.source {
+            PlanSource::Items(v) => Items::Folder(v.iter()),
+            PlanSource::Recording { path, cameras } => {
                 let (_, stream) = rigcal_recording::open_recording(path)?;
-                Ok(Box::new(
-                    stream
-                        .map(|r| r.map(Planned::Item).map_err(ReplayError::from))
-                        .chain(ends.iter().cloned().map(Ok)),
-                ))
+                Items::Recording {
+                    stream,
+                    cameras,
+                    last: BTreeMap::new(),
+                    last_stamp_ns: 0,
+                    ends: None,
+                }
+            }
+        }))
+    }
+}
+
+/// The messages of a [`Plan`], in order.
+pub struct PlanItems<'a>(Items<'a>);
+
+enum Items<'a> {
+    Folder(std::slice::Iter<'a, Planned>),
+    Recording {
+        stream: rigcal_recording::RecordingStream,
+        cameras: &'a [String],
+        /// Per camera seen: one past its last sequence number, its last
+        /// stamp.
+        last: BTreeMap<String, (u64, u64)>,
+        last_stamp_ns: u64,
+        /// The end-of-stream markers, once the recording is read.
+        ends: Option<std::vec::IntoIter<Planned>>,
+    },
+}
+
+impl PlanItems<'_> {
+    /// Where a damaged recording stopped (once the items are exhausted).
+    pub fn damage(&self) -> Option<&str> {
+        match &self.0 {
+            Items::Recording { stream, .. } => stream.damage(),
+            Items::Folder(_) => None,
+        }
+    }
+}
+
+impl Iterator for PlanItems<'_> {
+    type Item = Result<Planned, ReplayError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        match &mut self.0 {
+            Items::Folder(items) => items.next().cloned().map(Ok),
+            Items::Recording {
+                stream,
+                cameras,
+                last,
+                last_stamp_ns,
+                ends,
+            } => {
+                if let Some(ends) = ends {
+                    return ends.next().map(Ok);
+                }
+                match stream.next() {
+                    Some(Ok(item)) => {
+                        if let Some(cam) = item.camera() {
+                            let e = last.entry(cam.to_string()).or_insert((0, 0));
+                            *e = (e.0.max(item.seq() + 1), e.1.max(item.stamp_ns()));
+                        }
+                        *last_stamp_ns = (*last_stamp_ns).max(item.stamp_ns());
+                        Some(Ok(Planned::Item(item)))
+                    }
+                    Some(Err(e)) => Some(Err(e.into())),
+                    None => {
+                        let mut list = end_markers(cameras, last, *last_stamp_ns).into_iter();
+                        let first = list.next();
+                        *ends = Some(list);
+                        first.map(Ok)
+                    }
+                }
             }
         }
     }
 }
 
-/// The plan of any source. A recording is read through once here (to
-/// know its cameras' last frames, its length and any damage) without
-/// keeping its messages.
+/// Every configured camera's end of stream: after its last frame, or, for
+/// a camera the recording never showed, at the end of the recording (its
+/// consumers still learn that nothing more will come, and the solver says
+/// it had no views instead of waiting for ever).
+fn end_markers(
+    cameras: &[String],
+    last: &BTreeMap<String, (u64, u64)>,
+    last_stamp_ns: u64,
+) -> Vec<Planned> {
+    cameras
+        .iter()
+        .map(|camera| {
+            let (seq, stamp_ns) = last.get(camera).copied().unwrap_or((0, last_stamp_ns));
+            Planned::EndOfStream {
+                camera: camera.clone(),
+                seq,
+                stamp_ns,
+            }
+        })
+        .collect()
+}
+
+/// The plan of any source. A recording is not read here: a finished one's
+/// summary section gives its length and is checked for wrong schemas; an
+/// unfinished one is only opened (damage and schemas are found as it is
+/// replayed).
 pub fn plan(params: &ReplayParams, cameras: &[String]) -> Result<Plan, ReplayError> {
     let src = &params.source;
     if !src.exists() {
@@ -311,44 +402,22 @@ pub fn plan(params: &ReplayParams, cameras: &[String]) -> Result<Plan, ReplayErr
     if src.is_dir() && session.is_none() {
         let items = plan_folder(src, params)?;
         return Ok(Plan {
-            total: items.len() as u64,
-            first_stamp_ns: items.first().map_or(0, Planned::stamp_ns),
+            total: Some(items.len() as u64),
             source: PlanSource::Items(items),
-            damage: None,
         });
     }
     let src = session.as_deref().unwrap_or(src);
     if src.extension().is_some_and(|e| e == "mcap") {
-        let (_, mut stream) = rigcal_recording::open_recording(src)?;
-        let mut last: std::collections::BTreeMap<String, (u64, u64)> = Default::default();
-        let mut total = 0u64;
-        let mut first_stamp_ns = None;
-        for item in stream.by_ref() {
-            let item = item?;
-            if let Some(cam) = item.camera() {
-                let e = last.entry(cam.to_string()).or_insert((0, 0));
-                *e = (e.0.max(item.seq() + 1), e.1.max(item.stamp_ns()));
-            }
-            first_stamp_ns.get_or_insert(item.stamp_ns());
-            total += 1;
-        }
-        let ends: Vec<Planned> = cameras
-            .iter()
-            .filter_map(|cam| {
-                last.get(cam).map(|&(seq, stamp)| Planned::EndOfStream {
-                    camera: cam.clone(),
-                    seq,
-                    stamp_ns: stamp,
-                })
-            })
-            .collect();
+        // A recording of no messages plans nothing, not just end markers.
+        let total = rigcal_recording::read_summary(src)?.map(|s| match s.messages {
+            0 => 0,
+            n => n.saturating_add(cameras.len() as u64),
+        });
         return Ok(Plan {
-            total: total + ends.len() as u64,
-            first_stamp_ns: first_stamp_ns.unwrap_or(0),
-            damage: stream.damage().map(str::to_string),
+            total,
             source: PlanSource::Recording {
                 path: src.to_path_buf(),
-                ends,
+                cameras: cameras.to_vec(),
             },
         });
     }
@@ -580,16 +649,20 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
         }
     }
 
-    let total = plan.total;
+    // The launcher's progress protocol: 0 for a length not known.
+    let total = plan.total.unwrap_or(0);
     let t0 = Instant::now();
-    let first_stamp = plan.first_stamp_ns;
+    // Pacing starts at the first message's stamp.
+    let mut first_stamp = None;
     let ack_timeout = Duration::from_millis(params.ack_timeout_ms);
     let mut last_send = Instant::now() - Duration::from_secs(1);
-    for (i, item) in plan.items()?.enumerate() {
+    let mut items = plan.items()?;
+    for (i, item) in items.by_ref().enumerate() {
         let item = &item?;
         if params.pace == Pace::Recorded {
+            let first = *first_stamp.get_or_insert(item.stamp_ns());
             let due = Duration::from_nanos(
-                ((item.stamp_ns().saturating_sub(first_stamp)) as f64 / params.speed) as u64,
+                ((item.stamp_ns().saturating_sub(first)) as f64 / params.speed) as u64,
             );
             let now = t0.elapsed();
             if due > now && !rt.sleep(due - now) {
@@ -634,7 +707,7 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
         rt.report_status("replaying", false);
     }
     rt.report_status("done", true);
-    if let Some(d) = &plan.damage {
+    if let Some(d) = items.damage() {
         eprintln!(
             "{}: replayed up to the damage: {d}",
             params.source.display()
@@ -653,6 +726,72 @@ mod tests {
         assert!(!wildcard_match("left*.jpg", "right01.jpg"));
         assert!(wildcard_match("*", ""));
         assert!(!wildcard_match("a*b", "ac"));
+    }
+
+    /// A recording is planned from its summary, streamed once, and ends
+    /// every configured camera, also one it never showed.
+    #[test]
+    fn recording_plans_end_every_camera_and_survive_a_cut() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        let mut w = rigcal_recording::RecordingWriter::create(&path, "", "t").unwrap();
+        let left = CameraId::new("left").unwrap();
+        for seq in 0..4u64 {
+            let h = FrameHeader::new(seq, 10 + seq, left, 2, 1, PixelFormat::Gray8);
+            w.write_frame(&h, &[seq as u8, 0]).unwrap();
+        }
+        w.finish().unwrap();
+        let params = ReplayParams {
+            source: path.clone(),
+            ..ReplayParams::default()
+        };
+        let cameras = ["left".to_string(), "right".to_string()];
+        let describe = |plan: &Plan| -> Vec<String> {
+            plan.items()
+                .unwrap()
+                .map(|i| match i.unwrap() {
+                    Planned::Item(i) => format!("{}#{}", i.camera().unwrap(), i.seq()),
+                    Planned::EndOfStream {
+                        camera,
+                        seq,
+                        stamp_ns,
+                    } => format!("end {camera}#{seq}@{stamp_ns}"),
+                    Planned::ImageFile { .. } => unreachable!(),
+                })
+                .collect()
+        };
+        let p = plan(&params, &cameras).unwrap();
+        assert_eq!(p.total, Some(6));
+        assert_eq!(
+            describe(&p),
+            [
+                "left#0",
+                "left#1",
+                "left#2",
+                "left#3",
+                "end left#4@13",
+                "end right#0@13"
+            ]
+        );
+
+        // Cut: no summary, so no length up front; what is there replays,
+        // the cameras still end, and the damage is told.
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+        let p = plan(
+            &ReplayParams {
+                source: cut,
+                ..ReplayParams::default()
+            },
+            &cameras,
+        )
+        .unwrap();
+        assert_eq!(p.total, None);
+        let mut items = p.items().unwrap();
+        let n = items.by_ref().count();
+        assert!(n >= 2, "{n}");
+        assert!(items.damage().unwrap().contains("stopped"));
     }
 
     #[test]

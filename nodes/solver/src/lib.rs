@@ -73,6 +73,8 @@ pub enum SolverNodeError {
     },
 }
 
+impl rigcal_runtime::NodeError for SolverNodeError {}
+
 /// One journal line: the message's identity (for duplicates) and what the
 /// session solve takes from it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -714,6 +714,146 @@ fn expected_schema(topic: &str) -> Option<&'static str> {
     })
 }
 
+/// A rigcal topic must carry the schema rigcal gives it, in CDR.
+fn check_topic(
+    path: &Path,
+    topic: &str,
+    schema: &str,
+    schema_encoding: &str,
+    message_encoding: &str,
+) -> Result<(), RecordingError> {
+    let Some(expected) = expected_schema(topic) else {
+        return Ok(());
+    };
+    let ok = schema == expected
+        || (expected == "nav_msgs/msg/Odometry" && schema == "geometry_msgs/msg/PoseStamped");
+    if ok && message_encoding == "cdr" {
+        return Ok(());
+    }
+    Err(RecordingError::WrongSchema {
+        path: path.to_path_buf(),
+        topic: topic.to_string(),
+        schema: schema.to_string(),
+        encoding: schema_encoding.to_string(),
+        expected,
+    })
+}
+
+/// The schemas `decode` turns into [`ReplayItem`]s (messages of any other
+/// schema are skipped as ignored topics).
+const DECODED_SCHEMAS: &[&str] = &[
+    "sensor_msgs/msg/Image",
+    "sensor_msgs/msg/CompressedImage",
+    "rigcal_msgs/msg/Corners",
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/PoseStamped",
+    "rigcal_msgs/msg/LiftState",
+    "rigcal_msgs/msg/Command",
+    "rigcal_msgs/msg/Ack",
+    "rigcal_msgs/msg/CalibrationResult",
+];
+
+/// What a finished recording's summary section says about its messages,
+/// read from the end of the file without reading the messages.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordingSummary {
+    /// Messages rigcal decodes (what [`open_recording`]'s stream yields
+    /// for an undamaged file).
+    pub messages: u64,
+    /// Topics with messages, and each one's message count.
+    pub topics: BTreeMap<String, u64>,
+}
+
+/// The summary of a recording, checked as [`open_recording`]'s stream
+/// checks each message (a rigcal topic of another schema, or no rigcal
+/// topic at all, is an error). `Ok(None)` for a file without a readable
+/// summary: a recording that was not finished (a recorder killed
+/// mid-write) or whose end is damaged; only reading it says what it
+/// holds.
+pub fn read_summary(path: &Path) -> Result<Option<RecordingSummary>, RecordingError> {
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::io::{Read, Seek};
+    // Existence and the magic bytes, with the errors a replay gives.
+    open_recording(path)?;
+    let read_err = |source| RecordingError::Read {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut file = std::fs::File::open(path).map_err(read_err)?;
+    let size = file.metadata().map_err(read_err)?.len();
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(size)
+            .with_record_length_limit(size.min(MAX_RECORD_BYTES) as usize),
+    );
+    while let Some(event) = reader.next_event() {
+        let done = match event {
+            Ok(SummaryReadEvent::ReadRequest(n)) => {
+                file.read(reader.insert(n)).map(|k| reader.notify_read(k))
+            }
+            Ok(SummaryReadEvent::SeekRequest(to)) => file.seek(to).map(|p| reader.notify_seeked(p)),
+            Err(_) => return Ok(None),
+        };
+        if done.is_err() {
+            return Ok(None);
+        }
+    }
+    let Some(summary) = reader.finish() else {
+        return Ok(None);
+    };
+    let Some(stats) = &summary.stats else {
+        return Ok(None);
+    };
+    let mut out = RecordingSummary {
+        messages: 0,
+        topics: BTreeMap::new(),
+    };
+    let mut rigcal_topic = false;
+    for (id, channel) in &summary.channels {
+        let count = stats.channel_message_counts.get(id).copied().unwrap_or(0);
+        if count == 0 {
+            continue;
+        }
+        let (schema, encoding) = channel
+            .schema
+            .as_ref()
+            .map(|s| (s.name.as_str(), s.encoding.as_str()))
+            .unwrap_or_default();
+        check_topic(
+            path,
+            &channel.topic,
+            schema,
+            encoding,
+            &channel.message_encoding,
+        )?;
+        if DECODED_SCHEMAS.contains(&schema) {
+            // Saturating: the counts are the file's word, and may be corrupt.
+            out.messages = out.messages.saturating_add(count);
+            rigcal_topic = true;
+        }
+        let n = out.topics.entry(channel.topic.clone()).or_default();
+        *n = n.saturating_add(count);
+    }
+    if !rigcal_topic && !out.topics.is_empty() {
+        let found = summary
+            .channels
+            .values()
+            .map(|c| {
+                let schema = c.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("");
+                format!("{} ({schema})", c.topic)
+            })
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect::<Vec<_>>()
+            .join(", ");
+        return Err(RecordingError::NoRigcalTopics {
+            path: path.to_path_buf(),
+            found,
+        });
+    }
+    Ok(Some(out))
+}
+
 /// Reads a whole recording into memory (tests and small files; replay and
 /// the session solve stream with [`open_recording`]). Truncation or
 /// corruption ends the read with [`Recording::damage`] set; a file that is
@@ -911,20 +1051,14 @@ impl Iterator for RecordingStream {
             self.topics_seen
                 .entry(topic.clone())
                 .or_insert_with(|| schema.clone());
-            if let Some(expected) = expected_schema(&topic) {
-                let ok = schema == expected
-                    || (expected == "nav_msgs/msg/Odometry"
-                        && schema == "geometry_msgs/msg/PoseStamped");
-                if !ok || message.channel.message_encoding != "cdr" {
-                    let path = self.path.clone();
-                    return self.fail(RecordingError::WrongSchema {
-                        path,
-                        topic,
-                        schema,
-                        encoding,
-                        expected,
-                    });
-                }
+            if let Err(e) = check_topic(
+                &self.path,
+                &topic,
+                &schema,
+                &encoding,
+                &message.channel.message_encoding,
+            ) {
+                return self.fail(e);
             }
             let decoded = decode(&schema, message.sequence as u64, &message.data);
             self.count += 1;
@@ -963,3 +1097,28 @@ pub fn session_recording(path: &Path) -> Option<PathBuf> {
 
 /// The file name of a session folder's recording.
 pub const SESSION_RECORDING: &str = "session.mcap";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `DECODED_SCHEMAS` (what a summary counts) is exactly what `decode`
+    /// decodes.
+    #[test]
+    fn the_decoded_schema_list_matches_decode() {
+        let header_only = [0u8, 1, 0, 0];
+        for schema in DECODED_SCHEMAS {
+            assert!(
+                !matches!(decode(schema, 0, &header_only), Ok(None)),
+                "{schema} is listed but not decoded"
+            );
+        }
+        for schema in [
+            "sensor_msgs/msg/CameraInfo",
+            "std_msgs/msg/String",
+            "tf2_msgs/msg/TFMessage",
+        ] {
+            assert!(matches!(decode(schema, 0, &header_only), Ok(None)));
+        }
+    }
+}

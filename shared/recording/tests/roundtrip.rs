@@ -136,6 +136,10 @@ fn every_type_round_trips_with_the_pipeline_in_metadata() {
         Some("[pipeline]\nname = \"x\"\n")
     );
     assert_eq!(rec.items, items);
+    // The summary counts them without reading them.
+    let summary = read_summary(&path).unwrap().unwrap();
+    assert_eq!(summary.messages, items.len() as u64);
+    assert_eq!(summary.topics["/rigcal/left/image_raw"], 3);
 }
 
 #[test]
@@ -164,6 +168,9 @@ fn truncated_files_replay_up_to_the_damage_and_say_where() {
         }
     }
     assert!(saw_damage > 10);
+    // A cut file has no summary: only reading it says what it holds.
+    std::fs::write(&cut_path, &bytes[..bytes.len() - 3]).unwrap();
+    assert_eq!(read_summary(&cut_path).unwrap(), None);
     // A cut in the middle names the last good message.
     std::fs::write(&cut_path, &bytes[..bytes.len() / 2]).unwrap();
     let rec = read_recording(&cut_path).unwrap();
@@ -220,6 +227,16 @@ fn wrong_schema_missing_and_foreign_files_are_clear_errors() {
             && e.contains("sensor_msgs/msg/Image"),
         "{e}"
     );
+    // The summary says the same without reading the message.
+    let e = read_summary(&wrong).unwrap_err().to_string();
+    assert!(
+        e.contains("/rigcal/left/image_raw") && e.contains("std_msgs/msg/String"),
+        "{e}"
+    );
+    assert!(read_summary(&junk)
+        .unwrap_err()
+        .to_string()
+        .contains("not an MCAP"));
 }
 
 /// Corruption anywhere (flipped bytes, not just a cut): never a panic or an
@@ -253,6 +270,10 @@ fn corrupted_bytes_anywhere_never_panic() {
             }
         }
         std::fs::write(&bad, &b).unwrap();
+        // The summary of a corrupt file is read or refused, never a panic.
+        if let Err(e) = read_summary(&bad) {
+            assert!(e.to_string().contains("bad.mcap"), "{e}");
+        }
         match read_recording(&bad) {
             Ok(rec) => {
                 read += 1;

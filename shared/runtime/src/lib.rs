@@ -455,11 +455,26 @@ pub fn cleanup_dead_nodes(iso: &Iceoryx2Isolation) -> Result<Vec<String>, String
     Ok(dead)
 }
 
+/// The exit status of a node that finished its work without all of it
+/// (the publisher with a camera that has no result): running it again
+/// cannot change that, so the launcher does not restart it whatever its
+/// policy, and a run whose required node ends so fails.
+pub const EXIT_FINISHED_INCOMPLETE: u8 = 3;
+
+/// A node's error. `is_final` says the node's work is over and a restart
+/// cannot help (it exits [`EXIT_FINISHED_INCOMPLETE`]); anything else is a
+/// fault that a restart may cure (exit 1).
+pub trait NodeError: std::fmt::Display {
+    fn is_final(&self) -> bool {
+        false
+    }
+}
+
 /// The whole `main` of a node binary: reads `--config FILE` (the resolved
 /// section the launcher wrote), opens the runtime, calls `run`, and maps an
 /// error to a message naming the node and a non-zero exit code. A node that
 /// was asked to stop (SIGINT/SIGTERM) and stopped cleanly exits 0.
-pub fn node_main<E: std::fmt::Display>(
+pub fn node_main<E: NodeError>(
     binary: &str,
     run: impl FnOnce(Runtime) -> Result<(), E>,
 ) -> std::process::ExitCode {
@@ -489,7 +504,7 @@ pub fn node_main<E: std::fmt::Display>(
 
 /// [`node_main`] after argument parsing: for multi-call binaries that run a
 /// node given its resolved config file.
-pub fn node_main_with_config<E: std::fmt::Display>(
+pub fn node_main_with_config<E: NodeError>(
     binary: &str,
     path: &std::path::Path,
     run: impl FnOnce(Runtime) -> Result<(), E>,
@@ -513,7 +528,11 @@ pub fn node_main_with_config<E: std::fmt::Display>(
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("{binary} (node `{node}`): error: {e}");
-            std::process::ExitCode::FAILURE
+            if e.is_final() {
+                std::process::ExitCode::from(EXIT_FINISHED_INCOMPLETE)
+            } else {
+                std::process::ExitCode::FAILURE
+            }
         }
     }
 }

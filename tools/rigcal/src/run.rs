@@ -338,11 +338,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             };
             n.child = None;
             let ok = status.success();
-            let restart = match n.restart {
-                RestartPolicy::Never => false,
-                RestartPolicy::OnFailure => !ok,
-                RestartPolicy::Always => !(ok && n.finishes_on_its_own()),
-            };
+            // A node that says its work is over is not restarted: a rerun
+            // cannot change the outcome.
+            let finished =
+                status.code() == Some(i32::from(rigcal_runtime::EXIT_FINISHED_INCOMPLETE));
+            let restart = !finished
+                && match n.restart {
+                    RestartPolicy::Never => false,
+                    RestartPolicy::OnFailure => !ok,
+                    RestartPolicy::Always => !(ok && n.finishes_on_its_own()),
+                };
             if ok && !restart {
                 n.state = State::Done;
                 n.bar.finish_with_message(format!("done ({})", n.status));
@@ -504,6 +509,9 @@ fn describe(status: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match (status.code(), status.signal()) {
         (Some(0), _) => "exited cleanly".into(),
+        (Some(c), _) if c == i32::from(rigcal_runtime::EXIT_FINISHED_INCOMPLETE) => {
+            format!("finished without all its results (exit {c}; its log says which)")
+        }
         (Some(c), _) => format!("exited with code {c}"),
         (_, Some(s)) => format!("was killed by signal {s}"),
         _ => "ended".into(),
@@ -636,7 +644,8 @@ fn handle(
             (Some("progress"), Some(s)) => {
                 let mut it = s.split(' ').filter_map(|v| v.parse::<u64>().ok());
                 if let (Some(done), Some(total)) = (it.next(), it.next()) {
-                    progress.set_length(total);
+                    // 0: a recording whose length is not known up front.
+                    progress.set_length(if total == 0 { done } else { total });
                     progress.set_position(done);
                 }
             }
@@ -720,7 +729,9 @@ fn recorded_pipeline(recording: &Path) -> Option<(String, PathBuf)> {
 }
 
 /// Fails early, naming the file, when a replay source is missing, not a
-/// recording, of the wrong schema, or matches no images.
+/// recording, of the wrong schema (as far as a finished recording's summary
+/// says), empty, or matches no images. Recordings are not read here: a
+/// damaged one replays up to the damage and the replay node says where.
 fn check_recordings(p: &Pipeline) -> anyhow::Result<()> {
     for n in p.active_nodes() {
         let NodeParams::Replay(params) = &n.params else {
@@ -737,9 +748,6 @@ fn check_recordings(p: &Pipeline) -> anyhow::Result<()> {
                         n.id,
                         params.source.display()
                     );
-                }
-                if let Some(d) = &plan.damage {
-                    eprintln!("rigcal run: warning: recording {} is damaged and will replay only up to it: {d}", params.source.display());
                 }
             }
             Err(e) => bail!("node `{}` (params.source): {e}", n.id),
