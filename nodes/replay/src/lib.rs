@@ -291,7 +291,7 @@ impl Plan {
             PlanSource::Recording { path, cameras } => {
                 let (_, stream) = rigcal_recording::open_recording(path)?;
                 Items::Recording {
-                    stream,
+                    stream: Box::new(stream),
                     cameras,
                     last: BTreeMap::new(),
                     last_stamp_ns: 0,
@@ -308,7 +308,8 @@ pub struct PlanItems<'a>(Items<'a>);
 enum Items<'a> {
     Folder(std::slice::Iter<'a, Planned>),
     Recording {
-        stream: rigcal_recording::RecordingStream,
+        // Boxed: it holds the file's read buffer state.
+        stream: Box<rigcal_recording::RecordingStream>,
         cameras: &'a [String],
         /// Per camera seen: one past its last sequence number, its last
         /// stamp.
