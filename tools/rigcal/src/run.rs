@@ -78,11 +78,7 @@ fn run_node(kind: &str, config: &Path) -> anyhow::Result<ExitCode> {
 
 /// What a child's output thread reports.
 enum Event {
-    Line {
-        node: usize,
-        stderr: bool,
-        text: String,
-    },
+    Line { node: usize, text: String },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -124,30 +120,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     if let (Some(kind), Some(config)) = (&args.node, &args.config) {
         return run_node(kind, config);
     }
-    let loaded = match (&args.pipeline, &args.recording) {
-        (Some(p), _) => rigcal_pipeline::load(p),
-        (None, Some(rec)) => match recorded_pipeline(rec) {
-            Some((text, path)) => {
-                eprintln!("rigcal run: the session's pipeline {}", path.display());
-                rigcal_pipeline::parse(&text, &path)
-            }
-            None => rigcal_pipeline::load(Path::new(DEFAULT_PIPELINE)),
-        },
-        (None, None) => rigcal_pipeline::load(Path::new(DEFAULT_PIPELINE)),
+    let Some(pipeline) = load_pipeline(&args)? else {
+        return Ok(ExitCode::FAILURE);
     };
-    let mut pipeline = match loaded {
-        Ok(p) => p,
-        Err(e) => {
-            eprintln!("rigcal run: {e}");
-            return Ok(ExitCode::FAILURE);
-        }
-    };
-    if let Some(rec) = &args.recording {
-        let rec = std::path::absolute(rec).unwrap_or_else(|_| rec.clone());
-        pipeline
-            .override_recording(&rec)
-            .map_err(anyhow::Error::msg)?;
-    }
     let out_dir = match &args.out {
         Some(o) => o.clone(),
         None => pipeline.resolve_path(&pipeline.runtime.out_dir),
@@ -162,26 +137,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&iso.root)
         .with_context(|| format!("creating the iceoryx2 root {}", iso.root.display()))?;
     let _lock = RunLock::acquire(&iso)?;
-
-    // A killed earlier run leaves shared memory and node files behind.
-    let dead = rigcal_runtime::cleanup_dead_nodes(&iso).unwrap_or_else(|e| {
-        eprintln!("rigcal run: warning: {e}");
-        Vec::new()
-    });
-    let removed = rigcal_runtime::remove_run_resources(&iso);
-    if !dead.is_empty() || !removed.is_empty() {
-        eprintln!(
-            "rigcal run: removed stale iceoryx2 resources of an earlier run (prefix {:?}, root {}): {} dead node(s) [{}], {} leftover file(s)",
-            iso.prefix,
-            iso.root.display(),
-            dead.len(),
-            dead.join(", "),
-            removed.len()
-        );
-        for p in &removed {
-            eprintln!("rigcal run:   removed {}", p.display());
-        }
-    }
+    remove_stale_resources(&iso);
 
     let run_dir = out_dir.join(".run");
     if run_dir.exists() {
@@ -208,226 +164,365 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
 
-    let multi = MultiProgress::with_draw_target(ProgressDrawTarget::stderr_with_hz(4));
-    let progress = multi.add(ProgressBar::new(0));
-    progress.set_style(
-        ProgressStyle::with_template("recording [{bar:30}] {pos}/{len} messages {elapsed}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let (tx, rx) = crossbeam_channel::bounded::<Event>(1024);
-
-    let mut nodes = Vec::new();
-    for node in pipeline.active_nodes() {
-        let resolved = pipeline
-            .resolve_node(&node.id, &run)
-            .expect("active nodes resolve");
-        let config_path = run_dir.join("nodes").join(format!("{}.json", node.id));
-        std::fs::write(&config_path, resolved.to_json())
-            .with_context(|| format!("writing {}", config_path.display()))?;
-        let bar = multi.add(ProgressBar::new_spinner());
-        bar.set_style(
-            ProgressStyle::with_template("  {prefix:>10} {msg}")
-                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-        );
-        bar.set_prefix(node.id.clone());
-        nodes.push(Supervised {
-            id: node.id.clone(),
-            kind: node.kind,
-            exe: exes[&node.id].clone(),
-            config_path,
-            restart: node.restart,
-            max_restarts: node.max_restarts,
-            required: node.required,
-            scheduling: scheduling_env(node),
-            child: None,
-            state: State::Starting,
-            restarts: 0,
-            started_at: Instant::now(),
-            status: String::new(),
-            bar,
-        });
+    let mut sup = Supervisor::new(&pipeline, &run, &exes)?;
+    let runtime = &pipeline.runtime;
+    let mut outcome = sup.start_all(Duration::from_millis(runtime.ready_timeout_ms), &stop);
+    if outcome == Outcome::Running {
+        outcome = sup.supervise(Duration::from_millis(runtime.restart_backoff_ms), &stop);
     }
+    sup.stop_all(Duration::from_millis(runtime.grace_ms));
+    sup.finish();
 
-    let log = |multi: &MultiProgress, text: String| {
-        if multi.is_hidden() {
-            eprintln!("{text}");
-        } else {
-            let _ = multi.println(text);
+    rigcal_runtime::remove_run_resources(&iso);
+    if outcome == Outcome::Completed {
+        let _ = std::fs::remove_dir_all(&run_dir);
+    }
+    sup.report();
+    Ok(match outcome {
+        Outcome::Failed(f) => {
+            eprintln!("rigcal run: failed: {f}");
+            ExitCode::FAILURE
+        }
+        Outcome::Interrupted => ExitCode::from(130),
+        Outcome::Running | Outcome::Completed => {
+            eprintln!("rigcal run: done; results in {}", out_dir.display());
+            ExitCode::SUCCESS
+        }
+    })
+}
+
+/// The pipeline to run: `PIPELINE`, a session folder's own, or the default,
+/// with `--recording` in place of its source. `None` when it does not
+/// parse (the error is printed).
+fn load_pipeline(args: &RunArgs) -> anyhow::Result<Option<Pipeline>> {
+    let loaded = match (&args.pipeline, &args.recording) {
+        (Some(p), _) => rigcal_pipeline::load(p),
+        (None, Some(rec)) => match recorded_pipeline(rec) {
+            Some((text, path)) => {
+                eprintln!("rigcal run: the session's pipeline {}", path.display());
+                rigcal_pipeline::parse(&text, &path)
+            }
+            None => rigcal_pipeline::load(Path::new(DEFAULT_PIPELINE)),
+        },
+        (None, None) => rigcal_pipeline::load(Path::new(DEFAULT_PIPELINE)),
+    };
+    let mut pipeline = match loaded {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("rigcal run: {e}");
+            return Ok(None);
         }
     };
+    if let Some(rec) = &args.recording {
+        let rec = std::path::absolute(rec).unwrap_or_else(|_| rec.clone());
+        pipeline
+            .override_recording(&rec)
+            .map_err(anyhow::Error::msg)?;
+    }
+    Ok(Some(pipeline))
+}
 
-    let ready_timeout = Duration::from_millis(pipeline.runtime.ready_timeout_ms);
-    let mut failure: Option<String> = None;
-    // Start in dependency order, each one ready before the next.
-    for i in 0..nodes.len() {
-        if let Err(e) = spawn(&mut nodes[i], i, &tx) {
-            failure = Some(e.to_string());
-            break;
-        }
-        let t0 = Instant::now();
-        while nodes[i].state == State::Starting {
-            pump(
-                &rx,
-                &mut nodes,
-                &progress,
-                &multi,
-                &log,
-                Duration::from_millis(20),
+/// A killed earlier run leaves shared memory and node files behind:
+/// removes them and says what.
+fn remove_stale_resources(iso: &Iceoryx2Isolation) {
+    let dead = rigcal_runtime::cleanup_dead_nodes(iso).unwrap_or_else(|e| {
+        eprintln!("rigcal run: warning: {e}");
+        Vec::new()
+    });
+    let removed = rigcal_runtime::remove_run_resources(iso);
+    if dead.is_empty() && removed.is_empty() {
+        return;
+    }
+    eprintln!(
+        "rigcal run: removed stale iceoryx2 resources of an earlier run (prefix {:?}, root {}): {} dead node(s) [{}], {} leftover file(s)",
+        iso.prefix,
+        iso.root.display(),
+        dead.len(),
+        dead.join(", "),
+        removed.len()
+    );
+    for p in &removed {
+        eprintln!("rigcal run:   removed {}", p.display());
+    }
+}
+
+/// How a run ends.
+#[derive(Debug, Clone, PartialEq)]
+enum Outcome {
+    /// Still going (between the phases).
+    Running,
+    /// Every node that finishes on its own has.
+    Completed,
+    /// Ctrl-C or SIGTERM.
+    Interrupted,
+    /// A required node failed, or could not start.
+    Failed(String),
+}
+
+/// The launcher's view of the run: the node processes, their log lines
+/// (one reader thread per stream, over a channel) and the terminal display.
+struct Supervisor {
+    nodes: Vec<Supervised>,
+    tx: Sender<Event>,
+    rx: Receiver<Event>,
+    multi: MultiProgress,
+    progress: ProgressBar,
+}
+
+impl Supervisor {
+    /// Writes every active node's resolved config into the run directory
+    /// and prepares its status line; starts nothing.
+    fn new(
+        pipeline: &Pipeline,
+        run: &RunContext,
+        exes: &BTreeMap<String, NodeExe>,
+    ) -> anyhow::Result<Self> {
+        let multi = MultiProgress::with_draw_target(ProgressDrawTarget::stderr_with_hz(4));
+        let progress = multi.add(ProgressBar::new(0));
+        progress.set_style(
+            ProgressStyle::with_template("recording [{bar:30}] {pos}/{len} messages {elapsed}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        let (tx, rx) = crossbeam_channel::bounded::<Event>(1024);
+        let mut nodes = Vec::new();
+        for node in pipeline.active_nodes() {
+            let resolved = pipeline
+                .resolve_node(&node.id, run)
+                .with_context(|| format!("resolving node `{}`", node.id))?;
+            let config_path = run.run_dir.join("nodes").join(format!("{}.json", node.id));
+            std::fs::write(&config_path, resolved.to_json())
+                .with_context(|| format!("writing {}", config_path.display()))?;
+            let bar = multi.add(ProgressBar::new_spinner());
+            bar.set_style(
+                ProgressStyle::with_template("  {prefix:>10} {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_spinner()),
             );
-            if let Some(status) = nodes[i]
-                .child
-                .as_mut()
-                .and_then(|c| c.try_wait().ok().flatten())
-            {
-                failure = Some(format!(
-                    "node `{}` exited before it was ready ({})",
-                    nodes[i].id,
-                    describe(status)
-                ));
-                break;
-            }
-            if t0.elapsed() > ready_timeout || stop.load(Ordering::Relaxed) {
-                failure = Some(format!(
-                    "node `{}` did not report ready within {} ms",
-                    nodes[i].id,
-                    ready_timeout.as_millis()
-                ));
-                break;
-            }
+            bar.set_prefix(node.id.clone());
+            nodes.push(Supervised {
+                id: node.id.clone(),
+                kind: node.kind,
+                exe: exes[&node.id].clone(),
+                config_path,
+                restart: node.restart,
+                max_restarts: node.max_restarts,
+                required: node.required,
+                scheduling: scheduling_env(node),
+                child: None,
+                state: State::Starting,
+                restarts: 0,
+                started_at: Instant::now(),
+                status: String::new(),
+                bar,
+            });
         }
-        if failure.is_some() {
-            break;
+        Ok(Self {
+            nodes,
+            tx,
+            rx,
+            multi,
+            progress,
+        })
+    }
+
+    fn log(&self, text: String) {
+        if self.multi.is_hidden() {
+            eprintln!("{text}");
+        } else {
+            let _ = self.multi.println(text);
         }
     }
 
-    let backoff0 = Duration::from_millis(pipeline.runtime.restart_backoff_ms);
-    let mut interrupted = false;
-    while failure.is_none() {
-        pump(
-            &rx,
-            &mut nodes,
-            &progress,
-            &multi,
-            &log,
-            Duration::from_millis(25),
-        );
-        if stop.load(Ordering::Relaxed) {
-            interrupted = true;
-            log(&multi, "rigcal run: interrupted: stopping the nodes".into());
-            break;
+    /// Handles the log lines that arrive within `wait` (and any queued).
+    fn pump(&mut self, wait: Duration) {
+        if let Ok(ev) = self.rx.recv_timeout(wait) {
+            self.handle(ev);
+            while let Ok(ev) = self.rx.try_recv() {
+                self.handle(ev);
+            }
         }
-        for i in 0..nodes.len() {
-            let n = &mut nodes[i];
-            if let State::WaitingRestart(at) = n.state {
-                if Instant::now() >= at {
-                    log(
-                        &multi,
-                        format!(
-                            "rigcal run: restarting node `{}` ({} of at most {})",
-                            n.id, n.restarts, n.max_restarts
-                        ),
-                    );
-                    if let Err(e) = spawn(n, i, &tx) {
-                        failure = Some(e.to_string());
-                    }
+    }
+
+    fn handle(&mut self, ev: Event) {
+        let Event::Line { node, text } = ev;
+        let n = &mut self.nodes[node];
+        let Some(body) = text.strip_prefix("@rigcal ") else {
+            let line = format!("[{}] {text}", n.id);
+            self.log(line);
+            return;
+        };
+        let mut words = body.splitn(2, ' ');
+        match (words.next(), words.next()) {
+            (Some("ready"), _) => {
+                if n.state == State::Starting {
+                    n.state = State::Running;
                 }
-                continue;
+                n.bar.set_message("ready");
             }
-            let Some(status) = n.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) else {
-                continue;
-            };
-            n.child = None;
-            let ok = status.success();
-            // A node that says its work is over is not restarted: a rerun
-            // cannot change the outcome.
-            let finished =
-                status.code() == Some(i32::from(rigcal_runtime::EXIT_FINISHED_INCOMPLETE));
-            let restart = !finished
-                && match n.restart {
-                    RestartPolicy::Never => false,
-                    RestartPolicy::OnFailure => !ok,
-                    RestartPolicy::Always => !(ok && n.finishes_on_its_own()),
-                };
-            if ok && !restart {
-                n.state = State::Done;
-                n.bar.finish_with_message(format!("done ({})", n.status));
-                continue;
+            (Some("status"), Some(s)) => {
+                n.status = s.to_string();
+                n.bar.set_message(s.to_string());
             }
-            if restart && n.restarts < n.max_restarts {
-                n.restarts += 1;
-                let delay = backoff0
-                    .saturating_mul(1 << (n.restarts - 1).min(5))
-                    .min(Duration::from_secs(2));
-                log(
-                    &multi,
-                    format!(
-                        "rigcal run: node `{}` {} after {:.1} s; restart in {} ms",
+            (Some("progress"), Some(s)) => {
+                let mut it = s.split(' ').filter_map(|v| v.parse::<u64>().ok());
+                if let (Some(done), Some(total)) = (it.next(), it.next()) {
+                    // 0: a recording whose length is not known up front.
+                    self.progress
+                        .set_length(if total == 0 { done } else { total });
+                    self.progress.set_position(done);
+                }
+            }
+            _ => {
+                let line = format!("[{}] {text}", n.id);
+                self.log(line);
+            }
+        }
+    }
+
+    /// Starts the nodes in dependency order, each one ready before the
+    /// next.
+    fn start_all(&mut self, ready_timeout: Duration, stop: &AtomicBool) -> Outcome {
+        for i in 0..self.nodes.len() {
+            if let Err(e) = spawn(&mut self.nodes[i], i, &self.tx) {
+                return Outcome::Failed(e.to_string());
+            }
+            let t0 = Instant::now();
+            while self.nodes[i].state == State::Starting {
+                self.pump(Duration::from_millis(20));
+                let n = &mut self.nodes[i];
+                if let Some(status) = n.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
+                    return Outcome::Failed(format!(
+                        "node `{}` exited before it was ready ({})",
                         n.id,
-                        describe(status),
-                        n.started_at.elapsed().as_secs_f64(),
-                        delay.as_millis()
-                    ),
-                );
-                n.state = State::WaitingRestart(Instant::now() + delay);
-                n.bar
-                    .set_message(format!("crashed ({}), restarting", describe(status)));
-                continue;
+                        describe(status)
+                    ));
+                }
+                if t0.elapsed() > ready_timeout || stop.load(Ordering::Relaxed) {
+                    return Outcome::Failed(format!(
+                        "node `{}` did not report ready within {} ms",
+                        n.id,
+                        ready_timeout.as_millis()
+                    ));
+                }
             }
-            let why = format!(
-                "node `{}` {}{}",
+        }
+        Outcome::Running
+    }
+
+    /// Watches the nodes until the run completes, a required node fails or
+    /// a stop signal arrives; restarts crashed nodes per their policy.
+    fn supervise(&mut self, backoff: Duration, stop: &AtomicBool) -> Outcome {
+        loop {
+            self.pump(Duration::from_millis(25));
+            if stop.load(Ordering::Relaxed) {
+                self.log("rigcal run: interrupted: stopping the nodes".into());
+                return Outcome::Interrupted;
+            }
+            for i in 0..self.nodes.len() {
+                if let Some(failure) = self.step(i, backoff) {
+                    return Outcome::Failed(failure);
+                }
+            }
+            let mut finite = self
+                .nodes
+                .iter()
+                .filter(|n| n.finishes_on_its_own())
+                .peekable();
+            if finite.peek().is_some()
+                && finite.all(|n| matches!(n.state, State::Done | State::Failed(_)))
+            {
+                return Outcome::Completed;
+            }
+        }
+    }
+
+    /// One look at node `i`: restarts it when its backoff is over, or
+    /// handles its exit. Returns the run's failure, if this is one.
+    fn step(&mut self, i: usize, backoff: Duration) -> Option<String> {
+        if let State::WaitingRestart(at) = self.nodes[i].state {
+            if Instant::now() >= at {
+                let n = &self.nodes[i];
+                self.log(format!(
+                    "rigcal run: restarting node `{}` ({} of at most {})",
+                    n.id, n.restarts, n.max_restarts
+                ));
+                if let Err(e) = spawn(&mut self.nodes[i], i, &self.tx) {
+                    return Some(e.to_string());
+                }
+            }
+            return None;
+        }
+        let n = &mut self.nodes[i];
+        let status = n.child.as_mut().and_then(|c| c.try_wait().ok().flatten())?;
+        n.child = None;
+        let ok = status.success();
+        // A node that says its work is over is not restarted: a rerun
+        // cannot change the outcome.
+        let finished = status.code() == Some(i32::from(rigcal_runtime::EXIT_FINISHED_INCOMPLETE));
+        let restart = !finished
+            && match n.restart {
+                RestartPolicy::Never => false,
+                RestartPolicy::OnFailure => !ok,
+                RestartPolicy::Always => !(ok && n.finishes_on_its_own()),
+            };
+        if ok && !restart {
+            n.state = State::Done;
+            n.bar.finish_with_message(format!("done ({})", n.status));
+            return None;
+        }
+        if restart && n.restarts < n.max_restarts {
+            n.restarts += 1;
+            let delay = backoff
+                .saturating_mul(1 << (n.restarts - 1).min(5))
+                .min(Duration::from_secs(2));
+            n.state = State::WaitingRestart(Instant::now() + delay);
+            n.bar
+                .set_message(format!("crashed ({}), restarting", describe(status)));
+            let line = format!(
+                "rigcal run: node `{}` {} after {:.1} s; restart in {} ms",
                 n.id,
                 describe(status),
-                if restart {
-                    format!(" (gave up after {} restarts)", n.restarts)
-                } else {
-                    String::new()
-                }
+                n.started_at.elapsed().as_secs_f64(),
+                delay.as_millis()
             );
-            n.bar
-                .finish_with_message(format!("failed: {}", describe(status)));
-            n.state = State::Failed(why.clone());
-            if n.required {
-                failure = Some(why);
+            self.log(line);
+            return None;
+        }
+        let why = format!(
+            "node `{}` {}{}",
+            n.id,
+            describe(status),
+            if restart {
+                format!(" (gave up after {} restarts)", n.restarts)
             } else {
-                log(
-                    &multi,
-                    format!("rigcal run: {why} (not required: the run goes on)"),
-                );
+                String::new()
             }
+        );
+        n.bar
+            .finish_with_message(format!("failed: {}", describe(status)));
+        n.state = State::Failed(why.clone());
+        if n.required {
+            return Some(why);
         }
-        let finite: Vec<&Supervised> = nodes.iter().filter(|n| n.finishes_on_its_own()).collect();
-        if !finite.is_empty()
-            && finite
-                .iter()
-                .all(|n| matches!(n.state, State::Done | State::Failed(_)))
-        {
-            break;
-        }
+        self.log(format!("rigcal run: {why} (not required: the run goes on)"));
+        None
     }
 
-    // Stop what still runs: SIGTERM, grace period, SIGKILL.
-    let grace = Duration::from_millis(pipeline.runtime.grace_ms);
-    for n in nodes.iter_mut() {
-        if let Some(c) = &n.child {
-            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+    /// Stops what still runs: SIGTERM, `grace`, then SIGKILL.
+    fn stop_all(&mut self, grace: Duration) {
+        for n in self.nodes.iter_mut() {
+            if let Some(c) = &n.child {
+                unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            }
+            if matches!(n.state, State::WaitingRestart(_)) {
+                n.state = State::Stopped;
+            }
         }
-        if matches!(n.state, State::WaitingRestart(_)) {
-            n.state = State::Stopped;
-        }
-    }
-    let t0 = Instant::now();
-    loop {
-        pump(
-            &rx,
-            &mut nodes,
-            &progress,
-            &multi,
-            &log,
-            Duration::from_millis(20),
-        );
-        let mut alive = false;
-        for n in nodes.iter_mut() {
-            if let Some(c) = n.child.as_mut() {
+        let t0 = Instant::now();
+        loop {
+            self.pump(Duration::from_millis(20));
+            let mut alive = false;
+            for n in self.nodes.iter_mut() {
+                let Some(c) = n.child.as_mut() else { continue };
                 match c.try_wait() {
                     Ok(Some(status)) => {
                         n.child = None;
@@ -440,69 +535,61 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                     _ => alive = true,
                 }
             }
-        }
-        if !alive {
-            break;
-        }
-        if t0.elapsed() > grace {
-            for n in nodes.iter_mut() {
-                if let Some(c) = n.child.as_mut() {
-                    log(
-                        &multi,
-                        format!(
-                            "rigcal run: node `{}` did not stop within {} ms: killing it",
-                            n.id,
-                            grace.as_millis()
-                        ),
-                    );
-                    let _ = c.kill();
-                    let _ = c.wait();
-                    n.child = None;
-                    n.state = State::Stopped;
-                }
+            if !alive {
+                return;
             }
-            break;
+            if t0.elapsed() > grace {
+                break;
+            }
+        }
+        for i in 0..self.nodes.len() {
+            let Some(mut c) = self.nodes[i].child.take() else {
+                continue;
+            };
+            self.log(format!(
+                "rigcal run: node `{}` did not stop within {} ms: killing it",
+                self.nodes[i].id,
+                grace.as_millis()
+            ));
+            let _ = c.kill();
+            let _ = c.wait();
+            self.nodes[i].state = State::Stopped;
         }
     }
-    drop(tx);
-    // Drain the remaining log lines.
-    while let Ok(ev) = rx.recv_timeout(Duration::from_millis(200)) {
-        handle(ev, &mut nodes, &progress, &multi, &log);
-    }
-    progress.finish_and_clear();
-    let _ = multi.clear();
 
-    let leftovers = rigcal_runtime::remove_run_resources(&iso);
-    if failure.is_none() && !interrupted {
-        let _ = std::fs::remove_dir_all(&run_dir);
+    /// Shows the last log lines of the stopped nodes and clears the display.
+    fn finish(&mut self) {
+        // The reader threads end with their processes; once they have (and
+        // this sender is gone) the channel holds what they read last.
+        let (unused, _) = crossbeam_channel::bounded(0);
+        drop(std::mem::replace(&mut self.tx, unused));
+        while let Ok(ev) = self.rx.recv_timeout(Duration::from_millis(200)) {
+            self.handle(ev);
+        }
+        self.progress.finish_and_clear();
+        let _ = self.multi.clear();
     }
-    let _ = leftovers;
-    for n in &nodes {
-        let restarts = if n.restarts > 0 {
-            format!(", {} restart(s)", n.restarts)
-        } else {
-            String::new()
-        };
-        let state = match &n.state {
-            State::Done => "done".to_string(),
-            State::Stopped => "stopped".to_string(),
-            State::Failed(why) => format!("FAILED: {why}"),
-            other => format!("{other:?}"),
-        };
-        eprintln!(
-            "rigcal run: {:>10}: {state}{restarts}; last status: {}",
-            n.id, n.status
-        );
+
+    /// One line per node: how it ended, its restarts, its last status.
+    fn report(&self) {
+        for n in &self.nodes {
+            let restarts = if n.restarts > 0 {
+                format!(", {} restart(s)", n.restarts)
+            } else {
+                String::new()
+            };
+            let state = match &n.state {
+                State::Done => "done".to_string(),
+                State::Stopped => "stopped".to_string(),
+                State::Failed(why) => format!("FAILED: {why}"),
+                other => format!("{other:?}"),
+            };
+            eprintln!(
+                "rigcal run: {:>10}: {state}{restarts}; last status: {}",
+                n.id, n.status
+            );
+        }
     }
-    if let Some(f) = failure {
-        eprintln!("rigcal run: failed: {f}");
-        return Ok(ExitCode::FAILURE);
-    }
-    if interrupted {
-        return Ok(ExitCode::from(130));
-    }
-    eprintln!("rigcal run: done; results in {}", out_dir.display());
-    Ok(ExitCode::SUCCESS)
 }
 
 fn describe(status: ExitStatus) -> String {
@@ -562,35 +649,20 @@ fn spawn(n: &mut Supervised, index: usize, tx: &Sender<Event>) -> anyhow::Result
     let mut child = cmd
         .spawn()
         .with_context(|| format!("node `{}`: cannot start {:?}", n.id, n.exe))?;
-    for (stream, stderr) in [
-        (
-            child
-                .stdout
-                .take()
-                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
-            false,
-        ),
-        (
-            child
-                .stderr
-                .take()
-                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
-            true,
-        ),
-    ] {
-        let Some(stream) = stream else { continue };
+    let stdout = child
+        .stdout
+        .take()
+        .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>);
+    let stderr = child
+        .stderr
+        .take()
+        .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>);
+    for stream in [stdout, stderr].into_iter().flatten() {
         let tx = tx.clone();
         std::thread::spawn(move || {
             for line in BufReader::new(stream).lines() {
                 let Ok(text) = line else { break };
-                if tx
-                    .send(Event::Line {
-                        node: index,
-                        stderr,
-                        text,
-                    })
-                    .is_err()
-                {
+                if tx.send(Event::Line { node: index, text }).is_err() {
                     break;
                 }
             }
@@ -601,60 +673,6 @@ fn spawn(n: &mut Supervised, index: usize, tx: &Sender<Event>) -> anyhow::Result
     n.started_at = Instant::now();
     n.bar.set_message("starting");
     Ok(())
-}
-
-fn pump(
-    rx: &Receiver<Event>,
-    nodes: &mut [Supervised],
-    progress: &ProgressBar,
-    multi: &MultiProgress,
-    log: &impl Fn(&MultiProgress, String),
-    wait: Duration,
-) {
-    if let Ok(ev) = rx.recv_timeout(wait) {
-        handle(ev, nodes, progress, multi, log);
-        while let Ok(ev) = rx.try_recv() {
-            handle(ev, nodes, progress, multi, log);
-        }
-    }
-}
-
-fn handle(
-    ev: Event,
-    nodes: &mut [Supervised],
-    progress: &ProgressBar,
-    multi: &MultiProgress,
-    log: &impl Fn(&MultiProgress, String),
-) {
-    let Event::Line { node, stderr, text } = ev;
-    let n = &mut nodes[node];
-    if let Some(body) = text.strip_prefix("@rigcal ") {
-        let mut words = body.splitn(2, ' ');
-        match (words.next(), words.next()) {
-            (Some("ready"), _) => {
-                if n.state == State::Starting {
-                    n.state = State::Running;
-                }
-                n.bar.set_message("ready");
-            }
-            (Some("status"), Some(s)) => {
-                n.status = s.to_string();
-                n.bar.set_message(s.to_string());
-            }
-            (Some("progress"), Some(s)) => {
-                let mut it = s.split(' ').filter_map(|v| v.parse::<u64>().ok());
-                if let (Some(done), Some(total)) = (it.next(), it.next()) {
-                    // 0: a recording whose length is not known up front.
-                    progress.set_length(if total == 0 { done } else { total });
-                    progress.set_position(done);
-                }
-            }
-            _ => log(multi, format!("[{}] {text}", n.id)),
-        }
-        return;
-    }
-    let _ = stderr;
-    log(multi, format!("[{}] {text}", n.id));
 }
 
 /// Finds each active node's executable: a path (relative to the pipeline
