@@ -1,16 +1,10 @@
 //! `rigcal calibrate` end to end: the real binary on the committed fixtures
 //! and on bad input.
 
+mod common;
+use common::*;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn rigcal() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rigcal"))
-}
 
 fn read_json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()

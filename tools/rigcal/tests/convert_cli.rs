@@ -1,28 +1,18 @@
 //! `rigcal convert`: the bundled recording is what it makes of the bundled
 //! images, and bad input leaves nothing behind.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::*;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use std::process::Output;
 
 fn convert(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rigcal"))
+    rigcal()
         .current_dir(repo())
         .arg("convert")
         .args(args)
         .output()
         .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 /// The command `pipeline.toml`'s header gives, which made the bundled file.

@@ -1,28 +1,19 @@
 //! `rigcal detect` on bad input: every image gets its own clear line, the
 //! exit is non-zero only when nothing could be read, and nothing panics.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::*;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use std::path::{Path, PathBuf};
+use std::process::Output;
 
 fn detect(args: &[&str], images: &[&Path]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rigcal"))
+    rigcal()
         .arg("detect")
         .args(args)
         .args(images)
         .output()
         .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 /// The line `rigcal detect` printed about `image`.

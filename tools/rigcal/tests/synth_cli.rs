@@ -1,16 +1,14 @@
 //! `rigcal synth session`: the recording holds what a live session would,
 //! the rendered images are detectable, and truth.json names the transforms.
 
+mod common;
+use common::*;
+
 use std::path::Path;
-use std::process::Command;
 
 use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig, GrayImage};
 use rigcal_messages::{PixelFormat, PoseFrame};
 use rigcal_recording::{read_recording, ReplayItem};
-
-fn rigcal() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rigcal"))
-}
 
 #[test]
 fn a_session_recording_replays_with_truth() {
