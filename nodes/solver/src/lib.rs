@@ -149,7 +149,6 @@ pub struct SolverStep {
     board: Board,
     options: CalibrationOptions,
     scene: Option<Scene>,
-    reference: String,
     cameras: BTreeMap<String, CameraState>,
     seen: BTreeSet<(u32, String, u64)>,
     session: SessionAssembler,
@@ -273,7 +272,6 @@ impl SolverStep {
             board,
             options,
             scene,
-            reference: reference.clone(),
             cameras: cameras
                 .iter()
                 .map(|c| (c.clone(), CameraState::default()))
@@ -492,7 +490,7 @@ impl SolverStep {
             self.scene.as_ref(),
             &self.session,
             &self.options,
-            Some(&self.reference),
+            self.depth.camera(),
         );
         let cameras = self
             .cameras
