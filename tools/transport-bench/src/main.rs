@@ -139,6 +139,17 @@ fn parse_args() -> anyhow::Result<(Option<Vec<String>>, Args)> {
             other => bail!("unknown argument {other:?}\n{USAGE}"),
         }
     }
+    // Checked here: a NaN, negative or zero duration would panic later in
+    // `Duration::from_secs_f64`.
+    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 86_400.0) {
+        bail!("--seconds takes a duration from above 0 to 86400, not {}", a.seconds);
+    }
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 1000.0) {
+        bail!("--fps takes a rate from above 0 to 1000, not {}", a.fps);
+    }
+    if a.seconds * a.fps < 1.0 {
+        bail!("--seconds {} at --fps {} sends no frame", a.seconds, a.fps);
+    }
     a.source =
         Scheduling::parse(cpus.as_deref(), prio.as_deref()).context("--cpus / --rt-priority")?;
     if a.source.realtime_priority == Some(99) {
