@@ -1,13 +1,27 @@
 //! Transport benchmark: a source publishing 1280x720 RGB8 and 1280x720
-//! Depth16 frames at a fixed rate to two subscriber processes, first over
-//! iceoryx2 through `rigcal-runtime`'s ports (zero-copy shared memory, event
-//! service + WaitSet wake-ups, exactly what the pipeline nodes use), then
-//! the same frames over a zenoh loopback session, in the same run.
+//! Depth16 frames at a fixed rate to two subscriber processes, over each
+//! transport in turn, in the same run:
+//!
+//! 1. `floor (pipe)`: no transport at all, the wake-up floor. The source
+//!    writes only a CLOCK_MONOTONIC stamp (with stream id and sequence
+//!    number, 32 bytes) into a pipe per subscriber, which blocks in `read()`;
+//!    no frame is copied. This is the lowest publish-to-receive latency any
+//!    event-driven transport can have on this machine with this placement:
+//!    one cross-process wake-up after the period's sleep. The others are
+//!    read against it (the `x floor` columns).
+//! 2. `iceoryx2`, through `rigcal-runtime`'s ports (zero-copy shared memory,
+//!    event service + WaitSet wake-ups, exactly what the pipeline nodes use).
+//! 3. `zenoh`: the same frames over a zenoh loopback TCP session.
 //!
 //! ```text
-//! rigcal-transport-bench [--seconds 60] [--fps 30] [--only iceoryx2|zenoh]
+//! rigcal-transport-bench [--seconds 60] [--fps 30]
+//!                        [--only floor,iceoryx2,zenoh]
 //!                        [--cpus LIST] [--rt-priority N] [--json FILE]
 //! ```
+//!
+//! The transports run one after the other, in the order above, each for
+//! `--seconds`, with fresh processes each time; the floor goes first so the
+//! machine's own wake-up cost is measured next to the transports it bounds.
 //!
 //! What is measured, per transport, stream and subscriber:
 //! - publish-to-receive latency: the source stamps each frame with
@@ -26,7 +40,7 @@
 //! every node ([`rigcal_runtime::Scheduling`]): the bench hands it to each
 //! process through the same environment a launcher would, the source at
 //! `SCHED_FIFO` N and the subscribers at N+1 (a consumer preempts its
-//! producer), and applies it to both transports alike.
+//! producer), and applies it to every transport alike, the floor included.
 //!
 //! zenoh is configured for a fair comparison: peer mode, TCP on 127.0.0.1
 //! only, multicast and gossip scouting off, reliable, congestion control
@@ -49,6 +63,46 @@ const W: u32 = 1280;
 const H: u32 = 720;
 const STREAMS: [&str; 2] = ["RGB8", "Depth16"];
 const SUBSCRIBERS: usize = 2;
+
+/// What carries the frames, in the order a run measures them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Transport {
+    /// No transport: a stamp through a pipe, the machine's wake-up floor.
+    Floor,
+    Iceoryx2,
+    Zenoh,
+}
+
+impl Transport {
+    const ALL: [Transport; 3] = [Transport::Floor, Transport::Iceoryx2, Transport::Zenoh];
+
+    /// The name on the command line, in role arguments and in the JSON.
+    fn name(self) -> &'static str {
+        match self {
+            Transport::Floor => "floor",
+            Transport::Iceoryx2 => "iceoryx2",
+            Transport::Zenoh => "zenoh",
+        }
+    }
+
+    /// The name in the table, which says what the floor is made of.
+    fn label(self) -> &'static str {
+        match self {
+            Transport::Floor => "floor (pipe)",
+            other => other.name(),
+        }
+    }
+
+    fn from_name(name: &str) -> anyhow::Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|t| t.name() == name)
+            .with_context(|| {
+                let all: Vec<&str> = Self::ALL.iter().map(|t| t.name()).collect();
+                format!("{name:?} is not a transport ({})", all.join(", "))
+            })
+    }
+}
 
 fn now_ns() -> u64 {
     let mut ts = libc::timespec {
@@ -73,7 +127,8 @@ fn frames() -> [Vec<u8>; 2] {
 struct Args {
     seconds: f64,
     fps: f64,
-    only: Option<String>,
+    /// The transports to run; all when `--only` is absent.
+    only: Vec<Transport>,
     json: Option<String>,
     /// Placement of the source; the subscribers get one priority more.
     source: Scheduling,
@@ -103,9 +158,11 @@ impl Args {
     }
 }
 
-const USAGE: &str = "rigcal-transport-bench [--seconds 60] [--fps 30] [--only iceoryx2|zenoh] \
-[--cpus LIST] [--rt-priority N] [--json FILE]
+const USAGE: &str = "rigcal-transport-bench [--seconds 60] [--fps 30] \
+[--only floor,iceoryx2,zenoh] [--cpus LIST] [--rt-priority N] [--json FILE]
 
+  --only LIST       run only these transports (comma-separated), still in the order above;
+                    floor is the wake-up floor: a stamp through a pipe, no transport at all
   --cpus LIST       pin every process to these CPUs (taskset syntax: 0 or 0,1 or 0-1)
   --rt-priority N   SCHED_FIFO: source at N, subscribers at N+1 (1..98; needs CAP_SYS_NICE)";
 
@@ -114,7 +171,7 @@ fn parse_args() -> anyhow::Result<(Option<Vec<String>>, Args)> {
     let mut a = Args {
         seconds: 60.0,
         fps: 30.0,
-        only: None,
+        only: Transport::ALL.to_vec(),
         json: None,
         source: Scheduling::default(),
     };
@@ -128,7 +185,18 @@ fn parse_args() -> anyhow::Result<(Option<Vec<String>>, Args)> {
         match k.as_str() {
             "--seconds" => a.seconds = v()?.parse()?,
             "--fps" => a.fps = v()?.parse()?,
-            "--only" => a.only = Some(v()?),
+            "--only" => {
+                let list = v()?;
+                let named = list
+                    .split(',')
+                    .map(|t| Transport::from_name(t.trim()))
+                    .collect::<anyhow::Result<Vec<_>>>()
+                    .context("--only")?;
+                a.only = Transport::ALL
+                    .into_iter()
+                    .filter(|t| named.contains(t))
+                    .collect();
+            }
             "--json" => a.json = Some(v()?),
             "--cpus" => cpus = Some(v()?),
             "--rt-priority" => prio = Some(v()?),
@@ -155,11 +223,6 @@ fn parse_args() -> anyhow::Result<(Option<Vec<String>>, Args)> {
     if a.source.realtime_priority == Some(99) {
         bail!("--rt-priority 99 leaves no higher priority for the subscribers");
     }
-    if let Some(o) = &a.only {
-        if o != "iceoryx2" && o != "zenoh" {
-            bail!("--only takes iceoryx2 or zenoh, not {o:?}");
-        }
-    }
     Ok((None, a))
 }
 
@@ -176,12 +239,10 @@ fn main() -> anyhow::Result<()> {
     }
     let load_before = load_average();
     let mut reports = Vec::new();
-    for transport in ["iceoryx2", "zenoh"] {
-        if args.only.as_deref().is_some_and(|o| o != transport) {
-            continue;
-        }
+    for &transport in &args.only {
         eprintln!(
-            "{transport}: {} s at {} fps, RGB8 + Depth16 1280x720 to {SUBSCRIBERS} subscribers ({}) ...",
+            "{}: {} s at {} fps, RGB8 + Depth16 1280x720 to {SUBSCRIBERS} subscribers ({}) ...",
+            transport.label(),
             args.seconds,
             args.fps,
             args.placement()
@@ -265,7 +326,7 @@ struct SinkReport {
 }
 
 struct Report {
-    transport: String,
+    transport: Transport,
     /// Frames sent per stream.
     sent: u64,
     seconds: f64,
@@ -290,7 +351,7 @@ impl Report {
         let mut s = format!(
             "{}: {} frames per stream in {:.1} s; source CPU {:.2}% of a core, of which copying {:.2}%; \
              subscribers {}; transport total {:.2}% of a core\n",
-            self.transport,
+            self.transport.label(),
             self.sent,
             self.seconds,
             self.source_cpu_share * 100.0,
@@ -328,7 +389,7 @@ impl Report {
         format!(
             "  {{\"transport\":\"{}\",\"sent_per_stream\":{},\"seconds\":{:.3},\"source_cpu_share\":{:.5},\"source_copy_share\":{:.5},\"transport_cpu_share\":{:.5},\
              \"copy_us_median\":{{\"rgb8\":{:.2},\"depth16\":{:.2}}},\"publish_call_us\":{{\"rgb8\":[{:.2},{:.2}],\"depth16\":[{:.2},{:.2}]}},\"subscribers\":[{}]}}",
-            self.transport,
+            self.transport.name(),
             self.sent,
             self.seconds,
             self.source_cpu_share,
@@ -345,27 +406,46 @@ impl Report {
     }
 }
 
-/// Both transports side by side: one row per stream and subscriber.
+/// Every transport side by side: one row per stream and subscriber, with
+/// its p50 and p99 over the floor's at the same stream and subscriber when
+/// the floor ran.
 fn table(reports: &[Report]) -> String {
-    let mut s =
-        String::from("transport  stream    sub  received  drops   p50 us   p99 us   max us\n");
+    let floor = reports.iter().find(|r| r.transport == Transport::Floor);
+    let mut s = String::from(
+        "transport     stream    sub  received  drops   p50 us   p99 us   max us  p50 x floor  p99 x floor\n",
+    );
     for r in reports {
         for (i, name) in STREAMS.iter().enumerate() {
             for (k, sink) in r.sinks.iter().enumerate() {
                 let l = sink.streams[i];
+                let over = |of: fn(&Latency) -> f64| {
+                    floor
+                        .and_then(|f| f.sinks.get(k))
+                        .map(|f| format!("{:.2}", of(&l) / of(&f.streams[i])))
+                        .unwrap_or_else(|| "-".into())
+                };
                 s.push_str(&format!(
-                    "{:<10} {:<9} {:>3} {:>9} {:>6} {:>8.1} {:>8.1} {:>8.1}\n",
-                    r.transport,
+                    "{:<13} {:<9} {:>3} {:>9} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>12} {:>12}\n",
+                    r.transport.label(),
                     name,
                     k,
                     l.received,
                     r.sent.saturating_sub(l.received),
                     l.p50_us,
                     l.p99_us,
-                    l.max_us
+                    l.max_us,
+                    over(|l| l.p50_us),
+                    over(|l| l.p99_us),
                 ));
             }
         }
+    }
+    if floor.is_some() {
+        s.push_str(
+            "floor (pipe): a 32-byte stamp written into a pipe per subscriber, which blocks in read(); \
+             no frame, no transport.\n  It is the lowest latency any event-driven transport can have \
+             on this machine with this placement; x floor: a row's percentile over the floor's.\n",
+        );
     }
     s
 }
@@ -421,9 +501,37 @@ fn spawn_role(args: &[String], placement: &Scheduling) -> anyhow::Result<Child> 
     Ok(cmd.spawn()?)
 }
 
-fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
-    let tag = format!("tb{}_", std::process::id());
-    let root = std::env::temp_dir().join(format!("rigcal-transport-bench-{}", std::process::id()));
+/// One transport's processes and files. Dropping it ends the subscribers
+/// still running (a run that failed half-way must not leave one waiting
+/// out its deadline, or on the floor blocked in `open()` for ever) and
+/// removes the run's files, on every path out of [`run_transport`].
+struct Run {
+    tag: String,
+    root: std::path::PathBuf,
+    sinks: Vec<Child>,
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        for c in &mut self.sinks {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        rigcal_runtime::remove_run_resources(&rigcal_pipeline::Iceoryx2Isolation {
+            prefix: self.tag.clone(),
+            root: self.root.clone(),
+        });
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
+}
+
+fn run_transport(transport: Transport, args: &Args) -> anyhow::Result<Report> {
+    let mut run = Run {
+        tag: format!("tb{}_", std::process::id()),
+        root: std::env::temp_dir().join(format!("rigcal-transport-bench-{}", std::process::id())),
+        sinks: Vec::new(),
+    };
+    let (tag, root) = (run.tag.clone(), run.root.clone());
     // zenoh: a free loopback port per subscriber.
     let mut ports = Vec::new();
     for _ in 0..SUBSCRIBERS {
@@ -431,9 +539,12 @@ fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
         ports.push(l.local_addr()?.port().to_string());
     }
     let ports = ports.join(",");
+    if transport == Transport::Floor {
+        floor::make_pipes(&root)?;
+    }
     let common = |role: &str, id: &str| -> Vec<String> {
         vec![
-            transport.into(),
+            transport.name().into(),
             role.into(),
             id.into(),
             tag.clone(),
@@ -443,19 +554,21 @@ fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
             args.fps.to_string(),
         ]
     };
-    let mut sinks = Vec::new();
     for id in 0..SUBSCRIBERS {
-        let mut c = spawn_role(&common("sink", &id.to_string()), &args.sink_scheduling())?;
+        run.sinks.push(spawn_role(
+            &common("sink", &id.to_string()),
+            &args.sink_scheduling(),
+        )?);
+        let c = run.sinks.last_mut().context("no sink")?;
         // Each sink says `ready` once subscribed; read it before the source starts.
         let stdout = c.stdout.take().context("no stdout")?;
         let mut reader = BufReader::new(stdout);
         let mut line = String::new();
         reader.read_line(&mut line)?;
         if line.trim() != "ready" {
-            bail!("{transport} sink {id} did not get ready: {line:?}");
+            bail!("{} sink {id} did not get ready: {line:?}", transport.label());
         }
         c.stdout = Some(reader.into_inner());
-        sinks.push(c);
     }
     let t0 = Instant::now();
     let source = spawn_role(&common("source", "s"), &args.source)?;
@@ -463,8 +576,8 @@ fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
     let wall = t0.elapsed().as_secs_f64();
     let sent = src.get("sent") as u64;
     let mut reports = Vec::new();
-    for c in sinks {
-        let (kv, cpu) = reap(c)?;
+    while !run.sinks.is_empty() {
+        let (kv, cpu) = reap(run.sinks.remove(0))?;
         let streams = [Latency::parse(&kv, "rgb8"), Latency::parse(&kv, "depth16")];
         reports.push(SinkReport {
             // A frame a subscriber did not get is a drop, wherever it was lost.
@@ -476,13 +589,9 @@ fn run_transport(transport: &str, args: &Args) -> anyhow::Result<Report> {
             cpu_share: cpu / wall,
         });
     }
-    rigcal_runtime::remove_run_resources(&rigcal_pipeline::Iceoryx2Isolation {
-        prefix: tag.clone(),
-        root: root.clone(),
-    });
-    let _ = std::fs::remove_dir_all(&root);
+    drop(run);
     Ok(Report {
-        transport: transport.into(),
+        transport,
         sent,
         seconds: src.get("seconds"),
         source_cpu_share: src_cpu / wall,
@@ -554,20 +663,28 @@ fn run_role(a: &[String]) -> anyhow::Result<()> {
     };
     let seconds: f64 = seconds.parse()?;
     let fps: f64 = fps.parse()?;
-    match (transport.as_str(), role.as_str()) {
+    let transport = Transport::from_name(transport)?;
+    let source = match role.as_str() {
+        "source" => true,
+        "sink" => false,
+        other => bail!("unknown role {other:?}"),
+    };
+    match transport {
         // The iceoryx2 roles get their placement from `Runtime::open`, as
         // every node does.
-        ("iceoryx2", "source") => iox::source(prefix, root, seconds, fps),
-        ("iceoryx2", "sink") => iox::sink(prefix, root, id, seconds),
-        (_, _) if transport == "zenoh" => {
-            // Before the session starts its threads, so they inherit it.
+        Transport::Iceoryx2 if source => iox::source(prefix, root, seconds, fps),
+        Transport::Iceoryx2 => iox::sink(prefix, root, id, seconds),
+        _ => {
+            // The same placement by hand; for zenoh before the session
+            // starts its threads, so they inherit it.
             Scheduling::from_env()?.apply()?;
-            match role.as_str() {
-                "source" => zen::source(ports, seconds, fps),
+            match transport {
+                Transport::Floor if source => floor::source(root, seconds, fps),
+                Transport::Floor => floor::sink(root, id.parse()?, seconds),
+                _ if source => zen::source(ports, seconds, fps),
                 _ => zen::sink(ports, id.parse()?, seconds),
             }
         }
-        _ => bail!("unknown role {transport} {role}"),
     }
 }
 
@@ -623,6 +740,110 @@ fn paced(
     }
     std::io::stdout().flush()?;
     Ok(())
+}
+
+/// The wake-up floor: what is left of a transport when the frame is taken
+/// away. A named pipe (FIFO: the kernel's pipe, found by path) per
+/// subscriber; the source writes one fixed-size record per stream and tick
+/// into each, the subscriber blocks in `read()`.
+mod floor {
+    use super::*;
+    use std::ffi::CString;
+    use std::fs::File;
+    use std::io::{ErrorKind, Read};
+    use std::os::unix::ffi::OsStrExt;
+    use std::path::{Path, PathBuf};
+
+    /// stream, seq, stamp_ns, end flag: four little-endian u64s. Under
+    /// PIPE_BUF, so each write is atomic and each read gets a whole record.
+    const RECORD: usize = 32;
+
+    fn pipe_path(root: impl AsRef<Path>, sink: usize) -> PathBuf {
+        root.as_ref().join(format!("floor-{sink}.fifo"))
+    }
+
+    /// The harness makes the FIFOs before any role starts.
+    pub fn make_pipes(root: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
+        for k in 0..SUBSCRIBERS {
+            let path = pipe_path(root, k);
+            let c = CString::new(path.as_os_str().as_bytes())?;
+            if unsafe { libc::mkfifo(c.as_ptr(), 0o600) } != 0 {
+                let e = std::io::Error::last_os_error();
+                return Err(e).with_context(|| format!("mkfifo {}", path.display()));
+            }
+        }
+        Ok(())
+    }
+
+    fn encode(stream: usize, seq: u64, stamp_ns: u64, end: bool) -> [u8; RECORD] {
+        let mut r = [0u8; RECORD];
+        for (i, v) in [stream as u64, seq, stamp_ns, end as u64].iter().enumerate() {
+            r[i * 8..i * 8 + 8].copy_from_slice(&v.to_le_bytes());
+        }
+        r
+    }
+
+    fn decode(r: &[u8; RECORD]) -> [u64; 4] {
+        let mut v = [0u64; 4];
+        for (i, v) in v.iter_mut().enumerate() {
+            *v = u64::from_le_bytes(r[i * 8..i * 8 + 8].try_into().unwrap());
+        }
+        v
+    }
+
+    pub fn source(root: &str, seconds: f64, fps: f64) -> anyhow::Result<()> {
+        // Each open waits for its subscriber to open the other end, so once
+        // both are open everyone is connected.
+        let pipes = (0..SUBSCRIBERS)
+            .map(|k| {
+                let path = pipe_path(root, k);
+                std::fs::OpenOptions::new()
+                    .write(true)
+                    .open(&path)
+                    .with_context(|| format!("opening {}", path.display()))
+            })
+            .collect::<anyhow::Result<Vec<File>>>()?;
+        paced(seconds, fps, |s, seq, end| {
+            // As the transports do: stamp once, then wake every subscriber.
+            let stamped = Instant::now();
+            let record = encode(s, seq, now_ns(), end);
+            for mut pipe in &pipes {
+                pipe.write_all(&record)?;
+            }
+            Ok(Sent {
+                copy: Duration::ZERO,
+                publish: stamped.elapsed(),
+            })
+        })
+    }
+
+    pub fn sink(root: &str, id: usize, seconds: f64) -> anyhow::Result<()> {
+        let path = pipe_path(root, id);
+        // Ready before the open, which blocks until the source opens its
+        // end; opening read-only (not read-write) means a source that dies
+        // ends this read loop with EOF instead of leaving it blocked.
+        println!("ready");
+        std::io::stdout().flush()?;
+        let mut pipe = File::open(&path).with_context(|| format!("opening {}", path.display()))?;
+        let mut log = SinkLog::with_capacity((seconds * 31.0) as usize);
+        let mut record = [0u8; RECORD];
+        while !log.done() {
+            match pipe.read_exact(&mut record) {
+                Ok(()) => {}
+                Err(e) if e.kind() == ErrorKind::UnexpectedEof => break,
+                Err(e) => return Err(e).context("reading the floor pipe"),
+            }
+            let t = now_ns();
+            let [stream, _seq, stamp_ns, end] = decode(&record);
+            if stream >= STREAMS.len() as u64 {
+                bail!("floor record for stream {stream}");
+            }
+            log.observe(stream as usize, stamp_ns, t, end != 0);
+        }
+        log.print();
+        Ok(())
+    }
 }
 
 mod iox {
