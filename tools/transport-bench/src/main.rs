@@ -12,10 +12,13 @@
 //! 2. `iceoryx2`, through `rigcal-runtime`'s ports (zero-copy shared memory,
 //!    event service + WaitSet wake-ups, exactly what the pipeline nodes use).
 //! 3. `zenoh`: the same frames over a zenoh loopback TCP session.
+//! 4. `zenoh-shm`: zenoh again, the source writing each frame into a buffer
+//!    from its own shared-memory provider, so zenoh sends a reference to it
+//!    over the loopback socket instead of the bytes.
 //!
 //! ```text
 //! rigcal-transport-bench [--seconds 60] [--fps 30]
-//!                        [--only floor,iceoryx2,zenoh]
+//!                        [--only floor,iceoryx2,zenoh,zenoh-shm]
 //!                        [--cpus LIST] [--rt-priority N] [--json FILE]
 //! ```
 //!
@@ -27,10 +30,11 @@
 //! - publish-to-receive latency: the source stamps each frame with
 //!   CLOCK_MONOTONIC (vDSO, ~60 ns here) *after* the frame's bytes are in the
 //!   transport's buffer (iceoryx2: copied into the loaned shared-memory
-//!   slice; zenoh: copied into the message buffer), the subscriber subtracts
-//!   that from the clock when the frame is in its hands. The copy is timed
-//!   apart, and so is the publish call (stamp to `send` returning, which
-//!   includes waking the subscribers).
+//!   slice; zenoh: copied into the message buffer; zenoh-shm: copied into
+//!   the allocated shared-memory buffer), the subscriber subtracts that from
+//!   the clock when the frame is in its hands. The copy is timed apart, and
+//!   so is the publish call (stamp to `send` returning, which includes
+//!   waking the subscribers).
 //! - drops: frames a subscriber never saw.
 //! - CPU: user + system time of each process (from `wait4`'s rusage) over
 //!   the wall time, as a share of one core; the transport's share is the
@@ -46,8 +50,12 @@
 //! only, multicast and gossip scouting off, reliable, congestion control
 //! `Block` (a full queue stalls the publisher instead of dropping, as
 //! iceoryx2's subscribers here never lose a frame either), express (no
-//! batching delay); zenoh's shared-memory transport is not built (the
-//! `shared-memory` feature is off), so frames cross the loopback socket.
+//! batching delay). zenoh is built with `shared-memory`, which by default
+//! would move every large payload into shared memory on its own; the plain
+//! `zenoh` run turns shared memory off so its frames cross the socket, and
+//! `zenoh-shm` turns the implicit copy off so only the source's own buffers
+//! travel as references (each subscriber counts the samples that arrived as
+//! one; the summary prints that count).
 //!
 //! Every process is a child of this one (`rigcal-transport-bench role ...`),
 //! so the accounting covers exactly one role each.
@@ -71,10 +79,16 @@ enum Transport {
     Floor,
     Iceoryx2,
     Zenoh,
+    ZenohShm,
 }
 
 impl Transport {
-    const ALL: [Transport; 3] = [Transport::Floor, Transport::Iceoryx2, Transport::Zenoh];
+    const ALL: [Transport; 4] = [
+        Transport::Floor,
+        Transport::Iceoryx2,
+        Transport::Zenoh,
+        Transport::ZenohShm,
+    ];
 
     /// The name on the command line, in role arguments and in the JSON.
     fn name(self) -> &'static str {
@@ -82,6 +96,7 @@ impl Transport {
             Transport::Floor => "floor",
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Zenoh => "zenoh",
+            Transport::ZenohShm => "zenoh-shm",
         }
     }
 
@@ -159,10 +174,11 @@ impl Args {
 }
 
 const USAGE: &str = "rigcal-transport-bench [--seconds 60] [--fps 30] \
-[--only floor,iceoryx2,zenoh] [--cpus LIST] [--rt-priority N] [--json FILE]
+[--only floor,iceoryx2,zenoh,zenoh-shm] [--cpus LIST] [--rt-priority N] [--json FILE]
 
   --only LIST       run only these transports (comma-separated), still in the order above;
-                    floor is the wake-up floor: a stamp through a pipe, no transport at all
+                    floor is the wake-up floor: a stamp through a pipe, no transport at all;
+                    zenoh-shm: zenoh sending references into the source's shared memory
   --cpus LIST       pin every process to these CPUs (taskset syntax: 0 or 0,1 or 0-1)
   --rt-priority N   SCHED_FIFO: source at N, subscribers at N+1 (1..98; needs CAP_SYS_NICE)";
 
@@ -323,6 +339,9 @@ struct SinkReport {
     streams: [Latency; 2],
     drops: u64,
     cpu_share: f64,
+    /// zenoh-shm only: the frames that arrived as a shared-memory reference
+    /// rather than as bytes.
+    shm_samples: Option<u64>,
 }
 
 struct Report {
@@ -363,6 +382,14 @@ impl Report {
                 .join(" + "),
             self.transport_cpu_share() * 100.0,
         );
+        for (k, sink) in self.sinks.iter().enumerate() {
+            if let Some(n) = sink.shm_samples {
+                let all: u64 = sink.streams.iter().map(|l| l.received).sum();
+                s.push_str(&format!(
+                    "  subscriber {k}: {n} of the {all} frames it received arrived as a shared-memory reference\n"
+                ));
+            }
+        }
         for (i, name) in STREAMS.iter().enumerate() {
             s.push_str(&format!(
                 "  {name}: copy into the transport median {:.0} us; publish call p50 {:.1} us, p99 {:.1} us\n",
@@ -377,8 +404,12 @@ impl Report {
             .sinks
             .iter()
             .map(|k| {
+                let shm = k
+                    .shm_samples
+                    .map(|n| format!(",\"shm_samples\":{n}"))
+                    .unwrap_or_default();
                 format!(
-                    "{{\"drops\":{},\"cpu_share\":{:.5},\"rgb8\":{},\"depth16\":{}}}",
+                    "{{\"drops\":{},\"cpu_share\":{:.5},\"rgb8\":{},\"depth16\":{}{shm}}}",
                     k.drops,
                     k.cpu_share,
                     k.streams[0].json(),
@@ -587,6 +618,7 @@ fn run_transport(transport: Transport, args: &Args) -> anyhow::Result<Report> {
                 .sum(),
             streams,
             cpu_share: cpu / wall,
+            shm_samples: (transport == Transport::ZenohShm).then(|| kv.get("shm_samples") as u64),
         });
     }
     drop(run);
@@ -678,11 +710,12 @@ fn run_role(a: &[String]) -> anyhow::Result<()> {
             // The same placement by hand; for zenoh before the session
             // starts its threads, so they inherit it.
             Scheduling::from_env()?.apply()?;
+            let shm = transport == Transport::ZenohShm;
             match transport {
                 Transport::Floor if source => floor::source(root, seconds, fps),
                 Transport::Floor => floor::sink(root, id.parse()?, seconds),
-                _ if source => zen::source(ports, seconds, fps),
-                _ => zen::sink(ports, id.parse()?, seconds),
+                _ if source => zen::source(ports, seconds, fps, shm),
+                _ => zen::sink(ports, id.parse()?, seconds, shm),
             }
         }
     }
@@ -981,17 +1014,91 @@ mod iox {
 
 mod zen {
     use super::*;
+    use std::sync::atomic::{AtomicU64, Ordering};
     use std::sync::{Arc, Condvar, Mutex};
+    use zenoh::bytes::ZBytes;
     use zenoh::qos::CongestionControl;
+    use zenoh::shm::{
+        BlockOn, GarbageCollect, PosixShmProviderBackend, ShmProvider, ShmProviderBuilder,
+        ZShmMut,
+    };
     use zenoh::Wait;
+
+    /// The source's own shared memory, sized for a few ticks of both
+    /// streams in flight: a subscriber returns a buffer as soon as its
+    /// callback is done with the sample.
+    pub struct ShmPool(ShmProvider<PosixShmProviderBackend>);
+
+    impl ShmPool {
+        const TICKS_IN_FLIGHT: usize = 4;
+
+        pub fn new(data: &[Vec<u8>; 2]) -> anyhow::Result<Self> {
+            let tick: usize = data.iter().map(|d| d.len() + HEADER).sum();
+            let backend = PosixShmProviderBackend::builder(tick * Self::TICKS_IN_FLIGHT)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("zenoh shared-memory pool: {e}"))?;
+            Ok(Self(ShmProviderBuilder::backend(backend).wait()))
+        }
+
+        /// A buffer of `len` bytes; when the pool is full, reclaims what
+        /// the subscribers have returned and waits for more.
+        pub fn alloc(&self, len: usize) -> anyhow::Result<ZShmMut> {
+            self.0
+                .alloc(len)
+                .with_policy::<BlockOn<GarbageCollect>>()
+                .wait()
+                .map_err(|e| anyhow::anyhow!("zenoh shared-memory alloc of {len} bytes: {e}"))
+        }
+    }
+
+    /// A message being filled: plain bytes, or a shared-memory buffer that
+    /// zenoh sends as a reference.
+    enum Message {
+        Bytes(Vec<u8>),
+        Shm(ZShmMut),
+    }
+
+    impl Message {
+        fn bytes_mut(&mut self) -> &mut [u8] {
+            match self {
+                Message::Bytes(v) => v,
+                Message::Shm(b) => b,
+            }
+        }
+
+        fn into_payload(self) -> ZBytes {
+            match self {
+                Message::Bytes(v) => v.into(),
+                Message::Shm(b) => b.into(),
+            }
+        }
+    }
 
     /// Each subscriber listens on its own loopback port (`ports` is
     /// `P0,P1`); the source, started last, connects to all of them, so no
     /// one waits out a connect retry.
-    fn config(ports: &str, sink: Option<usize>) -> anyhow::Result<zenoh::Config> {
+    ///
+    /// Shared memory is either off (`shm` false: the frames cross the
+    /// socket) or limited to buffers the source allocated itself: zenoh's
+    /// implicit copy of large payloads into its own pool is off, so a frame
+    /// that did not arrive as a reference shows in the subscriber's count.
+    /// Its internals are set up when the session opens, not at the first
+    /// frame.
+    fn config(ports: &str, sink: Option<usize>, shm: bool) -> anyhow::Result<zenoh::Config> {
         let mut c = zenoh::Config::default();
         let e = |e: Box<dyn std::error::Error + Send + Sync>| anyhow::anyhow!("zenoh config: {e}");
         c.insert_json5("mode", "\"peer\"").map_err(e)?;
+        c.insert_json5("transport/shared_memory/enabled", &shm.to_string())
+            .map_err(e)?;
+        c.insert_json5(
+            "transport/shared_memory/transport_optimization/enabled",
+            "false",
+        )
+        .map_err(e)?;
+        if shm {
+            c.insert_json5("transport/shared_memory/mode", "\"init\"")
+                .map_err(e)?;
+        }
         c.insert_json5("scouting/multicast/enabled", "false")
             .map_err(e)?;
         c.insert_json5("scouting/gossip/enabled", "false")
@@ -1018,8 +1125,8 @@ mod zen {
     /// seq (8 bytes), stamp (8), end-of-stream flag (1), then the pixels.
     const HEADER: usize = 17;
 
-    pub fn source(ports: &str, seconds: f64, fps: f64) -> anyhow::Result<()> {
-        let session = zenoh::open(config(ports, None)?)
+    pub fn source(ports: &str, seconds: f64, fps: f64, shm: bool) -> anyhow::Result<()> {
+        let session = zenoh::open(config(ports, None, shm)?)
             .wait()
             .map_err(|e| anyhow::anyhow!("zenoh open: {e}"))?;
         let t0 = Instant::now();
@@ -1045,18 +1152,33 @@ mod zen {
         // Connected; give the subscribers' declarations a moment to arrive.
         std::thread::sleep(Duration::from_millis(500));
         let data = frames();
+        let pool = shm.then(|| ShmPool::new(&data)).transpose()?;
         paced(seconds, fps, |s, seq, end| {
             let t = Instant::now();
             let body: &[u8] = if end { &[] } else { &data[s] };
-            let mut buf = Vec::with_capacity(body.len() + HEADER);
-            buf.extend_from_slice(&seq.to_le_bytes());
-            buf.extend_from_slice(&[0u8; 8]);
-            buf.push(end as u8);
-            buf.extend_from_slice(body);
+            let len = body.len() + HEADER;
+            let mut message = match &pool {
+                Some(pool) => {
+                    let mut b = pool.alloc(len)?;
+                    b[HEADER..].copy_from_slice(body);
+                    Message::Shm(b)
+                }
+                // A fresh, uninitialised Vec, as the plain run always had
+                // (a zeroed one could cost a memset the copy does not).
+                None => {
+                    let mut v = Vec::with_capacity(len);
+                    v.extend_from_slice(&[0; HEADER]);
+                    v.extend_from_slice(body);
+                    Message::Bytes(v)
+                }
+            };
+            let buf = message.bytes_mut();
+            buf[..8].copy_from_slice(&seq.to_le_bytes());
+            buf[16] = end as u8;
             let stamped = Instant::now();
             buf[8..16].copy_from_slice(&now_ns().to_le_bytes());
             pubs[s]
-                .put(buf)
+                .put(message.into_payload())
                 .wait()
                 .map_err(|e| anyhow::anyhow!("zenoh put: {e}"))?;
             Ok(Sent {
@@ -1069,17 +1191,19 @@ mod zen {
         Ok(())
     }
 
-    pub fn sink(ports: &str, id: usize, seconds: f64) -> anyhow::Result<()> {
-        let session = zenoh::open(config(ports, Some(id))?)
+    pub fn sink(ports: &str, id: usize, seconds: f64, shm: bool) -> anyhow::Result<()> {
+        let session = zenoh::open(config(ports, Some(id), shm)?)
             .wait()
             .map_err(|e| anyhow::anyhow!("zenoh open: {e}"))?;
         let state = Arc::new((
             Mutex::new(SinkLog::with_capacity((seconds * 31.0) as usize)),
             Condvar::new(),
         ));
+        let shm_frames = Arc::new(AtomicU64::new(0));
         let mut subs = Vec::new();
         for (s, key) in KEYS.iter().enumerate() {
             let st = state.clone();
+            let shm_frames = shm_frames.clone();
             subs.push(
                 session
                     .declare_subscriber(*key)
@@ -1092,6 +1216,9 @@ mod zen {
                         let stamp = u64::from_le_bytes(bytes[8..16].try_into().unwrap());
                         let end = bytes[16] != 0;
                         std::hint::black_box((bytes.first(), bytes.last()));
+                        if !end && sample.payload().as_shm().is_some() {
+                            shm_frames.fetch_add(1, Ordering::Relaxed);
+                        }
                         let (log, done) = &*st;
                         let mut log = log.lock().unwrap();
                         log.observe(s, stamp, t, end);
@@ -1115,6 +1242,9 @@ mod zen {
         drop(subs);
         let log = std::mem::take(&mut *log.lock().unwrap());
         log.print();
+        if shm {
+            println!("shm_samples={}", shm_frames.load(Ordering::Relaxed));
+        }
         let _ = session.close().wait();
         Ok(())
     }
