@@ -226,7 +226,10 @@ fn parse_args() -> anyhow::Result<(Option<Vec<String>>, Args)> {
     // Checked here: a NaN, negative or zero duration would panic later in
     // `Duration::from_secs_f64`.
     if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 86_400.0) {
-        bail!("--seconds takes a duration from above 0 to 86400, not {}", a.seconds);
+        bail!(
+            "--seconds takes a duration from above 0 to 86400, not {}",
+            a.seconds
+        );
     }
     if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 1000.0) {
         bail!("--fps takes a rate from above 0 to 1000, not {}", a.fps);
@@ -597,7 +600,10 @@ fn run_transport(transport: Transport, args: &Args) -> anyhow::Result<Report> {
         let mut line = String::new();
         reader.read_line(&mut line)?;
         if line.trim() != "ready" {
-            bail!("{} sink {id} did not get ready: {line:?}", transport.label());
+            bail!(
+                "{} sink {id} did not get ready: {line:?}",
+                transport.label()
+            );
         }
         c.stdout = Some(reader.into_inner());
     }
@@ -811,7 +817,10 @@ mod floor {
 
     fn encode(stream: usize, seq: u64, stamp_ns: u64, end: bool) -> [u8; RECORD] {
         let mut r = [0u8; RECORD];
-        for (i, v) in [stream as u64, seq, stamp_ns, end as u64].iter().enumerate() {
+        for (i, v) in [stream as u64, seq, stamp_ns, end as u64]
+            .iter()
+            .enumerate()
+        {
             r[i * 8..i * 8 + 8].copy_from_slice(&v.to_le_bytes());
         }
         r
@@ -1019,8 +1028,7 @@ mod zen {
     use zenoh::bytes::ZBytes;
     use zenoh::qos::CongestionControl;
     use zenoh::shm::{
-        BlockOn, GarbageCollect, PosixShmProviderBackend, ShmProvider, ShmProviderBuilder,
-        ZShmMut,
+        BlockOn, GarbageCollect, PosixShmProviderBackend, ShmProvider, ShmProviderBuilder, ZShmMut,
     };
     use zenoh::Wait;
 
