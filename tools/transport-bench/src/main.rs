@@ -245,6 +245,36 @@ fn parse_args() -> anyhow::Result<(Option<Vec<String>>, Args)> {
     Ok((None, a))
 }
 
+/// The machine's CPU time so far from /proc/stat, all CPUs, in seconds:
+/// (busy: user + nice + system + irq + softirq, stolen by the hypervisor).
+/// `None` where /proc/stat cannot be read.
+fn machine_cpu_s() -> Option<(f64, f64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let jiffies: Vec<f64> = stat
+        .lines()
+        .next()?
+        .strip_prefix("cpu ")?
+        .split_whitespace()
+        .map(|v| v.parse().ok())
+        .collect::<Option<_>>()?;
+    let [user, nice, system, _idle, _iowait, irq, softirq, steal, ..] = jiffies[..] else {
+        return None;
+    };
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some(((user + nice + system + irq + softirq) / hz, steal / hz))
+}
+
+/// What the rest of the machine did while one transport ran: the CPU
+/// busy outside the bench's processes, and the CPU the hypervisor stole,
+/// each as a share of one core. The load average lags by minutes and
+/// cannot tell which transport a compile in the background overlapped;
+/// this can.
+#[derive(Debug, Clone, Copy)]
+struct Elsewhere {
+    busy_share: f64,
+    steal_share: f64,
+}
+
 fn load_average() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
@@ -349,6 +379,7 @@ struct SinkReport {
 
 struct Report {
     transport: Transport,
+    elsewhere: Option<Elsewhere>,
     /// Frames sent per stream.
     sent: u64,
     seconds: f64,
@@ -385,6 +416,13 @@ impl Report {
                 .join(" + "),
             self.transport_cpu_share() * 100.0,
         );
+        if let Some(e) = self.elsewhere {
+            s.push_str(&format!(
+                "  meanwhile outside the bench: {:.1}% of a core busy, {:.1}% stolen by the hypervisor\n",
+                e.busy_share * 100.0,
+                e.steal_share * 100.0
+            ));
+        }
         for (k, sink) in self.sinks.iter().enumerate() {
             if let Some(n) = sink.shm_samples {
                 let all: u64 = sink.streams.iter().map(|l| l.received).sum();
@@ -422,7 +460,7 @@ impl Report {
             .collect();
         format!(
             "  {{\"transport\":\"{}\",\"sent_per_stream\":{},\"seconds\":{:.3},\"source_cpu_share\":{:.5},\"source_copy_share\":{:.5},\"transport_cpu_share\":{:.5},\
-             \"copy_us_median\":{{\"rgb8\":{:.2},\"depth16\":{:.2}}},\"publish_call_us\":{{\"rgb8\":[{:.2},{:.2}],\"depth16\":[{:.2},{:.2}]}},\"subscribers\":[{}]}}",
+             \"copy_us_median\":{{\"rgb8\":{:.2},\"depth16\":{:.2}}},\"publish_call_us\":{{\"rgb8\":[{:.2},{:.2}],\"depth16\":[{:.2},{:.2}]}},\"elsewhere\":{},\"subscribers\":[{}]}}",
             self.transport.name(),
             self.sent,
             self.seconds,
@@ -435,6 +473,10 @@ impl Report {
             self.publish_us[0].1,
             self.publish_us[1].0,
             self.publish_us[1].1,
+            self.elsewhere.map_or("null".into(), |e| format!(
+                "{{\"busy_share\":{:.5},\"steal_share\":{:.5}}}",
+                e.busy_share, e.steal_share
+            )),
             sinks.join(",")
         )
     }
@@ -442,11 +484,11 @@ impl Report {
 
 /// Every transport side by side: one row per stream and subscriber, with
 /// its p50 and p99 over the floor's at the same stream and subscriber when
-/// the floor ran.
+/// the floor ran, and how busy the rest of the machine was meanwhile.
 fn table(reports: &[Report]) -> String {
     let floor = reports.iter().find(|r| r.transport == Transport::Floor);
     let mut s = String::from(
-        "transport     stream    sub  received  drops   p50 us   p99 us   max us  p50 x floor  p99 x floor\n",
+        "transport     stream    sub  received  drops   p50 us   p99 us   max us  p50 x floor  p99 x floor  elsewhere %\n",
     );
     for r in reports {
         for (i, name) in STREAMS.iter().enumerate() {
@@ -459,7 +501,7 @@ fn table(reports: &[Report]) -> String {
                         .unwrap_or_else(|| "-".into())
                 };
                 s.push_str(&format!(
-                    "{:<13} {:<9} {:>3} {:>9} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>12} {:>12}\n",
+                    "{:<13} {:<9} {:>3} {:>9} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>12} {:>12} {:>12}\n",
                     r.transport.label(),
                     name,
                     k,
@@ -470,6 +512,8 @@ fn table(reports: &[Report]) -> String {
                     l.max_us,
                     over(|l| l.p50_us),
                     over(|l| l.p99_us),
+                    r.elsewhere
+                        .map_or("?".into(), |e| format!("{:.1}", e.busy_share * 100.0)),
                 ));
             }
         }
@@ -481,6 +525,10 @@ fn table(reports: &[Report]) -> String {
              on this machine with this placement; x floor: a row's percentile over the floor's.\n",
         );
     }
+    s.push_str(
+        "elsewhere %: CPU busy outside the bench's processes while that transport ran, in % of one core \
+         (from /proc/stat; a compile in the background shows here).\n",
+    );
     s
 }
 
@@ -566,6 +614,7 @@ fn run_transport(transport: Transport, args: &Args) -> anyhow::Result<Report> {
         sinks: Vec::new(),
     };
     let (tag, root) = (run.tag.clone(), run.root.clone());
+    let (machine_before, whole) = (machine_cpu_s(), Instant::now());
     // zenoh: a free loopback port per subscriber.
     let mut ports = Vec::new();
     for _ in 0..SUBSCRIBERS {
@@ -613,8 +662,10 @@ fn run_transport(transport: Transport, args: &Args) -> anyhow::Result<Report> {
     let wall = t0.elapsed().as_secs_f64();
     let sent = src.get("sent") as u64;
     let mut reports = Vec::new();
+    let mut bench_cpu_s = src_cpu;
     while !run.sinks.is_empty() {
         let (kv, cpu) = reap(run.sinks.remove(0))?;
+        bench_cpu_s += cpu;
         let streams = [Latency::parse(&kv, "rgb8"), Latency::parse(&kv, "depth16")];
         reports.push(SinkReport {
             // A frame a subscriber did not get is a drop, wherever it was lost.
@@ -627,9 +678,18 @@ fn run_transport(transport: Transport, args: &Args) -> anyhow::Result<Report> {
             shm_samples: (transport == Transport::ZenohShm).then(|| kv.get("shm_samples") as u64),
         });
     }
+    // Every bench process of this transport started and ended in this window.
+    let elsewhere = machine_before.zip(machine_cpu_s()).map(|(b, a)| {
+        let window = whole.elapsed().as_secs_f64();
+        Elsewhere {
+            busy_share: ((a.0 - b.0 - bench_cpu_s) / window).max(0.0),
+            steal_share: (a.1 - b.1) / window,
+        }
+    });
     drop(run);
     Ok(Report {
         transport,
+        elsewhere,
         sent,
         seconds: src.get("seconds"),
         source_cpu_share: src_cpu / wall,
