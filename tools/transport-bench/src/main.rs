@@ -8,7 +8,12 @@
 //!    no frame is copied. This is the lowest publish-to-receive latency any
 //!    event-driven transport can have on this machine with this placement:
 //!    one cross-process wake-up after the period's sleep. The others are
-//!    read against it (the `x floor` columns).
+//!    read against it (the `x floor` columns). Its two streams differ in
+//!    kind: the RGB8 record is the first thing after the period's sleep,
+//!    the Depth16 record follows it at once, on a CPU the subscribers have
+//!    just run on. The transports copy a frame (hundreds of microseconds)
+//!    before each stamp, so neither of their streams gets that second case
+//!    for free; the floor's RGB8 row is the closer bound for both.
 //! 2. `iceoryx2`, through `rigcal-runtime`'s ports (zero-copy shared memory,
 //!    event service + WaitSet wake-ups, exactly what the pipeline nodes use).
 //! 3. `zenoh`: the same frames over a zenoh loopback TCP session.
@@ -522,7 +527,9 @@ fn table(reports: &[Report]) -> String {
         s.push_str(
             "floor (pipe): a 32-byte stamp written into a pipe per subscriber, which blocks in read(); \
              no frame, no transport.\n  It is the lowest latency any event-driven transport can have \
-             on this machine with this placement; x floor: a row's percentile over the floor's.\n",
+             on this machine with this placement; x floor: a row's percentile over the floor's.\n  \
+             Its Depth16 record follows the RGB8 one at once (a warm wake-up); RGB8, the first after \
+             the period's sleep, is the closer bound for frames that are copied before they are sent.\n",
         );
     }
     s.push_str(
