@@ -350,7 +350,10 @@ impl Iterator for PlanItems<'_> {
                     Some(Ok(item)) => {
                         if let Some(cam) = item.camera() {
                             let e = last.entry(cam.to_string()).or_insert((0, 0));
-                            *e = (e.0.max(item.seq() + 1), e.1.max(item.stamp_ns()));
+                            *e = (
+                                e.0.max(item.seq().saturating_add(1)),
+                                e.1.max(item.stamp_ns()),
+                            );
                         }
                         *last_stamp_ns = (*last_stamp_ns).max(item.stamp_ns());
                         Some(Ok(Planned::Item(item)))
