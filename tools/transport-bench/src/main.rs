@@ -39,7 +39,10 @@
 //!   the allocated shared-memory buffer), the subscriber subtracts that from
 //!   the clock when the frame is in its hands. The copy is timed apart, and
 //!   so is the publish call (stamp to `send` returning, which includes
-//!   waking the subscribers).
+//!   waking the subscribers). iceoryx2's subscribers also print where the
+//!   latency goes: from the stamp to their WaitSet wait returning (the
+//!   publish, the notification, the wake-up), and from there to the frame
+//!   in hand (consuming the notification, `receive`).
 //! - drops: frames a subscriber never saw.
 //! - CPU: user + system time of each process (from `wait4`'s rusage) over
 //!   the wall time, as a share of one core; the transport's share is the
@@ -1064,16 +1067,26 @@ mod iox {
         let listeners = [ins[0].listener(), ins[1].listener()];
         let mut log = SinkLog::with_capacity((seconds * 31.0) as usize);
         let deadline = Instant::now() + Duration::from_secs_f64(seconds + 20.0);
+        // Per stream, (stamp -> the wait returned, the wait returned -> the
+        // frame in hand): where a frame's latency goes.
+        let mut split: [Vec<(u64, u64)>; 2] = [Vec::new(), Vec::new()];
         while !log.done() && Instant::now() < deadline {
             match rt.wait(&listeners, Duration::from_millis(200))? {
                 Wake::Stop => break,
                 Wake::Timeout => {}
                 // As the pipeline's nodes read: only the inputs that fired.
                 Wake::Ready(fired) => {
+                    let woke = now_ns();
                     for s in fired {
                         while let Some(sample) = ins[s].receive()? {
                             let t = now_ns();
                             let h = *sample.user_header();
+                            if !h.is_end_of_stream() {
+                                split[s].push((
+                                    woke.saturating_sub(h.stamp_ns),
+                                    t.saturating_sub(woke),
+                                ));
+                            }
                             // Touch the pixels as a consumer would (first and last byte).
                             let p = sample.payload();
                             std::hint::black_box((p.first(), p.last()));
@@ -1082,6 +1095,25 @@ mod iox {
                     }
                 }
             }
+        }
+        for (stream, v) in split.iter().enumerate() {
+            if v.is_empty() {
+                continue;
+            }
+            let pct = |mut x: Vec<u64>, f: f64| {
+                x.sort_unstable();
+                x[((x.len() - 1) as f64 * f) as usize] as f64 / 1e3
+            };
+            let wake: Vec<u64> = v.iter().map(|x| x.0).collect();
+            let take: Vec<u64> = v.iter().map(|x| x.1).collect();
+            eprintln!(
+                "iceoryx2 subscriber {id} {}: publish stamp -> wait returned p50 {:.1} / p99 {:.1} us; wait returned -> frame in hand p50 {:.1} / p99 {:.1} us",
+                STREAMS[stream],
+                pct(wake.clone(), 0.5),
+                pct(wake, 0.99),
+                pct(take.clone(), 0.5),
+                pct(take, 0.99),
+            );
         }
         log.print();
         Ok(())
