@@ -201,3 +201,33 @@ fn ctrl_c_stops_every_node_gracefully() {
     // Stopped before the end: no result, and nothing half-written.
     assert!(!out.join("left/calibration.json").exists());
 }
+
+/// Ctrl-C while a node has not yet reported ready is an interruption (exit
+/// 130), not "did not report ready", and nothing of the run is left.
+#[test]
+fn ctrl_c_while_starting_is_an_interruption() {
+    use std::os::unix::fs::PermissionsExt;
+    let sb = Sandbox::new("sigint-start");
+    let never_ready = sb.path("never-ready.sh");
+    std::fs::write(&never_ready, "#!/bin/sh\nexec sleep 30\n").unwrap();
+    std::fs::set_permissions(&never_ready, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let exec = format!(
+        "kind = \"detector\"\nexec = {:?}",
+        never_ready.display().to_string()
+    );
+    let pipeline = sb.pipeline(
+        "stuck.toml",
+        &default_pipeline_with(&[("kind = \"detector\"", &exec)]),
+    );
+    let out = sb.path("out");
+    let child = sb.spawn_pipeline(&pipeline, &out);
+    let launcher = child.id();
+    assert!(wait_until(T, || !children_named(launcher, "sleep").is_empty()));
+    kill(launcher, libc::SIGINT);
+    let o = wait_bounded(child, Duration::from_secs(10));
+    let log = stderr(&o);
+    assert_eq!(o.status.code(), Some(130), "{log}");
+    assert!(log.contains("interrupted while starting"), "{log}");
+    assert!(!log.contains("did not report ready"), "{log}");
+    assert!(sb.shm_leftovers().is_empty(), "{:?}", sb.shm_leftovers());
+}

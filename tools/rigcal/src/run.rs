@@ -396,7 +396,11 @@ impl Supervisor {
                         describe(status)
                     ));
                 }
-                if t0.elapsed() > ready_timeout || stop.load(Ordering::Relaxed) {
+                if stop.load(Ordering::Relaxed) {
+                    self.log("rigcal run: interrupted while starting: stopping the nodes".into());
+                    return Outcome::Interrupted;
+                }
+                if t0.elapsed() > ready_timeout {
                     return Outcome::Failed(format!(
                         "node `{}` did not report ready within {} ms",
                         n.id,
