@@ -8,9 +8,9 @@
 use std::time::Duration;
 
 use rigcal_messages::*;
-use rigcal_pipeline::{NodeParams, PortType};
+use rigcal_pipeline::NodeParams;
 use rigcal_recording::{RecordingError, RecordingWriter};
-use rigcal_runtime::{Runtime, RuntimeError, Wake};
+use rigcal_runtime::{AnyInput, Received, Runtime, RuntimeError, Wake};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
@@ -22,65 +22,24 @@ pub enum RecorderError {
 
 impl rigcal_runtime::NodeError for RecorderError {}
 
-enum Tap<'rt> {
-    Frame(rigcal_runtime::SliceInput<'rt, FrameHeader>),
-    Result(rigcal_runtime::SliceInput<'rt, ResultHeader>),
-    Corners(rigcal_runtime::Input<'rt, Corners>),
-    Pose(rigcal_runtime::Input<'rt, Pose>),
-    Lift(rigcal_runtime::Input<'rt, LiftState>),
-    Command(rigcal_runtime::Input<'rt, Command>),
-    Ack(rigcal_runtime::Input<'rt, Ack>),
-}
-
-impl Tap<'_> {
-    fn listener(&self) -> &iceoryx2::port::listener::Listener<rigcal_runtime::Ipc> {
-        match self {
-            Tap::Frame(i) => i.listener(),
-            Tap::Result(i) => i.listener(),
-            Tap::Corners(i) => i.listener(),
-            Tap::Pose(i) => i.listener(),
-            Tap::Lift(i) => i.listener(),
-            Tap::Command(i) => i.listener(),
-            Tap::Ack(i) => i.listener(),
+/// Writes one received message into the recording (a camera's result
+/// also as CameraInfo).
+fn record(w: &mut RecordingWriter, m: Received<'_>) -> Result<(), RecorderError> {
+    match m {
+        Received::Frame(h, pixels) => w.write_frame(h, pixels)?,
+        Received::Result(h, document) => {
+            w.write_result(h, document)?;
+            if let Some(info) = camera_info(h, document) {
+                w.write_camera_info(&info)?;
+            }
         }
+        Received::Corners(c) => w.write_corners(c)?,
+        Received::Pose(p) => w.write_pose(p)?,
+        Received::Lift(l) => w.write_lift(l)?,
+        Received::Command(c) => w.write_command(c)?,
+        Received::Ack(a) => w.write_ack(a)?,
     }
-
-    /// Writes everything queued on this tap; returns how many.
-    fn drain(&self, w: &mut RecordingWriter) -> Result<usize, RecorderError> {
-        let mut n = 0;
-        macro_rules! each {
-            ($input:expr, $write:expr) => {
-                while let Some(m) = $input.receive()? {
-                    #[allow(clippy::redundant_closure_call)]
-                    ($write)(w, m)?;
-                    n += 1;
-                }
-            };
-        }
-        match self {
-            Tap::Frame(i) => each!(
-                i,
-                |w: &mut RecordingWriter, s: rigcal_runtime::ports_sample::Frame| w
-                    .write_frame(s.user_header(), s.payload())
-            ),
-            Tap::Result(i) => each!(
-                i,
-                |w: &mut RecordingWriter, s: rigcal_runtime::ports_sample::Result| {
-                    w.write_result(s.user_header(), s.payload())?;
-                    match camera_info(s.user_header(), s.payload()) {
-                        Some(info) => w.write_camera_info(&info),
-                        None => Ok(()),
-                    }
-                }
-            ),
-            Tap::Corners(i) => each!(i, |w: &mut RecordingWriter, m: Corners| w.write_corners(&m)),
-            Tap::Pose(i) => each!(i, |w: &mut RecordingWriter, m: Pose| w.write_pose(&m)),
-            Tap::Lift(i) => each!(i, |w: &mut RecordingWriter, m: LiftState| w.write_lift(&m)),
-            Tap::Command(i) => each!(i, |w: &mut RecordingWriter, m: Command| w.write_command(&m)),
-            Tap::Ack(i) => each!(i, |w: &mut RecordingWriter, m: Ack| w.write_ack(&m)),
-        }
-        Ok(n)
-    }
+    Ok(())
 }
 
 /// A camera's successful result as CameraInfo (summaries, failures and
@@ -110,19 +69,7 @@ pub fn run(rt: Runtime) -> Result<(), RecorderError> {
     if let Some(dir) = path.parent() {
         let _ = std::fs::create_dir_all(dir);
     }
-    let mut taps = Vec::new();
-    for p in rt.config().inputs.clone() {
-        let port = p.port.as_str();
-        taps.push(match p.ty {
-            PortType::Frame => Tap::Frame(rt.slice_input(port)?),
-            PortType::CalibrationResult => Tap::Result(rt.slice_input(port)?),
-            PortType::Corners => Tap::Corners(rt.input(port)?),
-            PortType::Pose => Tap::Pose(rt.input(port)?),
-            PortType::LiftState => Tap::Lift(rt.input(port)?),
-            PortType::Command => Tap::Command(rt.input(port)?),
-            PortType::Ack => Tap::Ack(rt.input(port)?),
-        });
-    }
+    let taps: Vec<AnyInput<'_>> = rt.any_inputs()?.into_iter().map(|(_, i)| i).collect();
     let mut writer = RecordingWriter::create(
         &path,
         &rt.config().pipeline_text,
@@ -136,7 +83,7 @@ pub fn run(rt: Runtime) -> Result<(), RecorderError> {
             Wake::Timeout => {}
             Wake::Ready(fired) => {
                 for i in fired {
-                    taps[i].drain(&mut writer)?;
+                    taps[i].drain(|m| record(&mut writer, m))?;
                 }
             }
         }
@@ -144,7 +91,7 @@ pub fn run(rt: Runtime) -> Result<(), RecorderError> {
     }
     // Whatever was delivered before the stop is still queued: keep it.
     for t in &taps {
-        t.drain(&mut writer)?;
+        t.drain(|m| record(&mut writer, m))?;
     }
     writer.finish()?;
     rt.report_status("done", true);

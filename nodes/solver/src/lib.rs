@@ -43,7 +43,7 @@ use rigcal_math::extrinsics::Planar;
 use rigcal_math::{Board, CameraModel};
 use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, PortType, SolverParams};
-use rigcal_runtime::{Runtime, RuntimeError, Wake};
+use rigcal_runtime::{AnyInput, Received, Runtime, RuntimeError, Wake};
 use rigcal_session::{DepthPairing, Event, Scene, SessionAssembler};
 use serde::{Deserialize, Serialize};
 
@@ -571,49 +571,18 @@ impl Journal {
     }
 }
 
-/// The solver's input ports, by what they carry.
-enum Port<'rt> {
-    Corners(rigcal_runtime::Input<'rt, Corners>),
-    Pose(rigcal_runtime::Input<'rt, Pose>),
-    Lift(rigcal_runtime::Input<'rt, LiftState>),
-    Command(rigcal_runtime::Input<'rt, Command>),
-    Depth(rigcal_runtime::SliceInput<'rt, FrameHeader>),
-}
-
-impl Port<'_> {
-    /// Hands every waiting message to `f`.
-    fn drain(
-        &self,
-        mut f: impl FnMut(Message<'_>) -> Result<(), SolverNodeError>,
-    ) -> Result<(), SolverNodeError> {
-        match self {
-            Self::Corners(p) => {
-                while let Some(m) = p.receive()? {
-                    f(Message::Corners(&m))?
-                }
-            }
-            Self::Pose(p) => {
-                while let Some(m) = p.receive()? {
-                    f(Message::Pose(&m))?
-                }
-            }
-            Self::Lift(p) => {
-                while let Some(m) = p.receive()? {
-                    f(Message::Lift(&m))?
-                }
-            }
-            Self::Command(p) => {
-                while let Some(m) = p.receive()? {
-                    f(Message::Command(&m))?
-                }
-            }
-            Self::Depth(p) => {
-                while let Some(s) = p.receive()? {
-                    f(Message::Depth(s.user_header(), s.payload()))?
-                }
-            }
-        }
-        Ok(())
+impl<'a> Message<'a> {
+    /// A message the solver reads (the validator wires nothing else to it:
+    /// results and acknowledgements give `None`).
+    fn of(m: Received<'a>) -> Option<Self> {
+        Some(match m {
+            Received::Corners(c) => Message::Corners(c),
+            Received::Pose(p) => Message::Pose(p),
+            Received::Lift(l) => Message::Lift(l),
+            Received::Command(c) => Message::Command(c),
+            Received::Frame(h, pixels) => Message::Depth(h, pixels),
+            Received::Result(..) | Received::Ack(_) => return None,
+        })
     }
 }
 
@@ -644,17 +613,7 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
         step.apply(e);
     }
 
-    let mut ports = Vec::new();
-    for p in rt.config().inputs.clone() {
-        ports.push(match p.ty {
-            PortType::Corners => Port::Corners(rt.input::<Corners>(&p.port)?),
-            PortType::Pose => Port::Pose(rt.input::<Pose>(&p.port)?),
-            PortType::LiftState => Port::Lift(rt.input::<LiftState>(&p.port)?),
-            PortType::Command => Port::Command(rt.input::<Command>(&p.port)?),
-            PortType::Frame => Port::Depth(rt.slice_input::<FrameHeader>(&p.port)?),
-            _ => continue,
-        });
-    }
+    let ports: Vec<AnyInput<'_>> = rt.any_inputs()?.into_iter().map(|(_, i)| i).collect();
     let result_port = rt
         .config()
         .outputs
@@ -669,16 +628,7 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
     };
     rt.report_ready();
 
-    let listeners: Vec<_> = ports
-        .iter()
-        .map(|p| match p {
-            Port::Corners(p) => p.listener(),
-            Port::Pose(p) => p.listener(),
-            Port::Lift(p) => p.listener(),
-            Port::Command(p) => p.listener(),
-            Port::Depth(p) => p.listener(),
-        })
-        .collect();
+    let listeners: Vec<_> = ports.iter().map(AnyInput::listener).collect();
     let mut published = 0u64;
     loop {
         if step.due() {
@@ -727,7 +677,10 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
             Wake::Timeout => {}
             Wake::Ready(fired) => {
                 for i in fired {
-                    ports[i].drain(|m| {
+                    ports[i].drain(|m| -> Result<(), SolverNodeError> {
+                        let Some(m) = Message::of(m) else {
+                            return Ok(());
+                        };
                         let outcome = step.accept(m);
                         for e in &outcome.journal {
                             journal.append(e)?;

@@ -39,6 +39,7 @@
 //! # Ok(()) }
 //! ```
 
+mod any_input;
 mod ports;
 mod scheduling;
 pub mod testing;
@@ -53,6 +54,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use rigcal_pipeline::{Iceoryx2Isolation, ResolvedNode, ResolvedPort};
 
+pub use any_input::{AnyInput, Received};
 pub use scheduling::{Scheduling, SchedulingError, CPUS_VAR, RT_PRIORITY_VAR};
 
 pub use ports::{
