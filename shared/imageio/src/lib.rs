@@ -68,13 +68,7 @@ pub enum Encoding {
 impl Encoding {
     /// What `bytes` hold, if it is an image format rigcal decodes.
     pub fn of(bytes: &[u8]) -> Option<Self> {
-        let format = image::guess_format(bytes).ok()?;
-        Some(match format {
-            image::ImageFormat::Jpeg => Self::Jpeg,
-            image::ImageFormat::Png => Self::Png,
-            f if f.reading_enabled() => Self::Other,
-            _ => return None,
-        })
+        format_of(bytes).map(|(e, _)| e)
     }
 
     /// The `format` field of a `sensor_msgs/msg/CompressedImage` carrying
@@ -98,13 +92,11 @@ pub fn has_image_extension(path: &Path) -> bool {
 
 /// Decodes an image to 8-bit gray.
 pub fn decode_gray(bytes: &[u8]) -> Result<GrayBuffer, DecodeError> {
-    let encoding = Encoding::of(bytes).ok_or(DecodeError::UnknownFormat)?;
+    let (encoding, format) = format_of(bytes).ok_or(DecodeError::UnknownFormat)?;
     if encoding == Encoding::Jpeg && !jpeg_is_complete(bytes) {
         return Err(DecodeError::TruncatedJpeg);
     }
-    let mut reader = image::ImageReader::new(Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(DecodeError::Io)?;
+    let mut reader = image::ImageReader::with_format(Cursor::new(bytes), format);
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SIDE);
     limits.max_image_height = Some(MAX_SIDE);
@@ -124,6 +116,18 @@ pub fn decode_gray(bytes: &[u8]) -> Result<GrayBuffer, DecodeError> {
             height: h,
         })
     }
+}
+
+/// The format the bytes start with, if the decoder reads it.
+fn format_of(bytes: &[u8]) -> Option<(Encoding, image::ImageFormat)> {
+    let format = image::guess_format(bytes).ok()?;
+    let encoding = match format {
+        image::ImageFormat::Jpeg => Encoding::Jpeg,
+        image::ImageFormat::Png => Encoding::Png,
+        f if f.reading_enabled() => Encoding::Other,
+        _ => return None,
+    };
+    Some((encoding, format))
 }
 
 /// Reads and decodes an image file to 8-bit gray.

@@ -773,14 +773,7 @@ pub struct RecordingSummary {
 pub fn read_summary(path: &Path) -> Result<Option<RecordingSummary>, RecordingError> {
     use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
     use std::io::{Read, Seek};
-    // Existence and the magic bytes, with the errors a replay gives.
-    open_recording(path)?;
-    let read_err = |source| RecordingError::Read {
-        path: path.to_path_buf(),
-        source,
-    };
-    let mut file = std::fs::File::open(path).map_err(read_err)?;
-    let size = file.metadata().map_err(read_err)?.len();
+    let (mut file, size) = open_mcap(path)?;
     let mut reader = SummaryReader::new_with_options(
         SummaryReaderOptions::default()
             .with_file_size(size)
@@ -884,37 +877,46 @@ pub struct RecordingInfo {
     pub metadata: BTreeMap<String, String>,
 }
 
-/// Opens a recording for streaming: its metadata, and the messages one at
-/// a time, read from the file as they are needed (a recording of hours of
-/// images never has to fit in memory).
-pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), RecordingError> {
-    let open = || -> Result<std::io::BufReader<std::fs::File>, RecordingError> {
-        if !path.exists() {
-            return Err(RecordingError::Missing {
-                path: path.to_path_buf(),
-            });
-        }
-        let file = std::fs::File::open(path).map_err(|source| RecordingError::Read {
+/// Opens `path`, checked to exist and to start with the MCAP magic bytes:
+/// the file, positioned at its start, and its length.
+fn open_mcap(path: &Path) -> Result<(std::fs::File, u64), RecordingError> {
+    use std::io::{Read, Seek};
+    if !path.exists() {
+        return Err(RecordingError::Missing {
             path: path.to_path_buf(),
-            source,
-        })?;
-        Ok(std::io::BufReader::with_capacity(1 << 20, file))
+        });
+    }
+    let read_err = |source| RecordingError::Read {
+        path: path.to_path_buf(),
+        source,
     };
-    let mut head = open()?;
+    let mut file = std::fs::File::open(path).map_err(read_err)?;
+    let size = file.metadata().map_err(read_err)?.len();
     let mut magic = [0u8; 8];
-    if std::io::Read::read_exact(&mut head, &mut magic).is_err() || magic != *mcap::MAGIC {
+    if file.read_exact(&mut magic).is_err() || magic != *mcap::MAGIC {
         return Err(RecordingError::NotMcap {
             path: path.to_path_buf(),
             what: "it does not start with the MCAP magic bytes".into(),
         });
     }
+    file.rewind().map_err(read_err)?;
+    Ok((file, size))
+}
+
+/// Opens a recording for streaming: its metadata, and the messages one at
+/// a time, read from the file as they are needed (a recording of hours of
+/// images never has to fit in memory).
+pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), RecordingError> {
+    let (head, size) = open_mcap(path)?;
     // No record is longer than the file: a corrupt length field then ends
     // the read as damage instead of asking for terabytes.
-    let limit = std::fs::metadata(path)
-        .map(|m| m.len())
-        .unwrap_or(0)
-        .min(MAX_RECORD_BYTES) as usize;
-    let info = read_info(open()?, limit);
+    let limit = size.min(MAX_RECORD_BYTES) as usize;
+    let info = read_info(std::io::BufReader::new(head), limit);
+    let file = std::fs::File::open(path).map_err(|source| RecordingError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let body = std::io::BufReader::with_capacity(1 << 20, file);
     let options = mcap::sans_io::LinearReaderOptions::default()
         .with_skip_end_magic(true)
         .with_record_length_limit(limit);
@@ -922,7 +924,7 @@ pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), R
         info,
         RecordingStream {
             path: path.to_path_buf(),
-            reader: mcap::io::MessageReader::new_with_options(open()?, options),
+            reader: mcap::io::MessageReader::new_with_options(body, options),
             topics_seen: BTreeMap::new(),
             ignored_topics: Vec::new(),
             last: None,
