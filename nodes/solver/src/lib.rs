@@ -40,7 +40,7 @@ use std::time::{Duration, Instant};
 use nalgebra::UnitQuaternion;
 use rigcal_math::calibrate::{CalibrationOptions, FixedParameters};
 use rigcal_math::extrinsics::Planar;
-use rigcal_math::{Board, CameraModel};
+use rigcal_math::Board;
 use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, PortType, SolverParams};
 use rigcal_runtime::{AnyInput, Received, Runtime, RuntimeError, Wake};
@@ -55,8 +55,6 @@ pub enum SolverNodeError {
     WrongParams,
     #[error("board: {0}")]
     Board(String),
-    #[error("unknown camera model {0:?}")]
-    Model(String),
     #[error("{0}")]
     Scene(String),
     #[error("journal {path}: {source}")]
@@ -247,8 +245,7 @@ impl SolverStep {
     ) -> Result<Self, SolverNodeError> {
         let board = Board::new(board.cols as usize, board.rows as usize, board.square_m)
             .map_err(|e| SolverNodeError::Board(e.to_string()))?;
-        let model = CameraModel::from_name(&params.model)
-            .ok_or_else(|| SolverNodeError::Model(params.model.clone()))?;
+        let model = params.model;
         // Exactly what `rigcal calibrate` builds for `--model M [--fix-k3]`.
         let options = CalibrationOptions {
             model,

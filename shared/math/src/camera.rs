@@ -39,77 +39,7 @@ use crate::MathError;
 /// Largest parameter count of any model (`brown8`: 4 + 8).
 pub const MAX_PARAMS: usize = 12;
 
-/// Which distortion model a camera uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum CameraModel {
-    /// Brown-Conrady, OpenCV's default 5 coefficients `k1 k2 p1 p2 k3`.
-    Brown5,
-    /// OpenCV's rational model, `k1 k2 p1 p2 k3 k4 k5 k6`.
-    Brown8,
-    /// Kannala-Brandt (OpenCV fisheye), `k1 k2 k3 k4`.
-    KannalaBrandt4,
-}
-
-impl CameraModel {
-    /// The name used on the command line and in result files.
-    pub fn name(self) -> &'static str {
-        match self {
-            CameraModel::Brown5 => "brown5",
-            CameraModel::Brown8 => "brown8",
-            CameraModel::KannalaBrandt4 => "kb4",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "brown5" => Some(CameraModel::Brown5),
-            "brown8" => Some(CameraModel::Brown8),
-            "kb4" => Some(CameraModel::KannalaBrandt4),
-            _ => None,
-        }
-    }
-
-    /// Number of distortion coefficients.
-    pub fn distortion_len(self) -> usize {
-        match self {
-            CameraModel::Brown5 => 5,
-            CameraModel::Brown8 => 8,
-            CameraModel::KannalaBrandt4 => 4,
-        }
-    }
-
-    /// Number of parameters: 4 intrinsics + distortion.
-    pub fn param_len(self) -> usize {
-        4 + self.distortion_len()
-    }
-
-    /// Parameter names in parameter-vector order (`fx`, `fy`, `cx`, `cy`, `k1`, ...).
-    pub fn param_names(self) -> &'static [&'static str] {
-        match self {
-            CameraModel::Brown5 => &["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"],
-            CameraModel::Brown8 => &[
-                "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6",
-            ],
-            CameraModel::KannalaBrandt4 => &["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"],
-        }
-    }
-
-    /// Index of a named parameter in the parameter vector.
-    pub fn param_index(self, name: &str) -> Option<usize> {
-        self.param_names().iter().position(|n| *n == name)
-    }
-
-    /// Whether the model has tangential terms `p1 p2` (at indices 6, 7).
-    pub fn has_tangential(self) -> bool {
-        matches!(self, CameraModel::Brown5 | CameraModel::Brown8)
-    }
-}
-
-impl std::fmt::Display for CameraModel {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+pub use rigcal_camera_model::CameraModel;
 
 /// A camera: model, focal lengths, principal point and distortion
 /// coefficients (OpenCV order; only the first `model.distortion_len()` are used).

@@ -595,71 +595,6 @@ impl Ack {
     }
 }
 
-/// The wire types by the name `pipeline.toml` uses for them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum MessageKind {
-    Frame,
-    Corners,
-    Pose,
-    LiftState,
-    Command,
-    CalibrationResult,
-    Ack,
-}
-
-impl MessageKind {
-    pub const ALL: [MessageKind; 7] = [
-        Self::Frame,
-        Self::Corners,
-        Self::Pose,
-        Self::LiftState,
-        Self::Command,
-        Self::CalibrationResult,
-        Self::Ack,
-    ];
-
-    /// The name used in `pipeline.toml` (`type = "Frame"`).
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::Frame => "Frame",
-            Self::Corners => "Corners",
-            Self::Pose => "Pose",
-            Self::LiftState => "LiftState",
-            Self::Command => "Command",
-            Self::CalibrationResult => "CalibrationResult",
-            Self::Ack => "Ack",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.name() == name)
-    }
-
-    /// True when the payload is a variable-size byte slice (frames, results).
-    pub const fn is_slice(self) -> bool {
-        matches!(self, Self::Frame | Self::CalibrationResult)
-    }
-
-    /// The versioned wire name, as iceoryx2 sees it.
-    pub const fn wire_name(self) -> &'static str {
-        match self {
-            Self::Frame => FrameHeader::TYPE_NAME,
-            Self::Corners => Corners::TYPE_NAME,
-            Self::Pose => Pose::TYPE_NAME,
-            Self::LiftState => LiftState::TYPE_NAME,
-            Self::Command => Command::TYPE_NAME,
-            Self::CalibrationResult => ResultHeader::TYPE_NAME,
-            Self::Ack => Ack::TYPE_NAME,
-        }
-    }
-}
-
-impl fmt::Display for MessageKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -677,9 +612,16 @@ mod tests {
             ResultHeader::TYPE_NAME
         );
         assert_eq!(unsafe { Ack::type_name() }, Ack::TYPE_NAME);
-        for kind in MessageKind::ALL {
-            assert!(kind.wire_name().ends_with("/v1"), "{kind}");
-            assert_eq!(MessageKind::from_name(kind.name()), Some(kind));
+        for name in [
+            FrameHeader::TYPE_NAME,
+            Corners::TYPE_NAME,
+            Pose::TYPE_NAME,
+            LiftState::TYPE_NAME,
+            Command::TYPE_NAME,
+            ResultHeader::TYPE_NAME,
+            Ack::TYPE_NAME,
+        ] {
+            assert!(name.starts_with("rigcal/") && name.ends_with("/v1"), "{name}");
         }
     }
 

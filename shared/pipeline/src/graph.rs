@@ -8,9 +8,9 @@ use std::path::Path;
 
 use toml::Spanned;
 
+use crate::kinds::{outputs_phrase, Findings, NodeKind, NodeView};
 use crate::line_col;
 use crate::model::*;
-use crate::params::{NodeParams, Pace, SolverParams};
 
 /// One thing wrong with the graph, at `line` of the file, about `subject`
 /// (`node.port`, `node` or a top-level key).
@@ -70,7 +70,7 @@ pub enum GraphErrorKind {
         ty: PortType,
     },
     UnexpectedPort {
-        accepts: &'static str,
+        accepts: String,
     },
     BadParams {
         message: String,
@@ -163,46 +163,6 @@ fn valid_id(id: &str) -> bool {
             .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-')
 }
 
-/// The id of registered depth frames: a replay output of this name carries
-/// the recording's depth stream, not a camera's images.
-pub const DEPTH_STREAM: &str = "depth";
-
-/// What a kind's input ports may carry.
-fn accepted_inputs(kind: NodeKind, port: &str) -> Option<&'static [PortType]> {
-    use PortType::*;
-    match kind {
-        NodeKind::Replay => (port == "ack").then_some(&[Ack][..]),
-        NodeKind::Detector => Some(&[Frame]),
-        NodeKind::Solver => Some(&[Corners, Pose, LiftState, Command, Frame]),
-        NodeKind::Publisher => Some(&[CalibrationResult]),
-        NodeKind::Recorder => Some(&[
-            Frame,
-            Corners,
-            Pose,
-            LiftState,
-            Command,
-            CalibrationResult,
-            Ack,
-        ]),
-    }
-}
-
-fn accepted_outputs(kind: NodeKind) -> (&'static [PortType], &'static str) {
-    use PortType::*;
-    match kind {
-        NodeKind::Replay => (
-            &[Frame, Corners, Pose, LiftState, Command],
-            "outputs Frame, Corners, Pose, LiftState or Command",
-        ),
-        NodeKind::Detector => (&[Corners], "outputs Corners"),
-        NodeKind::Solver => (
-            &[CalibrationResult, Ack],
-            "outputs CalibrationResult and Ack",
-        ),
-        NodeKind::Publisher | NodeKind::Recorder => (&[], "has no outputs"),
-    }
-}
-
 pub(crate) fn validate(
     raw: RawPipeline,
     text: &str,
@@ -217,40 +177,9 @@ pub(crate) fn validate(
     // Board and cameras.
     let board = *raw.board.get_ref();
     let board_line = cx.line(&raw.board);
-    if board.cols < 2 || board.rows < 2 {
-        cx.push(
-            "board",
-            board_line,
-            GraphErrorKind::BadBoard {
-                message: format!(
-                    "a board needs at least 2x2 inner corners, got {}x{}",
-                    board.cols, board.rows
-                ),
-            },
-        );
-    } else if board.cols.saturating_mul(board.rows) > MAX_BOARD_CORNERS {
-        cx.push(
-            "board",
-            board_line,
-            GraphErrorKind::BadBoard {
-                message: format!(
-                    "{}x{} inner corners exceed the {MAX_BOARD_CORNERS} a Corners message holds",
-                    board.cols, board.rows
-                ),
-            },
-        );
-    }
-    if !(board.square_m.is_finite() && board.square_m > 0.0) {
-        cx.push(
-            "board.square_m",
-            board_line,
-            GraphErrorKind::BadBoard {
-                message: format!(
-                    "the square size must be a positive number of metres, got {}",
-                    board.square_m
-                ),
-            },
-        );
+    if let Err(message) = board.validate() {
+        let subject = if message.contains("square") { "board.square_m" } else { "board" };
+        cx.push(subject, board_line, GraphErrorKind::BadBoard { message });
     }
     let cameras_line = cx.line(&raw.cameras);
     let cameras = raw.cameras.into_inner();
@@ -263,13 +192,14 @@ pub(crate) fn validate(
                 GraphErrorKind::BadId,
             );
         }
-        if c.id == DEPTH_STREAM {
+        if c.id == crate::DEPTH_STREAM {
             cx.push(
                 format!("cameras.{}", c.id),
                 cameras_line,
                 GraphErrorKind::BadCamera {
                     message: format!(
-                        "camera id `{DEPTH_STREAM}` is reserved for the registered depth stream"
+                        "camera id `{}` is reserved for the registered depth stream",
+                        crate::DEPTH_STREAM
                     ),
                 },
             );
@@ -293,25 +223,22 @@ pub(crate) fn validate(
             },
         );
     }
-    let camera_list: Vec<String> = camera_ids.iter().cloned().collect();
 
     // The scene: its own strict parse happened above; here its meaning.
     let scene_line = raw.scene.as_ref().map(|s| cx.line(s));
     let scene = raw.scene.map(Spanned::into_inner);
     if let (Some(sc), Some(line)) = (&scene, scene_line) {
-        match rigcal_session::Scene::from_config(sc) {
-            Ok(_) => {}
-            Err(e) => cx.push(
+        if let Err(message) = sc.validate() {
+            cx.push(
                 "scene",
                 line,
                 GraphErrorKind::BadScene {
-                    message: e.to_string(),
+                    message: format!("[scene]: {message}"),
                 },
-            ),
+            );
         }
         if let Some(b) = &sc.board {
-            if (b.cols, b.rows) != (board.cols as usize, board.rows as usize)
-                || b.square_m != board.square_m
+            if (b.cols, b.rows) != (board.cols, board.rows) || b.square_m != board.square_m
             {
                 cx.push(
                     "scene.board",
@@ -363,7 +290,7 @@ pub(crate) fn validate(
             Some(p) => (p.get_ref().clone(), cx.line(p)),
             None => (toml::Table::new(), line),
         };
-        let params = match NodeParams::from_table(kind, params_table) {
+        let params = match kind.parse_params(params_table) {
             Ok(p) => p,
             Err(message) => {
                 cx.push(
@@ -374,8 +301,7 @@ pub(crate) fn validate(
                 bad_params.insert(id.clone());
                 // Keep the node (with default params) so its ports still
                 // resolve and one bad key does not cascade into more errors.
-                NodeParams::from_table(kind, toml::Table::new())
-                    .expect("every kind has default params")
+                kind.default_params()
             }
         };
         if let Some(c) = &rn.cpus {
@@ -407,7 +333,7 @@ pub(crate) fn validate(
             }
         }
         let mut outputs = Vec::new();
-        let (accepted, accepts) = accepted_outputs(kind);
+        let accepted = kind.output_types();
         for (name, spec) in &rn.outputs {
             let oline = cx.line(spec);
             let s = spec.get_ref().clone();
@@ -419,7 +345,9 @@ pub(crate) fn validate(
                 cx.push(
                     subject.clone(),
                     oline,
-                    GraphErrorKind::UnexpectedPort { accepts },
+                    GraphErrorKind::UnexpectedPort {
+                        accepts: outputs_phrase(accepted),
+                    },
                 );
             }
             if s.queue_depth == 0 {
@@ -452,22 +380,6 @@ pub(crate) fn validate(
                     GraphErrorKind::UnneededMaxBytes { ty: s.ty },
                 ),
                 _ => {}
-            }
-            // A replay Frame output is a camera's, or the registered depth
-            // stream (`depth`, recorded under that id).
-            if kind == NodeKind::Replay
-                && s.ty == PortType::Frame
-                && !camera_ids.contains(name)
-                && name != DEPTH_STREAM
-            {
-                cx.push(
-                    subject.clone(),
-                    oline,
-                    GraphErrorKind::UnknownCamera {
-                        camera: name.clone(),
-                        known: camera_list.clone(),
-                    },
-                );
             }
             outputs.push(Output {
                 name: name.clone(),
@@ -527,15 +439,15 @@ pub(crate) fn validate(
                 );
                 continue;
             };
-            match accepted_inputs(*kind, port) {
-                None => cx.push(
+            match kind.input_types(port) {
+                Err(accepts) => cx.push(
                     subject.clone(),
                     iline,
                     GraphErrorKind::UnexpectedPort {
-                        accepts: "accepts only an `ack` input (Ack)",
+                        accepts: accepts.to_string(),
                     },
                 ),
-                Some(acc) if !acc.contains(&out.spec.ty) => cx.push(
+                Ok(acc) if !acc.contains(&out.spec.ty) => cx.push(
                     subject.clone(),
                     iline,
                     GraphErrorKind::TypeMismatch {
@@ -572,255 +484,31 @@ pub(crate) fn validate(
         all_inputs.push(inputs);
     }
 
-    // Per-kind required ports and params that depend on ports.
-    for (i, (id, _, kind, _, active, params, outputs, line)) in nodes.iter().enumerate() {
+    // Each kind's own rules: params, required ports, params that depend on
+    // ports.
+    let graph: Vec<(&str, &[Input])> = nodes
+        .iter()
+        .zip(&all_inputs)
+        .map(|(n, inputs)| (n.0.as_str(), inputs.as_slice()))
+        .collect();
+    for (i, (id, _, _, _, active, params, outputs, line)) in nodes.iter().enumerate() {
         if !active {
             continue;
         }
-        let inputs = &all_inputs[i];
-        let has_in = |t: PortType| inputs.iter().any(|p| p.ty == t);
-        let has_out = |t: PortType| outputs.iter().any(|o| o.spec.ty == t);
-        let line = *line;
-        match kind {
-            NodeKind::Replay => {
-                if !outputs
-                    .iter()
-                    .any(|o| o.spec.ty == PortType::Frame || o.spec.ty == PortType::Corners)
-                {
-                    cx.push(
-                        id.clone(),
-                        line,
-                        GraphErrorKind::MissingPort {
-                            port: "output",
-                            ty: PortType::Frame,
-                        },
-                    );
-                }
-                if let (NodeParams::Replay(p), false) = (params, bad_params.contains(id)) {
-                    if p.pace == Pace::Lockstep && !has_in(PortType::Ack) {
-                        cx.push(
-                            format!("{id}.ack"),
-                            line,
-                            GraphErrorKind::MissingPort {
-                                port: "input (pace = \"lockstep\" waits for acknowledgements)",
-                                ty: PortType::Ack,
-                            },
-                        );
-                    }
-                    // In lockstep every message waits for its
-                    // acknowledgement, so what goes past the detector must
-                    // reach the acknowledging node itself.
-                    let acker = inputs
-                        .iter()
-                        .find(|p| p.ty == PortType::Ack)
-                        .and_then(|a| by_id.get(a.from_node.as_str()).map(|&j| (a, j)));
-                    if let (Pace::Lockstep, Some((ack, j))) = (p.pace, acker) {
-                        for o in outputs.iter().filter(|o| {
-                            matches!(
-                                o.spec.ty,
-                                PortType::Pose | PortType::LiftState | PortType::Command
-                            )
-                        }) {
-                            let read = all_inputs[j]
-                                .iter()
-                                .any(|i| i.from_node == *id && i.from_output == o.name);
-                            if !read {
-                                cx.push(
-                                    format!("{id}.{}", o.name),
-                                    o.line,
-                                    GraphErrorKind::BadParams {
-                                        message: format!(
-                                            "in lockstep each {} waits for its acknowledgement, but `{}` (which sends the acks) does not read this output",
-                                            o.spec.ty, ack.from_node
-                                        ),
-                                    },
-                                );
-                            }
-                        }
-                    }
-                    if p.source.as_os_str().is_empty() {
-                        cx.push(
-                            format!("{id}.params.source"),
-                            line,
-                            GraphErrorKind::BadParams {
-                                message:
-                                    "`source` (an MCAP file or a folder of images) is required"
-                                        .into(),
-                            },
-                        );
-                    }
-                    if let Some(poses) = &p.poses {
-                        let message = if p.source.extension().is_some_and(|e| e == "mcap") {
-                            Some("a poses file goes beside a folder of images; a recording carries its own poses".to_string())
-                        } else if !has_out(PortType::Pose) {
-                            Some(format!(
-                                "{} needs a Pose output to be sent on",
-                                poses.display()
-                            ))
-                        } else {
-                            None
-                        };
-                        if let Some(message) = message {
-                            cx.push(
-                                format!("{id}.params.poses"),
-                                line,
-                                GraphErrorKind::BadParams { message },
-                            );
-                        }
-                    }
-                    if !(p.speed.is_finite() && p.speed > 0.0) {
-                        cx.push(
-                            format!("{id}.params.speed"),
-                            line,
-                            GraphErrorKind::BadParams {
-                                message: format!("speed must be positive, got {}", p.speed),
-                            },
-                        );
-                    }
-                    for cam in p.cameras.keys() {
-                        if !camera_ids.contains(cam) {
-                            cx.push(
-                                format!("{id}.params.cameras.{cam}"),
-                                line,
-                                GraphErrorKind::UnknownCamera {
-                                    camera: cam.clone(),
-                                    known: camera_list.clone(),
-                                },
-                            );
-                        }
-                    }
-                }
-            }
-            NodeKind::Detector => {
-                if !has_in(PortType::Frame) {
-                    cx.push(
-                        id.clone(),
-                        line,
-                        GraphErrorKind::MissingPort {
-                            port: "input",
-                            ty: PortType::Frame,
-                        },
-                    );
-                }
-                if outputs
-                    .iter()
-                    .filter(|o| o.spec.ty == PortType::Corners)
-                    .count()
-                    != 1
-                {
-                    cx.push(
-                        id.clone(),
-                        line,
-                        GraphErrorKind::MissingPort {
-                            port: "output (exactly one)",
-                            ty: PortType::Corners,
-                        },
-                    );
-                }
-            }
-            NodeKind::Solver => {
-                if !has_in(PortType::Corners) {
-                    cx.push(
-                        id.clone(),
-                        line,
-                        GraphErrorKind::MissingPort {
-                            port: "input",
-                            ty: PortType::Corners,
-                        },
-                    );
-                }
-                if !has_out(PortType::CalibrationResult) {
-                    cx.push(
-                        id.clone(),
-                        line,
-                        GraphErrorKind::MissingPort {
-                            port: "output",
-                            ty: PortType::CalibrationResult,
-                        },
-                    );
-                }
-                let session_inputs: Vec<&Input> = inputs
-                    .iter()
-                    .filter(|p| {
-                        matches!(
-                            p.ty,
-                            PortType::Pose | PortType::LiftState | PortType::Command
-                        )
-                    })
-                    .collect();
-                if let (Some(p), None) = (session_inputs.first(), &scene) {
-                    cx.push(
-                        format!("{id}.{}", p.port),
-                        p.line,
-                        GraphErrorKind::BadScene {
-                            message: format!(
-                                "robot poses, lift states and commands are used with the rig geometry, and this pipeline has no [scene] ({} input)",
-                                p.ty
-                            ),
-                        },
-                    );
-                }
-                let frames: Vec<&Input> =
-                    inputs.iter().filter(|p| p.ty == PortType::Frame).collect();
-                if frames.len() > 1 {
-                    cx.push(
-                        format!("{id}.{}", frames[1].port),
-                        frames[1].line,
-                        GraphErrorKind::BadParams {
-                            message: "a solver takes one Frame input (the depth registered to its reference camera)".into(),
-                        },
-                    );
-                }
-                if let NodeParams::Solver(SolverParams {
-                    reference: Some(r), ..
-                }) = params
-                {
-                    if !camera_ids.contains(r) {
-                        cx.push(
-                            format!("{id}.params.reference"),
-                            line,
-                            GraphErrorKind::UnknownCamera {
-                                camera: r.clone(),
-                                known: camera_list.clone(),
-                            },
-                        );
-                    }
-                }
-            }
-            NodeKind::Publisher => {
-                if !has_in(PortType::CalibrationResult) {
-                    cx.push(
-                        id.clone(),
-                        line,
-                        GraphErrorKind::MissingPort {
-                            port: "input",
-                            ty: PortType::CalibrationResult,
-                        },
-                    );
-                }
-            }
-            NodeKind::Recorder => {
-                if inputs.is_empty() {
-                    cx.push(
-                        id.clone(),
-                        line,
-                        GraphErrorKind::MissingPort {
-                            port: "input (what to record)",
-                            ty: PortType::Frame,
-                        },
-                    );
-                }
-            }
-        }
-        if let NodeParams::Solver(p) = params {
-            if !matches!(p.model.as_str(), "brown5" | "brown8" | "kb4") {
-                cx.push(
-                    format!("{id}.params.model"),
-                    line,
-                    GraphErrorKind::BadParams {
-                        message: format!("model must be brown5, brown8 or kb4, got {:?}", p.model),
-                    },
-                );
+        if !bad_params.contains(id) {
+            let view = NodeView {
+                id,
+                line: *line,
+                inputs: &all_inputs[i],
+                outputs,
+                cameras: &camera_ids,
+                has_scene: scene.is_some(),
+                graph: &graph,
+            };
+            let mut findings = Findings::default();
+            params.check(&view, &mut findings);
+            for (subject, line, kind) in findings.errors {
+                cx.push(subject, line, kind);
             }
         }
         // Outputs: consumers and subscriber counts.

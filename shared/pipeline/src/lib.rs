@@ -11,10 +11,12 @@
 //! about. The launcher, `rigcal check` and the tests all call this one
 //! function; nothing else validates a pipeline.
 //!
-//! Key design decision: the port contracts of every node kind (what it
-//! accepts, what it must have) live here, beside the parser, and not in the
-//! node crates, so that `rigcal check` can reject a miswired pipeline without
-//! linking any node, and the nodes receive an already-resolved [`ResolvedNode`].
+//! Key design decision: the contract of every node kind (its typed params,
+//! the ports it accepts and needs, the modes it runs in, its lifecycle) lives
+//! here, one module per kind in [`kinds`], and not in the node crates, so that
+//! `rigcal check` can reject a miswired pipeline without linking any node,
+//! and the nodes receive an already-resolved [`ResolvedNode`]. This crate
+//! links no solver code (no `rigcal-math`, `rigcal-session`, nalgebra).
 //!
 //! ```
 //! let text = r#"
@@ -49,16 +51,24 @@
 //! ```
 
 mod graph;
+pub mod kinds;
 mod model;
-mod params;
 mod resolve;
+pub mod scene;
 
 use std::path::{Path, PathBuf};
 
-pub use graph::{GraphError, GraphErrorKind, DEPTH_STREAM};
+pub use graph::{GraphError, GraphErrorKind};
+pub use kinds::detector::DetectorParams;
+pub use kinds::publisher::PublisherParams;
+pub use kinds::recorder::RecorderParams;
+pub use kinds::replay::{Pace, ReplayParams, DEPTH_STREAM};
+pub use kinds::solver::SolverParams;
+pub use kinds::{Build, Kind, Lifecycle, NodeKind, NodeParams};
 pub use model::*;
-pub use params::*;
 pub use resolve::*;
+pub use rigcal_camera_model::CameraModel;
+pub use scene::{NoiseConfig, PoseConfig, RigConfig, SceneConfig};
 
 /// Why a pipeline could not be loaded. Every variant names the file.
 #[derive(Debug, thiserror::Error)]

@@ -7,7 +7,8 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 use toml::Spanned;
 
-use crate::params::NodeParams;
+use crate::kinds::{NodeKind, NodeParams};
+use crate::scene::SceneConfig;
 
 /// Whether the pipeline runs on live sources or on a recording.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -39,50 +40,7 @@ pub enum RestartPolicy {
     Always,
 }
 
-/// The node kinds this build knows: each has a port contract (see
-/// `graph.rs`) and a typed `params` struct.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum NodeKind {
-    Replay,
-    Detector,
-    Solver,
-    Publisher,
-    Recorder,
-}
-
-impl NodeKind {
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::Replay => "replay",
-            Self::Detector => "detector",
-            Self::Solver => "solver",
-            Self::Publisher => "publisher",
-            Self::Recorder => "recorder",
-        }
-    }
-
-    /// The executable the launcher runs when `exec` is not given.
-    pub fn default_exec(self) -> String {
-        format!("rigcal-{}", self.name())
-    }
-
-    /// The modes a node of this kind can run in.
-    pub fn supported_modes(self) -> &'static [Mode] {
-        match self {
-            Self::Replay => &[Mode::Replay],
-            _ => &[Mode::Live, Mode::Replay],
-        }
-    }
-}
-
-impl fmt::Display for NodeKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// The message type of a port; names match `rigcal_messages::MessageKind`.
+/// The message type of a port; each names one wire type of `rigcal_messages`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum PortType {
     Frame,
@@ -95,6 +53,17 @@ pub enum PortType {
 }
 
 impl PortType {
+    /// Every port type.
+    pub const ALL: [PortType; 7] = [
+        Self::Frame,
+        Self::Corners,
+        Self::Pose,
+        Self::LiftState,
+        Self::Command,
+        Self::CalibrationResult,
+        Self::Ack,
+    ];
+
     /// Variable-size payloads need an explicit `max_bytes`.
     pub const fn is_slice(self) -> bool {
         matches!(self, Self::Frame | Self::CalibrationResult)
@@ -126,10 +95,9 @@ pub(crate) struct RawPipeline {
     pub runtime: RuntimeSection,
     pub board: Spanned<BoardSpec>,
     pub cameras: Spanned<Vec<CameraSpec>>,
-    /// The robot calibration scene (rig geometry, nominal mount, noise):
-    /// parsed strictly by `rigcal_session`, whose solve uses it.
+    /// The robot calibration scene (rig geometry, nominal mount, noise).
     #[serde(default)]
-    pub scene: Option<Spanned<rigcal_session::SceneConfig>>,
+    pub scene: Option<Spanned<SceneConfig>>,
     pub nodes: BTreeMap<String, RawNode>,
 }
 
@@ -183,6 +151,38 @@ pub struct BoardSpec {
     pub rows: u32,
     /// Square side, metres.
     pub square_m: f64,
+}
+
+impl BoardSpec {
+    /// Rejects a board no detector or solve can use (fewer than 2x2 inner
+    /// corners, more than a `Corners` message holds, a square that is not a
+    /// positive length).
+    pub fn validate(&self) -> Result<(), String> {
+        if self.cols < 2 || self.rows < 2 {
+            return Err(format!(
+                "a board needs at least 2x2 inner corners, got {}x{}",
+                self.cols, self.rows
+            ));
+        }
+        if self.cols.saturating_mul(self.rows) > MAX_BOARD_CORNERS {
+            return Err(format!(
+                "{}x{} inner corners exceed the {MAX_BOARD_CORNERS} a Corners message holds",
+                self.cols, self.rows
+            ));
+        }
+        if !(self.square_m.is_finite() && self.square_m > 0.0) {
+            return Err(format!(
+                "the square size must be a positive number of metres, got {}",
+                self.square_m
+            ));
+        }
+        Ok(())
+    }
+
+    /// Number of inner corners.
+    pub fn corner_count(&self) -> usize {
+        self.cols as usize * self.rows as usize
+    }
 }
 
 /// The largest board a Corners message carries.
@@ -247,9 +247,8 @@ pub struct Pipeline {
     pub runtime: RuntimeSection,
     pub board: BoardSpec,
     pub cameras: Vec<CameraSpec>,
-    /// The `[scene]` section, validated (`rigcal_session::Scene::from_config`
-    /// accepts it).
-    pub scene: Option<rigcal_session::SceneConfig>,
+    /// The `[scene]` section, validated ([`SceneConfig::validate`]).
+    pub scene: Option<SceneConfig>,
     /// Every node of the file, active or not, in file (alphabetical) order.
     pub nodes: Vec<Node>,
     /// Indices into `nodes` of the active nodes, producers first.

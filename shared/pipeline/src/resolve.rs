@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::kinds::{NodeKind, NodeParams};
 use crate::model::*;
-use crate::params::NodeParams;
+use crate::scene::SceneConfig;
 
 /// The iceoryx2 isolation of one run: every resource it creates is named with
 /// `prefix` and lives under `root` (plus `/dev/shm/<prefix>*`).
@@ -66,7 +67,7 @@ pub struct ResolvedNode {
     pub cameras: Vec<String>,
     /// The pipeline's `[scene]`, when it has one.
     #[serde(default)]
-    pub scene: Option<rigcal_session::SceneConfig>,
+    pub scene: Option<SceneConfig>,
     pub inputs: Vec<ResolvedPort>,
     pub outputs: Vec<ResolvedPort>,
     pub run: RunContext,
@@ -131,15 +132,7 @@ impl Pipeline {
             .collect();
         let mut params = node.params.clone();
         let abs = |p: &Path| self.resolve_path(p);
-        match &mut params {
-            NodeParams::Replay(p) => {
-                p.source = abs(&p.source);
-                p.poses = p.poses.as_deref().map(abs);
-            }
-            NodeParams::Publisher(p) => p.out_dir = p.out_dir.as_deref().map(abs),
-            NodeParams::Recorder(p) => p.path = p.path.as_deref().map(abs),
-            NodeParams::Detector(_) | NodeParams::Solver(_) => {}
-        }
+        params.resolve_paths(&abs);
         Some(ResolvedNode {
             pipeline_name: self.name.clone(),
             pipeline_text: self.text.clone(),

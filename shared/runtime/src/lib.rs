@@ -42,9 +42,9 @@
 mod any_input;
 mod ports;
 mod scheduling;
+mod status_line;
 pub mod testing;
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -55,6 +55,7 @@ use iceoryx2::prelude::*;
 use rigcal_pipeline::{Iceoryx2Isolation, ResolvedNode, ResolvedPort};
 
 pub use any_input::{AnyInput, Received};
+pub use status_line::StatusLine;
 pub use scheduling::{Scheduling, SchedulingError, CPUS_VAR, RT_PRIORITY_VAR};
 
 pub use ports::{
@@ -300,12 +301,12 @@ impl Runtime {
 
     /// Tells the launcher the node's ports are open.
     pub fn report_ready(&self) {
-        protocol_line("ready");
+        StatusLine::Ready.emit();
     }
 
     /// Progress over the recording, `done` of `total`.
     pub fn report_progress(&self, done: u64, total: u64) {
-        protocol_line(&format!("progress {done} {total}"));
+        StatusLine::Progress { done, total }.emit();
     }
 
     /// Emits the status line at most once a second (or now with `force`).
@@ -314,12 +315,13 @@ impl Runtime {
             return;
         }
         self.last_status.set(Instant::now());
-        protocol_line(&format!(
-            "status in={} out={} drops={} state={state}",
+        StatusLine::Status(format!(
+            "in={} out={} drops={} state={state}",
             self.stats.received.load(Ordering::Relaxed),
             self.stats.sent.load(Ordering::Relaxed),
             self.stats.dropped.load(Ordering::Relaxed)
-        ));
+        ))
+        .emit();
     }
 }
 
@@ -386,12 +388,6 @@ impl WaitSets {
         }
         Ok(&self.0[0])
     }
-}
-
-fn protocol_line(body: &str) {
-    let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "@rigcal {body}");
-    let _ = out.flush();
 }
 
 /// Removes every resource of a run's isolation: `/dev/shm/<prefix>*` and the

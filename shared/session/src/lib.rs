@@ -29,93 +29,25 @@ use rigcal_report::calibration::CalibrationFile;
 use rigcal_report::extrinsics::{ExtrinsicEntry, SkippedMethod};
 use serde::{Deserialize, Serialize};
 
-/// A pose in a config file: translation (m) and rotation
-/// `R = Rz(yaw) Ry(pitch) Rx(roll)` (degrees).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PoseConfig {
-    pub xyz_m: [f64; 3],
-    #[serde(default)]
-    pub rpy_deg: [f64; 3],
+pub use rigcal_pipeline::scene::{NoiseConfig, PoseConfig, RigConfig, SceneConfig};
+
+/// The isometry of a configured pose (`R = Rz(yaw) Ry(pitch) Rx(roll)`).
+pub fn pose_isometry(p: &PoseConfig) -> Isometry3<f64> {
+    let [r, pitch, y] = p.rpy_deg;
+    Isometry3::from_parts(
+        Translation3::new(p.xyz_m[0], p.xyz_m[1], p.xyz_m[2]),
+        UnitQuaternion::from_euler_angles(r.to_radians(), pitch.to_radians(), y.to_radians()),
+    )
 }
 
-impl PoseConfig {
-    pub fn isometry(&self) -> Isometry3<f64> {
-        let [r, p, y] = self.rpy_deg;
-        Isometry3::from_parts(
-            Translation3::new(self.xyz_m[0], self.xyz_m[1], self.xyz_m[2]),
-            UnitQuaternion::from_euler_angles(r.to_radians(), p.to_radians(), y.to_radians()),
-        )
+/// The configured form of an isometry (inverse of [`pose_isometry`]).
+pub fn pose_config(t: &Isometry3<f64>) -> PoseConfig {
+    let (r, p, y) = t.rotation.euler_angles();
+    let v = t.translation.vector;
+    PoseConfig {
+        xyz_m: [v.x, v.y, v.z],
+        rpy_deg: [r.to_degrees(), p.to_degrees(), y.to_degrees()],
     }
-
-    pub fn from_isometry(t: &Isometry3<f64>) -> Self {
-        let (r, p, y) = t.rotation.euler_angles();
-        let v = t.translation.vector;
-        Self {
-            xyz_m: [v.x, v.y, v.z],
-            rpy_deg: [r.to_degrees(), p.to_degrees(), y.to_degrees()],
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RigConfig {
-    pub map_from_rig: PoseConfig,
-    pub lift_axis: [f64; 3],
-    pub rig_from_board_at_zero: PoseConfig,
-    pub height_range_m: [f64; 2],
-}
-
-/// Measurement noise (1 sigma) as configured; keys left out keep their
-/// defaults.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct NoiseConfig {
-    pub corner_px: f64,
-    pub loc_xy_m: f64,
-    pub loc_yaw_deg: f64,
-    pub odom_xy_m: f64,
-    pub odom_yaw_deg: f64,
-    pub lift_m: f64,
-}
-
-impl Default for NoiseConfig {
-    fn default() -> Self {
-        let n = NoiseModel::default();
-        Self {
-            corner_px: n.corner_px,
-            loc_xy_m: n.loc_xy_m,
-            loc_yaw_deg: n.loc_yaw_rad.to_degrees(),
-            odom_xy_m: n.odom_xy_m,
-            odom_yaw_deg: n.odom_yaw_rad.to_degrees(),
-            lift_m: n.lift_m,
-        }
-    }
-}
-
-/// The `[scene]` section.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SceneConfig {
-    pub rig: RigConfig,
-    /// The mount rotation the paper's method assumes (its eq. 19), as a pose
-    /// whose translation is ignored.
-    #[serde(default)]
-    pub nominal_mount: Option<PoseConfig>,
-    #[serde(default)]
-    pub noise: NoiseConfig,
-    /// The board on the rig (default: the paper's 9x6, 30 mm).
-    #[serde(default)]
-    pub board: Option<BoardConfig>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BoardConfig {
-    pub cols: usize,
-    pub rows: usize,
-    pub square_m: f64,
 }
 
 /// A validated scene.
@@ -152,46 +84,24 @@ impl Scene {
         Self::from_config(&doc.scene)
     }
 
+    /// Builds the scene of a `[scene]` config, checked with
+    /// [`SceneConfig::validate`].
     pub fn from_config(c: &SceneConfig) -> Result<Self, SceneError> {
-        let bad = |m: String| SceneError::Invalid(m);
-        let axis = Vector3::from(c.rig.lift_axis);
-        let lift_axis = Unit::try_new(axis, 1e-9)
-            .ok_or_else(|| bad("rig.lift_axis must not be zero".into()))?;
+        c.validate().map_err(SceneError::Invalid)?;
+        let lift_axis = Unit::new_normalize(Vector3::from(c.rig.lift_axis));
         let [lo, hi] = c.rig.height_range_m;
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return Err(bad(format!(
-                "rig.height_range_m [{lo}, {hi}] is not a range"
-            )));
-        }
         let n = &c.noise;
-        for (name, v) in [
-            ("noise.corner_px", n.corner_px),
-            ("noise.loc_xy_m", n.loc_xy_m),
-            ("noise.loc_yaw_deg", n.loc_yaw_deg),
-            ("noise.odom_xy_m", n.odom_xy_m),
-            ("noise.odom_yaw_deg", n.odom_yaw_deg),
-            ("noise.lift_m", n.lift_m),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(bad(format!(
-                    "{name} must be a non-negative number, got {v}"
-                )));
-            }
-        }
-        let board = match &c.board {
-            Some(b) => {
-                Board::new(b.cols, b.rows, b.square_m).map_err(|e| bad(format!("board: {e}")))?
-            }
-            None => Board::new(9, 6, 0.03).expect("the paper's board"),
-        };
+        let b = c.board_or_default();
+        let board = Board::new(b.cols as usize, b.rows as usize, b.square_m)
+            .map_err(|e| SceneError::Invalid(format!("board: {e}")))?;
         Ok(Self {
             rig: Rig {
-                map_from_rig: c.rig.map_from_rig.isometry(),
+                map_from_rig: pose_isometry(&c.rig.map_from_rig),
                 lift_axis,
-                rig_from_board_at_zero: c.rig.rig_from_board_at_zero.isometry(),
+                rig_from_board_at_zero: pose_isometry(&c.rig.rig_from_board_at_zero),
                 height_range_m: (lo, hi),
             },
-            nominal_rotation: c.nominal_mount.map(|p| p.isometry().rotation),
+            nominal_rotation: c.nominal_mount.map(|p| pose_isometry(&p).rotation),
             noise: NoiseModel {
                 corner_px: n.corner_px,
                 loc_xy_m: n.loc_xy_m,
@@ -207,7 +117,7 @@ impl Scene {
     /// The scene as the TOML `[scene]` section (what [`Scene::from_toml`] reads).
     pub fn to_toml(&self) -> String {
         let pose = |name: &str, t: &Isometry3<f64>| {
-            let p = PoseConfig::from_isometry(t);
+            let p = pose_config(t);
             format!(
                 "{name} = {{ xyz_m = {:?}, rpy_deg = {:?} }}\n",
                 p.xyz_m, p.rpy_deg
@@ -825,6 +735,23 @@ lift_axis = [0, 0, 1]
 rig_from_board_at_zero = { xyz_m = [0.0, 0.12, 0.8], rpy_deg = [-90, 0, -90] }
 height_range_m = [0.0, 0.3]
 "#;
+
+    #[test]
+    fn configured_noise_defaults_are_the_solve_defaults() {
+        let c = NoiseConfig::default();
+        let n = NoiseModel::default();
+        assert_eq!(
+            NoiseModel {
+                corner_px: c.corner_px,
+                loc_xy_m: c.loc_xy_m,
+                loc_yaw_rad: c.loc_yaw_deg.to_radians(),
+                odom_xy_m: c.odom_xy_m,
+                odom_yaw_rad: c.odom_yaw_deg.to_radians(),
+                lift_m: c.lift_m,
+            },
+            n
+        );
+    }
 
     #[test]
     fn scenes_parse_strictly_and_round_trip() {

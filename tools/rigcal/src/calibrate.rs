@@ -110,8 +110,7 @@ pub fn parse_length_m(s: &str) -> Result<f64, String> {
 }
 
 fn parse_model(s: &str) -> Result<CameraModel, String> {
-    CameraModel::from_name(s)
-        .ok_or_else(|| format!("unknown model '{s}': use brown5, brown8 or kb4"))
+    s.parse()
 }
 
 fn parse_loss(s: &str) -> Result<RobustLoss, String> {
