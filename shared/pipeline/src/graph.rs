@@ -16,82 +16,136 @@ use crate::model::*;
 /// (`node.port`, `node` or a top-level key).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GraphError {
+    /// What the error is about: `node.port`, `node.params.key`, `node` or a top-level key.
     pub subject: String,
+    /// Line of the file.
     pub line: usize,
+    /// What is wrong.
     pub kind: GraphErrorKind,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum GraphErrorKind {
+    /// An input that is not `node/output`.
     BadInputRef {
+        /// What the file says.
         value: String,
     },
+    /// An input naming a node that does not exist.
     UnknownNode {
+        /// The named node.
         node: String,
+        /// The nodes there are.
         known: Vec<String>,
     },
+    /// An input naming an output its producer does not have.
     UnknownOutput {
+        /// The producer.
         node: String,
+        /// The named output.
         output: String,
+        /// The producer's outputs.
         known: Vec<String>,
     },
+    /// The producer's type is not one the port accepts.
     TypeMismatch {
+        /// What the port accepts.
         expected: Vec<PortType>,
+        /// What the producer sends.
         got: PortType,
+        /// `node/output` of the producer.
         producer: String,
     },
+    /// An active node reads a producer that does not run in this mode.
     ModeMismatch {
+        /// The producer.
         producer: String,
+        /// The pipeline's mode.
         mode: Mode,
     },
+    /// The kind cannot run in a mode the node lists (or the pipeline's).
     KindNotInMode {
+        /// The node's kind.
         kind: NodeKind,
+        /// The mode.
         mode: Mode,
     },
+    /// The node's `modes` leave out the pipeline's mode.
     NodeNotInMode {
+        /// The pipeline's mode.
         mode: Mode,
     },
+    /// An output no active node reads.
     Dangling,
+    /// An output admits fewer subscribers than read it.
     TooFewSubscribers {
+        /// `subscribers` in the file.
         declared: usize,
+        /// Active inputs reading it.
         consumers: usize,
     },
+    /// A QoS value that must be at least 1.
     BadQos {
+        /// Which (`queue_depth`, `subscribers`).
         what: &'static str,
     },
+    /// A variable-size output without `max_bytes`.
     MissingMaxBytes {
+        /// Its type.
         ty: PortType,
     },
+    /// A fixed-size output with `max_bytes`.
     UnneededMaxBytes {
+        /// Its type.
         ty: PortType,
     },
+    /// A port the kind requires is missing.
     MissingPort {
+        /// Which port ("input", "output (exactly one)", ...).
         port: &'static str,
+        /// Its type.
         ty: PortType,
     },
+    /// A port the kind does not have.
     UnexpectedPort {
+        /// What the kind accepts, as a phrase ("outputs Corners").
         accepts: String,
     },
+    /// A bad `params` value (or one that contradicts the ports).
     BadParams {
+        /// Why.
         message: String,
     },
+    /// A bad `[board]`.
     BadBoard {
+        /// Why.
         message: String,
     },
+    /// A bad `[[cameras]]` entry.
     BadCamera {
+        /// Why.
         message: String,
     },
+    /// A bad `[scene]`, or one missing where robot inputs need it.
     BadScene {
+        /// Why.
         message: String,
     },
+    /// A camera id that is not in `[[cameras]]`.
     UnknownCamera {
+        /// The id used.
         camera: String,
+        /// The ids of `[[cameras]]`.
         known: Vec<String>,
     },
+    /// The graph has a cycle (acknowledgements excepted).
     Cycle {
+        /// The nodes on it, first repeated at the end.
         path: Vec<String>,
     },
+    /// An id with characters outside a-z, 0-9, `_`, `-`.
     BadId,
+    /// No node runs in the pipeline's mode.
     NoNodes,
 }
 

@@ -73,21 +73,32 @@ pub use scene::{NoiseConfig, PoseConfig, RigConfig, SceneConfig};
 /// Why a pipeline could not be loaded. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
+    /// The file cannot be read.
     #[error("cannot read pipeline file {path}: {source}")]
     Read {
+        /// The file.
         path: PathBuf,
+        /// Why.
         source: std::io::Error,
     },
+    /// Not TOML, an unknown key, or a value of the wrong type.
     #[error("{path}:{line}:{column}: {message}")]
     Syntax {
+        /// The file.
         path: PathBuf,
+        /// 1-based line.
         line: usize,
+        /// 1-based column.
         column: usize,
+        /// The parser's message, prefixed with the dotted key.
         message: String,
     },
+    /// Well-formed, but the graph is not sound.
     #[error("{path}: {} error(s) in the pipeline graph:\n{}", .errors.len(), list(.path, .errors))]
     Graph {
+        /// The file.
         path: PathBuf,
+        /// Every error found, by line.
         errors: Vec<GraphError>,
     },
 }

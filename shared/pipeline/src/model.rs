@@ -68,6 +68,7 @@ impl PortType {
     pub const fn is_slice(self) -> bool {
         matches!(self, Self::Frame | Self::CalibrationResult)
     }
+    /// The name `pipeline.toml` uses (`type = "Frame"`).
     pub const fn name(self) -> &'static str {
         match self {
             Self::Frame => "Frame",
@@ -90,21 +91,27 @@ impl fmt::Display for PortType {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawPipeline {
+    /// `[pipeline]`: name and mode.
     pub pipeline: PipelineSection,
     #[serde(default)]
     pub runtime: RuntimeSection,
+    /// `[board]`.
     pub board: Spanned<BoardSpec>,
+    /// `[[cameras]]`.
     pub cameras: Spanned<Vec<CameraSpec>>,
     /// The robot calibration scene (rig geometry, nominal mount, noise).
     #[serde(default)]
     pub scene: Option<Spanned<SceneConfig>>,
+    /// `[nodes.<id>]`.
     pub nodes: BTreeMap<String, RawNode>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PipelineSection {
+    /// The name (of the pipeline, or of the output port).
     pub name: String,
+    /// Whether it runs on live sources or on a recording.
     pub mode: Mode,
 }
 
@@ -191,23 +198,30 @@ pub const MAX_BOARD_CORNERS: u32 = 256;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraSpec {
+    /// The id (`[[cameras]] id`, or the node's key in `[nodes]`).
     pub id: String,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawNode {
+    /// `kind = "..."`.
     pub kind: Spanned<NodeKind>,
+    /// `exec`: the executable, instead of `rigcal-<kind>`.
     pub exec: Option<String>,
+    /// `modes`: the modes the node runs in (default: all its kind supports).
     pub modes: Option<Spanned<Vec<Mode>>>,
     #[serde(default)]
     pub restart: RestartPolicy,
+    /// `max_restarts` (default 5).
     pub max_restarts: Option<u32>,
+    /// `required` (default true): whether its failure fails the run.
     pub required: Option<bool>,
     /// CPUs the node's process may run on (its affinity).
     pub cpus: Option<Spanned<Vec<u32>>>,
     /// `SCHED_FIFO` priority, 1 to 99.
     pub rt_priority: Option<Spanned<u8>>,
+    /// `params`, parsed by the kind.
     pub params: Option<Spanned<toml::Table>>,
     #[serde(default)]
     pub inputs: BTreeMap<String, Spanned<String>>,
@@ -242,10 +256,15 @@ pub struct Pipeline {
     pub base_dir: PathBuf,
     /// The exact text that was parsed (recordings embed it).
     pub text: String,
+    /// The name (of the pipeline, or of the output port).
     pub name: String,
+    /// Whether it runs on live sources or on a recording.
     pub mode: Mode,
+    /// `[runtime]`.
     pub runtime: RuntimeSection,
+    /// The board, validated.
     pub board: BoardSpec,
+    /// The cameras, in file order.
     pub cameras: Vec<CameraSpec>,
     /// The `[scene]` section, validated ([`SceneConfig::validate`]).
     pub scene: Option<SceneConfig>,
@@ -270,6 +289,7 @@ impl Pipeline {
         self.order.iter().map(|&i| &self.nodes[i])
     }
 
+    /// The node `id`, active or not.
     pub fn node(&self, id: &str) -> Option<&Node> {
         self.nodes.iter().find(|n| n.id == id)
     }
@@ -291,24 +311,34 @@ impl Pipeline {
 /// A validated node.
 #[derive(Debug, Clone)]
 pub struct Node {
+    /// The id (`[[cameras]] id`, or the node's key in `[nodes]`).
     pub id: String,
+    /// The node's kind.
     pub kind: NodeKind,
     /// The node's executable: `exec` from the file, or `rigcal-<kind>`.
     pub exec: String,
     /// True when the file names `exec`; otherwise the launcher may run the
     /// node inside its own multi-call binary (`rigcal run --node KIND`).
     pub exec_from_file: bool,
+    /// The modes the node runs in.
     pub modes: Vec<Mode>,
+    /// Whether it runs in the pipeline's mode.
     pub active: bool,
+    /// What the launcher does when it exits.
     pub restart: RestartPolicy,
+    /// Restarts before the launcher gives up.
     pub max_restarts: u32,
+    /// Whether its failure fails the run.
     pub required: bool,
     /// CPUs the node may run on; `None`: the launcher's own.
     pub cpus: Option<Vec<u32>>,
     /// `SCHED_FIFO` priority; `None`: the normal (fair) class.
     pub rt_priority: Option<u8>,
+    /// Its typed params.
     pub params: NodeParams,
+    /// Its inputs, resolved against their producers.
     pub inputs: Vec<Input>,
+    /// Its outputs.
     pub outputs: Vec<Output>,
     /// Line of the node's `kind` key.
     pub line: usize,
@@ -317,16 +347,24 @@ pub struct Node {
 /// A validated input port: `port = "from_node/from_output"`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Input {
+    /// The port's name in the node.
     pub port: String,
+    /// The producing node.
     pub from_node: String,
+    /// The producer's output.
     pub from_output: String,
+    /// The message type.
     pub ty: PortType,
+    /// Line of the port in the file.
     pub line: usize,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Output {
+    /// The name (of the pipeline, or of the output port).
     pub name: String,
+    /// Type and QoS.
     pub spec: OutputSpec,
+    /// Line of the port in the file.
     pub line: usize,
 }

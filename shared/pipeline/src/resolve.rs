@@ -16,7 +16,9 @@ use crate::scene::SceneConfig;
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Iceoryx2Isolation {
+    /// Prefix of every resource name.
     pub prefix: String,
+    /// Directory of iceoryx2's node and service files.
     pub root: PathBuf,
 }
 
@@ -26,9 +28,11 @@ pub struct Iceoryx2Isolation {
 pub struct RunContext {
     /// Unique per `rigcal run`; a restarted node sees the same id.
     pub run_id: String,
+    /// Where results go.
     pub out_dir: PathBuf,
     /// Scratch space of the run (journals, resolved configs): `<out>/.run`.
     pub run_dir: PathBuf,
+    /// The run's iceoryx2 isolation.
     pub iceoryx2: Iceoryx2Isolation,
 }
 
@@ -42,10 +46,15 @@ pub struct ResolvedPort {
     pub producer: String,
     /// The iceoryx2 service name; its event service is `<service>/event`.
     pub service: String,
+    /// The message type.
     pub ty: PortType,
+    /// Largest payload, bytes (0 for fixed-size types).
     pub max_bytes: u64,
+    /// Samples each subscriber buffers.
     pub queue_depth: usize,
+    /// Subscribers the service admits.
     pub subscribers: usize,
+    /// Samples a late subscriber receives on connect.
     pub history: usize,
     /// Active node inputs that read this output (a producer waits for them
     /// to connect before it sends what they must not miss).
@@ -56,33 +65,47 @@ pub struct ResolvedPort {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ResolvedNode {
+    /// `[pipeline] name`.
     pub pipeline_name: String,
     /// The pipeline file's text (recordings embed it).
     pub pipeline_text: String,
+    /// This node's id.
     pub node_id: String,
+    /// This node's kind.
     pub kind: NodeKind,
+    /// The pipeline's mode.
     pub mode: Mode,
+    /// Its params, paths made absolute.
     pub params: NodeParams,
+    /// The board.
     pub board: BoardSpec,
+    /// The camera ids of `[[cameras]]`, in file order.
     pub cameras: Vec<String>,
     /// The pipeline's `[scene]`, when it has one.
     #[serde(default)]
     pub scene: Option<SceneConfig>,
+    /// Its inputs.
     pub inputs: Vec<ResolvedPort>,
+    /// Its outputs.
     pub outputs: Vec<ResolvedPort>,
+    /// The run it belongs to.
     pub run: RunContext,
 }
 
 impl ResolvedNode {
+    /// The input `port`.
     pub fn input(&self, port: &str) -> Option<&ResolvedPort> {
         self.inputs.iter().find(|p| p.port == port)
     }
+    /// The output `port`.
     pub fn output(&self, port: &str) -> Option<&ResolvedPort> {
         self.outputs.iter().find(|p| p.port == port)
     }
+    /// The JSON the launcher writes for the node (`--config NODE.json`).
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a resolved node always serializes")
     }
+    /// Reads what [`ResolvedNode::to_json`] wrote.
     pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
         serde_json::from_str(text)
     }
