@@ -12,98 +12,202 @@ use rigcal_math::calibrate::{Calibration, CalibrationOptions, RobustLoss};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 
+/// One input view in `views`, in input order.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ViewEntry {
+    /// The view's name as given (an image file name for `rigcal calibrate`,
+    /// the name in corners.json, or what the pipeline named the frame).
     pub name: String,
+    /// RMS reprojection error of this view's used corners after the final
+    /// solve, pixels (OpenCV's definition, per view); `null` when the view
+    /// was not used (too few corners, no homography, or removed as an
+    /// outlier: see `removed`).
     pub rms_px: Option<f64>,
+    /// Whether the view took part in the final solve (`rms_px` is not null).
     pub used: bool,
 }
 
+/// One entry of `removed`: a corner or a whole view the solver left out.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RemovedEntry {
+    /// Name of the view (as in `views`).
     pub view: String,
-    /// Corner index, or null when the whole view was removed.
+    /// Corner index in the board's row-major order (`row * cols + col`),
+    /// or null when the whole view was removed.
     pub corner: Option<usize>,
+    /// At the time of removal: the corner's residual norm, or the view's
+    /// RMS for a whole view, pixels; null when it never entered the solve
+    /// (e.g. a view without a homography).
     pub residual_px: Option<f64>,
+    /// Why, as a sentence for people (thresholds included).
     pub reason: String,
 }
 
+/// One entry of `warnings`: the result is usable but should be looked at.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WarningEntry {
+    /// Stable machine-readable code, one of `nearly_parallel_views`,
+    /// `ill_conditioned_focal_length`, `undetermined_parameter`,
+    /// `closed_form_fallback`, `not_converged`, `singular_covariance`.
     pub code: String,
+    /// The same warning as a sentence for people, with its figures and what
+    /// to do about it; wording may change between versions, `code` does not.
     pub message: String,
 }
 
+/// `covariance`: the full covariance of the intrinsics, as the solver's
+/// `s^2 (J^T J)^-1` at the solution (see `shared/math/CONVENTIONS.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Covariance {
+    /// Row and column names, the parameter-vector order: `fx fy cx cy`
+    /// then the model's distortion coefficients in OpenCV order.
     pub parameters: Vec<String>,
+    /// Square, row-major, one row per entry of `parameters`; units are the
+    /// parameters' (px^2 between `fx fy cx cy`, px between those and a
+    /// distortion coefficient, unitless between coefficients). Rows and
+    /// columns of fixed parameters are zero. When the normal equations are
+    /// singular every other entry is null (infinite) and `warnings` has
+    /// `singular_covariance`.
     pub matrix: Vec<Vec<f64>>,
 }
 
+/// `projection_uncertainty`: how far, 1-sigma in the worst direction, a
+/// fixed viewing ray lands from where this calibration projects it, given
+/// only the intrinsics covariance (pose and corner noise not included).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProjectionUncertainty {
-    /// 1-sigma, worst direction, at the image centre.
+    /// At the principal point `(cx, cy)`, pixels; null when it cannot be
+    /// unprojected.
     pub centre_px: f64,
-    /// The largest over a 17x17 grid spanning the image.
+    /// The largest over a 17x17 grid of pixels from `(0, 0)` to
+    /// `(width - 1, height - 1)` (OpenCV pixel centres, corners included),
+    /// pixels. Grid points that cannot be unprojected are skipped; null when
+    /// none can.
     pub max_px: f64,
-    /// Mean over the same grid.
+    /// Mean over the same grid points, pixels (0 when none can be
+    /// unprojected).
     pub mean_px: f64,
 }
 
+/// `solver`: how the result was obtained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SolverInfo {
+    /// The initializer of the intrinsics: `Zhang` (closed form),
+    /// `CentredPrincipalPoint` or `FocalSweep` (fallbacks when the closed
+    /// form is not physical, which also raise `closed_form_fallback`), or
+    /// `Provided` (the caller's initial camera).
     pub init: String,
+    /// Levenberg-Marquardt iterations, summed over every outlier-rejection
+    /// round.
     pub iterations: usize,
+    /// Names of the parameters held fixed (their `std_dev` is 0).
     pub fixed: Vec<String>,
+    /// The robust loss: `none`, `huber:PX` or `cauchy:PX` with its
+    /// threshold or scale in pixels.
     pub loss: String,
+    /// Corners in the final solve, over all used views.
     pub corners_used: usize,
+    /// Residual standard deviation per image coordinate, pixels,
+    /// corrected for the degrees of freedom: `sqrt(sum of squared residual
+    /// components (weighted by the loss) / (components - free intrinsics -
+    /// 6 per used view))`, the `s` that scales the covariance; null when no
+    /// degree of freedom is left.
     pub residual_sigma_px: f64,
 }
 
 /// The paper's z-score aggregation over runs, reported beside the joint solve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// Written only with `rigcal calibrate --run-size N`; the joint solve, not
+/// this, is the file's result.
 pub struct Aggregation {
+    /// Always `paper_zscore_mean`.
     pub method: String,
+    /// A run's value of a parameter is dropped when its `|z|` exceeds this
+    /// (`--zscore`).
     pub zscore_threshold: f64,
+    /// Views per run (`--run-size`); the last run may have fewer.
     pub run_size: usize,
+    /// Every run, in input order, including those that failed.
     pub runs: Vec<RunEntry>,
-    /// Per parameter: the z-score-filtered mean and the runs it kept.
+    /// Per parameter name: `{"mean", "spread", "kept_runs"}`: the
+    /// z-score-filtered mean, the population standard deviation of all
+    /// successful runs (the paper's eq. 21), and the indices into the
+    /// successful runs whose value was kept. Non-finite figures are null.
     pub parameters: Map<String, Value>,
+    /// 3x3 row-major from the means of `fx fy cx cy` (zero skew), OpenCV
+    /// pixel convention.
     pub camera_matrix: [[f64; 3]; 3],
+    /// Means of the distortion coefficients, OpenCV order.
     pub distortion: Vec<f64>,
 }
 
+/// One run of [`Aggregation::runs`]: a separate calibration of consecutive
+/// views.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunEntry {
+    /// Names of the run's views, in input order.
     pub views: Vec<String>,
+    /// The run's parameter vector `[fx, fy, cx, cy, distortion...]` (pixels
+    /// for the first four, OpenCV order after); null when the run failed.
     pub params: Option<Vec<f64>>,
+    /// The run's RMS reprojection error, pixels; null when it failed.
     pub rms_px: Option<f64>,
+    /// Why the run could not be calibrated; null when it succeeded.
     pub error: Option<String>,
 }
 
+/// A whole `calibration.json` (the key table in the README is the
+/// contract). Serialized in field order; [`CalibrationFile::to_json`] is the
+/// one way files are written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationFile {
+    /// Version of rigcal that wrote the file (the workspace version).
     pub rigcal_version: String,
+    /// The camera's id (`left`, `rgb`, ...; frame `camera_<id>`): set by
+    /// the pipeline and `rigcal solve-session`, and by `rigcal calibrate
+    /// --camera`; absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<String>,
+    /// `[width, height]` in pixels.
     pub image_size: [u32; 2],
+    /// Camera model: `brown5`, `brown8` or `kb4`.
     pub model: String,
+    /// `[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`, pixels, row-major; OpenCV
+    /// pixel convention (the centre of the top-left pixel is `(0, 0)`).
     pub camera_matrix: [[f64; 3]; 3],
+    /// Distortion coefficients in OpenCV order: `k1 k2 p1 p2 k3` (brown5),
+    /// `k1 k2 p1 p2 k3 k4 k5 k6` (brown8), `k1 k2 k3 k4` (kb4, OpenCV
+    /// fisheye).
     pub distortion: Vec<f64>,
+    /// OpenCV's RMS reprojection error over the used corners, pixels:
+    /// `sqrt(sum of squared 2-D residual norms / corners used)`.
     pub rms_px: f64,
+    /// 1-sigma of every parameter by name (`fx`, `fy`, `cx`, `cy`, `k1`,
+    /// ...), in the parameter's unit (pixels for the first four); 0 when
+    /// held fixed, null when not finite.
     pub std_dev: Map<String, Value>,
+    /// Every input view, in input order.
     pub views: Vec<ViewEntry>,
+    /// Corners and views the outlier rejection (or the initializer) left
+    /// out, in the order they were removed.
     pub removed: Vec<RemovedEntry>,
+    /// Conditions that make the result doubtful; empty when there are none.
     pub warnings: Vec<WarningEntry>,
+    /// Reprojection uncertainty from the intrinsics covariance.
     pub projection_uncertainty: ProjectionUncertainty,
+    /// The full parameter covariance.
     pub covariance: Covariance,
+    /// Initializer, iterations, fixed parameters, loss and residual sigma.
     pub solver: SolverInfo,
+    /// With `--run-size`: the paper's per-run aggregation; absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub aggregation: Option<Aggregation>,
+    /// Transforms whose child is this camera (see [`crate::extrinsics`]).
     /// Filled by the extrinsics solver; empty for a single-camera calibration.
     #[serde(default)]
     pub extrinsics: Vec<crate::extrinsics::ExtrinsicEntry>,
-    /// Extrinsic methods that could not run, and why.
+    /// Extrinsic methods that could not run, and why; omitted when empty.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extrinsics_skipped: Vec<crate::extrinsics::SkippedMethod>,
 }
@@ -114,6 +218,13 @@ fn finite_or_null(v: f64) -> Value {
 
 impl CalibrationFile {
     /// The file of a calibration; `view_names` are the input views in order.
+    ///
+    /// `view_names` pairs with the calibration's per-view results by
+    /// position; if the lengths differ, `views` gets the shorter count.
+    /// `camera`, `aggregation`, `extrinsics` and `extrinsics_skipped` start
+    /// empty for the caller to fill. Non-finite figures (a singular
+    /// covariance, say) are kept as they are and become null in
+    /// [`Self::to_json`].
     pub fn new(cal: &Calibration, view_names: &[String], options: &CalibrationOptions) -> Self {
         let model = cal.camera.model;
         let names = model.param_names();
@@ -225,6 +336,10 @@ impl CalibrationFile {
     }
 
     /// Pretty JSON with a trailing newline. Non-finite numbers become null.
+    ///
+    /// Deterministic: the same file gives the same bytes (keys in field
+    /// order, `std_dev` in parameter order), which is what lets the pipeline
+    /// and `rigcal solve-session` be compared byte for byte.
     pub fn to_json(&self) -> String {
         let mut s = serde_json::to_string_pretty(self).expect("calibration file serializes");
         s.push('\n');
@@ -233,6 +348,13 @@ impl CalibrationFile {
 }
 
 /// The aggregation section from per-run results.
+///
+/// `filtered` is the z-score-filtered mean of each parameter of `model`, in
+/// parameter-vector order (`[fx, fy, cx, cy, distortion...]`), one entry
+/// per parameter; `threshold` is the `|z|` limit that produced it and
+/// `run_size` the views per run, both only recorded. Panics when `filtered`
+/// has fewer than four entries (the caller builds it from at least one
+/// successful run, which always has them all).
 pub fn aggregation_section(
     model: rigcal_math::CameraModel,
     run_size: usize,

@@ -19,47 +19,82 @@ use serde::{Deserialize, Serialize};
 
 use crate::ReportError;
 
+/// `board`: the chessboard the corners belong to. Unknown keys are errors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BoardSpec {
+    /// Inner corners per row (OpenCV's pattern width), at least 2.
     pub cols: usize,
+    /// Inner corners per column, at least 2 (`cols * rows` at most 10000).
     pub rows: usize,
+    /// Side of one square, metres; positive and finite.
     pub square_m: f64,
 }
 
+/// One image's corners. Unknown keys are errors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CornersView {
+    /// The view's name (the image file name for `rigcal detect`); it names
+    /// the view in calibration.json and in error messages.
     pub name: String,
+    /// `cols * rows` entries in the board's row-major order (`row * cols +
+    /// col`): `[u, v]` in pixels, OpenCV pixel convention (the centre of
+    /// the top-left pixel is `(0, 0)`), or null where the corner was not
+    /// seen. Positions must be finite; they are not checked against
+    /// `image_size`.
     pub corners: Vec<Option<[f64; 2]>>,
+    /// Written by `rigcal detect`: every corner was found. Ignored on input.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub found: Option<bool>,
+    /// Written by `rigcal detect`: some corners were found and labelled
+    /// without ambiguity, not all. Ignored on input.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub partial: Option<bool>,
+    /// Written by `rigcal detect`: median 10-90 % edge width over the
+    /// board, pixels (lower is sharper, about 1.3 in focus; see
+    /// `rigcal_detect::Detection::sharpness`). Ignored on input.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sharpness: Option<f64>,
+    /// Written by `rigcal detect`: wall time in the detector for this
+    /// image, milliseconds, decoding excluded (differs from run to run).
+    /// Ignored on input.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detect_ms: Option<f64>,
 }
 
+/// A whole corners.json document as written and read, before validation
+/// ([`CornersFile::validate`] turns it into a [`CornerSet`]). Unknown keys
+/// are errors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CornersFile {
+    /// `[width, height]` of every view, pixels; both positive.
     pub image_size: [u32; 2],
+    /// The board all views show.
     pub board: BoardSpec,
+    /// One entry per image, in the order they are calibrated.
     pub views: Vec<CornersView>,
 }
 
 /// A validated corners file: the board, image size and views for the solver.
 #[derive(Debug, Clone)]
 pub struct CornerSet {
+    /// The board, checked (at least 2x2, square size positive and finite).
     pub board: Board,
+    /// `[width, height]` in pixels, both positive.
     pub image_size: [u32; 2],
+    /// The views in file order, each with exactly `board.corner_count()`
+    /// finite corners or `None`s; views without any corner are kept (the
+    /// solver reports them as unused).
     pub views: Vec<ViewObservation>,
 }
 
 impl CornersFile {
     /// Parse and validate a corners.json document; `path` names it in errors.
+    ///
+    /// Malformed JSON, unknown keys and everything
+    /// [`validate`](Self::validate) refuses are [`ReportError::Format`].
     pub fn parse(path: &Path, text: &str) -> Result<CornerSet, ReportError> {
         let fmt = |message: String| ReportError::Format {
             path: path.to_path_buf(),
@@ -71,6 +106,9 @@ impl CornersFile {
     }
 
     /// Read, parse and validate a corners.json file.
+    ///
+    /// A file that cannot be read (or is not UTF-8) is [`ReportError::Io`];
+    /// the rest as [`parse`](Self::parse).
     pub fn load(path: &Path) -> Result<CornerSet, ReportError> {
         let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io {
             path: path.to_path_buf(),
@@ -80,6 +118,11 @@ impl CornersFile {
     }
 
     /// Check the document and turn it into solver input.
+    ///
+    /// Fails, with a message naming the view and corner where there is one,
+    /// on an invalid board, a zero image side, a view whose corner count is
+    /// not `cols * rows`, or a non-finite corner. The `rigcal detect` extras
+    /// (`found`, `partial`, `sharpness`, `detect_ms`) are not looked at.
     pub fn validate(&self) -> Result<CornerSet, String> {
         let board = Board::new(self.board.cols, self.board.rows, self.board.square_m)
             .map_err(|e| format!("board: {e}"))?;

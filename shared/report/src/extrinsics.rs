@@ -15,30 +15,55 @@ use nalgebra::Isometry3;
 use rigcal_math::extrinsics::{AxisStdDev, Extrinsic, Method};
 use serde::{Deserialize, Serialize};
 
+/// `std_dev` of an entry: 1-sigma per axis of the parent frame, null where
+/// the method gives none (or the figure is not finite).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StdDevEntry {
+    /// Translation along the parent's x axis, millimetres.
     pub x_mm: Option<f64>,
+    /// Translation along the parent's y axis, millimetres.
     pub y_mm: Option<f64>,
+    /// Translation along the parent's z axis, millimetres.
     pub z_mm: Option<f64>,
+    /// Small rotation about the parent's x axis, degrees.
     pub roll_deg: Option<f64>,
+    /// Small rotation about the parent's y axis, degrees.
     pub pitch_deg: Option<f64>,
+    /// Small rotation about the parent's z axis, degrees (for `base`: about
+    /// the vertical, whatever the camera's optical axes are).
     pub yaw_deg: Option<f64>,
 }
 
+/// One transform estimate, `parent_from_child`, with its uncertainty.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExtrinsicEntry {
+    /// The frame points are mapped into: `base` or `camera_<id>`.
     pub parent: String,
+    /// The frame points are mapped from: `camera_<id>`.
     pub child: String,
+    /// How it was estimated: `paper`, `se3`, `fused`, `hand_eye`, `stereo`
+    /// (see the README's methods table), or `truth` in truth.json.
     pub method: String,
+    /// 4x4 row-major homogeneous transform mapping child-frame points into
+    /// the parent frame (`p_parent = matrix * p_child`), translation in
+    /// metres, last row `[0, 0, 0, 1]`.
     pub matrix: [[f64; 4]; 4],
+    /// Per-axis 1-sigma.
     pub std_dev: StdDevEntry,
+    /// 6x6 row-major covariance in the left-perturbation tangent of
+    /// `matrix`, order `[dw_x, dw_y, dw_z, dt_x, dt_y, dt_z]` about and
+    /// along the parent's axes (rad, m; see `shared/math/CONVENTIONS.md`);
+    /// absent when the method gives none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub covariance: Option<Vec<Vec<f64>>>,
+    /// What a reader should know about this estimate (assumptions, retries,
+    /// what limits it), as sentences; may be empty.
     #[serde(default)]
     pub notes: Vec<String>,
 }
 
-/// Row-major 4x4 of a transform.
+/// Row-major 4x4 of a transform: `matrix[r][c]` is row `r`, column `c` of
+/// its homogeneous matrix (translation in column 3).
 pub fn matrix_of(t: &Isometry3<f64>) -> [[f64; 4]; 4] {
     let m = t.to_homogeneous();
     let mut out = [[0.0; 4]; 4];
@@ -102,6 +127,11 @@ impl ExtrinsicEntry {
     }
 
     /// The transform back from the matrix (for tests and tools).
+    ///
+    /// The rotation block is taken as it is and converted to the nearest
+    /// unit quaternion; the last row is ignored. A matrix that is far from a
+    /// rotation (hand-edited, say) gives a meaningless rotation, not an
+    /// error.
     pub fn isometry(&self) -> Isometry3<f64> {
         let m = nalgebra::Matrix4::from_fn(|r, c| self.matrix[r][c]);
         let rot = nalgebra::Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
@@ -115,12 +145,18 @@ impl ExtrinsicEntry {
 /// A method that could not run, as an entry's note-only counterpart.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SkippedMethod {
+    /// The method's name, as in [`ExtrinsicEntry::method`].
     pub method: String,
+    /// The frame it would have estimated (`camera_<id>`).
     pub child: String,
+    /// Why it could not run, as a sentence (too few views, unobservable
+    /// yaw, no `[scene]`, ...).
     pub reason: String,
 }
 
 impl SkippedMethod {
+    /// The entry for `method` skipped on `child` (a frame name,
+    /// `camera_<id>`) because of `reason`.
     pub fn new(method: Method, child: &str, reason: impl Into<String>) -> Self {
         Self {
             method: method.name().to_string(),

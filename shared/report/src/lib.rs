@@ -3,6 +3,8 @@
 //! * [`corners`]: `corners.json`, what `rigcal detect --json` writes and
 //!   `rigcal calibrate --corners` reads.
 //! * [`calibration`]: `calibration.json`, the result of a calibration.
+//! * [`extrinsics`]: the `extrinsics` entries of calibration.json,
+//!   summary.json and truth.json (a transform, its method and uncertainty).
 //! * [`write_atomic`]: every result file is written to a temporary file in
 //!   the same directory, synced and renamed over the target, so a crash never
 //!   leaves a half-written calibration.
@@ -17,17 +19,37 @@ use std::path::{Path, PathBuf};
 /// An I/O or format error, naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
+    /// Reading or writing `path` failed (for [`write_atomic`]: creating the
+    /// directory, writing or syncing the temporary file, or the rename).
     #[error("{path}: {source}")]
     Io {
+        /// The file the operation was about (the target, not the temporary
+        /// file).
         path: PathBuf,
+        /// What the operating system reported.
         #[source]
         source: std::io::Error,
     },
+    /// `path` was read but is not a valid document of its kind (bad JSON,
+    /// a wrong corner count, a non-finite corner, an invalid board, ...).
     #[error("{path}: {message}")]
-    Format { path: PathBuf, message: String },
+    Format {
+        /// The file that was parsed (as the caller named it).
+        path: PathBuf,
+        /// What is wrong, naming the view or key where there is one.
+        message: String,
+    },
 }
 
 /// Write `bytes` to `path` atomically: temp file beside it, fsync, rename.
+///
+/// Missing parent directories are created; a path without a directory
+/// writes into the current one. The temporary file is
+/// `.<file name>.tmp-<pid>` in the target's directory (same file system, so
+/// the rename is atomic), removed again on failure. Readers see either the
+/// old file or the new one, never part of it. Two processes writing the same
+/// path race like any rename: the last one wins, whole. A path without a
+/// file name (`/`, `..`) is an [`ReportError::Io`] error, not a panic.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
     let io = |source| ReportError::Io {
         path: path.to_path_buf(),
