@@ -44,14 +44,24 @@ pub const IMAGE_EXTENSIONS: &[&str] = &[
     "jpg", "jpeg", "png", "pgm", "ppm", "pnm", "pbm", "tif", "tiff", "bmp",
 ];
 
+/// Why bytes or a file could not be turned into gray pixels. The message
+/// does not name the file: callers that have a path add it.
 #[derive(Debug, thiserror::Error)]
 pub enum DecodeError {
+    /// The file could not be read ([`read_gray`] only).
     #[error("cannot read: {0}")]
     Io(#[from] std::io::Error),
+    /// The first bytes are not a format rigcal decodes (empty input
+    /// included).
     #[error("not an image (unknown format)")]
     UnknownFormat,
+    /// A JPEG without an end-of-image marker after its last scan: cut off,
+    /// so refused rather than decoded with grey rows.
     #[error("truncated JPEG: no end-of-image marker after the last scan")]
     TruncatedJpeg,
+    /// The decoder failed: corrupt data, an image over [`MAX_SIDE`] or
+    /// [`MAX_ALLOC`], or an unsupported variant of a known format; the
+    /// decoder's own message.
     #[error("cannot decode: {0}")]
     Decode(String),
 }
@@ -59,7 +69,9 @@ pub enum DecodeError {
 /// The encoding of an image, from its first bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Encoding {
+    /// JPEG (JFIF or EXIF), starts with FF D8 FF.
     Jpeg,
+    /// PNG.
     Png,
     /// Any other format the decoder reads (PNM, TIFF, BMP).
     Other,
@@ -91,6 +103,12 @@ pub fn has_image_extension(path: &Path) -> bool {
 }
 
 /// Decodes an image to 8-bit gray.
+///
+/// Gray images come out as they are (deeper than 8 bits: scaled to 8
+/// bits; alpha dropped); colour ones are converted with OpenCV's BT.601
+/// weights (`cv::cvtColor(.., COLOR_RGB2GRAY)`), alpha dropped, not
+/// composited. The result is tightly packed: `width * height` bytes,
+/// row-major, row 0 at the top. Errors as listed at [`DecodeError`].
 pub fn decode_gray(bytes: &[u8]) -> Result<GrayBuffer, DecodeError> {
     let (encoding, format) = format_of(bytes).ok_or(DecodeError::UnknownFormat)?;
     if encoding == Encoding::Jpeg && !jpeg_is_complete(bytes) {
@@ -130,7 +148,8 @@ fn format_of(bytes: &[u8]) -> Option<(Encoding, image::ImageFormat)> {
     Some((encoding, format))
 }
 
-/// Reads and decodes an image file to 8-bit gray.
+/// Reads and decodes an image file to 8-bit gray, as [`decode_gray`]. The
+/// format comes from the bytes, not the extension.
 pub fn read_gray(path: &Path) -> Result<GrayBuffer, DecodeError> {
     decode_gray(&std::fs::read(path)?)
 }
