@@ -1,3 +1,14 @@
+//! A probe for tuning the detector on hard rendered views:
+//! `detect_probe [noise=SIGMA] [blur=SIGMA] [vig=V] [grad=LEVELS] [dark=LEVEL] [light=LEVEL]`
+//! starts from `RenderParams::hard()`, applies the overrides (see
+//! `rigcal_detect::render::RenderParams` for their units), renders four
+//! seeded 1280x720 views of the 9x6 board (tilt up to 45 deg) through
+//! `issue_camera()` and prints, per view, the corners found, their RMS and
+//! mean error against the truth (pixels), the sharpness and the mean
+//! `sigma_px`. Environment: `RS` / `RR` override `refine_smooth_sigma` /
+//! `max_refine_radius` (pixels), `LOOP=N` runs N extra detections per view
+//! (for a profiler). Unknown keys are ignored; a malformed argument panics
+//! (a developer tool, not product input).
 use rigcal_detect::render::{issue_camera, render_view, RenderParams};
 use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig};
 use rigcal_math::{synth, Board};

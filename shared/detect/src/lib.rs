@@ -91,12 +91,33 @@ pub use image::{rgb_to_gray, GrayBuffer, GrayImage};
 /// Errors of the detector: only malformed buffers and invalid settings.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DetectError {
+    /// The buffer is shorter than `height` rows of `stride` bytes need (the
+    /// last row only needs `width`).
     #[error("the image buffer holds {got} bytes but its geometry needs {needed}")]
-    BufferTooSmall { needed: usize, got: usize },
+    BufferTooSmall {
+        /// Bytes the geometry needs: `(height - 1) * stride + width` for a
+        /// view, `width * height * 3` for RGB; `usize::MAX` when that
+        /// overflows.
+        needed: usize,
+        /// Bytes the buffer holds.
+        got: usize,
+    },
+    /// Rows would overlap: the stride is less than the width.
     #[error("the row stride ({stride}) is smaller than the width ({width})")]
-    StrideTooSmall { width: usize, stride: usize },
+    StrideTooSmall {
+        /// Image width, pixels (= bytes per row).
+        width: usize,
+        /// Bytes from one row to the next, as given.
+        stride: usize,
+    },
+    /// A [`BoardSize`] side outside 2..=64 inner corners.
     #[error("a board needs at least 2x2 and at most 64x64 inner corners, not {cols}x{rows}")]
-    InvalidBoardSize { cols: usize, rows: usize },
+    InvalidBoardSize {
+        /// Inner corners per row, as requested.
+        cols: usize,
+        /// Inner corners per column, as requested.
+        rows: usize,
+    },
 }
 
 /// Board size in inner corners; cannot be wrong once constructed.
