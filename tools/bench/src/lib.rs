@@ -8,10 +8,19 @@ use rigcal_math::{Board, Camera};
 
 /// One synthetic data set: truth, board and noisy views.
 pub struct Trial {
+    /// The seed the poses and the noise were drawn from; the same seed
+    /// gives the same trial, bit for bit.
     pub seed: u64,
+    /// The camera the corners were projected with
+    /// (`rigcal_math::synth::default_camera`: fx = fy = 900 px, brown5).
     pub truth: Camera,
+    /// The 9x6 board with 30 mm squares.
     pub board: Board,
+    /// `[width, height]`, pixels: `[1280, 720]`.
     pub image_size: [u32; 2],
+    /// The noisy observations, named `view000`, `view001`, ...; corners in
+    /// pixels, OpenCV pixel convention, `None` where a corner does not
+    /// project.
     pub views: Vec<ViewObservation>,
 }
 
@@ -53,7 +62,8 @@ pub fn corners_json(t: &Trial) -> serde_json::Value {
     })
 }
 
-/// Median wall time (ms) of `f` over `repeats` runs.
+/// Median wall time (ms) of `f` over `repeats` runs (the upper median for
+/// an even count). Panics when `repeats` is 0.
 pub fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
     let mut times: Vec<f64> = (0..repeats)
         .map(|_| {
