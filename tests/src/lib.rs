@@ -10,6 +10,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
+/// The workspace root (the parent of `tests/`): where `rigcal` runs from,
+/// so `pipeline.toml` and `data/` resolve as in the README.
 pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
@@ -23,6 +25,8 @@ pub fn bin_dir() -> PathBuf {
     exe.parent().and_then(Path::parent).unwrap().to_path_buf()
 }
 
+/// The built binary `name` (`rigcal`, `rigcal-replay`, ...) in
+/// [`bin_dir`]; panics, saying how to build it, when it is not there.
 pub fn bin(name: &str) -> PathBuf {
     let p = bin_dir().join(name);
     assert!(p.exists(), "{} is not built: run `cargo build --release --workspace` (cargo test --release --workspace builds it too)", p.display());
@@ -31,13 +35,21 @@ pub fn bin(name: &str) -> PathBuf {
 
 /// A private iceoryx2 isolation and scratch directory for one test.
 pub struct Sandbox {
+    /// Scratch directory, deleted when the sandbox drops: holds the
+    /// iceoryx2 root ([`Sandbox::iox_root`]) and what the test writes
+    /// through [`Sandbox::path`].
     pub dir: tempfile::TempDir,
+    /// iceoryx2 name prefix (`RIGCAL_IOX2_PREFIX`), unique per process and
+    /// sandbox (`rt<pid>_<n>_<tag>_`), so tests running at once never share
+    /// a service; the `/dev/shm` files starting with it are removed on drop.
     pub prefix: String,
 }
 
 static COUNTER: AtomicUsize = AtomicUsize::new(0);
 
 impl Sandbox {
+    /// A fresh sandbox; `tag` goes into the prefix, so leftovers in
+    /// `/dev/shm` name the test that made them.
     pub fn new(tag: &str) -> Self {
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
         Self {
@@ -45,9 +57,11 @@ impl Sandbox {
             prefix: format!("rt{}_{n}_{tag}_", std::process::id()),
         }
     }
+    /// `p` inside the scratch directory (nothing is created).
     pub fn path(&self, p: &str) -> PathBuf {
         self.dir.path().join(p)
     }
+    /// `<dir>/iox2`, the iceoryx2 root directory (`RIGCAL_IOX2_ROOT`).
     pub fn iox_root(&self) -> PathBuf {
         self.path("iox2")
     }
@@ -176,12 +190,16 @@ pub fn wait_until(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
     false
 }
 
+/// Lines in a text file, 0 while it does not exist or cannot be read (for
+/// polling a journal or log a running pipeline appends to).
 pub fn lines_in(path: &Path) -> usize {
     std::fs::read_to_string(path)
         .map(|t| t.lines().count())
         .unwrap_or(0)
 }
 
+/// Sends `signal` (`libc::SIGKILL`, `libc::SIGINT`, ...) to `pid`; a
+/// process that is already gone is not an error.
 pub fn kill(pid: u32, signal: i32) {
     unsafe { libc::kill(pid as i32, signal) };
 }
@@ -215,10 +233,12 @@ pub fn default_pipeline_with(replacements: &[(&str, &str)]) -> String {
     text
 }
 
+/// The bytes of a file the test expects to exist; panics naming it.
 pub fn read(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
+/// A finished process's stderr as text (invalid UTF-8 replaced).
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
