@@ -14,6 +14,7 @@ pub mod camera;
 pub mod extrinsics;
 pub mod handeye;
 pub mod homography;
+pub mod loss;
 pub mod lsq;
 pub mod pnp;
 pub mod so3;
@@ -30,12 +31,24 @@ pub use camera::{Camera, CameraModel};
 /// Errors of the math crate. Each reads as a sentence.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MathError {
+    /// A board rigcal cannot use (fewer than 2x2 or more than 10000 inner
+    /// corners, a square size that is not positive); the message says which.
     #[error("invalid board: {0}")]
     InvalidBoard(String),
+    /// Camera parameters of the wrong count for the model, or not finite;
+    /// the message says which.
     #[error("invalid camera: {0}")]
     InvalidCamera(String),
+    /// The iterative inversion of the distortion did not converge.
     #[error(
         "undistortion did not converge at pixel ({u:.3}, {v:.3}) after {iterations} iterations"
     )]
-    UnprojectDiverged { u: f64, v: f64, iterations: usize },
+    UnprojectDiverged {
+        /// The pixel's column.
+        u: f64,
+        /// The pixel's row.
+        v: f64,
+        /// Iterations run.
+        iterations: usize,
+    },
 }

@@ -12,10 +12,14 @@
 //!
 //! Residuals must be whitened by the problem (divided by their standard
 //! deviation), so `(J^T J)^-1` at the solution is the covariance of the
-//! parameters. A robust loss is applied per block on the block's residual
-//! norm (IRLS), for blocks the problem marks robust.
+//! parameters. A robust loss ([`RobustLoss`], the same one the intrinsics
+//! solver uses) is applied per block on the block's whitened residual norm
+//! (IRLS), for blocks the problem marks robust: its parameter is therefore
+//! in standard deviations, not pixels.
 
 use nalgebra::{DMatrix, DVector};
+
+use crate::loss::RobustLoss;
 
 /// What a problem provides.
 pub trait BlockProblem {
@@ -50,46 +54,10 @@ pub trait BlockProblem {
     }
 }
 
-/// Robust loss on a block's whitened residual norm.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Loss {
-    Squared,
-    /// Quadratic up to `k` (whitened units), linear beyond.
-    Huber(f64),
-}
-
-impl Loss {
-    fn weight(&self, norm: f64) -> f64 {
-        match *self {
-            Loss::Squared => 1.0,
-            Loss::Huber(k) => {
-                if norm <= k {
-                    1.0
-                } else {
-                    k / norm
-                }
-            }
-        }
-    }
-
-    fn cost(&self, sq: f64) -> f64 {
-        match *self {
-            Loss::Squared => 0.5 * sq,
-            Loss::Huber(k) => {
-                let n = sq.sqrt();
-                if n <= k {
-                    0.5 * sq
-                } else {
-                    k * n - 0.5 * k * k
-                }
-            }
-        }
-    }
-}
-
 /// The outcome of [`solve`].
 #[derive(Debug, Clone)]
 pub struct Solution<S> {
+    /// The state at the minimum (the last accepted step).
     pub state: S,
     /// `(J^T W J)^-1` at the solution (whitened residuals: the covariance).
     /// `None` when the information matrix is singular.
@@ -98,17 +66,30 @@ pub struct Solution<S> {
     pub information: DMatrix<f64>,
     /// Final cost (sum of the loss over blocks).
     pub cost: f64,
-    /// Number of residual components and their sum of squares.
+    /// Number of residual components, over every block.
     pub residual_count: usize,
+    /// Sum of squares of every whitened residual component (no loss applied).
     pub sum_squares: f64,
+    /// Iterations run (each one linearization).
     pub iterations: usize,
+    /// False when the iteration limit stopped the solve.
     pub converged: bool,
+}
+
+/// The loss of one block: `loss` where the problem marks the block robust,
+/// plain least squares elsewhere.
+fn block_loss<P: BlockProblem>(p: &P, block: usize, loss: RobustLoss) -> RobustLoss {
+    if p.block_is_robust(block) {
+        loss
+    } else {
+        RobustLoss::None
+    }
 }
 
 fn total_cost<P: BlockProblem>(
     p: &P,
     s: &P::State,
-    loss: Loss,
+    loss: RobustLoss,
     buf: &mut Vec<f64>,
 ) -> Option<(f64, f64, usize)> {
     let mut cost = 0.0;
@@ -125,11 +106,7 @@ fn total_cost<P: BlockProblem>(
         }
         sq_total += sq;
         count += buf.len();
-        cost += if p.block_is_robust(b) {
-            loss.cost(sq)
-        } else {
-            0.5 * sq
-        };
+        cost += block_loss(p, b, loss).cost(sq);
     }
     Some((cost, sq_total, count))
 }
@@ -137,7 +114,7 @@ fn total_cost<P: BlockProblem>(
 fn normal_equations<P: BlockProblem>(
     p: &P,
     s: &P::State,
-    loss: Loss,
+    loss: RobustLoss,
 ) -> Option<(DMatrix<f64>, DVector<f64>)> {
     let n = p.dimension();
     let mut h = DMatrix::zeros(n, n);
@@ -166,12 +143,7 @@ fn normal_equations<P: BlockProblem>(
                 jac[(row, col)] = (rp[row] - rm[row]) / (2.0 * step);
             }
         }
-        let norm = r0.iter().map(|r| r * r).sum::<f64>().sqrt();
-        let w = if p.block_is_robust(b) {
-            loss.weight(norm)
-        } else {
-            1.0
-        };
+        let w = block_loss(p, b, loss).weight(r0.iter().map(|r| r * r).sum::<f64>());
         for (ci, &i) in params.iter().enumerate() {
             let mut gi = 0.0;
             for row in 0..m {
@@ -218,11 +190,14 @@ pub fn information_inverse(h: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     Some(DMatrix::from_fn(n, n, |i, j| inv[(i, j)] * d[i] * d[j]))
 }
 
-/// Minimize the problem from `initial`.
+/// Minimize the problem from `initial` with `loss` on the robust blocks
+/// (its parameter in standard deviations: the residuals are whitened).
+/// `None` when the initial state has no finite cost or the normal equations
+/// cannot be formed at a state (a block that cannot be evaluated).
 pub fn solve<P: BlockProblem>(
     p: &P,
     initial: P::State,
-    loss: Loss,
+    loss: RobustLoss,
     max_iterations: usize,
 ) -> Option<Solution<P::State>> {
     let mut buf = Vec::new();
@@ -322,7 +297,7 @@ mod tests {
             ys,
             sigma: 0.01,
         };
-        let sol = solve(&p, DVector::from_vec(vec![1.0, 0.1]), Loss::Squared, 100).unwrap();
+        let sol = solve(&p, DVector::from_vec(vec![1.0, 0.1]), RobustLoss::None, 100).unwrap();
         assert!((sol.state[0] - 2.0).abs() < 1e-9 && (sol.state[1] - 0.7).abs() < 1e-9);
         let cov = sol.covariance.unwrap();
         assert!(cov[(0, 0)] > 0.0 && cov[(0, 0)].sqrt() < 0.01);

@@ -18,7 +18,8 @@ use crate::calibrate::{
     calibrate, Calibration, CalibrationError, CalibrationOptions, ViewObservation,
 };
 use crate::extrinsics::{average_poses, AxisStdDev, Extrinsic, Method};
-use crate::lsq::{self, BlockProblem, Loss};
+use crate::loss::RobustLoss;
+use crate::lsq::{self, BlockProblem};
 use crate::so3::perturb_left;
 use crate::{Board, Camera};
 
@@ -283,12 +284,18 @@ pub fn stereo_calibrate(
     // the information matrix stays invertible (their rows are otherwise empty).
     // The mono calibrations' loss carries over (in whitened units); outliers
     // they removed stay out.
+    // lsq's residuals are whitened, so the pixel parameter is divided by
+    // the larger sigma. A Cauchy loss becomes a Huber loss at the same scale
+    // (as the module docs say), although lsq could now apply Cauchy itself:
+    // switching would change every stereo result solved with --loss cauchy.
     let loss = match options.loss {
-        crate::calibrate::RobustLoss::None => Loss::Squared,
-        crate::calibrate::RobustLoss::Huber { threshold_px }
-        | crate::calibrate::RobustLoss::Cauchy {
+        RobustLoss::None => RobustLoss::None,
+        RobustLoss::Huber { threshold_px }
+        | RobustLoss::Cauchy {
             scale_px: threshold_px,
-        } => Loss::Huber(threshold_px / problem.sigma[0].max(problem.sigma[1])),
+        } => RobustLoss::Huber {
+            threshold_px: threshold_px / problem.sigma[0].max(problem.sigma[1]),
+        },
     };
     let sol = lsq::solve(&problem, state, loss, 100).ok_or(StereoError::SolveFailed)?;
     let n = sol.information.nrows();

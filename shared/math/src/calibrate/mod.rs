@@ -1,0 +1,596 @@
+//! Intrinsic calibration of one camera from views of a planar board.
+//!
+//! # Contract
+//! [`calibrate`] takes the board, the image size and the corners seen in
+//! each view, and returns the camera, every used view's board pose and
+//! residuals, the parameter covariance and what was removed or is doubtful
+//! ([`Calibration`]); or a [`CalibrationError`] when the input is malformed
+//! (wrong corner count, a non-finite corner, a zero image size) or too thin
+//! (fewer than 3 usable views, listing why each unusable view was dropped).
+//! Nearly parallel views, a poorly determined focal length and parameters
+//! not distinguishable from zero are [`CalibrationWarning`]s on an otherwise
+//! returned result: the covariance says how little is known. Bad input
+//! never panics.
+//!
+//! # Stages and where they live
+//! 1. Initialization (here): a homography per view, Zhang's closed form (or
+//!    a focal sweep), a pose per view, linear radial distortion.
+//! 2. `lm`: Levenberg-Marquardt over the free intrinsics and every view's
+//!    pose, by the Schur complement on the intrinsics (cost linear in the
+//!    number of views, no dense Jacobian), under the robust loss
+//!    [`RobustLoss`] (the crate's one loss, [`crate::loss`]).
+//! 3. `outliers`: reject a view or outlier corners, solve again, up to
+//!    [`OutlierRejection::max_rounds`] times.
+//! 4. `uncertainty`: covariance `s^2 S^-1` of the parameters, standard
+//!    deviations, projection uncertainty, degeneracy warnings.
+//!
+//! The key design decision: the bundle adjustment has its own solver with
+//! analytic Jacobians and the Schur complement rather than the generic
+//! [`crate::lsq`] engine, because it must stay fast for hundreds of views.
+//!
+//! ```
+//! use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
+//! use rigcal_math::{synth, Board};
+//!
+//! let mut rng = synth::rng(1);
+//! let truth = synth::default_camera();
+//! let board = Board::new(9, 6, 0.03).unwrap();
+//! let spec = synth::PoseSpec::default();
+//! let poses = synth::board_poses(&mut rng, &truth, [1280, 720], &board, &spec, 10);
+//! let views: Vec<ViewObservation> = synth::observe(&mut rng, &truth, [1280, 720], &board, &poses, 0.0)
+//!     .into_iter()
+//!     .enumerate()
+//!     .map(|(i, corners)| ViewObservation { name: format!("view{i}"), corners })
+//!     .collect();
+//! let cal = calibrate(&board, [1280, 720], &views, &CalibrationOptions::default()).unwrap();
+//! assert!((cal.camera.fx - truth.fx).abs() < 1e-3);
+//! assert!(cal.std_dev("fx").unwrap() >= 0.0);
+//! ```
+
+use nalgebra::{DMatrix, Isometry3, Vector2};
+
+use crate::camera::{Camera, CameraModel};
+use crate::homography;
+use crate::zhang::{self, InitMethod};
+use crate::Board;
+
+mod lm;
+mod outliers;
+mod uncertainty;
+
+use lm::{levenberg_marquardt, Parameterization, SolverView};
+pub use crate::loss::RobustLoss;
+pub use outliers::OutlierRejection;
+use outliers::reject_outliers;
+
+/// The corners seen in one view: `board.corner_count()` entries, row-major,
+/// `None` where a corner was not seen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewObservation {
+    /// The view's name (an image file name), used in removals and errors.
+    pub name: String,
+    /// Observed pixel of each board corner, row-major; `None` = not seen.
+    pub corners: Vec<Option<Vector2<f64>>>,
+}
+
+/// Which parameters are held fixed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FixedParameters {
+    /// Hold `k3` at its initial value (zero unless an initial camera is given).
+    pub k3: bool,
+    /// Hold `fx / fy` at its initial value (1 unless an initial camera is given).
+    pub aspect_ratio: bool,
+    /// Hold `p1 = p2 = 0`.
+    pub zero_tangential: bool,
+    /// Hold `cx, cy` at their initial values (the image centre unless given).
+    pub principal_point: bool,
+}
+
+/// Options of [`calibrate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrationOptions {
+    /// The camera model to fit.
+    pub model: CameraModel,
+    /// Parameters held at their initial values.
+    pub fix: FixedParameters,
+    /// Robust loss on each corner's 2-D residual norm, in pixels.
+    pub loss: RobustLoss,
+    /// Rules of the reject-and-resolve rounds.
+    pub outliers: OutlierRejection,
+    /// Iteration limit of each Levenberg-Marquardt run (one per round).
+    pub max_iterations: usize,
+    /// Start from this camera instead of Zhang's closed form.
+    pub initial: Option<Camera>,
+    /// Views whose board normals all lie within this angle of each other are
+    /// called nearly parallel (a focal-length degeneracy).
+    pub parallel_views_deg: f64,
+    /// A relative standard deviation of `fx` above this is called ill-conditioned.
+    pub focal_rel_std_warning: f64,
+}
+
+impl Default for CalibrationOptions {
+    fn default() -> Self {
+        Self {
+            model: CameraModel::Brown5,
+            fix: FixedParameters::default(),
+            loss: RobustLoss::None,
+            outliers: OutlierRejection::default(),
+            max_iterations: 100,
+            initial: None,
+            parallel_views_deg: 20.0,
+            focal_rel_std_warning: 0.01,
+        }
+    }
+}
+
+/// Why calibration could not produce a result.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    /// A view's corner list does not match the board.
+    #[error("view '{view}' has {got} corners, the {cols}x{rows} board has {expected}")]
+    WrongCornerCount {
+        /// The view's name.
+        view: String,
+        /// `cols * rows`.
+        expected: usize,
+        /// Entries in the view's corner list.
+        got: usize,
+        /// Inner corners per board row.
+        cols: usize,
+        /// Inner corners per board column.
+        rows: usize,
+    },
+    /// A seen corner has a NaN or infinite coordinate.
+    #[error("view '{view}' corner {corner} is not a finite pixel")]
+    NonFiniteCorner {
+        /// The view's name.
+        view: String,
+        /// The corner's row-major index.
+        corner: usize,
+    },
+    /// Fewer views than the closed form needs survived the checks.
+    #[error("calibration needs at least {need} usable views, got {got}{}", format_rejected(.rejected))]
+    TooFewViews {
+        /// Views needed (3).
+        need: usize,
+        /// Usable views.
+        got: usize,
+        /// `(view, reason)` of every view that could not be used.
+        rejected: Vec<(String, String)>,
+    },
+    /// Width or height is zero (`width, height` in pixels).
+    #[error("the image size must be positive, got {0}x{1}")]
+    InvalidImageSize(u32, u32),
+    /// Neither Zhang's closed form nor the focal sweep gave a camera, or a
+    /// view has no pose for it; the message says which.
+    #[error("no initial intrinsics: {0}")]
+    InitializationFailed(String),
+    /// The cost became non-finite (a corner behind the camera).
+    #[error("the optimization diverged (non-finite cost)")]
+    Diverged,
+}
+
+fn format_rejected(rejected: &[(String, String)]) -> String {
+    if rejected.is_empty() {
+        return String::new();
+    }
+    let list: Vec<String> = rejected
+        .iter()
+        .map(|(v, r)| format!("'{v}': {r}"))
+        .collect();
+    format!(" (unusable: {})", list.join("; "))
+}
+
+/// Something the caller should know about a result.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CalibrationWarning {
+    /// All board normals lie within `max_angle_deg` of each other: the focal
+    /// length is confounded with the board distance.
+    NearlyParallelViews {
+        /// Largest angle between two views' board normals, degrees.
+        max_angle_deg: f64,
+    },
+    /// The focal length's relative standard deviation is large.
+    IllConditionedFocalLength {
+        /// The estimated `fx`, pixels.
+        fx: f64,
+        /// Its standard deviation, pixels.
+        std_dev: f64,
+    },
+    /// A distortion parameter is not distinguishable from zero.
+    UndeterminedParameter {
+        /// The parameter's name (`"k3"`, `"p1"`, ...).
+        name: &'static str,
+        /// Its estimate.
+        value: f64,
+        /// Its standard deviation (at least `|value|`).
+        std_dev: f64,
+    },
+    /// Zhang's closed form was not physical; the principal point started at the image centre.
+    ClosedFormFallback,
+    /// The optimizer stopped at its iteration limit.
+    NotConverged {
+        /// Iterations run over every round.
+        iterations: usize,
+    },
+    /// Some combination of parameters has no information at all.
+    SingularCovariance,
+}
+
+impl CalibrationWarning {
+    /// A stable identifier for files.
+    pub fn code(&self) -> &'static str {
+        match self {
+            CalibrationWarning::NearlyParallelViews { .. } => "nearly_parallel_views",
+            CalibrationWarning::IllConditionedFocalLength { .. } => "ill_conditioned_focal_length",
+            CalibrationWarning::UndeterminedParameter { .. } => "undetermined_parameter",
+            CalibrationWarning::ClosedFormFallback => "closed_form_fallback",
+            CalibrationWarning::NotConverged { .. } => "not_converged",
+            CalibrationWarning::SingularCovariance => "singular_covariance",
+        }
+    }
+}
+
+impl std::fmt::Display for CalibrationWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CalibrationWarning::NearlyParallelViews { max_angle_deg } => write!(
+                f,
+                "all views are nearly parallel (board normals within {max_angle_deg:.1} deg of each other): \
+                 the focal length is poorly determined; add views with the board tilted 30-50 deg"
+            ),
+            CalibrationWarning::IllConditionedFocalLength { fx, std_dev } => write!(
+                f,
+                "the focal length is ill-conditioned: fx = {fx:.1} +- {std_dev:.1} px ({:.2}%)",
+                100.0 * std_dev / fx
+            ),
+            CalibrationWarning::UndeterminedParameter { name, value, std_dev } => {
+                let hint = match *name {
+                    "p1" | "p2" => "; consider --zero-tangential",
+                    "k3" => "; consider --fix-k3",
+                    _ => "; consider a simpler model",
+                };
+                write!(f, "{name} = {value:.3e} +- {std_dev:.1e} is not distinguishable from zero{hint}")
+            }
+            CalibrationWarning::ClosedFormFallback => write!(
+                f,
+                "Zhang's closed form gave no physical camera; started from the image centre instead"
+            ),
+            CalibrationWarning::NotConverged { iterations } => {
+                write!(f, "the optimizer did not converge within {iterations} iterations")
+            }
+            CalibrationWarning::SingularCovariance => write!(
+                f,
+                "the data do not determine every parameter (singular information matrix): fix parameters or use a simpler model"
+            ),
+        }
+    }
+}
+
+/// A corner or view removed as an outlier (or unusable).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Removal {
+    /// The view's name.
+    pub view: String,
+    /// The corner index, or `None` when the whole view was removed.
+    pub corner: Option<usize>,
+    /// Residual norm (corner) or view RMS, pixels, at removal; NaN if it never entered.
+    pub residual_px: f64,
+    /// Why, as a sentence with the threshold it exceeded.
+    pub reason: String,
+}
+
+/// The result of [`calibrate`].
+#[derive(Debug, Clone)]
+pub struct Calibration {
+    /// The calibrated camera.
+    pub camera: Camera,
+    /// `[width, height]`, pixels.
+    pub image_size: [u32; 2],
+    /// Per input view: its board pose, `None` for views not used.
+    pub camera_from_board: Vec<Option<Isometry3<f64>>>,
+    /// Per input view: RMS of its used corners, `None` for views not used.
+    pub view_rms_px: Vec<Option<f64>>,
+    /// Per input view and corner: observed minus projected, for corners used.
+    pub residuals: Vec<Vec<Option<Vector2<f64>>>>,
+    /// OpenCV's RMS: sqrt(sum |r|^2 / corners used).
+    pub rms_px: f64,
+    /// Corners in the final solve, over every used view.
+    pub corners_used: usize,
+    /// Residual standard deviation per coordinate (dof-corrected), pixels.
+    pub residual_sigma_px: f64,
+    /// Covariance of the full parameter vector `[fx, fy, cx, cy, dist..]`.
+    pub covariance: DMatrix<f64>,
+    /// Which parameters were held fixed.
+    pub fixed: Vec<bool>,
+    /// Views and corners left out, in the order they were removed.
+    pub removed: Vec<Removal>,
+    /// What the caller should know about the result.
+    pub warnings: Vec<CalibrationWarning>,
+    /// Levenberg-Marquardt iterations over every round.
+    pub iterations: usize,
+    /// Where the initial intrinsics came from.
+    pub init: InitMethod,
+}
+
+impl Calibration {
+    /// Number of views used in the final solve.
+    pub fn views_used(&self) -> usize {
+        self.camera_from_board
+            .iter()
+            .filter(|p| p.is_some())
+            .count()
+    }
+}
+
+/// Calibrate one camera. `views` are the input views in order; each must
+/// have `board.corner_count()` entries.
+pub fn calibrate(
+    board: &Board,
+    image_size: [u32; 2],
+    views: &[ViewObservation],
+    options: &CalibrationOptions,
+) -> Result<Calibration, CalibrationError> {
+    if image_size[0] == 0 || image_size[1] == 0 {
+        return Err(CalibrationError::InvalidImageSize(
+            image_size[0],
+            image_size[1],
+        ));
+    }
+    let object = board.object_points();
+    let mut removed = Vec::new();
+    let mut rejected = Vec::new();
+    let mut solver_views = Vec::new();
+    let mut homographies = Vec::new();
+    for (vi, view) in views.iter().enumerate() {
+        if view.corners.len() != board.corner_count() {
+            return Err(CalibrationError::WrongCornerCount {
+                view: view.name.clone(),
+                expected: board.corner_count(),
+                got: view.corners.len(),
+                cols: board.cols(),
+                rows: board.rows(),
+            });
+        }
+        let mut corners = Vec::new();
+        for (ci, c) in view.corners.iter().enumerate() {
+            if let Some(p) = c {
+                if !(p.x.is_finite() && p.y.is_finite()) {
+                    return Err(CalibrationError::NonFiniteCorner {
+                        view: view.name.clone(),
+                        corner: ci,
+                    });
+                }
+                corners.push((ci, object[ci], *p));
+            }
+        }
+        let plane: Vec<Vector2<f64>> = corners
+            .iter()
+            .map(|(_, o, _)| Vector2::new(o.x, o.y))
+            .collect();
+        let image: Vec<Vector2<f64>> = corners.iter().map(|(_, _, p)| *p).collect();
+        // The plain DLT is enough to start from: the bundle adjustment refines it.
+        match homography::dlt(&plane, &image) {
+            Ok(h) => {
+                homographies.push(h);
+                solver_views.push(SolverView {
+                    input_index: vi,
+                    corners,
+                    pose: Isometry3::identity(),
+                });
+            }
+            Err(e) => {
+                let reason = format!("no homography ({e})");
+                removed.push(Removal {
+                    view: view.name.clone(),
+                    corner: None,
+                    residual_px: f64::NAN,
+                    reason: reason.clone(),
+                });
+                rejected.push((view.name.clone(), reason));
+            }
+        }
+    }
+    const MIN_VIEWS: usize = 3;
+    if solver_views.len() < MIN_VIEWS {
+        return Err(CalibrationError::TooFewViews {
+            need: MIN_VIEWS,
+            got: solver_views.len(),
+            rejected,
+        });
+    }
+
+    // Initial camera.
+    let mut warnings = Vec::new();
+    let model = options.model;
+    let (mut camera, init) = match options.initial {
+        Some(c) => (c.with_model(model), InitMethod::Provided),
+        None => {
+            let (k, method) = match zhang::initial_intrinsics(&homographies, image_size) {
+                Some(found) => found,
+                None => {
+                    let pairs: Vec<_> = solver_views
+                        .iter()
+                        .map(|v| {
+                            (
+                                v.corners.iter().map(|c| c.1).collect(),
+                                v.corners.iter().map(|c| c.2).collect(),
+                            )
+                        })
+                        .collect();
+                    let k = zhang::focal_sweep(&pairs, image_size).ok_or_else(|| {
+                        CalibrationError::InitializationFailed(
+                            "no focal length gives a board pose for the views".into(),
+                        )
+                    })?;
+                    (k, InitMethod::FocalSweep)
+                }
+            };
+            if method != InitMethod::Zhang {
+                warnings.push(CalibrationWarning::ClosedFormFallback);
+            }
+            let mut c = Camera::from_params(model, &vec![0.0; model.param_len()])
+                .expect("zero params are finite");
+            c.fx = k.fx;
+            c.fy = k.fy;
+            c.cx = k.cx;
+            c.cy = k.cy;
+            (c, method)
+        }
+    };
+    if options.fix.principal_point && options.initial.is_none() {
+        camera.cx = (image_size[0] as f64 - 1.0) * 0.5;
+        camera.cy = (image_size[1] as f64 - 1.0) * 0.5;
+    }
+    let aspect = if options.initial.is_some() {
+        camera.fy / camera.fx
+    } else {
+        1.0
+    };
+    if options.fix.aspect_ratio {
+        let f = 0.5 * (camera.fx + camera.fy / aspect);
+        camera.fx = f;
+        camera.fy = f * aspect;
+    }
+    if options.fix.zero_tangential && model.has_tangential() {
+        camera.distortion[2] = 0.0;
+        camera.distortion[3] = 0.0;
+    }
+    let k = camera.camera_matrix();
+    for (sv, h) in solver_views.iter_mut().zip(&homographies) {
+        sv.pose = zhang::pose_from_homography(&k, h).ok_or_else(|| {
+            CalibrationError::InitializationFailed(format!(
+                "view '{}' has no pose for the initial intrinsics",
+                views[sv.input_index].name
+            ))
+        })?;
+    }
+    if options.initial.is_none() && model != CameraModel::KannalaBrandt4 {
+        init_radial_distortion(&mut camera, &solver_views);
+    }
+
+    let param = Parameterization::new(model, &options.fix, aspect);
+    let mut total_iterations = 0;
+    let mut converged = true;
+    let mut rounds = 0;
+    loop {
+        let outcome = levenberg_marquardt(&mut camera, &mut solver_views, &param, options)?;
+        total_iterations += outcome.iterations;
+        converged &= outcome.converged;
+        rounds += 1;
+        if !options.outliers.enabled || rounds > options.outliers.max_rounds {
+            break;
+        }
+        let dropped = reject_outliers(
+            &camera,
+            &mut solver_views,
+            views,
+            &options.outliers,
+            &mut removed,
+        );
+        if !dropped {
+            break;
+        }
+    }
+    if !converged {
+        warnings.push(CalibrationWarning::NotConverged {
+            iterations: total_iterations,
+        });
+    }
+    Ok(finish(
+        camera,
+        image_size,
+        views,
+        solver_views,
+        &param,
+        options,
+        removed,
+        warnings,
+        total_iterations,
+        init,
+    ))
+}
+
+/// Zhang's linear least squares for k1, k2 with the initial poses.
+fn init_radial_distortion(camera: &mut Camera, views: &[SolverView]) {
+    let mut samples = Vec::new();
+    for v in views {
+        for (_, o, px) in &v.corners {
+            let pc = v.pose * o;
+            if pc.z <= 0.0 {
+                continue;
+            }
+            let n = Vector2::new(pc.x / pc.z, pc.y / pc.z);
+            let ideal = Vector2::new(camera.fx * n.x + camera.cx, camera.fy * n.y + camera.cy);
+            samples.push((n, ideal, *px));
+        }
+    }
+    let [k1, k2] = zhang::radial_distortion_init(&samples, camera.cx, camera.cy);
+    // A wild linear estimate (e.g. from a near-degenerate set) is worse than none.
+    if k1.abs() < 2.0 && k2.abs() < 10.0 {
+        camera.distortion[0] = k1;
+        camera.distortion[1] = k2;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+/// The result at the solution: residuals and RMS per view, covariance and
+/// warnings.
+fn finish(
+    camera: Camera,
+    image_size: [u32; 2],
+    inputs: &[ViewObservation],
+    views: Vec<SolverView>,
+    param: &Parameterization,
+    options: &CalibrationOptions,
+    removed: Vec<Removal>,
+    mut warnings: Vec<CalibrationWarning>,
+    iterations: usize,
+    init: InitMethod,
+) -> Calibration {
+    let mut camera_from_board = vec![None; inputs.len()];
+    let mut view_rms_px = vec![None; inputs.len()];
+    let mut residuals: Vec<Vec<Option<Vector2<f64>>>> =
+        inputs.iter().map(|v| vec![None; v.corners.len()]).collect();
+    let mut sq_total = 0.0;
+    let mut corners_used = 0;
+    for v in &views {
+        let mut sq = 0.0;
+        for (ci, o, px) in &v.corners {
+            let r = camera
+                .project(&(v.pose * o).coords)
+                .map_or(Vector2::repeat(f64::NAN), |u| px - u);
+            residuals[v.input_index][*ci] = Some(r);
+            sq += r.norm_squared();
+        }
+        sq_total += sq;
+        corners_used += v.corners.len();
+        camera_from_board[v.input_index] = Some(v.pose);
+        view_rms_px[v.input_index] = Some((sq / v.corners.len() as f64).sqrt());
+    }
+    let rms_px = (sq_total / corners_used.max(1) as f64).sqrt();
+
+    let (covariance, residual_sigma_px) =
+        uncertainty::parameter_covariance(&camera, &views, param, &options.loss, &mut warnings);
+    uncertainty::degeneracy_warnings(&camera, &views, param, options, &covariance, &mut warnings);
+
+    Calibration {
+        camera,
+        image_size,
+        camera_from_board,
+        view_rms_px,
+        residuals,
+        rms_px,
+        corners_used,
+        residual_sigma_px,
+        covariance,
+        fixed: param.fixed.clone(),
+        removed,
+        warnings,
+        iterations,
+        init,
+    }
+}
+
+#[cfg(test)]
+mod tests;

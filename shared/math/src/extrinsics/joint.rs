@@ -1,0 +1,548 @@
+//! rigcal's joint camera-to-base estimators (b) `se3` and (d) `fused`.
+//!
+//! Contract: [`joint`] solves `base_from_camera` (6 DoF), every station's
+//! base pose (3 DoF, with its localization as a prior) and every lift height
+//! (with its prior) by robust nonlinear least squares ([`crate::lsq`], Huber
+//! at 3 sigma on every corner's whitened reprojection); with
+//! [`JointKind::Fused`] also relative-odometry factors between the stations
+//! of one waypoint. The 6x6 covariance is the marginal of the inverse
+//! information, so the localization error is in it rather than hidden as a
+//! bias. When the information is singular it returns no covariance and
+//! notes the unobservable directions. Fewer than 2 usable views is
+//! [`ExtrinsicError::TooFewViews`].
+//!
+//! Design: views whose board is not where the rig geometry says (each
+//! view alone implies a mount; one far from the consensus of the others) are
+//! dropped before the solve, where they would spread their error over every
+//! other view; after a first solve the corners are re-weighted by the noise
+//! the fit shows and the problem solved again, so priors and reprojections
+//! are balanced by what the data say.
+
+use nalgebra::{DVector, Isometry3, Matrix6, Point3, Translation3, Vector6};
+
+use super::{
+    average_poses, board_pose, transform_error, usable, wrap_angle, AxisStdDev, Extrinsic,
+    ExtrinsicError, ExtrinsicView, Method, NoiseModel, Planar, Rig,
+};
+use crate::loss::RobustLoss;
+use crate::lsq::{self, BlockProblem};
+use crate::so3::perturb_left;
+use crate::{Board, Camera};
+
+/// Which joint estimator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointKind {
+    /// Localization priors only.
+    Se3,
+    /// Localization priors plus relative odometry within each waypoint.
+    Fused,
+}
+
+/// The unknowns: the mount, every station's base pose, every view's lift height.
+#[derive(Clone)]
+struct JointState {
+    base_from_camera: Isometry3<f64>,
+    stations: Vec<Planar>,
+    heights: Vec<f64>,
+}
+
+/// One residual block of the joint problem.
+enum Block {
+    Corner {
+        view: usize,
+        corner: usize,
+    },
+    Localization {
+        station: usize,
+    },
+    Odometry {
+        anchor: usize,
+        station: usize,
+        measured: Planar,
+    },
+    Lift {
+        view: usize,
+    },
+}
+
+/// The joint least-squares problem over [`JointState`].
+struct JointProblem<'a> {
+    camera: &'a Camera,
+    rig: &'a Rig,
+    object: Vec<Point3<f64>>,
+    views: Vec<&'a ExtrinsicView>,
+    view_station: Vec<usize>,
+    station_loc: Vec<Planar>,
+    noise: NoiseModel,
+    corner_sigma: f64,
+    blocks: Vec<Block>,
+    params: Vec<Vec<usize>>,
+    n_stations: usize,
+}
+
+impl JointProblem<'_> {
+    fn station_offset(&self, s: usize) -> usize {
+        6 + 3 * s
+    }
+
+    fn height_offset(&self, v: usize) -> usize {
+        6 + 3 * self.n_stations + v
+    }
+}
+
+impl BlockProblem for JointProblem<'_> {
+    type State = JointState;
+
+    fn dimension(&self) -> usize {
+        6 + 3 * self.n_stations + self.views.len()
+    }
+
+    fn block_count(&self) -> usize {
+        self.blocks.len()
+    }
+
+    fn block_parameters(&self, block: usize) -> &[usize] {
+        &self.params[block]
+    }
+
+    fn block_is_robust(&self, block: usize) -> bool {
+        matches!(self.blocks[block], Block::Corner { .. })
+    }
+
+    fn residuals(&self, s: &JointState, block: usize, out: &mut Vec<f64>) -> bool {
+        match self.blocks[block] {
+            Block::Corner { view, corner } => {
+                let v = self.views[view];
+                let base = s.stations[self.view_station[view]].isometry();
+                let camera_from_board = (base * s.base_from_camera).inverse()
+                    * self.rig.map_from_board(s.heights[view]);
+                let Some(u) = self
+                    .camera
+                    .project(&(camera_from_board * self.object[corner]).coords)
+                else {
+                    return false;
+                };
+                let obs = v.corners[corner].expect("blocks exist only for seen corners");
+                out.push((u.x - obs.x) / self.corner_sigma);
+                out.push((u.y - obs.y) / self.corner_sigma);
+            }
+            Block::Localization { station } => {
+                let e = &s.stations[station];
+                let m = &self.station_loc[station];
+                out.push((e.x - m.x) / self.noise.loc_xy_m);
+                out.push((e.y - m.y) / self.noise.loc_xy_m);
+                out.push(wrap_angle(e.yaw - m.yaw) / self.noise.loc_yaw_rad);
+            }
+            Block::Odometry {
+                anchor,
+                station,
+                measured,
+            } => {
+                let rel = s.stations[anchor].between(&s.stations[station]);
+                out.push((rel.x - measured.x) / self.noise.odom_xy_m);
+                out.push((rel.y - measured.y) / self.noise.odom_xy_m);
+                out.push(wrap_angle(rel.yaw - measured.yaw) / self.noise.odom_yaw_rad);
+            }
+            Block::Lift { view } => {
+                out.push((s.heights[view] - self.views[view].lift_height_m) / self.noise.lift_m);
+            }
+        }
+        true
+    }
+
+    fn retract(&self, s: &JointState, d: &DVector<f64>) -> JointState {
+        let mut n = s.clone();
+        let x = Vector6::from_iterator(d.rows(0, 6).iter().cloned());
+        n.base_from_camera = perturb_left(&s.base_from_camera, &x);
+        for (k, st) in n.stations.iter_mut().enumerate() {
+            let o = self.station_offset(k);
+            st.x += d[o];
+            st.y += d[o + 1];
+            st.yaw += d[o + 2];
+        }
+        for (v, h) in n.heights.iter_mut().enumerate() {
+            *h += d[self.height_offset(v)];
+        }
+        n
+    }
+
+    fn retract_one(&self, s: &JointState, index: usize, step: f64) -> JointState {
+        let mut n = s.clone();
+        if index < 6 {
+            let mut x = Vector6::zeros();
+            x[index] = step;
+            n.base_from_camera = perturb_left(&s.base_from_camera, &x);
+        } else if index < 6 + 3 * self.n_stations {
+            let k = (index - 6) / 3;
+            match (index - 6) % 3 {
+                0 => n.stations[k].x += step,
+                1 => n.stations[k].y += step,
+                _ => n.stations[k].yaw += step,
+            }
+        } else {
+            n.heights[index - 6 - 3 * self.n_stations] += step;
+        }
+        n
+    }
+
+    /// Every coordinate is of order metres or radians: one small step.
+    fn step(&self, _index: usize) -> f64 {
+        1e-7
+    }
+}
+
+/// Describe which mount directions an information matrix (6x6, left tangent
+/// of `base_from_camera`) leaves unobservable.
+fn unobservable_directions(info: &Matrix6<f64>) -> Vec<String> {
+    let names = ["roll", "pitch", "yaw", "x", "y", "z"];
+    let eig = info.symmetric_eigen();
+    let max = eig.eigenvalues.max();
+    let mut out = Vec::new();
+    for k in 0..6 {
+        if eig.eigenvalues[k] <= max * 1e-12 {
+            let v = eig.eigenvectors.column(k);
+            let parts: Vec<String> = (0..6)
+                .filter(|&i| v[i].abs() > 0.2)
+                .map(|i| format!("{:.2} {}", v[i], names[i]))
+                .collect();
+            out.push(parts.join(" + "));
+        }
+    }
+    out
+}
+
+/// The joint estimators (b) and (d). `initial` overrides the initial mount
+/// (else per-view PnP estimates are averaged).
+pub fn joint(
+    kind: JointKind,
+    camera: &Camera,
+    board: &Board,
+    rig: &Rig,
+    views: &[ExtrinsicView],
+    noise: &NoiseModel,
+) -> Result<Extrinsic, ExtrinsicError> {
+    let method = match kind {
+        JointKind::Se3 => Method::Se3,
+        JointKind::Fused => Method::Fused,
+    };
+    let mut notes = Vec::new();
+    let mut good = Vec::new();
+    let mut initial = Vec::new();
+    for v in usable(views, board, rig, &mut notes) {
+        match board_pose(camera, board, v) {
+            Some(cb) => {
+                initial.push(
+                    v.map_from_base.isometry().inverse()
+                        * rig.map_from_board(v.lift_height_m)
+                        * cb.inverse(),
+                );
+                good.push(v);
+            }
+            None => notes.push(format!(
+                "view '{}' not used: too few corners for a board pose",
+                v.name
+            )),
+        }
+    }
+    let need = 2;
+    if good.len() < need {
+        return Err(ExtrinsicError::TooFewViews {
+            method: method.name(),
+            need,
+            got: good.len(),
+        });
+    }
+    // Views whose board is not where the rig geometry says (a wrong lift
+    // height, a moved rig, a mislabelled board): each view alone implies a
+    // mount; one far from the consensus of the others (more than the
+    // localization noise allows in x, y and yaw, more than 1 cm or 1 degree
+    // in the directions the rig fixes) is dropped before the joint solve,
+    // where it would spread its error over every other view.
+    let consensus = median_pose(&initial);
+    let tol_xy = 5.0 * noise.loc_xy_m + 0.01;
+    let tol_yaw = 5.0 * noise.loc_yaw_rad + 1f64.to_radians();
+    let mut k = 0;
+    while k < good.len() {
+        let (dt, dr) = transform_error(&initial[k], &consensus);
+        let reason = if dt.z.abs() > 0.01 {
+            Some(format!("height differs by {:.1} mm", dt.z * 1e3))
+        } else if dr.x.abs().max(dr.y.abs()) > 1f64.to_radians() {
+            Some(format!(
+                "roll/pitch differ by {:.2}/{:.2} deg",
+                dr.x.to_degrees(),
+                dr.y.to_degrees()
+            ))
+        } else if dt.x.abs().max(dt.y.abs()) > tol_xy {
+            Some(format!(
+                "x/y differ by {:.1}/{:.1} mm",
+                dt.x * 1e3,
+                dt.y * 1e3
+            ))
+        } else if dr.z.abs() > tol_yaw {
+            Some(format!("yaw differs by {:.2} deg", dr.z.to_degrees()))
+        } else {
+            None
+        };
+        match reason {
+            Some(r) if good.len() > need => {
+                notes.push(format!(
+                    "view '{}' removed: its board is inconsistent with the rig geometry and the robot pose (the mount it implies alone: {r} from the other views')",
+                    good[k].name
+                ));
+                good.remove(k);
+                initial.remove(k);
+            }
+            _ => k += 1,
+        }
+    }
+    joint_once(
+        kind, method, camera, board, rig, &good, &initial, noise, notes,
+    )
+}
+
+/// A robust reference pose: the per-component median translation and the
+/// medoid rotation (the one closest to all others).
+fn median_pose(poses: &[Isometry3<f64>]) -> Isometry3<f64> {
+    let med = |k: usize| {
+        let mut v: Vec<f64> = poses.iter().map(|p| p.translation.vector[k]).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    // Rotation: the pose whose rotation is closest to all others (a medoid).
+    let medoid = poses
+        .iter()
+        .min_by(|a, b| {
+            let ca: f64 = poses.iter().map(|p| a.rotation.angle_to(&p.rotation)).sum();
+            let cb: f64 = poses.iter().map(|p| b.rotation.angle_to(&p.rotation)).sum();
+            ca.total_cmp(&cb)
+        })
+        .expect("non-empty");
+    Isometry3::from_parts(Translation3::new(med(0), med(1), med(2)), medoid.rotation)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn joint_once(
+    kind: JointKind,
+    method: Method,
+    camera: &Camera,
+    board: &Board,
+    rig: &Rig,
+    good: &[&ExtrinsicView],
+    initial: &[Isometry3<f64>],
+    noise: &NoiseModel,
+    mut notes: Vec<String>,
+) -> Result<Extrinsic, ExtrinsicError> {
+    let start = average_poses(initial).expect("non-empty");
+
+    // Stations in order of first appearance.
+    let mut station_ids: Vec<usize> = Vec::new();
+    let mut view_station = Vec::new();
+    let mut station_loc = Vec::new();
+    let mut station_views: Vec<Vec<usize>> = Vec::new();
+    for (vi, v) in good.iter().enumerate() {
+        let k = match station_ids.iter().position(|&s| s == v.station) {
+            Some(k) => k,
+            None => {
+                station_ids.push(v.station);
+                station_loc.push(v.map_from_base);
+                station_views.push(Vec::new());
+                station_ids.len() - 1
+            }
+        };
+        view_station.push(k);
+        station_views[k].push(vi);
+    }
+    let n_stations = station_ids.len();
+    let object = board.object_points();
+    let mut blocks = Vec::new();
+    for (vi, v) in good.iter().enumerate() {
+        for (ci, c) in v.corners.iter().enumerate() {
+            if c.is_some() {
+                blocks.push(Block::Corner {
+                    view: vi,
+                    corner: ci,
+                });
+            }
+        }
+        blocks.push(Block::Lift { view: vi });
+    }
+    for s in 0..n_stations {
+        blocks.push(Block::Localization { station: s });
+    }
+    if kind == JointKind::Fused {
+        let mut linked = 0;
+        let mut waypoints: Vec<usize> = good.iter().map(|v| v.waypoint).collect();
+        waypoints.sort_unstable();
+        waypoints.dedup();
+        for wp in waypoints {
+            let stations: Vec<usize> = (0..n_stations)
+                .filter(|&s| good[station_views[s][0]].waypoint == wp)
+                .collect();
+            let Some(&anchor) = stations.first() else {
+                continue;
+            };
+            let Some(odom_anchor) = good[station_views[anchor][0]].odom_from_base else {
+                continue;
+            };
+            for &s in &stations[1..] {
+                if let Some(odom_s) = good[station_views[s][0]].odom_from_base {
+                    blocks.push(Block::Odometry {
+                        anchor,
+                        station: s,
+                        measured: odom_anchor.between(&odom_s),
+                    });
+                    linked += 1;
+                }
+            }
+        }
+        if linked == 0 {
+            notes.push("no relative odometry between stations of a waypoint (no in-place turns recorded): the fused estimate equals se3".into());
+        } else {
+            notes.push(format!(
+                "{linked} relative-odometry links between stations of one waypoint"
+            ));
+        }
+    }
+
+    // A zero sigma means "exact": floor it so whitening stays finite.
+    let noise = NoiseModel {
+        corner_px: noise.corner_px.max(1e-6),
+        loc_xy_m: noise.loc_xy_m.max(1e-7),
+        loc_yaw_rad: noise.loc_yaw_rad.max(1e-9),
+        odom_xy_m: noise.odom_xy_m.max(1e-7),
+        odom_yaw_rad: noise.odom_yaw_rad.max(1e-9),
+        lift_m: noise.lift_m.max(1e-7),
+    };
+    let mut problem = JointProblem {
+        camera,
+        rig,
+        object,
+        views: good.to_vec(),
+        view_station,
+        station_loc: station_loc.clone(),
+        noise,
+        corner_sigma: noise.corner_px,
+        blocks: Vec::new(),
+        params: Vec::new(),
+        n_stations,
+    };
+    problem.params = blocks
+        .iter()
+        .map(|b| match *b {
+            Block::Corner { view, .. } => {
+                let so = problem.station_offset(problem.view_station[view]);
+                vec![
+                    0,
+                    1,
+                    2,
+                    3,
+                    4,
+                    5,
+                    so,
+                    so + 1,
+                    so + 2,
+                    problem.height_offset(view),
+                ]
+            }
+            Block::Localization { station } => {
+                let so = problem.station_offset(station);
+                vec![so, so + 1, so + 2]
+            }
+            Block::Odometry {
+                anchor, station, ..
+            } => {
+                let a = problem.station_offset(anchor);
+                let b = problem.station_offset(station);
+                vec![a, a + 1, a + 2, b, b + 1, b + 2]
+            }
+            Block::Lift { view } => vec![problem.height_offset(view)],
+        })
+        .collect();
+    problem.blocks = blocks;
+    let state0 = JointState {
+        base_from_camera: start,
+        stations: station_loc,
+        heights: good.iter().map(|v| v.lift_height_m).collect(),
+    };
+    // Huber at 3 sigma on each corner's whitened residual (lsq's residuals are
+    // whitened, so the loss's parameter is in sigmas although it is named px).
+    let loss = RobustLoss::Huber { threshold_px: 3.0 };
+    let mut sol = lsq::solve(&problem, state0, loss, 100)
+        .ok_or_else(|| ExtrinsicError::SolveFailed("no finite cost".into()))?;
+    // Re-weight the corners by the noise the fit shows, so priors and
+    // reprojections are balanced by what the data say, then solve again.
+    let corners = problem
+        .blocks
+        .iter()
+        .filter(|b| matches!(b, Block::Corner { .. }))
+        .count();
+    let reproj_sq = reprojection_sum_squares(&problem, &sol.state) * problem.corner_sigma.powi(2);
+    let dof = (2 * corners) as f64 - 6.0 - good.len() as f64;
+    let fitted_sigma = (reproj_sq / dof.max(1.0)).sqrt();
+    if fitted_sigma.is_finite()
+        && fitted_sigma > 1e-6
+        && ((fitted_sigma / problem.corner_sigma) - 1.0).abs() > 0.05
+    {
+        problem.corner_sigma = fitted_sigma;
+        sol = lsq::solve(&problem, sol.state, loss, 100)
+            .ok_or_else(|| ExtrinsicError::SolveFailed("no finite cost".into()))?;
+    }
+    notes.push(format!(
+        "corner noise {:.3} px (from the fit), {} views at {} stations",
+        fitted_sigma,
+        good.len(),
+        n_stations
+    ));
+    notes.push("the rig's pose in the map is not refined: a common shift of the rig and every base pose is invisible to the cameras, so it is only as known as the map".into());
+    let x = sol.state.base_from_camera;
+    let (covariance, std_dev) = match &sol.covariance {
+        Some(c) => {
+            let c6 = Matrix6::from_fn(|i, j| c[(i, j)]);
+            (Some(c6), AxisStdDev::from_covariance(&c6, &x))
+        }
+        None => {
+            // Marginal information of the mount: Schur complement of the rest.
+            let info = &sol.information;
+            let n = info.nrows();
+            let hxx = info.view((0, 0), (6, 6)).into_owned();
+            let hxr = info.view((0, 6), (6, n - 6)).into_owned();
+            let hrr = info.view((6, 6), (n - 6, n - 6)).into_owned();
+            let marginal = match lsq::information_inverse(&hrr) {
+                Some(inv) => hxx - &hxr * inv * hxr.transpose(),
+                None => hxx,
+            };
+            let m6 = Matrix6::from_fn(|i, j| marginal[(i, j)]);
+            for d in unobservable_directions(&m6) {
+                notes.push(format!("unobservable: {d}"));
+            }
+            (None, AxisStdDev::default())
+        }
+    };
+    if !sol.converged {
+        notes.push(format!("did not converge in {} iterations", sol.iterations));
+    }
+    Ok(Extrinsic {
+        parent: "base".into(),
+        child: "camera".into(),
+        method,
+        parent_from_child: x,
+        covariance,
+        std_dev,
+        notes,
+    })
+}
+
+fn reprojection_sum_squares(p: &JointProblem<'_>, s: &JointState) -> f64 {
+    let mut buf = Vec::new();
+    let mut sq = 0.0;
+    for (b, block) in p.blocks.iter().enumerate() {
+        if matches!(block, Block::Corner { .. }) {
+            buf.clear();
+            if p.residuals(s, b, &mut buf) {
+                sq += buf.iter().map(|r| r * r).sum::<f64>();
+            }
+        }
+    }
+    sq
+}
+
