@@ -13,6 +13,7 @@
 /// The z-score-filtered mean of one parameter.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FilteredMean {
+    /// Mean of the kept runs (NaN when the threshold keeps none).
     pub mean: f64,
     /// Indices of the runs kept (|z| <= threshold).
     pub kept: Vec<usize>,

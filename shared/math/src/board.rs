@@ -43,14 +43,17 @@ impl Board {
         })
     }
 
+    /// Inner corners per row (OpenCV's pattern width).
     pub fn cols(&self) -> usize {
         self.cols
     }
 
+    /// Inner corners per column (OpenCV's pattern height).
     pub fn rows(&self) -> usize {
         self.rows
     }
 
+    /// Side of one square, metres.
     pub fn square_m(&self) -> f64 {
         self.square_m
     }

@@ -45,11 +45,17 @@ pub use rigcal_camera_model::CameraModel;
 /// coefficients (OpenCV order; only the first `model.distortion_len()` are used).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Camera {
+    /// The projection and distortion model.
     pub model: CameraModel,
+    /// Focal length along x, pixels.
     pub fx: f64,
+    /// Focal length along y, pixels.
     pub fy: f64,
+    /// Principal point x, pixels (OpenCV convention: centre of the top-left pixel is 0).
     pub cx: f64,
+    /// Principal point y, pixels.
     pub cy: f64,
+    /// Distortion coefficients in OpenCV order, zero-padded past the model's count.
     pub distortion: [f64; 8],
 }
 

@@ -40,16 +40,28 @@ pub struct HandEye {
     pub axis: Option<Vector3<f64>>,
     /// RMS of the translation equations' residuals, metres.
     pub translation_rms_m: f64,
+    /// Relative motions (pose pairs within a group) that went into the solve.
     pub pairs: usize,
 }
 
 /// Why no estimate could be made at all.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum HandEyeError {
+    /// Fewer poses than the solve needs, over every group.
     #[error("hand-eye needs at least {need} pose pairs, got {got}")]
-    TooFewPoses { need: usize, got: usize },
+    TooFewPoses {
+        /// Poses needed (3).
+        need: usize,
+        /// Poses given.
+        got: usize,
+    },
+    /// A hand or target pose has a NaN or infinite component.
     #[error("pose {index} is not finite")]
-    NonFinite { index: usize },
+    NonFinite {
+        /// The pose's index, counted over every group in order.
+        index: usize,
+    },
+    /// No relative motion rotates enough to fix the rotation.
     #[error("the hand never rotates: rotation is unobservable")]
     NoRotation,
 }

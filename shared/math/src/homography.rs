@@ -15,10 +15,16 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
 /// Why a homography could not be estimated.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum HomographyError {
+    /// Fewer than 4 point pairs.
     #[error("a homography needs at least 4 point pairs, got {got}")]
-    TooFewPoints { got: usize },
+    TooFewPoints {
+        /// Point pairs given.
+        got: usize,
+    },
+    /// The points do not span the plane.
     #[error("the points are collinear (or nearly), so they do not fix a homography")]
     Collinear,
+    /// A point has a NaN or infinite coordinate.
     #[error("a point is NaN or infinite")]
     NonFinite,
 }

@@ -28,12 +28,21 @@ use crate::zhang::pose_from_homography;
 /// Why a board pose could not be found.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PnpError {
+    /// An object point has `z != 0`.
     #[error("the object points must be planar with z = 0")]
     NotPlanar,
+    /// The board-to-image homography could not be estimated.
     #[error(transparent)]
     Homography(#[from] HomographyError),
+    /// A pixel has no viewing ray under the camera's distortion.
     #[error("a corner at pixel ({u:.2}, {v:.2}) cannot be undistorted with this camera")]
-    Unprojectable { u: f64, v: f64 },
+    Unprojectable {
+        /// The pixel's column.
+        u: f64,
+        /// The pixel's row.
+        v: f64,
+    },
+    /// The homography gives no pose with the board in front of the camera.
     #[error("the homography does not decompose into a pose in front of the camera")]
     NoPose,
 }
@@ -41,6 +50,7 @@ pub enum PnpError {
 /// A board pose with its fit.
 #[derive(Debug, Clone, Copy)]
 pub struct PlanarPose {
+    /// Maps board points (metres) into the camera frame.
     pub camera_from_board: Isometry3<f64>,
     /// RMS reprojection error, pixels (OpenCV's definition).
     pub rms_px: f64,

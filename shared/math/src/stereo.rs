@@ -34,9 +34,11 @@ pub struct StereoCalibration {
     pub extrinsic: Extrinsic,
     /// Baseline length (m) and its 1-sigma.
     pub baseline_m: f64,
+    /// 1-sigma of `baseline_m`, metres.
     pub baseline_std_m: f64,
     /// Joint RMS reprojection error, pixels.
     pub rms_px: f64,
+    /// Frames in the joint solve: those camera 0's own calibration used.
     pub frames_used: usize,
     /// The mono calibrations it started from.
     pub mono: [Calibration; 2],
@@ -45,16 +47,28 @@ pub struct StereoCalibration {
 /// Why a stereo calibration failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StereoError {
+    /// One camera's own calibration failed.
     #[error("camera {camera}: {source}")]
     Mono {
+        /// 0 or 1.
         camera: usize,
+        /// Why its calibration failed.
         #[source]
         source: CalibrationError,
     },
+    /// Too few frames that both cameras' own calibrations used (the
+    /// relative pose starts from them).
     #[error("the cameras see the board together in {got} frames; stereo needs at least {need}")]
-    TooFewCommonFrames { need: usize, got: usize },
+    TooFewCommonFrames {
+        /// Common frames needed.
+        need: usize,
+        /// Common frames found.
+        got: usize,
+    },
+    /// The two cameras' frame lists have different lengths (`camera 0, camera 1`).
     #[error("the frame lists differ in length ({0} vs {1}): frames must pair up by index")]
     Unpaired(usize, usize),
+    /// The joint least squares found no finite cost or gave no valid camera.
     #[error("the joint refinement failed")]
     SolveFailed,
 }

@@ -187,10 +187,13 @@ pub fn standard_normal(rng: &mut SynthRng) -> f64 {
 /// rendered on top of it by the detector crate's renderer).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SessionSpec {
+    /// The true camera.
     pub camera: Camera,
+    /// `[width, height]`, pixels.
     pub image_size: [u32; 2],
     /// The true mount.
     pub base_from_camera: Isometry3<f64>,
+    /// The true rig.
     pub rig: crate::extrinsics::Rig,
     /// Map waypoints (x, y, yaw towards the rig).
     pub waypoints: Vec<crate::extrinsics::Planar>,
@@ -200,6 +203,7 @@ pub struct SessionSpec {
     pub turns_rad: Vec<f64>,
     /// Repetitions of the whole procedure.
     pub runs: usize,
+    /// Noise added to every measurement (1 sigma).
     pub noise: crate::extrinsics::NoiseModel,
     /// Relative depth noise (1 sigma, e.g. 0.01 for 1%); `None` = no depth.
     pub depth_noise: Option<f64>,
@@ -276,9 +280,11 @@ impl SessionSpec {
 /// A generated session: views with their measurements, and the truth.
 #[derive(Debug, Clone)]
 pub struct Session {
+    /// The views as a robot would record them (noisy measurements).
     pub views: Vec<crate::extrinsics::ExtrinsicView>,
     /// True base pose of every view.
     pub true_map_from_base: Vec<crate::extrinsics::Planar>,
+    /// True lift height of every view, metres.
     pub true_heights_m: Vec<f64>,
 }
 

@@ -29,10 +29,15 @@ use nalgebra::{
 /// The closed-form pinhole intrinsics (no distortion).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PinholeIntrinsics {
+    /// Focal length along x, pixels.
     pub fx: f64,
+    /// Focal length along y, pixels.
     pub fy: f64,
+    /// Principal point x, pixels.
     pub cx: f64,
+    /// Principal point y, pixels.
     pub cy: f64,
+    /// Skew `gamma` of Zhang's `K` (pixels); the camera models have none.
     pub skew: f64,
 }
 
