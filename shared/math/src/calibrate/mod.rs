@@ -13,7 +13,7 @@
 //! never panics.
 //!
 //! # Stages and where they live
-//! 1. Initialization (here): a homography per view, Zhang's closed form (or
+//! 1. `init`: a homography per view (checked here, with the input), Zhang's closed form (or
 //!    a focal sweep), a pose per view, linear radial distortion.
 //! 2. `lm`: Levenberg-Marquardt over the free intrinsics and every view's
 //!    pose, by the Schur complement on the intrinsics (cost linear in the
@@ -51,9 +51,10 @@ use nalgebra::{DMatrix, Isometry3, Vector2};
 
 use crate::camera::{Camera, CameraModel};
 use crate::homography;
-use crate::zhang::{self, InitMethod};
+use crate::zhang::InitMethod;
 use crate::Board;
 
+mod init;
 mod lm;
 mod outliers;
 mod uncertainty;
@@ -400,76 +401,17 @@ pub fn calibrate(
         });
     }
 
-    // Initial camera.
     let mut warnings = Vec::new();
-    let model = options.model;
-    let (mut camera, init) = match options.initial {
-        Some(c) => (c.with_model(model), InitMethod::Provided),
-        None => {
-            let (k, method) = match zhang::initial_intrinsics(&homographies, image_size) {
-                Some(found) => found,
-                None => {
-                    let pairs: Vec<_> = solver_views
-                        .iter()
-                        .map(|v| {
-                            (
-                                v.corners.iter().map(|c| c.1).collect(),
-                                v.corners.iter().map(|c| c.2).collect(),
-                            )
-                        })
-                        .collect();
-                    let k = zhang::focal_sweep(&pairs, image_size).ok_or_else(|| {
-                        CalibrationError::InitializationFailed(
-                            "no focal length gives a board pose for the views".into(),
-                        )
-                    })?;
-                    (k, InitMethod::FocalSweep)
-                }
-            };
-            if method != InitMethod::Zhang {
-                warnings.push(CalibrationWarning::ClosedFormFallback);
-            }
-            let mut c = Camera::from_params(model, &vec![0.0; model.param_len()])
-                .expect("zero params are finite");
-            c.fx = k.fx;
-            c.fy = k.fy;
-            c.cx = k.cx;
-            c.cy = k.cy;
-            (c, method)
-        }
-    };
-    if options.fix.principal_point && options.initial.is_none() {
-        camera.cx = (image_size[0] as f64 - 1.0) * 0.5;
-        camera.cy = (image_size[1] as f64 - 1.0) * 0.5;
-    }
-    let aspect = if options.initial.is_some() {
-        camera.fy / camera.fx
-    } else {
-        1.0
-    };
-    if options.fix.aspect_ratio {
-        let f = 0.5 * (camera.fx + camera.fy / aspect);
-        camera.fx = f;
-        camera.fy = f * aspect;
-    }
-    if options.fix.zero_tangential && model.has_tangential() {
-        camera.distortion[2] = 0.0;
-        camera.distortion[3] = 0.0;
-    }
-    let k = camera.camera_matrix();
-    for (sv, h) in solver_views.iter_mut().zip(&homographies) {
-        sv.pose = zhang::pose_from_homography(&k, h).ok_or_else(|| {
-            CalibrationError::InitializationFailed(format!(
-                "view '{}' has no pose for the initial intrinsics",
-                views[sv.input_index].name
-            ))
-        })?;
-    }
-    if options.initial.is_none() && model != CameraModel::KannalaBrandt4 {
-        init_radial_distortion(&mut camera, &solver_views);
-    }
+    let (mut camera, init, aspect) = init::initial_camera_and_poses(
+        &mut solver_views,
+        &homographies,
+        views,
+        image_size,
+        options,
+        &mut warnings,
+    )?;
 
-    let param = Parameterization::new(model, &options.fix, aspect);
+    let param = Parameterization::new(options.model, &options.fix, aspect);
     let mut total_iterations = 0;
     let mut converged = true;
     let mut rounds = 0;
@@ -509,28 +451,6 @@ pub fn calibrate(
         total_iterations,
         init,
     ))
-}
-
-/// Zhang's linear least squares for k1, k2 with the initial poses.
-fn init_radial_distortion(camera: &mut Camera, views: &[SolverView]) {
-    let mut samples = Vec::new();
-    for v in views {
-        for (_, o, px) in &v.corners {
-            let pc = v.pose * o;
-            if pc.z <= 0.0 {
-                continue;
-            }
-            let n = Vector2::new(pc.x / pc.z, pc.y / pc.z);
-            let ideal = Vector2::new(camera.fx * n.x + camera.cx, camera.fy * n.y + camera.cy);
-            samples.push((n, ideal, *px));
-        }
-    }
-    let [k1, k2] = zhang::radial_distortion_init(&samples, camera.cx, camera.cy);
-    // A wild linear estimate (e.g. from a near-degenerate set) is worse than none.
-    if k1.abs() < 2.0 && k2.abs() < 10.0 {
-        camera.distortion[0] = k1;
-        camera.distortion[1] = k2;
-    }
 }
 
 #[allow(clippy::too_many_arguments)]
