@@ -59,10 +59,10 @@ mod lm;
 mod outliers;
 mod uncertainty;
 
-use lm::{levenberg_marquardt, Parameterization, SolverView};
 pub use crate::loss::RobustLoss;
-pub use outliers::OutlierRejection;
+use lm::{levenberg_marquardt, Parameterization, SolverView};
 use outliers::reject_outliers;
+pub use outliers::OutlierRejection;
 
 /// The corners seen in one view: `board.corner_count()` entries, row-major,
 /// `None` where a corner was not seen.

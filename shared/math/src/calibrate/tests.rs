@@ -190,8 +190,7 @@ fn too_few_views_name_the_unusable_ones() {
             *c = None;
         }
     }
-    let err =
-        calibrate(&board, [1280, 720], &views, &CalibrationOptions::default()).unwrap_err();
+    let err = calibrate(&board, [1280, 720], &views, &CalibrationOptions::default()).unwrap_err();
     match &err {
         CalibrationError::TooFewViews {
             need: 3,
@@ -213,15 +212,13 @@ fn too_few_views_name_the_unusable_ones() {
 fn wrong_corner_counts_and_nan_are_errors() {
     let (_, board, mut views) = dataset(8, 0.2, &synth::PoseSpec::default(), 4);
     views[1].corners.pop();
-    let err =
-        calibrate(&board, [1280, 720], &views, &CalibrationOptions::default()).unwrap_err();
+    let err = calibrate(&board, [1280, 720], &views, &CalibrationOptions::default()).unwrap_err();
     assert!(
         matches!(err, CalibrationError::WrongCornerCount { got: 53, .. }),
         "{err}"
     );
     views[1].corners.push(Some(Vector2::new(f64::NAN, 1.0)));
-    let err =
-        calibrate(&board, [1280, 720], &views, &CalibrationOptions::default()).unwrap_err();
+    let err = calibrate(&board, [1280, 720], &views, &CalibrationOptions::default()).unwrap_err();
     assert_eq!(
         err,
         CalibrationError::NonFiniteCorner {

@@ -545,4 +545,3 @@ fn reprojection_sum_squares(p: &JointProblem<'_>, s: &JointState) -> f64 {
     }
     sq
 }
-

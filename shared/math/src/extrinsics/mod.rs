@@ -57,7 +57,9 @@
 //! deviations of small rotations about the base frame's x, y and z axes (the
 //! left-perturbation tangent of CONVENTIONS.md).
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2, Vector3,
+};
 
 use crate::so3::skew;
 use crate::{pnp, Board, Camera};
@@ -443,4 +445,3 @@ pub fn average_poses(poses: &[Isometry3<f64>]) -> Option<Isometry3<f64>> {
         rot,
     ))
 }
-

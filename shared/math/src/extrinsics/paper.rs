@@ -16,7 +16,9 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::{board_pose, usable, AxisStdDev, Extrinsic, ExtrinsicError, ExtrinsicView, Method, Rig};
+use super::{
+    board_pose, usable, AxisStdDev, Extrinsic, ExtrinsicError, ExtrinsicView, Method, Rig,
+};
 use crate::aggregate::zscore_filtered_mean;
 use crate::{Board, Camera};
 
@@ -137,4 +139,3 @@ pub fn paper(
         notes,
     })
 }
-
