@@ -18,7 +18,8 @@ use crate::calibrate::{
     calibrate, Calibration, CalibrationError, CalibrationOptions, ViewObservation,
 };
 use crate::extrinsics::{average_poses, AxisStdDev, Extrinsic, Method};
-use crate::lsq::{self, BlockProblem, Loss};
+use crate::loss::RobustLoss;
+use crate::lsq::{self, BlockProblem};
 use crate::so3::perturb_left;
 use crate::{Board, Camera};
 
@@ -33,9 +34,11 @@ pub struct StereoCalibration {
     pub extrinsic: Extrinsic,
     /// Baseline length (m) and its 1-sigma.
     pub baseline_m: f64,
+    /// 1-sigma of `baseline_m`, metres.
     pub baseline_std_m: f64,
     /// Joint RMS reprojection error, pixels.
     pub rms_px: f64,
+    /// Frames in the joint solve: those camera 0's own calibration used.
     pub frames_used: usize,
     /// The mono calibrations it started from.
     pub mono: [Calibration; 2],
@@ -44,16 +47,28 @@ pub struct StereoCalibration {
 /// Why a stereo calibration failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StereoError {
+    /// One camera's own calibration failed.
     #[error("camera {camera}: {source}")]
     Mono {
+        /// 0 or 1.
         camera: usize,
+        /// Why its calibration failed.
         #[source]
         source: CalibrationError,
     },
+    /// Too few frames that both cameras' own calibrations used (the
+    /// relative pose starts from them).
     #[error("the cameras see the board together in {got} frames; stereo needs at least {need}")]
-    TooFewCommonFrames { need: usize, got: usize },
+    TooFewCommonFrames {
+        /// Common frames needed.
+        need: usize,
+        /// Common frames found.
+        got: usize,
+    },
+    /// The two cameras' frame lists have different lengths (`camera 0, camera 1`).
     #[error("the frame lists differ in length ({0} vs {1}): frames must pair up by index")]
     Unpaired(usize, usize),
+    /// The joint least squares found no finite cost or gave no valid camera.
     #[error("the joint refinement failed")]
     SolveFailed,
 }
@@ -283,12 +298,18 @@ pub fn stereo_calibrate(
     // the information matrix stays invertible (their rows are otherwise empty).
     // The mono calibrations' loss carries over (in whitened units); outliers
     // they removed stay out.
+    // lsq's residuals are whitened, so the pixel parameter is divided by
+    // the larger sigma. A Cauchy loss becomes a Huber loss at the same scale
+    // (as the module docs say), although lsq could now apply Cauchy itself:
+    // switching would change every stereo result solved with --loss cauchy.
     let loss = match options.loss {
-        crate::calibrate::RobustLoss::None => Loss::Squared,
-        crate::calibrate::RobustLoss::Huber { threshold_px }
-        | crate::calibrate::RobustLoss::Cauchy {
+        RobustLoss::None => RobustLoss::None,
+        RobustLoss::Huber { threshold_px }
+        | RobustLoss::Cauchy {
             scale_px: threshold_px,
-        } => Loss::Huber(threshold_px / problem.sigma[0].max(problem.sigma[1])),
+        } => RobustLoss::Huber {
+            threshold_px: threshold_px / problem.sigma[0].max(problem.sigma[1]),
+        },
     };
     let sol = lsq::solve(&problem, state, loss, 100).ok_or(StereoError::SolveFailed)?;
     let n = sol.information.nrows();
