@@ -245,22 +245,90 @@ mod tests {
         );
     }
 
-    #[test]
-    fn pinning_to_an_allowed_cpu_applies() {
-        // Pin to a CPU this test may already use, so the test changes
-        // nothing that matters; the default applies as a no-op.
+    /// The CPUs thread `tid` (0: the caller) may run on, as the kernel
+    /// reports them.
+    fn affinity(tid: libc::pid_t) -> Vec<usize> {
+        // SAFETY: cpu_set_t is plain bits, filled by the kernel.
         let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
         let size = std::mem::size_of::<libc::cpu_set_t>();
-        assert_eq!(unsafe { libc::sched_getaffinity(0, size, &mut set) }, 0);
-        let allowed: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+        assert_eq!(
+            unsafe { libc::sched_getaffinity(tid, size, &mut set) },
+            0,
+            "sched_getaffinity({tid}): {}",
+            std::io::Error::last_os_error()
+        );
+        (0..libc::CPU_SETSIZE as usize)
             .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
-            .collect();
-        Scheduling::default().apply().unwrap();
-        Scheduling {
-            cpus: Some(allowed),
-            realtime_priority: None,
+            .collect()
+    }
+
+    /// Set in the child process that [`pinning_to_one_cpu_pins_every_thread`]
+    /// starts: the CPU to pin to.
+    const PIN_CHILD_VAR: &str = "RIGCAL_TEST_PIN_TO_CPU";
+
+    /// Pins to one CPU, the last this test may use, and reads every
+    /// thread's affinity back: exactly that CPU, also for a thread started
+    /// afterwards. The pinning happens in a child process (this test binary
+    /// run again for this test alone), so the tests running beside it keep
+    /// their CPUs. Where only one CPU is allowed a no-op would pass; the
+    /// test says so and still checks the read-back.
+    #[test]
+    fn pinning_to_one_cpu_pins_every_thread() {
+        if let Ok(cpu) = std::env::var(PIN_CHILD_VAR) {
+            let cpu: usize = cpu.parse().unwrap();
+            // A second thread, alive while pinning, to show every thread
+            // is pinned and not only the caller.
+            let (stop, stopped) = std::sync::mpsc::channel::<()>();
+            let (tid_tx, tid_rx) = std::sync::mpsc::channel();
+            let other = std::thread::spawn(move || {
+                tid_tx.send(unsafe { libc::gettid() }).unwrap();
+                let _ = stopped.recv();
+                affinity(0)
+            });
+            let other_tid = tid_rx.recv().unwrap();
+            Scheduling::default().apply().unwrap();
+            Scheduling {
+                cpus: Some(vec![cpu]),
+                realtime_priority: None,
+            }
+            .apply()
+            .unwrap();
+            for tid in threads() {
+                assert_eq!(affinity(tid), [cpu], "thread {tid}");
+            }
+            assert_eq!(affinity(other_tid), [cpu], "the other thread");
+            let later = std::thread::spawn(|| affinity(0)).join().unwrap();
+            assert_eq!(later, [cpu], "a thread started after pinning");
+            stop.send(()).unwrap();
+            assert_eq!(other.join().unwrap(), [cpu]);
+            return;
         }
-        .apply()
-        .unwrap();
+        let allowed = affinity(0);
+        let cpu = *allowed.last().expect("some CPU is allowed");
+        if allowed.len() == 1 {
+            eprintln!(
+                "only CPU {cpu} is allowed here: pinning to it changes nothing, \
+                 so this run checks the read-back only"
+            );
+        }
+        let me = std::env::current_exe().unwrap();
+        let o = std::process::Command::new(me)
+            .args([
+                "--exact",
+                "scheduling::tests::pinning_to_one_cpu_pins_every_thread",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env(PIN_CHILD_VAR, cpu.to_string())
+            .output()
+            .unwrap();
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success() && out.contains("1 passed"),
+            "pinning to CPU {cpu} of {allowed:?}:\n{out}\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        // The child's pinning stayed in the child.
+        assert_eq!(affinity(0), allowed);
     }
 }
