@@ -131,21 +131,11 @@ fn check_accepts_the_default_pipeline() {
 }
 
 /// `cpus` in a node's table places its process: the launcher passes it,
-/// the runtime applies it to every thread.
+/// the runtime applies it to every thread. The CPU is the last this test
+/// may use (the launcher and its nodes inherit that set), so the check
+/// reads back a change wherever more than one CPU is allowed.
 #[test]
 fn a_node_runs_on_the_cpus_its_table_names() {
-    let sb = Sandbox::new("cpus");
-    let text = default_pipeline_with(&[
-        (
-            "ack_timeout_ms = 1500 }",
-            "ack_timeout_ms = 1500, min_interval_ms = 40 }",
-        ),
-        ("kind = \"detector\"\n", "kind = \"detector\"\ncpus = [0]\n"),
-    ]);
-    let p = sb.pipeline("pinned.toml", &text);
-    let out = sb.path("out");
-    let child = sb.spawn_pipeline(&p, &out);
-    let launcher = child.id();
     let allowed = |pid: u32| {
         std::fs::read_to_string(format!("/proc/{pid}/status"))
             .ok()
@@ -155,13 +145,32 @@ fn a_node_runs_on_the_cpus_its_table_names() {
                     .map(|v| v.trim().to_string())
             })
     };
+    // A list such as `0-3` or `0,2`: its last number is the last CPU.
+    let mine = allowed(std::process::id()).unwrap();
+    let cpu = mine.rsplit([',', '-']).next().unwrap().to_string();
+    if mine == cpu {
+        eprintln!("only CPU {cpu} is allowed here: pinning to it changes nothing");
+    }
+    let sb = Sandbox::new("cpus");
+    let cpus_line = format!("kind = \"detector\"\ncpus = [{cpu}]\n");
+    let text = default_pipeline_with(&[
+        (
+            "ack_timeout_ms = 1500 }",
+            "ack_timeout_ms = 1500, min_interval_ms = 40 }",
+        ),
+        ("kind = \"detector\"\n", &cpus_line),
+    ]);
+    let p = sb.pipeline("pinned.toml", &text);
+    let out = sb.path("out");
+    let child = sb.spawn_pipeline(&p, &out);
+    let launcher = child.id();
     let mut seen = None;
     let pinned = wait_until(Duration::from_secs(30), || {
         let pids = children_named(launcher, "rigcal-detector");
         seen = pids.first().and_then(|&p| allowed(p));
-        seen.as_deref() == Some("0")
+        seen.as_deref() == Some(cpu.as_str())
     });
     let o = wait_bounded(child, T);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(pinned, "the detector's affinity was {seen:?}, not 0");
+    assert!(pinned, "the detector's affinity was {seen:?}, not {cpu}");
 }
