@@ -288,6 +288,8 @@ mod tests {
     /// every configured camera, also one it never showed.
     #[test]
     fn recording_plans_end_every_camera_and_survive_a_cut() {
+        // "right" is configured but never recorded.
+        let cameras = ["left".to_string(), "right".to_string()];
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("r.mcap");
         let mut w = rigcal_recording::RecordingWriter::create(&path, "", "t").unwrap();
@@ -301,7 +303,6 @@ mod tests {
             source: path.clone(),
             ..ReplayParams::default()
         };
-        let cameras = ["left".to_string(), "right".to_string()];
         let describe = |plan: &Plan| -> Vec<String> {
             plan.items()
                 .unwrap()
