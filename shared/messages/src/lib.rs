@@ -71,8 +71,11 @@ pub trait WireType {
 /// A message carried another layout version than this build knows.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct VersionMismatch {
+    /// [`WireType::TYPE_NAME`] of the type that was read.
     pub type_name: &'static str,
+    /// The layout version this build reads ([`WireType::VERSION`]).
     pub expected: u32,
+    /// The version field the message carried.
     pub got: u32,
 }
 
@@ -91,7 +94,9 @@ impl std::error::Error for VersionMismatch {}
 /// A raw enum code that this build does not know.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct UnknownCode {
+    /// Which enum the code was meant for, in words (`"pixel format"`).
     pub what: &'static str,
+    /// The raw code that was read.
     pub code: u32,
 }
 
@@ -145,7 +150,10 @@ pub struct CameraId {
 
 /// An id did not fit or was empty.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct BadId(pub String);
+pub struct BadId(
+    /// The id as it was given.
+    pub String,
+);
 
 impl fmt::Display for BadId {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -160,6 +168,8 @@ impl fmt::Display for BadId {
 impl std::error::Error for BadId {}
 
 impl CameraId {
+    /// The id `id`; fails when it is empty or longer than [`ID_CAPACITY`]
+    /// bytes of UTF-8.
     pub fn new(id: &str) -> Result<Self, BadId> {
         if id.is_empty() || id.len() > ID_CAPACITY {
             return Err(BadId(id.to_string()));
@@ -218,6 +228,7 @@ code_enum!(
 );
 
 impl PixelFormat {
+    /// Bytes one pixel takes in the payload (1, 2 or 3).
     pub const fn bytes_per_pixel(self) -> u32 {
         match self {
             Self::Gray8 => 1,
@@ -237,6 +248,8 @@ impl PixelFormat {
         }
     }
 
+    /// The format of a ROS 2 `sensor_msgs/Image` encoding string; also
+    /// accepts the aliases `8UC1`, `yuyv` and `mono16`. `None` for any other.
     pub fn from_ros_encoding(encoding: &str) -> Option<Self> {
         Some(match encoding {
             "mono8" | "8UC1" => Self::Gray8,
@@ -255,24 +268,33 @@ impl PixelFormat {
 #[type_name("rigcal/FrameHeader/v1")]
 #[repr(C)]
 pub struct FrameHeader {
+    /// Layout version, [`WireType::VERSION`] when written by this build.
     pub version: u32,
     /// Raw [`PixelFormat`] code; read it with [`FrameHeader::pixel_format`].
     pub pixel_format: u32,
     /// Per-camera sequence number, starting at 0.
     pub seq: u64,
-    /// Capture time, nanoseconds (recorded time in replay).
+    /// Capture time, nanoseconds since the Unix epoch (the recorded time in
+    /// replay).
     pub stamp_ns: u64,
+    /// The camera that took the frame.
     pub camera_id: CameraId,
+    /// Image width, pixels (0 on an end-of-stream marker).
     pub width: u32,
+    /// Image height, pixels (0 on an end-of-stream marker).
     pub height: u32,
-    /// Bytes per row.
+    /// Bytes per row (`width * bytes_per_pixel`, no padding when built with
+    /// [`FrameHeader::new`]).
     pub stride: u32,
-    /// [`FLAG_END_OF_STREAM`] and future flags.
+    /// Bit flags: [`FLAG_END_OF_STREAM`] (bit 0); other bits are 0.
     pub flags: u32,
 }
 wire_type!(FrameHeader, "rigcal/FrameHeader/v1", 1);
 
 impl FrameHeader {
+    /// The header of frame `seq` of `camera_id`, captured at `stamp_ns`
+    /// (ns since the Unix epoch), `width` x `height` pixels in `format`,
+    /// rows without padding, no flags.
     pub fn new(
         seq: u64,
         stamp_ns: u64,
@@ -311,10 +333,12 @@ impl FrameHeader {
         }
     }
 
+    /// The pixel format; an unknown code reads as an error.
     pub fn pixel_format(&self) -> Result<PixelFormat, UnknownCode> {
         PixelFormat::try_from(self.pixel_format)
     }
 
+    /// Whether [`FLAG_END_OF_STREAM`] is set.
     pub fn is_end_of_stream(&self) -> bool {
         self.flags & FLAG_END_OF_STREAM != 0
     }
@@ -330,11 +354,13 @@ impl FrameHeader {
 #[type_name("rigcal/Corner/v1")]
 #[repr(C)]
 pub struct Corner {
-    /// Pixel coordinates, OpenCV convention (centre of the top-left pixel is (0, 0)).
+    /// Column, pixels, OpenCV convention (centre of the top-left pixel is (0, 0)).
     pub x: f64,
+    /// Row, pixels, same convention as `x`.
     pub y: f64,
     /// Detector's quality score in [0, 1].
     pub quality: f32,
+    /// 1 when the corner was seen (then `x`, `y` hold), 0 when not.
     pub valid: u32,
 }
 
@@ -344,15 +370,24 @@ pub struct Corner {
 #[type_name("rigcal/Corners/v1")]
 #[repr(C)]
 pub struct Corners {
+    /// Layout version, [`WireType::VERSION`] when written by this build.
     pub version: u32,
+    /// The flags of the frame the corners came from ([`FLAG_END_OF_STREAM`],
+    /// bit 0, is forwarded).
     pub flags: u32,
-    /// Sequence number and stamp of the frame the corners came from.
+    /// Sequence number of the frame the corners came from.
     pub frame_seq: u64,
+    /// Capture time of that frame, nanoseconds since the Unix epoch.
     pub stamp_ns: u64,
+    /// The camera that took the frame.
     pub camera_id: CameraId,
+    /// Width of the frame, pixels.
     pub image_width: u32,
+    /// Height of the frame, pixels.
     pub image_height: u32,
+    /// Inner corners per board row.
     pub board_cols: u32,
+    /// Inner corners per board column.
     pub board_rows: u32,
     /// 1 when the whole board was found, 0 otherwise.
     pub found: u32,
@@ -360,7 +395,11 @@ pub struct Corners {
     pub partial: u32,
     /// Number of valid corners.
     pub count: u32,
+    /// Median 10-90 % edge width across the board's edges, pixels (lower
+    /// is sharper, about 1.3 when well focused); 0 when no corner was found.
     pub sharpness: f32,
+    /// The corners, row-major; only the first `board_cols * board_rows`
+    /// entries are meaningful, read them with [`Corners::points`].
     pub corners: [Corner; MAX_CORNERS],
 }
 wire_type!(Corners, "rigcal/Corners/v1", 1);
@@ -386,6 +425,7 @@ impl Corners {
         }
     }
 
+    /// Whether [`FLAG_END_OF_STREAM`] is set.
     pub fn is_end_of_stream(&self) -> bool {
         self.flags & FLAG_END_OF_STREAM != 0
     }
@@ -407,7 +447,9 @@ impl Corners {
 code_enum!(
     /// The frame a [`Pose`] is expressed in.
     PoseFrame, "pose frame" {
+        /// The localization map (drift-free, may jump).
         Map = 1,
+        /// The wheel-odometry frame (smooth, drifts).
         Odom = 2,
     }
 );
@@ -418,18 +460,26 @@ code_enum!(
 #[type_name("rigcal/Pose/v1")]
 #[repr(C)]
 pub struct Pose {
+    /// Layout version, [`WireType::VERSION`] when written by this build.
     pub version: u32,
-    /// Raw [`PoseFrame`] code.
+    /// Raw [`PoseFrame`] code; read it with [`Pose::frame`].
     pub frame: u32,
+    /// Sequence number of this pose stream.
     pub seq: u64,
+    /// Time of the pose, nanoseconds since the Unix epoch.
     pub stamp_ns: u64,
+    /// Position of the base in `frame`, metres (x, y, z).
     pub position: [f64; 3],
+    /// Orientation of the base in `frame`, unit quaternion (x, y, z, w).
     pub orientation_xyzw: [f64; 4],
+    /// 6x6 row-major covariance over (x, y, z, roll, pitch, yaw): m² for
+    /// the position block, rad² for the rotation block.
     pub covariance: [f64; 36],
 }
 wire_type!(Pose, "rigcal/Pose/v1", 1);
 
 impl Pose {
+    /// The frame the pose is in; an unknown code reads as an error.
     pub fn frame(&self) -> Result<PoseFrame, UnknownCode> {
         PoseFrame::try_from(self.frame)
     }
@@ -438,8 +488,11 @@ impl Pose {
 code_enum!(
     /// What the lift is doing.
     LiftMotion, "lift motion" {
+        /// At rest at `height_mm`.
         Idle = 1,
+        /// Travelling; `height_mm` is the current height.
         Moving = 2,
+        /// Stopped on an error; `last_error` says which.
         Fault = 3,
     }
 );
@@ -449,23 +502,32 @@ code_enum!(
 #[type_name("rigcal/LiftState/v1")]
 #[repr(C)]
 pub struct LiftState {
+    /// Layout version, [`WireType::VERSION`] when written by this build.
     pub version: u32,
-    /// Raw [`LiftMotion`] code.
+    /// Raw [`LiftMotion`] code; read it with [`LiftState::motion`].
     pub motion: u32,
+    /// Sequence number of the lift-state stream.
     pub seq: u64,
+    /// Time of the state, nanoseconds since the Unix epoch.
     pub stamp_ns: u64,
+    /// Lift height, millimetres.
     pub height_mm: f64,
     /// Length of `last_error` in bytes; 0 when there is none.
     pub last_error_len: u32,
+    /// The last error as UTF-8 bytes (the first `last_error_len` count);
+    /// read it with [`LiftState::last_error`].
     pub last_error: [u8; TEXT_CAPACITY],
 }
 wire_type!(LiftState, "rigcal/LiftState/v1", 1);
 
 impl LiftState {
+    /// What the lift is doing; an unknown code reads as an error.
     pub fn motion(&self) -> Result<LiftMotion, UnknownCode> {
         LiftMotion::try_from(self.motion)
     }
 
+    /// The last error text, `None` when there is none; invalid UTF-8 reads
+    /// as `"?"` and an out-of-range length is clamped, never a panic.
     pub fn last_error(&self) -> Option<&str> {
         let len = (self.last_error_len as usize).min(TEXT_CAPACITY);
         (len > 0).then(|| core::str::from_utf8(&self.last_error[..len]).unwrap_or("?"))
@@ -489,21 +551,31 @@ code_enum!(
 #[type_name("rigcal/Command/v1")]
 #[repr(C)]
 pub struct Command {
+    /// Layout version, [`WireType::VERSION`] when written by this build.
     pub version: u32,
-    /// Raw [`CommandKind`] code.
+    /// Raw [`CommandKind`] code; read it with [`Command::kind`].
     pub kind: u32,
+    /// Sequence number of the command stream.
     pub seq: u64,
+    /// Time the command was issued, nanoseconds since the Unix epoch.
     pub stamp_ns: u64,
+    /// Target lift height, millimetres ([`CommandKind::LiftTo`]).
     pub lift_height_mm: f64,
+    /// Waypoint number ([`CommandKind::GoToWaypoint`]).
     pub waypoint: u32,
+    /// Padding to keep the `f64`s aligned; write 0.
     pub _reserved: u32,
+    /// Waypoint x in the map, metres ([`CommandKind::GoToWaypoint`]).
     pub x: f64,
+    /// Waypoint y in the map, metres ([`CommandKind::GoToWaypoint`]).
     pub y: f64,
+    /// Heading at the waypoint in the map, radians ([`CommandKind::GoToWaypoint`]).
     pub yaw: f64,
 }
 wire_type!(Command, "rigcal/Command/v1", 1);
 
 impl Command {
+    /// What the command asks for; an unknown code reads as an error.
     pub fn kind(&self) -> Result<CommandKind, UnknownCode> {
         CommandKind::try_from(self.kind)
     }
@@ -512,7 +584,9 @@ impl Command {
 code_enum!(
     /// Encoding of a [`ResultHeader`]'s payload.
     ResultEncoding, "result encoding" {
+        /// UTF-8 JSON (the `calibration.json` document).
         Json = 1,
+        /// ROS 2 CDR serialization.
         Cdr = 2,
     }
 );
@@ -524,13 +598,19 @@ code_enum!(
 #[type_name("rigcal/ResultHeader/v1")]
 #[repr(C)]
 pub struct ResultHeader {
+    /// Layout version, [`WireType::VERSION`] when written by this build.
     pub version: u32,
-    /// Raw [`ResultEncoding`] code.
+    /// Raw [`ResultEncoding`] code; read it with [`ResultHeader::encoding`].
     pub encoding: u32,
+    /// Sequence number of the result stream.
     pub seq: u64,
-    /// Stamp of the last input that went into the result.
+    /// Stamp of the last input that went into the result, nanoseconds since
+    /// the Unix epoch.
     pub stamp_ns: u64,
+    /// The camera the result is for.
     pub camera_id: CameraId,
+    /// Bit flags: [`FLAG_END_OF_STREAM`] (bit 0), [`FLAG_SUMMARY`] (bit 1,
+    /// the run's summary rather than one camera's result).
     pub flags: u32,
     /// 1 when the solve succeeded; 0 when the payload holds the error text.
     pub ok: u32,
@@ -538,9 +618,11 @@ pub struct ResultHeader {
 wire_type!(ResultHeader, "rigcal/ResultHeader/v1", 1);
 
 impl ResultHeader {
+    /// The payload's encoding; an unknown code reads as an error.
     pub fn encoding(&self) -> Result<ResultEncoding, UnknownCode> {
         ResultEncoding::try_from(self.encoding)
     }
+    /// Whether [`FLAG_END_OF_STREAM`] is set.
     pub fn is_end_of_stream(&self) -> bool {
         self.flags & FLAG_END_OF_STREAM != 0
     }
@@ -554,9 +636,16 @@ impl ResultHeader {
 #[type_name("rigcal/Ack/v1")]
 #[repr(C)]
 pub struct Ack {
+    /// Layout version, [`WireType::VERSION`] when written by this build.
     pub version: u32,
+    /// Bits 8..16: the [`AckStream`] code (read it with [`Ack::stream`]);
+    /// the other bits are the acknowledged message's flags
+    /// ([`FLAG_END_OF_STREAM`], bit 0).
     pub flags: u32,
+    /// Sequence number of the acknowledged message (for frames and corners,
+    /// the frame's `seq`).
     pub seq: u64,
+    /// The camera for [`AckStream::Frame`]; empty for the other streams.
     pub camera_id: CameraId,
 }
 wire_type!(Ack, "rigcal/Ack/v1", 1);
@@ -572,7 +661,9 @@ code_enum!(
         PoseMap = 1,
         /// A wheel-odometry pose (`odom` frame).
         PoseOdom = 2,
+        /// A [`LiftState`].
         Lift = 3,
+        /// A sequencer [`Command`].
         Command = 4,
     }
 );
