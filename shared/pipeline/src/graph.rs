@@ -24,6 +24,7 @@ pub struct GraphError {
     pub kind: GraphErrorKind,
 }
 
+/// What is wrong with a node's ports or the wiring between nodes.
 #[derive(Debug, Clone, PartialEq)]
 pub enum GraphErrorKind {
     /// An input that is not `node/output`.

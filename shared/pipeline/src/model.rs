@@ -14,7 +14,9 @@ use crate::scene::SceneConfig;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
+    /// `mode = "live"`: sources read live devices.
     Live,
+    /// `mode = "replay"`: sources read a recording.
     Replay,
 }
 
@@ -43,12 +45,19 @@ pub enum RestartPolicy {
 /// The message type of a port; each names one wire type of `rigcal_messages`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum PortType {
+    /// `FrameHeader` in the user header, pixels as the `[u8]` payload.
     Frame,
+    /// `Corners`.
     Corners,
+    /// `Pose`.
     Pose,
+    /// `LiftState`.
     LiftState,
+    /// `Command`.
     Command,
+    /// `ResultHeader` in the user header, the document as the `[u8]` payload.
     CalibrationResult,
+    /// `Ack`.
     Ack,
 }
 
@@ -106,10 +115,11 @@ pub(crate) struct RawPipeline {
     pub nodes: BTreeMap<String, RawNode>,
 }
 
+/// `[pipeline]`: what the pipeline is called and how it runs.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PipelineSection {
-    /// The name (of the pipeline, or of the output port).
+    /// The pipeline's name (`[pipeline] name`).
     pub name: String,
     /// Whether it runs on live sources or on a recording.
     pub mode: Mode,
@@ -195,6 +205,7 @@ impl BoardSpec {
 /// The largest board a Corners message carries.
 pub const MAX_BOARD_CORNERS: u32 = 256;
 
+/// One camera of the rig (`[[cameras]]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraSpec {
@@ -233,6 +244,7 @@ pub(crate) struct RawNode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OutputSpec {
+    /// `type`: the message type the port carries.
     #[serde(rename = "type")]
     pub ty: PortType,
     /// Largest payload in bytes (Frame: stride x height; CalibrationResult:
@@ -359,9 +371,10 @@ pub struct Input {
     pub line: usize,
 }
 
+/// A validated output port of a node.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Output {
-    /// The name (of the pipeline, or of the output port).
+    /// The port's name in the node.
     pub name: String,
     /// Type and QoS.
     pub spec: OutputSpec,
