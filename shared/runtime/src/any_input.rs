@@ -9,12 +9,19 @@ use crate::{Input, Ipc, Runtime, RuntimeError, SliceInput};
 
 /// One of a node's inputs, whatever it carries.
 pub enum AnyInput<'rt> {
+    /// A `Frame` port.
     Frame(SliceInput<'rt, FrameHeader>),
+    /// A `CalibrationResult` port.
     Result(SliceInput<'rt, ResultHeader>),
+    /// A `Corners` port.
     Corners(Input<'rt, Corners>),
+    /// A `Pose` port.
     Pose(Input<'rt, Pose>),
+    /// A `LiftState` port.
     Lift(Input<'rt, LiftState>),
+    /// A `Command` port.
     Command(Input<'rt, Command>),
+    /// An `Ack` port.
     Ack(Input<'rt, Ack>),
 }
 
@@ -22,12 +29,19 @@ pub enum AnyInput<'rt> {
 /// from shared memory for the length of the call.
 #[derive(Debug, Clone, Copy)]
 pub enum Received<'a> {
+    /// A frame header and its pixels.
     Frame(&'a FrameHeader, &'a [u8]),
+    /// A result header and its document bytes.
     Result(&'a ResultHeader, &'a [u8]),
+    /// Corners of one frame.
     Corners(&'a Corners),
+    /// A base pose.
     Pose(&'a Pose),
+    /// A lift state.
     Lift(&'a LiftState),
+    /// A sequencer command.
     Command(&'a Command),
+    /// An acknowledgement.
     Ack(&'a Ack),
 }
 

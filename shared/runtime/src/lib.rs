@@ -70,37 +70,62 @@ pub type Ipc = ipc::Service;
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
     #[error("node `{node}`: {what}")]
-    Setup { node: String, what: String },
-    #[error("node `{node}`: port `{port}` is not in its resolved config (ports: {known})")]
-    NoSuchPort {
+    /// The node could not start: its config, iceoryx2 node or signal handling failed.
+    Setup {
+        /// The node's id.
         node: String,
+        /// What failed.
+        what: String,
+    },
+    #[error("node `{node}`: port `{port}` is not in its resolved config (ports: {known})")]
+    /// The node asked for a port its resolved config does not have.
+    NoSuchPort {
+        /// The node's id.
+        node: String,
+        /// The port asked for.
         port: String,
+        /// The ports the node has.
         known: String,
     },
     #[error(
         "node `{node}`: port `{port}` carries {declared} but the node opened it as {requested}"
     )]
+    /// The node opened a port as another message type than `pipeline.toml` declares.
     WrongPortType {
+        /// The node's id.
         node: String,
+        /// The port.
         port: String,
+        /// The type `pipeline.toml` declares.
         declared: String,
+        /// The type the node asked for.
         requested: &'static str,
     },
     #[error(
         "node `{node}`: port `{port}`: service `{service}` exists with another message layout than {type_name} \
          (a node of another build is running: schema skew)"
     )]
+    /// The port's service exists with another layout of its type (a node of another build).
     SchemaSkew {
+        /// The node's id.
         node: String,
+        /// The port.
         port: String,
+        /// The iceoryx2 service name.
         service: String,
+        /// The type name this build uses.
         type_name: &'static str,
     },
     #[error("node `{node}`: port `{port}` (service `{service}`): {what}")]
+    /// iceoryx2 refused an operation on a port (open, loan, send, receive).
     Port {
+        /// The node's id.
         node: String,
+        /// The port.
         port: String,
+        /// The iceoryx2 service name.
         service: String,
+        /// What failed, with iceoryx2's error.
         what: String,
     },
 }
@@ -110,6 +135,7 @@ pub enum RuntimeError {
 pub enum Wake {
     /// These listeners (indices into the slice passed to `wait`) fired.
     Ready(Vec<usize>),
+    /// The timeout passed with no listener firing.
     Timeout,
     /// SIGINT or SIGTERM: stop gracefully.
     Stop,
@@ -138,8 +164,11 @@ pub fn iceoryx2_config(iso: &Iceoryx2Isolation) -> Result<Config, String> {
 /// Counters the launcher shows per node.
 #[derive(Debug, Default)]
 pub struct Stats {
+    /// Messages delivered to the node (version-checked).
     pub received: AtomicU64,
+    /// Messages sent by the node.
     pub sent: AtomicU64,
+    /// Messages lost: of another layout version, or missing from a sequence (gaps).
     pub dropped: AtomicU64,
 }
 
@@ -200,18 +229,22 @@ impl Runtime {
             .map_err(|e| setup(format!("node config {} is malformed: {e}", path.display())))
     }
 
+    /// The node's resolved config, as the launcher wrote it.
     pub fn config(&self) -> &ResolvedNode {
         &self.config
     }
 
+    /// The node's id in `pipeline.toml`.
     pub fn node_id(&self) -> &str {
         &self.config.node_id
     }
 
+    /// The iceoryx2 node, for opening services the runtime does not wrap.
     pub fn iceoryx2_node(&self) -> &Node<Ipc> {
         &self.node
     }
 
+    /// The node's message counters.
     pub fn stats(&self) -> &Stats {
         &self.stats
     }
@@ -463,6 +496,7 @@ pub const EXIT_FINISHED_INCOMPLETE: u8 = 3;
 /// cannot help (it exits [`EXIT_FINISHED_INCOMPLETE`]); anything else is a
 /// fault that a restart may cure (exit 1).
 pub trait NodeError: std::fmt::Display {
+    /// Whether the node's work is over so a restart cannot help; default `false`.
     fn is_final(&self) -> bool {
         false
     }

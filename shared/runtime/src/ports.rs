@@ -24,7 +24,9 @@ use crate::{Ipc, Runtime, RuntimeError};
 /// Messages that belong to a numbered stream (per camera), so a receiver
 /// can count what it missed.
 pub trait Sequenced {
+    /// The stream the message belongs to: its camera, empty for streams without one.
     fn stream(&self) -> CameraId;
+    /// The message's sequence number within that stream.
     fn seq(&self) -> u64;
 }
 
@@ -226,6 +228,7 @@ pub struct Output<'rt, T: PortMessage> {
 }
 
 impl<T: PortMessage> Output<'_, T> {
+    /// Sends `value` to every subscriber and notifies their listeners; counted as sent.
     pub fn send(&self, value: T) -> Result<(), RuntimeError> {
         let sample = self
             .publisher
@@ -244,6 +247,7 @@ impl<T: PortMessage> Output<'_, T> {
         self.service.dynamic_config().number_of_subscribers()
     }
 
+    /// The port's resolved config (name, service, type, QoS).
     pub fn port(&self) -> &ResolvedPort {
         &self.ep.cfg
     }
@@ -284,10 +288,12 @@ impl<T: PortMessage> Input<'_, T> {
         self.service.dynamic_config().number_of_publishers()
     }
 
+    /// The port's resolved config (name, service, type, QoS).
     pub fn listener(&self) -> &Listener<Ipc> {
         &self.listener
     }
 
+    /// The listener that fires when a message arrives, for [`Runtime::wait`](crate::Runtime::wait).
     pub fn port(&self) -> &ResolvedPort {
         &self.ep.cfg
     }
@@ -367,11 +373,13 @@ impl<H: PortMessage + Default> SliceOutput<'_, H> {
         self.send_copy_then(bytes, || header)
     }
 
+    /// The port's resolved config (name, service, type, QoS).
     pub fn subscriber_count(&self) -> usize {
         use iceoryx2::service::port_factory::PortFactory;
         self.service.dynamic_config().number_of_subscribers()
     }
 
+    /// Subscribers currently connected to the port's service.
     pub fn port(&self) -> &ResolvedPort {
         &self.ep.cfg
     }
@@ -472,10 +480,12 @@ impl<H: PortMessage + Default> SliceInput<'_, H> {
         self.service.dynamic_config().number_of_publishers()
     }
 
+    /// The port's resolved config (name, service, type, QoS).
     pub fn listener(&self) -> &Listener<Ipc> {
         &self.listener
     }
 
+    /// The listener that fires when a message arrives, for [`Runtime::wait`](crate::Runtime::wait).
     pub fn port(&self) -> &ResolvedPort {
         &self.ep.cfg
     }
@@ -629,7 +639,9 @@ impl Runtime {
 /// Names of received slice samples, for nodes that spell the types out.
 pub mod sample_types {
     use super::*;
+    /// A received frame: header and pixels in shared memory.
     pub type Frame = SliceSample<FrameHeader>;
+    /// A received calibration result: header and document in shared memory.
     pub type Result = SliceSample<ResultHeader>;
 }
 

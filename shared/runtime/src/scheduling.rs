@@ -48,16 +48,29 @@ pub struct Scheduling {
 #[derive(Debug, thiserror::Error)]
 pub enum SchedulingError {
     #[error("{var}={value:?} is not a CPU list such as `0`, `0,2` or `0-3` ({why})")]
+    /// A CPU list variable could not be parsed.
     BadCpuList {
+        /// The environment variable.
         var: &'static str,
+        /// Its value.
         value: String,
+        /// What is wrong with it.
         why: String,
     },
     #[error("{var}={value:?} is not a real-time priority from 1 to 99")]
-    BadPriority { var: &'static str, value: String },
+    /// A priority variable is not a number from 1 to 99.
+    BadPriority {
+        /// The environment variable.
+        var: &'static str,
+        /// Its value.
+        value: String,
+    },
     #[error("the kernel refused {what}: {source}")]
+    /// The kernel refused the affinity or the priority (e.g. no `CAP_SYS_NICE`).
     Refused {
+        /// What was asked (affinity or priority).
         what: String,
+        /// The kernel's error.
         source: std::io::Error,
     },
 }
@@ -102,6 +115,7 @@ impl Scheduling {
         env
     }
 
+    /// Whether nothing is asked for (no CPU list, no real-time priority).
     pub fn is_default(&self) -> bool {
         *self == Self::default()
     }
