@@ -13,7 +13,7 @@
 //!
 //! Key design decision: the contract of every node kind (its typed params,
 //! the ports it accepts and needs, the modes it runs in, its lifecycle) lives
-//! here, one module per kind in [`kinds`], and not in the node crates, so that
+//! here, one module per kind in [`kinds`](crate::kinds), and not in the node crates, so that
 //! `rigcal check` can reject a miswired pipeline without linking any node,
 //! and the nodes receive an already-resolved [`ResolvedNode`]. This crate
 //! links no solver code (no `rigcal-math`, `rigcal-session`, nalgebra).
