@@ -15,12 +15,16 @@ use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, PortType};
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
 
+/// Why the publisher ended.
 #[derive(Debug, thiserror::Error)]
 pub enum PublisherError {
+    /// Opening or reading a port failed.
     #[error(transparent)]
     Runtime(#[from] RuntimeError),
+    /// A result file could not be written.
     #[error(transparent)]
     Write(#[from] rigcal_report::ReportError),
+    /// Cameras without a result: how many, and each with its reason.
     #[error("no result for {0} camera(s): {1}")]
     Failed(usize, String),
 }
@@ -34,10 +38,11 @@ impl rigcal_runtime::NodeError for PublisherError {
     }
 }
 
-/// Where a camera's result goes.
-/// The run's summary (every extrinsic and what could not run).
+/// The run's summary (every extrinsic and what could not run), in the
+/// output directory.
 pub const SUMMARY_FILE: &str = "summary.json";
 
+/// Where a camera's result goes: `<out_dir>/<camera>/calibration.json`.
 pub fn result_path(out_dir: &Path, camera: &str) -> PathBuf {
     out_dir.join(camera).join("calibration.json")
 }
@@ -61,6 +66,8 @@ pub fn publish(
     Ok(Ok(path))
 }
 
+/// Runs until every camera of the pipeline has a result (or the launcher
+/// stops it); `Err(Failed)` names the cameras without one.
 pub fn run(rt: Runtime) -> Result<(), PublisherError> {
     let out_dir = match &rt.config().params {
         NodeParams::Publisher(p) => p
@@ -79,36 +86,42 @@ pub fn run(rt: Runtime) -> Result<(), PublisherError> {
     let cameras = rt.config().cameras.clone();
     let mut outcome: BTreeMap<String, Result<PathBuf, String>> = BTreeMap::new();
     let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
-    while cameras.iter().any(|c| !outcome.contains_key(c)) {
-        match rt.wait(&listeners, Duration::from_millis(500))? {
-            Wake::Stop => break,
-            Wake::Timeout => {}
-            Wake::Ready(fired) => {
-                for i in fired {
-                    while let Some(sample) = inputs[i].receive()? {
-                        let header = *sample.user_header();
-                        let r = publish(&out_dir, &header, sample.payload())?;
-                        if header.flags & FLAG_SUMMARY != 0 {
-                            if let Ok(path) = &r {
-                                println!("wrote {}", path.display());
-                            }
-                            continue;
-                        }
-                        match &r {
-                            Ok(path) => {
-                                println!("camera `{}`: wrote {}", header.camera_id, path.display())
-                            }
-                            Err(e) => eprintln!("camera `{}`: no result: {e}", header.camera_id),
-                        }
-                        outcome.insert(header.camera_id.as_str().to_string(), r);
+    // Every input is drained on every wake, timeouts included, and once
+    // before the first wait: the solver's wait_for_consumers sees this
+    // node's subscriber as soon as it exists, which is before its listener
+    // does, so a result sent in between arrives without a notification
+    // (the solver of a recording that ends at once publishes in that
+    // window). Waiting only for notifications then waited for ever.
+    loop {
+        for input in &inputs {
+            while let Some(sample) = input.receive()? {
+                let header = *sample.user_header();
+                let r = publish(&out_dir, &header, sample.payload())?;
+                if header.flags & FLAG_SUMMARY != 0 {
+                    if let Ok(path) = &r {
+                        println!("wrote {}", path.display());
                     }
+                    continue;
                 }
+                match &r {
+                    Ok(path) => {
+                        println!("camera `{}`: wrote {}", header.camera_id, path.display())
+                    }
+                    Err(e) => eprintln!("camera `{}`: no result: {e}", header.camera_id),
+                }
+                outcome.insert(header.camera_id.as_str().to_string(), r);
             }
         }
         rt.report_status(
             &format!("{}/{} results", outcome.len(), cameras.len()),
             false,
         );
+        if cameras.iter().all(|c| outcome.contains_key(c)) {
+            break;
+        }
+        if let Wake::Stop = rt.wait(&listeners, Duration::from_millis(100))? {
+            break;
+        }
     }
     rt.report_status("done", true);
     let failed: Vec<String> = cameras

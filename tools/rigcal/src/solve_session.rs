@@ -1,30 +1,37 @@
 //! `rigcal solve-session`: the offline solve of a recorded calibration
-//! session, the same computation as the pipeline's solver
-//! ([`rigcal_session::solve`]), without starting the pipeline.
+//! session, the same computation as the pipeline's solver, without starting
+//! the pipeline.
 //!
 //! ```text
 //! rigcal solve-session --recording session.mcap [--scene scene.toml] [--recorded-corners] [--out DIR]
 //! ```
 //!
-//! The scene comes from `--scene` (a TOML file with a `[scene]` table) or
-//! else from the recording's own pipeline metadata. Corners are detected in
-//! the recorded frames unless `--recorded-corners` uses the recording's
-//! corner topics. Writes `DIR/<camera>/calibration.json` per camera and
-//! `DIR/summary.json` with every extrinsic.
+//! Contract: it solves every recording the pipeline solves, the way the
+//! recording's own pipeline (its metadata record) says: the board, the
+//! cameras, the `[scene]` (none: intrinsics and camera-to-camera only), and
+//! the solver node's `model`, `fix_k3`, `min_corners` and `reference`.
+//! Frames are read as replay sends them (compressed images decoded to
+//! Gray8; frames by the camera the reader names), their corners found by
+//! the detector node's own step ([`rigcal_detector::DetectorStep`], so the
+//! same pixel formats and the same conversion), and every message goes
+//! through the solver's intake ([`rigcal_session::Intake`]) and solve
+//! ([`rigcal_session::solve`]). So its files are those of `rigcal run` on
+//! the same recording. `--scene` (a TOML file with a `[scene]` table)
+//! overrides the recorded scene; `--recorded-corners` uses the recording's
+//! corner topics instead of detecting. Writes `DIR/<camera>/calibration.json`
+//! per camera and `DIR/summary.json` with every extrinsic.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
-use nalgebra::Vector2;
-use rigcal_detect::{
-    detect_chessboard, rgb_to_gray, BoardSize, DetectorConfig, GrayBuffer, GrayImage,
-};
-use rigcal_messages::{CameraId, PixelFormat};
+use rigcal_detector::DetectorStep;
+use rigcal_messages::{FrameHeader, PixelFormat};
+use rigcal_pipeline::{NodeParams, PortType, SolverParams, DEPTH_STREAM};
 use rigcal_recording::{open_recording, ReplayItem};
-use rigcal_session::{solve, DepthPairing, Event, Scene, SessionAssembler};
-use rigcal_solver::{robot_event, robot_stamp, Message};
+use rigcal_session::{solve, Intake, IntakeConfig, IntakeMessage, Scene, SessionAssembler};
 
+/// The arguments of `rigcal solve-session`.
 #[derive(clap::Args, Debug)]
 pub struct SolveSessionArgs {
     /// The MCAP recording of the session.
@@ -36,142 +43,185 @@ pub struct SolveSessionArgs {
     /// Use the recording's corner topics instead of detecting corners.
     #[arg(long)]
     recorded_corners: bool,
-    /// The camera whose base extrinsic is solved directly (default: the first camera in the recording).
+    /// The camera whose base extrinsic is solved directly (default: the
+    /// solver's `reference`, else the first camera of the pipeline).
     #[arg(long)]
     reference: Option<String>,
     #[arg(long, default_value = "out")]
     out: PathBuf,
 }
 
+/// What the solve takes from the recording's pipeline (or, without one,
+/// from `--scene` and the defaults).
+struct Setup {
+    board: rigcal_pipeline::BoardSpec,
+    cameras: Option<Vec<String>>,
+    params: SolverParams,
+    scene: Option<Scene>,
+    /// Whether the pipeline's solver reads registered depth.
+    depth: bool,
+}
+
+fn setup(args: &SolveSessionArgs, pipeline_toml: Option<&str>) -> anyhow::Result<Setup> {
+    let scene_override = match &args.scene {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            Some(Scene::from_toml(&text).with_context(|| p.display().to_string())?)
+        }
+        None => None,
+    };
+    let Some(text) = pipeline_toml else {
+        let Some(scene) = scene_override else {
+            bail!(
+                "{} holds no pipeline metadata; give --scene",
+                args.recording.display()
+            );
+        };
+        let b = &scene.board;
+        return Ok(Setup {
+            board: rigcal_pipeline::BoardSpec {
+                cols: b.cols() as u32,
+                rows: b.rows() as u32,
+                square_m: b.square_m(),
+            },
+            cameras: None,
+            params: SolverParams {
+                reference: args.reference.clone(),
+                ..SolverParams::default()
+            },
+            scene: Some(scene),
+            depth: true,
+        });
+    };
+    let pipeline = rigcal_pipeline::parse(text, &args.recording)
+        .with_context(|| format!("{}: the recorded pipeline", args.recording.display()))?;
+    let solver = pipeline
+        .active_nodes()
+        .find(|n| matches!(n.params, NodeParams::Solver(_)));
+    let (mut params, depth) = match solver {
+        Some(n) => {
+            let NodeParams::Solver(p) = &n.params else {
+                unreachable!("matched above")
+            };
+            (p.clone(), n.inputs.iter().any(|i| i.ty == PortType::Frame))
+        }
+        None => (SolverParams::default(), false),
+    };
+    if args.reference.is_some() {
+        params.reference = args.reference.clone();
+    }
+    let scene = match scene_override {
+        Some(s) => Some(s),
+        None => pipeline
+            .scene
+            .as_ref()
+            .map(Scene::from_config)
+            .transpose()
+            .with_context(|| format!("{}: the recorded [scene]", args.recording.display()))?,
+    };
+    Ok(Setup {
+        board: pipeline.board,
+        cameras: Some(pipeline.cameras.iter().map(|c| c.id.clone()).collect()),
+        params,
+        scene,
+        depth,
+    })
+}
+
+/// Solves the recording and writes the result files.
 pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     let recording = rigcal_recording::session_recording(&args.recording)
         .unwrap_or_else(|| args.recording.clone());
     let (info, mut stream) = open_recording(&recording)?;
-    let scene = match &args.scene {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
-            Scene::from_toml(&text).with_context(|| p.display().to_string())?
+    let setup = setup(&args, info.pipeline_toml.as_deref())?;
+    let detector = DetectorStep::new(setup.board.cols, setup.board.rows)?;
+    let mut intake = Intake::new(IntakeConfig {
+        board: (setup.board.cols, setup.board.rows),
+        cameras: setup.cameras.clone(),
+        min_corners: setup.params.min_corners,
+        reference: setup.params.reference.clone(),
+    });
+    let is_camera = |id: &str| {
+        id != DEPTH_STREAM
+            && setup
+                .cameras
+                .as_ref()
+                .is_none_or(|c| c.iter().any(|k| k == id))
+    };
+    let mut asm = SessionAssembler::new();
+    let mut views = 0usize;
+    let mut take = |asm: &mut SessionAssembler, m: IntakeMessage<'_>| {
+        let taken = intake.accept(m);
+        if let Some(why) = &taken.rejected {
+            eprintln!("not used: {why}");
         }
-        None => {
-            let Some(text) = info.pipeline_toml.as_deref() else {
-                bail!(
-                    "{} holds no pipeline metadata; give --scene",
-                    args.recording.display()
-                );
-            };
-            Scene::from_toml(text)
-                .with_context(|| format!("{}: the recorded [scene]", args.recording.display()))?
+        for e in taken.entries {
+            if let Some(event) = e.event {
+                if matches!(event, rigcal_session::Event::Corners { .. }) {
+                    views += 1;
+                }
+                asm.push(e.stamp_ns, event);
+            }
         }
     };
-    let size = BoardSize::new(scene.board.cols(), scene.board.rows())?;
-    let config = DetectorConfig::new(size);
-    let mut asm = SessionAssembler::new();
-    // Depth frames are registered to the reference camera (the first camera
-    // with a board unless --reference says otherwise) and paired with its
-    // frame of the same sequence number.
-    let mut depth: DepthPairing<u64> = DepthPairing::new(args.reference.clone());
     // Streamed: a recording's images never have to fit in memory at once.
     let bar = indicatif::ProgressBar::new_spinner();
     for item in stream.by_ref() {
         let item = &item?;
         bar.inc(1);
-        let stamp = item.stamp_ns();
-        // The corners this message gives: (camera, frame, image size, corners).
-        let found = match item {
-            ReplayItem::Pose(p) => {
-                push_robot(&mut asm, Message::Pose(p));
-                None
-            }
-            ReplayItem::Lift(l) => {
-                push_robot(&mut asm, Message::Lift(l));
-                None
-            }
-            ReplayItem::Command(c) => {
-                push_robot(&mut asm, Message::Command(c));
-                None
-            }
+        match item {
+            ReplayItem::Pose(p) => take(&mut asm, IntakeMessage::Pose(p)),
+            ReplayItem::Lift(l) => take(&mut asm, IntakeMessage::Lift(l)),
+            ReplayItem::Command(c) => take(&mut asm, IntakeMessage::Command(c)),
             ReplayItem::Frame { header, pixels } => {
-                let format = match header.pixel_format() {
-                    Ok(f) => f,
-                    Err(e) => {
-                        asm.notes.push(format!("frame {}: {e}", header.seq));
-                        continue;
-                    }
+                let id = header.camera_id.as_str();
+                let depth = if setup.cameras.is_some() {
+                    id == DEPTH_STREAM
+                } else {
+                    header.pixel_format() == Ok(PixelFormat::Depth16)
                 };
-                if format == PixelFormat::Depth16 {
-                    let pair = depth.depth(stamp, header.seq, header.width, header.height, pixels);
-                    if let Some((stamp, event)) = pair {
-                        asm.push(stamp, event);
+                if depth {
+                    if setup.depth {
+                        take(&mut asm, IntakeMessage::Depth(header, pixels));
                     }
-                    continue;
+                } else if is_camera(id) && !args.recorded_corners {
+                    let corners = detector.process(header, pixels);
+                    take(&mut asm, IntakeMessage::Corners(&corners));
                 }
-                if args.recorded_corners {
-                    continue;
-                }
-                let (w, h) = (header.width as usize, header.height as usize);
-                let gray = match format {
-                    PixelFormat::Gray8 => {
-                        GrayImage::new(pixels, w, h, header.stride as usize).map(|g| GrayBuffer {
-                            data: (0..h).flat_map(|y| g.row(y).iter().copied()).collect(),
-                            width: w,
-                            height: h,
-                        })
-                    }
-                    PixelFormat::Rgb8 => rgb_to_gray(pixels, w, h),
-                    other => {
-                        asm.notes.push(format!(
-                            "frame {}: pixel format {other:?} is not decoded here",
-                            header.seq
-                        ));
-                        continue;
-                    }
-                };
-                let gray = gray.map_err(|e| e.to_string());
-                detect_view(&mut asm, &config, header.camera_id, header.seq, gray)
             }
             ReplayItem::CompressedFrame {
-                camera, seq, data, ..
-            } if !args.recorded_corners => {
-                let gray = rigcal_imageio::decode_gray(data).map_err(|e| e.to_string());
-                detect_view(&mut asm, &config, *camera, *seq, gray)
+                camera,
+                seq,
+                stamp_ns,
+                data,
+                ..
+            } if is_camera(camera.as_str()) && !args.recorded_corners => {
+                // As replay sends it: decoded to Gray8, an unreadable image
+                // as an empty frame (which has no board).
+                let gray = rigcal_imageio::decode_gray(data).unwrap_or_else(|e| {
+                    eprintln!("skipping unreadable image {camera} frame {seq}: {e}");
+                    rigcal_imageio::GrayBuffer {
+                        data: Vec::new(),
+                        width: 0,
+                        height: 0,
+                    }
+                });
+                let header = FrameHeader::new(
+                    *seq,
+                    *stamp_ns,
+                    *camera,
+                    gray.width as u32,
+                    gray.height as u32,
+                    PixelFormat::Gray8,
+                );
+                let corners = detector.process(&header, &gray.data);
+                take(&mut asm, IntakeMessage::Corners(&corners));
             }
             ReplayItem::Corners(c) if args.recorded_corners => {
-                let n = (c.board_cols * c.board_rows) as usize;
-                if n != scene.board.corner_count() {
-                    asm.notes.push(format!(
-                        "corners {}: a {}x{} board, not the scene's",
-                        c.frame_seq, c.board_cols, c.board_rows
-                    ));
-                    continue;
-                }
-                let corners: Vec<Option<Vector2<f64>>> = c.corners[..n]
-                    .iter()
-                    .map(|k| {
-                        (k.valid != 0 && k.x.is_finite() && k.y.is_finite())
-                            .then(|| Vector2::new(k.x, k.y))
-                    })
-                    .collect();
-                Some((
-                    c.camera_id,
-                    c.frame_seq,
-                    [c.image_width, c.image_height],
-                    corners,
-                ))
+                take(&mut asm, IntakeMessage::Corners(c))
             }
-            _ => None,
-        };
-        if let Some((camera, seq, size, corners)) = found {
-            let event = Event::corners(camera.as_str(), seq, size, &corners);
-            // The reference camera's corners may complete a depth pair.
-            let pair = match &event {
-                Event::Corners { corners, .. } => depth.corners(camera.as_str(), seq, corners),
-                _ => None,
-            };
-            asm.push(stamp, event);
-            if let Some((depth_stamp, pair)) = pair {
-                asm.push(depth_stamp, pair);
-            }
+            _ => {}
         }
     }
     bar.finish_and_clear();
@@ -181,16 +231,20 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
             recording.display()
         );
     }
-    if asm.is_empty() {
+    if views == 0 {
         bail!("{}: no views with a board", args.recording.display());
     }
-    let reference = depth.camera().map(str::to_string);
+    let board = rigcal_math::Board::new(
+        setup.board.cols as usize,
+        setup.board.rows as usize,
+        setup.board.square_m,
+    )?;
     let result = solve(
-        &scene.board,
-        Some(&scene),
+        &board,
+        setup.scene.as_ref(),
         &asm,
-        &rigcal_math::calibrate::CalibrationOptions::default(),
-        reference.as_deref(),
+        &rigcal_solver::step::calibration_options(&setup.params),
+        intake.reference(),
     );
     for (id, f) in &result.files {
         let p = args.out.join(id).join("calibration.json");
@@ -219,50 +273,4 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
         result.summary_json().as_bytes(),
     )?;
     Ok(ExitCode::SUCCESS)
-}
-
-/// Push what a pose, lift state or command adds (the solver node's own
-/// reading of it), or note why it cannot be used.
-/// A view's corners: camera, frame, image size, corners (row-major).
-type View = (CameraId, u64, [u32; 2], Vec<Option<Vector2<f64>>>);
-
-/// The corners of one decoded frame, or a note on why there are none.
-fn detect_view(
-    asm: &mut SessionAssembler,
-    config: &DetectorConfig,
-    camera: CameraId,
-    seq: u64,
-    gray: Result<GrayBuffer, String>,
-) -> Option<View> {
-    let gray = match gray {
-        Ok(g) => g,
-        Err(e) => {
-            asm.notes.push(format!("frame {seq} of {camera}: {e}"));
-            return None;
-        }
-    };
-    let det = detect_chessboard(&gray.view(), config);
-    let corners: Vec<Option<Vector2<f64>>> = det
-        .grid()
-        .iter()
-        .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
-        .collect();
-    if corners.iter().all(|c| c.is_none()) {
-        return None;
-    }
-    let size = [gray.width as u32, gray.height as u32];
-    Some((camera, seq, size, corners))
-}
-
-fn push_robot(asm: &mut SessionAssembler, m: Message<'_>) {
-    match robot_event(m) {
-        Ok(Some((stamp, event))) => asm.push(stamp, event),
-        Ok(None) => {}
-        Err(why) => asm.push(
-            robot_stamp(m),
-            Event::Note {
-                text: format!("{why}; ignored"),
-            },
-        ),
-    }
 }

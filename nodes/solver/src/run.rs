@@ -1,0 +1,156 @@
+//! [`run`]: the node around the step: opens the ports, restores the
+//! journal, feeds every received message to [`SolverStep::accept`],
+//! journals what it returns *before* acknowledging, and publishes the
+//! results once the session is due, after the result's consumers are
+//! connected.
+
+use std::time::{Duration, Instant};
+
+use rigcal_messages::*;
+use rigcal_pipeline::{NodeParams, PortType};
+use rigcal_runtime::{AnyInput, Runtime, Wake};
+
+use crate::step::message_of;
+use crate::{Journal, SolverNodeError, SolverStep};
+
+/// Runs until the session is solved and published, then keeps
+/// acknowledging resends until the launcher stops it.
+pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
+    let NodeParams::Solver(params) = rt.config().params.clone() else {
+        return Err(SolverNodeError::WrongParams);
+    };
+    let mut step = SolverStep::new(
+        params,
+        &rt.config().board,
+        &rt.config().cameras,
+        rt.config().scene.as_ref(),
+    )?;
+    let journal_path = rt
+        .run_dir()?
+        .join(format!("{}.journal.jsonl", rt.node_id()));
+    let (mut journal, entries) = Journal::open(&journal_path)?;
+    if !entries.is_empty() {
+        eprintln!(
+            "resuming from {}: {} journaled entries",
+            journal_path.display(),
+            entries.len()
+        );
+    }
+    for e in &entries {
+        step.apply(e);
+    }
+
+    let ports: Vec<AnyInput<'_>> = rt.any_inputs()?.into_iter().map(|(_, i)| i).collect();
+    let result_port = rt
+        .config()
+        .outputs
+        .iter()
+        .find(|p| p.ty == PortType::CalibrationResult)
+        .map(|p| p.port.clone())
+        .unwrap_or_default();
+    let results = rt.slice_output::<ResultHeader>(&result_port)?;
+    let acks = match rt.config().outputs.iter().find(|p| p.ty == PortType::Ack) {
+        Some(p) => Some(rt.output::<Ack>(&p.port.clone())?),
+        None => None,
+    };
+    rt.report_ready();
+
+    let listeners: Vec<_> = ports.iter().map(AnyInput::listener).collect();
+    let mut published = 0u64;
+    loop {
+        if step.due() {
+            let r = step.solve();
+            wait_for_consumers(&rt, &results)?;
+            let last_stamp = r.cameras.iter().map(|c| c.stamp_ns).max().unwrap_or(0);
+            let mut send = |camera: &str, flags: u32, body: Result<&str, &str>| {
+                let header = ResultHeader {
+                    version: ResultHeader::VERSION,
+                    encoding: ResultEncoding::Json.code(),
+                    seq: published,
+                    stamp_ns: last_stamp,
+                    camera_id: CameraId::new(camera).unwrap_or_default(),
+                    flags,
+                    ok: body.is_ok() as u32,
+                };
+                published += 1;
+                let (Ok(b) | Err(b)) = body;
+                results.send_copy(header, b.as_bytes())
+            };
+            send("summary", FLAG_SUMMARY, Ok(&r.summary))?;
+            for c in &r.cameras {
+                if let Err(e) = &c.document {
+                    eprintln!("{e}");
+                }
+                send(&c.camera, 0, c.document.as_deref().map_err(String::as_str))?;
+                eprintln!(
+                    "camera `{}`: {} views, result published",
+                    c.camera,
+                    step.view_count(&c.camera)
+                );
+            }
+        }
+        match rt.wait(&listeners, Duration::from_millis(500))? {
+            Wake::Stop => {
+                rt.report_status(
+                    if step.solved() {
+                        "solved"
+                    } else {
+                        "stopped before solving"
+                    },
+                    true,
+                );
+                break;
+            }
+            Wake::Timeout => {}
+            Wake::Ready(fired) => {
+                for i in fired {
+                    ports[i].drain(|m| -> Result<(), SolverNodeError> {
+                        let Some(m) = message_of(m) else {
+                            return Ok(());
+                        };
+                        let outcome = step.accept(m);
+                        for e in &outcome.journal {
+                            journal.append(e)?;
+                        }
+                        if let Some(why) = &outcome.rejected {
+                            eprintln!("not used: {why}");
+                        }
+                        if let Some(a) = &acks {
+                            a.send(outcome.ack)?;
+                        }
+                        Ok(())
+                    })?;
+                }
+            }
+        }
+        rt.report_status(
+            if step.solved() {
+                "solved"
+            } else {
+                "accumulating"
+            },
+            false,
+        );
+    }
+    Ok(())
+}
+
+fn wait_for_consumers(
+    rt: &Runtime,
+    out: &rigcal_runtime::SliceOutput<'_, ResultHeader>,
+) -> Result<(), SolverNodeError> {
+    let t0 = Instant::now();
+    let limit = Duration::from_secs(10);
+    while out.subscriber_count() < out.port().consumers {
+        if t0.elapsed() > limit || !rt.sleep(Duration::from_millis(10)) {
+            return Err(SolverNodeError::ConsumersMissing {
+                port: out.port().port.clone(),
+                consumers: out.port().consumers,
+                connected: out.subscriber_count(),
+                waited_ms: limit.as_millis() as u64,
+            });
+        }
+    }
+    Ok(())
+}
+

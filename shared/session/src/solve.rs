@@ -1,0 +1,305 @@
+//! [`solve`]: the whole session solve, from assembled views to result
+//! files: intrinsics per camera, camera-to-camera (stereo) and, with a
+//! scene, camera-to-base by every method. Every method that cannot run
+//! says why in `skipped` instead of failing the whole result.
+
+use std::collections::BTreeMap;
+
+use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
+use rigcal_math::extrinsics::{self, JointKind, Method};
+use rigcal_math::stereo::stereo_calibrate;
+use rigcal_math::{Board, Camera};
+use rigcal_report::calibration::CalibrationFile;
+use rigcal_report::extrinsics::{ExtrinsicEntry, SkippedMethod};
+
+use crate::{Scene, SessionAssembler};
+
+/// Everything a session solve produced.
+#[derive(Debug, Clone)]
+pub struct SessionResult {
+    /// One calibration.json per camera (with its extrinsics entries).
+    pub files: BTreeMap<String, CalibrationFile>,
+    /// All extrinsics, for the per-run summary.
+    pub extrinsics: Vec<ExtrinsicEntry>,
+    /// Every method that could not run, and why.
+    pub skipped: Vec<SkippedMethod>,
+    /// The session's notes (unusable messages, views without context, failures).
+    pub notes: Vec<String>,
+    /// Cameras whose intrinsics failed, and why (they have no file).
+    pub failed: BTreeMap<String, String>,
+}
+
+impl SessionResult {
+    /// The run's summary document (`summary.json`): every extrinsic, every
+    /// method that could not run and why, and the notes.
+    pub fn summary_json(&self) -> String {
+        let summary = serde_json::json!({
+            "extrinsics": self.extrinsics,
+            "extrinsics_skipped": self.skipped,
+            "notes": self.notes,
+        });
+        serde_json::to_string_pretty(&summary).expect("a summary always serializes") + "\n"
+    }
+}
+
+fn frame_name(camera: &str) -> String {
+    format!("camera_{camera}")
+}
+
+/// The whole solve. `reference` is the camera whose base extrinsic is
+/// estimated directly (the first camera if `None`). Without a scene (a desk
+/// calibration, the bundled stereo pairs) the camera-to-base methods are
+/// listed as skipped and the intrinsics and camera-to-camera still run.
+pub fn solve(
+    board: &Board,
+    scene: Option<&Scene>,
+    assembler: &SessionAssembler,
+    options: &CalibrationOptions,
+    reference: Option<&str>,
+) -> SessionResult {
+    let assembled = assembler.assemble();
+    let mut files = BTreeMap::new();
+    let mut extrinsics_all = Vec::new();
+    let mut skipped = Vec::new();
+    let mut notes = assembled.notes.clone();
+    let mut failed = BTreeMap::new();
+    if scene.is_some() {
+        for (camera, n) in &assembled.without_context {
+            notes.push(format!(
+                "camera {camera}: {n} view(s) had no waypoint, localization or lift height before them; used for the intrinsics only"
+            ));
+        }
+    }
+    let mut cameras: BTreeMap<String, Camera> = BTreeMap::new();
+    for (id, cv) in &assembled.cameras {
+        let views: Vec<ViewObservation> = cv.all.iter().map(|(_, v)| v.clone()).collect();
+        match calibrate(board, cv.image_size, &views, options) {
+            Ok(cal) => {
+                let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();
+                let mut f = CalibrationFile::new(&cal, &names, options);
+                f.camera = Some(id.clone());
+                cameras.insert(id.clone(), cal.camera);
+                files.insert(id.clone(), f);
+            }
+            Err(e) => {
+                let why = format!("camera {id}: intrinsics failed: {e}");
+                notes.push(why.clone());
+                failed.insert(id.clone(), why);
+                for m in [Method::Paper, Method::Se3, Method::Fused, Method::Stereo] {
+                    skipped.push(SkippedMethod::new(
+                        m,
+                        &frame_name(id),
+                        format!("no intrinsics: {e}"),
+                    ));
+                }
+            }
+        }
+    }
+    let Some(reference) = reference
+        .map(str::to_string)
+        .or_else(|| cameras.keys().next().cloned())
+    else {
+        return SessionResult {
+            files,
+            extrinsics: extrinsics_all,
+            skipped,
+            notes,
+            failed,
+        };
+    };
+    let mut per_camera: BTreeMap<String, Vec<ExtrinsicEntry>> = BTreeMap::new();
+    let child = frame_name(&reference);
+    if scene.is_none() && cameras.contains_key(&reference) {
+        for m in [Method::Paper, Method::Se3, Method::Fused] {
+            skipped.push(SkippedMethod::new(
+                m,
+                &child,
+                "no [scene] (rig geometry) configured",
+            ));
+        }
+    }
+    if let (Some(scene), Some(camera), Some(cv)) = (
+        scene,
+        cameras.get(&reference),
+        assembled.cameras.get(&reference),
+    ) {
+        match scene.nominal_rotation {
+            Some(nominal) => {
+                match extrinsics::paper(camera, board, &scene.rig, &cv.views, &nominal, 1.0) {
+                    Ok(e) => per_camera
+                        .entry(reference.clone())
+                        .or_default()
+                        .push(ExtrinsicEntry::new(&e, "base", &child)),
+                    Err(e) => {
+                        skipped.push(SkippedMethod::new(Method::Paper, &child, e.to_string()))
+                    }
+                }
+            }
+            None => skipped.push(SkippedMethod::new(
+                Method::Paper,
+                &child,
+                "no [scene] nominal_mount configured",
+            )),
+        }
+        for (kind, method) in [
+            (JointKind::Se3, Method::Se3),
+            (JointKind::Fused, Method::Fused),
+        ] {
+            match extrinsics::joint(kind, camera, board, &scene.rig, &cv.views, &scene.noise) {
+                Ok(e) => per_camera
+                    .entry(reference.clone())
+                    .or_default()
+                    .push(ExtrinsicEntry::new(&e, "base", &child)),
+                Err(e) => skipped.push(SkippedMethod::new(method, &child, e.to_string())),
+            }
+        }
+        // Hand-eye from odometry: on planar motion the height is unobservable
+        // (said as such); with the height the rig geometry gives (se3's z)
+        // it recovers the rest.
+        match extrinsics::hand_eye_from_odometry(camera, board, &cv.views, None) {
+            Ok(e) => per_camera
+                .entry(reference.clone())
+                .or_default()
+                .push(ExtrinsicEntry::new(&e, "base", &child)),
+            Err(e) => {
+                let height = per_camera
+                    .get(&reference)
+                    .and_then(|v| v.iter().find(|x| x.method == "se3"))
+                    .map(|x| x.matrix[2][3]);
+                let with_prior = height
+                    .map(|h| extrinsics::hand_eye_from_odometry(camera, board, &cv.views, Some(h)));
+                match with_prior {
+                    Some(Ok(mut he)) => {
+                        he.notes.insert(0, format!("without a height prior: {e}"));
+                        per_camera
+                            .entry(reference.clone())
+                            .or_default()
+                            .push(ExtrinsicEntry::new(&he, "base", &child));
+                    }
+                    Some(Err(e2)) => skipped.push(SkippedMethod::new(
+                        Method::HandEye,
+                        &child,
+                        format!("{e}; with the rig's height as a prior: {e2}"),
+                    )),
+                    None => {
+                        skipped.push(SkippedMethod::new(Method::HandEye, &child, e.to_string()))
+                    }
+                }
+            }
+        }
+    }
+    // Camera-to-camera: every other camera against the reference, frames
+    // paired by sequence number.
+    if let Some(ref_views) = assembled.cameras.get(&reference) {
+        for (id, cv) in &assembled.cameras {
+            if *id == reference {
+                continue;
+            }
+            let child = frame_name(id);
+            let mut a = Vec::new();
+            let mut b = Vec::new();
+            for (seq, view) in &ref_views.all {
+                if let Some((_, other)) = cv.all.iter().find(|(s, _)| s == seq) {
+                    a.push(view.clone());
+                    b.push(other.clone());
+                }
+            }
+            match stereo_calibrate(
+                board,
+                [ref_views.image_size, cv.image_size],
+                [&a, &b],
+                options,
+            ) {
+                Ok(s) => {
+                    let entry = ExtrinsicEntry::new(&s.extrinsic, &frame_name(&reference), &child);
+                    per_camera.entry(id.clone()).or_default().push(entry);
+                }
+                Err(e) => skipped.push(SkippedMethod::new(Method::Stereo, &child, e.to_string())),
+            }
+        }
+    }
+    for (id, entries) in per_camera {
+        extrinsics_all.extend(entries.iter().cloned());
+        if let Some(f) = files.get_mut(&id) {
+            f.extrinsics = entries;
+        }
+    }
+    for f in files.values_mut() {
+        let child = frame_name(f.camera.as_deref().unwrap_or(""));
+        f.extrinsics_skipped = skipped
+            .iter()
+            .filter(|s| s.child == child)
+            .cloned()
+            .collect();
+    }
+    SessionResult {
+        files,
+        extrinsics: extrinsics_all,
+        skipped,
+        notes,
+        failed,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Event;
+    use rigcal_math::extrinsics;
+    #[test]
+    fn a_simulated_session_solves_end_to_end() {
+        let spec = rigcal_math::synth::SessionSpec::paper_like();
+        let board = Board::new(9, 6, 0.03).unwrap();
+        let s = rigcal_math::synth::session(&mut rigcal_math::synth::rng(3), &spec, &board);
+        let scene = Scene {
+            rig: spec.rig,
+            nominal_rotation: Some(rigcal_math::synth::nominal_mount_rotation()),
+            noise: spec.noise,
+            board,
+        };
+        let mut asm = SessionAssembler::new();
+        let mut last_station = usize::MAX;
+        // Pushed in reverse: the assembler orders by stamp, not arrival.
+        let mut events = Vec::new();
+        for (i, v) in s.views.iter().enumerate() {
+            let t = 1000 * i as u64;
+            if v.station != last_station {
+                last_station = v.station;
+                events.push((
+                    t,
+                    Event::GoToWaypoint {
+                        waypoint: v.waypoint as u32,
+                    },
+                ));
+                events.push((t, Event::localization(v.map_from_base)));
+            }
+            events.push((
+                t + 1,
+                Event::Lift {
+                    height_m: v.lift_height_m,
+                },
+            ));
+            events.push((
+                t + 2,
+                Event::corners("rgb", i as u64, spec.image_size, &v.corners),
+            ));
+        }
+        for (t, e) in events.into_iter().rev() {
+            asm.push(t, e);
+        }
+        let r = solve(
+            &scene.board,
+            Some(&scene),
+            &asm,
+            &CalibrationOptions::default(),
+            None,
+        );
+        let f = &r.files["rgb"];
+        let methods: Vec<&str> = f.extrinsics.iter().map(|e| e.method.as_str()).collect();
+        assert_eq!(methods, ["paper", "se3", "fused"]);
+        let se3 = f.extrinsics[1].isometry();
+        let (dt, _) = extrinsics::transform_error(&se3, &spec.base_from_camera);
+        assert!(dt.norm() < 0.03, "{dt}");
+    }
+
+}
