@@ -1,8 +1,12 @@
 //! `ros2msg` schema texts, in the concatenated form ros2 bag and Foxglove
 //! use (dependencies after `===` separators with `MSG: pkg/Type` headers).
 
+/// A message type as MCAP's `ros2msg` schema encoding carries it.
+#[derive(Debug, PartialEq, Eq)]
 pub struct RosSchema {
+    /// The ROS 2 type name (`sensor_msgs/msg/Image`): the MCAP schema name.
     pub name: &'static str,
+    /// The `.msg` text with its dependencies appended.
     pub text: &'static str,
 }
 
@@ -12,6 +16,7 @@ macro_rules! deps {
     };
 }
 
+/// A raw frame (`sensor_msgs/msg/Image`).
 pub static IMAGE: RosSchema = RosSchema {
     name: "sensor_msgs/msg/Image",
     text: concat!(
@@ -30,6 +35,7 @@ pub static COMPRESSED_IMAGE: RosSchema = RosSchema {
     ),
 };
 
+/// The corners found in one frame (`rigcal_msgs/msg/Corners`).
 pub static CORNERS: RosSchema = RosSchema {
     name: "rigcal_msgs/msg/Corners",
     text: concat!(
@@ -41,6 +47,7 @@ pub static CORNERS: RosSchema = RosSchema {
     ),
 };
 
+/// A base pose (`nav_msgs/msg/Odometry`; rigcal writes a zero twist).
 pub static ODOMETRY: RosSchema = RosSchema {
     name: "nav_msgs/msg/Odometry",
     text: concat!(
@@ -56,6 +63,7 @@ pub static ODOMETRY: RosSchema = RosSchema {
     ),
 };
 
+/// The lift's state (`rigcal_msgs/msg/LiftState`).
 pub static LIFT_STATE: RosSchema = RosSchema {
     name: "rigcal_msgs/msg/LiftState",
     text: concat!(
@@ -64,6 +72,7 @@ pub static LIFT_STATE: RosSchema = RosSchema {
     ),
 };
 
+/// A sequencer command (`rigcal_msgs/msg/Command`).
 pub static COMMAND: RosSchema = RosSchema {
     name: "rigcal_msgs/msg/Command",
     text: concat!(
@@ -72,11 +81,13 @@ pub static COMMAND: RosSchema = RosSchema {
     ),
 };
 
+/// A consumer's acknowledgement (`rigcal_msgs/msg/Ack`).
 pub static ACK: RosSchema = RosSchema {
     name: "rigcal_msgs/msg/Ack",
     text: "string camera_id\nuint64 seq\nuint32 flags\n",
 };
 
+/// A camera's result or the session summary (`rigcal_msgs/msg/CalibrationResult`).
 pub static CALIBRATION_RESULT: RosSchema = RosSchema {
     name: "rigcal_msgs/msg/CalibrationResult",
     text: concat!(

@@ -19,11 +19,13 @@ impl Default for CdrWriter {
 }
 
 impl CdrWriter {
+    /// An empty message: just the CDR_LE encapsulation header.
     pub fn new() -> Self {
         Self {
             buf: vec![0x00, 0x01, 0x00, 0x00],
         }
     }
+    /// [`CdrWriter::new`] with room for `n` bytes of body.
     pub fn with_capacity(n: usize) -> Self {
         let mut buf = Vec::with_capacity(n + 4);
         buf.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
@@ -34,37 +36,46 @@ impl CdrWriter {
         let pad = (n - pos % n) % n;
         self.buf.resize(self.buf.len() + pad, 0);
     }
+    /// An unaligned byte (`uint8`).
     pub fn u8(&mut self, v: u8) {
         self.buf.push(v);
     }
+    /// A `bool`: one byte, 0 or 1.
     pub fn bool(&mut self, v: bool) {
         self.buf.push(v as u8);
     }
+    /// A `uint32`, aligned to 4.
     pub fn u32(&mut self, v: u32) {
         self.align(4);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
+    /// An `int32`, aligned to 4.
     pub fn i32(&mut self, v: i32) {
         self.align(4);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
+    /// A `uint64`, aligned to 8.
     pub fn u64(&mut self, v: u64) {
         self.align(8);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
+    /// A `float32`, aligned to 4.
     pub fn f32(&mut self, v: f32) {
         self.align(4);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
+    /// A `float64`, aligned to 8.
     pub fn f64(&mut self, v: f64) {
         self.align(8);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
+    /// A `string`: `u32` length including the NUL, the bytes, the NUL.
     pub fn string(&mut self, s: &str) {
         self.u32(s.len() as u32 + 1);
         self.buf.extend_from_slice(s.as_bytes());
         self.buf.push(0);
     }
+    /// A `uint8[]`: `u32` count, then the bytes.
     pub fn bytes(&mut self, b: &[u8]) {
         self.u32(b.len() as u32);
         self.buf.extend_from_slice(b);
@@ -73,6 +84,7 @@ impl CdrWriter {
     pub fn seq_len(&mut self, n: usize) {
         self.u32(n as u32);
     }
+    /// The message bytes, header included.
     pub fn finish(self) -> Vec<u8> {
         self.buf
     }
@@ -82,7 +94,9 @@ impl CdrWriter {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("malformed CDR at byte {at}: {what}")]
 pub struct CdrError {
+    /// Byte offset in the message (header included) where reading failed.
     pub at: usize,
+    /// What was wrong there.
     pub what: &'static str,
 }
 
@@ -93,6 +107,8 @@ pub struct CdrReader<'a> {
 }
 
 impl<'a> CdrReader<'a> {
+    /// Checks the encapsulation header (CDR_LE; the two option bytes are
+    /// ignored) and positions the reader after it.
     pub fn new(buf: &'a [u8]) -> Result<Self, CdrError> {
         match buf.get(..4) {
             Some([0x00, 0x01, _, _]) => Ok(Self { buf, pos: 4 }),
@@ -122,42 +138,50 @@ impl<'a> CdrReader<'a> {
         self.pos = end;
         Ok(s)
     }
+    /// A `uint8`.
     pub fn u8(&mut self) -> Result<u8, CdrError> {
         Ok(self.take(1)?[0])
     }
+    /// A `bool` (any non-zero byte is true).
     pub fn bool(&mut self) -> Result<bool, CdrError> {
         Ok(self.u8()? != 0)
     }
+    /// A `uint32`.
     pub fn u32(&mut self) -> Result<u32, CdrError> {
         self.align(4);
         Ok(u32::from_le_bytes(
             self.take(4)?.try_into().expect("4 bytes"),
         ))
     }
+    /// An `int32`.
     pub fn i32(&mut self) -> Result<i32, CdrError> {
         self.align(4);
         Ok(i32::from_le_bytes(
             self.take(4)?.try_into().expect("4 bytes"),
         ))
     }
+    /// A `uint64`.
     pub fn u64(&mut self) -> Result<u64, CdrError> {
         self.align(8);
         Ok(u64::from_le_bytes(
             self.take(8)?.try_into().expect("8 bytes"),
         ))
     }
+    /// A `float32`.
     pub fn f32(&mut self) -> Result<f32, CdrError> {
         self.align(4);
         Ok(f32::from_le_bytes(
             self.take(4)?.try_into().expect("4 bytes"),
         ))
     }
+    /// A `float64`.
     pub fn f64(&mut self) -> Result<f64, CdrError> {
         self.align(8);
         Ok(f64::from_le_bytes(
             self.take(8)?.try_into().expect("8 bytes"),
         ))
     }
+    /// A `string` (the trailing NUL is dropped; it must be UTF-8).
     pub fn string(&mut self) -> Result<String, CdrError> {
         let n = self.u32()? as usize;
         let at = self.pos;
@@ -168,10 +192,13 @@ impl<'a> CdrReader<'a> {
             what: "string is not UTF-8",
         })
     }
+    /// A `uint8[]`, borrowed from the message.
     pub fn bytes(&mut self) -> Result<&'a [u8], CdrError> {
         let n = self.u32()? as usize;
         self.take(n)
     }
+    /// The element count of a sequence, refused above `max` (a corrupt
+    /// count must not allocate).
     pub fn seq_len(&mut self, max: usize) -> Result<usize, CdrError> {
         let at = self.pos;
         let n = self.u32()? as usize;
