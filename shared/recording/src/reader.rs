@@ -255,10 +255,12 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
 /// images never has to fit in memory).
 pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), RecordingError> {
     let (mut head, size) = open_mcap(path)?;
-    // No record is longer than the file: a corrupt length field then ends
-    // the read as damage instead of asking for terabytes.
-    let limit = size.min(MAX_RECORD_BYTES) as usize;
-    let info = read_info(&mut head, size, limit);
+    // No record is longer than the file, or than the largest chunk
+    // decompresses to: a corrupt length field then ends the read as damage
+    // instead of asking for terabytes.
+    let walk = walk_records(&mut head, size, size.min(MAX_RECORD_BYTES) as usize);
+    let limit = size.max(walk.largest_chunk).min(MAX_RECORD_BYTES) as usize;
+    let info = read_info(&mut head, size, limit, walk.metadata);
     let file = std::fs::File::open(path).map_err(|source| RecordingError::Read {
         path: path.to_path_buf(),
         source,
@@ -286,14 +288,18 @@ pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), R
 }
 
 /// The `rigcal` metadata records, wherever they stand: through the summary
-/// section's metadata index when the file has one, else by walking the
-/// data section's records (seeking past everything else). Damage ends the
-/// walk with what was found before it.
-fn read_info(file: &mut std::fs::File, size: u64, limit: usize) -> RecordingInfo {
+/// section's metadata index when the file has one, else those the walk of
+/// the data section found (`walked`).
+fn read_info(
+    file: &mut std::fs::File,
+    size: u64,
+    limit: usize,
+    walked: Vec<Metadata>,
+) -> RecordingInfo {
     let by_index = load_summary(file, size)
         .filter(|s| !s.metadata_indexes.is_empty())
         .and_then(|s| metadata_by_index(file, &s.metadata_indexes, size, limit));
-    let records = by_index.unwrap_or_else(|| metadata_by_walking(file, size, limit));
+    let records = by_index.unwrap_or(walked);
     let mut info = RecordingInfo::default();
     for m in records.into_iter().filter(|m| m.name == METADATA_NAME) {
         info.metadata.extend(m.metadata);
@@ -332,12 +338,22 @@ fn metadata_by_index(
     Some(out)
 }
 
-/// Every metadata record of the data section, found by reading each
-/// record's opcode and length and seeking past all but metadata (which
-/// MCAP keeps outside chunks). Stops at the data end, the footer, or
-/// anything that does not fit the file.
-fn metadata_by_walking(file: &mut std::fs::File, size: u64, limit: usize) -> Vec<Metadata> {
-    let mut out = Vec::new();
+/// What a walk over the data section's records found.
+#[derive(Debug, Default)]
+struct Walk {
+    /// Every metadata record (MCAP keeps them outside chunks).
+    metadata: Vec<Metadata>,
+    /// The largest `uncompressed_size` of a chunk, bytes: a record inside
+    /// a compressed chunk may be longer than the whole file.
+    largest_chunk: u64,
+}
+
+/// Reads each record's opcode and length and seeks past all but metadata
+/// records and the start of chunk headers. Stops at the data end, the
+/// footer, or anything that does not fit the file (damage: what was found
+/// before it is kept).
+fn walk_records(file: &mut std::fs::File, size: u64, limit: usize) -> Walk {
+    let mut out = Walk::default();
     let mut r = BufReader::with_capacity(1 << 16, file);
     if r.seek(SeekFrom::Start(mcap::MAGIC.len() as u64)).is_err() {
         return out;
@@ -365,8 +381,16 @@ fn metadata_by_walking(file: &mut std::fs::File, size: u64, limit: usize) -> Vec
                 break;
             }
             if let Ok(Record::Metadata(m)) = mcap::parse_record(opcode, &body) {
-                out.push(m);
+                out.metadata.push(m);
             }
+        } else if opcode == op::CHUNK && length >= 24 {
+            // message_start_time, message_end_time, uncompressed_size.
+            let mut head = [0u8; 24];
+            if r.read_exact(&mut head).is_err() || r.seek_relative(length as i64 - 24).is_err() {
+                break;
+            }
+            let uncompressed = u64::from_le_bytes(head[16..].try_into().expect("8 bytes"));
+            out.largest_chunk = out.largest_chunk.max(uncompressed);
         } else if r.seek_relative(length as i64).is_err() {
             break;
         }

@@ -100,7 +100,11 @@ fn plain() -> Options {
 #[test]
 fn zstd_and_lz4_chunks_read_like_uncompressed_ones() {
     let dir = tempfile::tempdir().unwrap();
-    let msgs = messages();
+    let mut msgs = messages();
+    // A flat 16-bit image compresses to far less than itself: the record
+    // inside the chunk is longer than the whole compressed file.
+    let h = FrameHeader::new(9, 9, CameraId::new("depth").unwrap(), 400, 300, PixelFormat::Depth16);
+    msgs.push(encode::encode_frame(&h, &vec![7; h.payload_len()]).unwrap());
     let plain_path = dir.path().join("plain.mcap");
     write_with(&plain_path, plain(), &msgs);
     let want = read_recording(&plain_path).unwrap();
@@ -119,6 +123,7 @@ fn zstd_and_lz4_chunks_read_like_uncompressed_ones() {
         };
         write_with(&path, o, &msgs);
         let got = read_recording(&path).unwrap();
+        assert!(std::fs::metadata(&path).unwrap().len() < 240_000, "{name}: not compressed");
         assert_eq!(got.damage, None, "{name}");
         assert_eq!(got.items, want.items, "{name}");
         assert_eq!(got.pipeline_toml.as_deref(), Some("[pipeline]\n"), "{name}");
