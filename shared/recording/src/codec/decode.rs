@@ -1,6 +1,6 @@
 //! CDR messages on rigcal topics back to wire values.
 //!
-//! Contract: the topic names the camera (see [`super::topic`]); a message's
+//! Contract: the topic names the camera (see [`super::Topic`]); a message's
 //! `header.frame_id` is read only where it carries meaning of its own, the
 //! frame of a pose (`map` or `odom`). Bytes that do not parse are
 //! [`DecodeError::Malformed`] (a damaged file); a well-formed message that
