@@ -132,3 +132,88 @@ fn a_recording_truncated_before_its_first_message_never_hangs() {
         assert!(err.contains("no view with a board"), "run {i}: {err}");
     }
 }
+
+/// A synthesized robot session (two cameras, depth, poses, lift,
+/// commands), its own pipeline with the solver params `params`, solved by
+/// `rigcal run PIPELINE --recording DIR` and by `solve-session --pipeline
+/// PIPELINE`.
+fn session_both_ways(tag: &str, params: &str) {
+    let sb = Sandbox::new(tag);
+    let dir = sb.path("session");
+    let o = sb.run(
+        &[
+            "synth",
+            "session",
+            "--out",
+            dir.to_str().unwrap(),
+            "--seed",
+            "3",
+            "--cameras",
+            "rgb,ir_left",
+            "--runs",
+            "2",
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let own = std::fs::read_to_string(dir.join("pipeline.toml")).unwrap();
+    let default_params = "params = { model = \"brown5\", reference = \"rgb\" }";
+    assert!(own.contains(default_params), "the session's solver params changed:\n{own}");
+    let pipeline = sb.pipeline("pipeline.toml", &own.replace(default_params, params));
+    let run_out = sb.path("run");
+    let o = sb.run(
+        &[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--recording",
+            dir.to_str().unwrap(),
+            "--out",
+            run_out.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let solve_out = sb.path("solve");
+    let o = sb.run(
+        &[
+            "solve-session",
+            "--recording",
+            dir.join("session.mcap").to_str().unwrap(),
+            "--pipeline",
+            pipeline.to_str().unwrap(),
+            "--out",
+            solve_out.to_str().unwrap(),
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, b) = (files(&run_out), files(&solve_out));
+    assert!(a.iter().any(|f| f.0 == "summary.json"), "{:?}", a.iter().map(|f| &f.0).collect::<Vec<_>>());
+    assert_eq!(
+        a.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        b.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
+    for (x, y) in a.iter().zip(&b) {
+        assert!(x.1 == y.1, "{tag}: {} differs between run and solve-session", x.0);
+    }
+    let rgb = String::from_utf8_lossy(&a.iter().find(|f| f.0 == "rgb/calibration.json").unwrap().1).into_owned();
+    println!("{tag}: {} files byte-identical", a.len());
+    if params.contains("kb4") {
+        assert!(rgb.contains("\"model\": \"kb4\""), "{rgb}");
+    }
+}
+
+#[test]
+fn session_run_and_solve_session_are_byte_identical_default() {
+    session_both_ways("se_default", "params = { model = \"brown5\", reference = \"rgb\" }");
+}
+
+#[test]
+fn session_run_and_solve_session_are_byte_identical_kb4() {
+    session_both_ways("se_kb4", "params = { model = \"kb4\", reference = \"rgb\" }");
+}
+
+#[test]
+fn session_run_and_solve_session_are_byte_identical_fix_k3() {
+    session_both_ways("se_fixk3", "params = { model = \"brown5\", fix_k3 = true, reference = \"rgb\" }");
+}

@@ -18,14 +18,20 @@ use rigcal_messages::*;
 use rigcal_pipeline::PortType;
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
 
+/// Why the detector node stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum DetectorNodeError {
+    /// Opening or using its ports failed.
     #[error(transparent)]
     Runtime(#[from] RuntimeError),
+    /// The pipeline's board is one the detector cannot look for.
     #[error("board {cols}x{rows}: {source}")]
     Board {
+        /// Inner corners per row.
         cols: u32,
+        /// Inner corners per column.
         rows: u32,
+        /// Why.
         source: rigcal_detect::DetectError,
     },
 }
@@ -40,6 +46,7 @@ pub struct DetectorStep {
 }
 
 impl DetectorStep {
+    /// A detector for a board of `cols x rows` inner corners.
     pub fn new(cols: u32, rows: u32) -> Result<Self, DetectorNodeError> {
         let board = BoardSize::new(cols as usize, rows as usize)
             .map_err(|source| DetectorNodeError::Board { cols, rows, source })?;

@@ -12,10 +12,13 @@ use rigcal_pipeline::NodeParams;
 use rigcal_recording::{RecordingError, RecordingWriter};
 use rigcal_runtime::{AnyInput, Received, Runtime, RuntimeError, Wake};
 
+/// Why the recorder node stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
+    /// Opening or using its ports failed.
     #[error(transparent)]
     Runtime(#[from] RuntimeError),
+    /// Writing the recording failed.
     #[error(transparent)]
     Recording(#[from] RecordingError),
 }
@@ -60,6 +63,8 @@ fn camera_info(h: &ResultHeader, document: &[u8]) -> Option<rigcal_recording::Ca
     })
 }
 
+/// Records every input until SIGINT/SIGTERM, then finishes the file (its
+/// summary section) so it reads back whole.
 pub fn run(rt: Runtime) -> Result<(), RecorderError> {
     let path = match &rt.config().params {
         NodeParams::Recorder(p) => p.path.clone(),

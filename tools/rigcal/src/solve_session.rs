@@ -21,7 +21,7 @@
 //! corner topics instead of detecting. Writes `DIR/<camera>/calibration.json`
 //! per camera and `DIR/summary.json` with every extrinsic.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
@@ -47,6 +47,12 @@ pub struct SolveSessionArgs {
     /// solver's `reference`, else the first camera of the pipeline).
     #[arg(long)]
     reference: Option<String>,
+    /// Solve as this pipeline.toml says (its board, cameras, `[scene]` and
+    /// solver params) instead of the pipeline the recording carries: what
+    /// `rigcal run PIPELINE --recording RECORDING` computes.
+    #[arg(long)]
+    pipeline: Option<PathBuf>,
+    /// Where the result files go.
     #[arg(long, default_value = "out")]
     out: PathBuf,
 }
@@ -62,7 +68,11 @@ struct Setup {
     depth: bool,
 }
 
-fn setup(args: &SolveSessionArgs, pipeline_toml: Option<&str>) -> anyhow::Result<Setup> {
+fn setup(
+    args: &SolveSessionArgs,
+    pipeline_toml: Option<&str>,
+    pipeline_path: &Path,
+) -> anyhow::Result<Setup> {
     let scene_override = match &args.scene {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -94,8 +104,8 @@ fn setup(args: &SolveSessionArgs, pipeline_toml: Option<&str>) -> anyhow::Result
             depth: true,
         });
     };
-    let pipeline = rigcal_pipeline::parse(text, &args.recording)
-        .with_context(|| format!("{}: the recorded pipeline", args.recording.display()))?;
+    let pipeline = rigcal_pipeline::parse(text, pipeline_path)
+        .with_context(|| format!("{}: the pipeline", pipeline_path.display()))?;
     let solver = pipeline
         .active_nodes()
         .find(|n| matches!(n.params, NodeParams::Solver(_)));
@@ -118,7 +128,7 @@ fn setup(args: &SolveSessionArgs, pipeline_toml: Option<&str>) -> anyhow::Result
             .as_ref()
             .map(Scene::from_config)
             .transpose()
-            .with_context(|| format!("{}: the recorded [scene]", args.recording.display()))?,
+            .with_context(|| format!("{}: the [scene]", pipeline_path.display()))?,
     };
     Ok(Setup {
         board: pipeline.board,
@@ -134,7 +144,14 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     let recording = rigcal_recording::session_recording(&args.recording)
         .unwrap_or_else(|| args.recording.clone());
     let (info, mut stream) = open_recording(&recording)?;
-    let setup = setup(&args, info.pipeline_toml.as_deref())?;
+    let setup = match &args.pipeline {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read pipeline file {}", p.display()))?;
+            setup(&args, Some(&text), p)?
+        }
+        None => setup(&args, info.pipeline_toml.as_deref(), &args.recording)?,
+    };
     let detector = DetectorStep::new(setup.board.cols, setup.board.rows)?;
     let mut intake = Intake::new(IntakeConfig {
         board: (setup.board.cols, setup.board.rows),
