@@ -87,7 +87,11 @@ fn stereo_both_ways(tag: &str, params: &str) {
         b.iter().map(|f| &f.0).collect::<Vec<_>>()
     );
     for (x, y) in a.iter().zip(&b) {
-        assert!(x.1 == y.1, "{tag}: {} differs between run and solve-session", x.0);
+        assert!(
+            x.1 == y.1,
+            "{tag}: {} differs between run and solve-session",
+            x.0
+        );
     }
     println!("{tag}: {} files byte-identical", a.len());
 }
@@ -158,7 +162,10 @@ fn session_both_ways(tag: &str, params: &str) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let own = std::fs::read_to_string(dir.join("pipeline.toml")).unwrap();
     let default_params = "params = { model = \"brown5\", reference = \"rgb\" }";
-    assert!(own.contains(default_params), "the session's solver params changed:\n{own}");
+    assert!(
+        own.contains(default_params),
+        "the session's solver params changed:\n{own}"
+    );
     let pipeline = sb.pipeline("pipeline.toml", &own.replace(default_params, params));
     let run_out = sb.path("run");
     let o = sb.run(
@@ -188,15 +195,24 @@ fn session_both_ways(tag: &str, params: &str) {
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (a, b) = (files(&run_out), files(&solve_out));
-    assert!(a.iter().any(|f| f.0 == "summary.json"), "{:?}", a.iter().map(|f| &f.0).collect::<Vec<_>>());
+    assert!(
+        a.iter().any(|f| f.0 == "summary.json"),
+        "{:?}",
+        a.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
     assert_eq!(
         a.iter().map(|f| &f.0).collect::<Vec<_>>(),
         b.iter().map(|f| &f.0).collect::<Vec<_>>()
     );
     for (x, y) in a.iter().zip(&b) {
-        assert!(x.1 == y.1, "{tag}: {} differs between run and solve-session", x.0);
+        assert!(
+            x.1 == y.1,
+            "{tag}: {} differs between run and solve-session",
+            x.0
+        );
     }
-    let rgb = String::from_utf8_lossy(&a.iter().find(|f| f.0 == "rgb/calibration.json").unwrap().1).into_owned();
+    let rgb = String::from_utf8_lossy(&a.iter().find(|f| f.0 == "rgb/calibration.json").unwrap().1)
+        .into_owned();
     println!("{tag}: {} files byte-identical", a.len());
     if params.contains("kb4") {
         assert!(rgb.contains("\"model\": \"kb4\""), "{rgb}");
@@ -205,15 +221,24 @@ fn session_both_ways(tag: &str, params: &str) {
 
 #[test]
 fn session_run_and_solve_session_are_byte_identical_default() {
-    session_both_ways("se_default", "params = { model = \"brown5\", reference = \"rgb\" }");
+    session_both_ways(
+        "se_default",
+        "params = { model = \"brown5\", reference = \"rgb\" }",
+    );
 }
 
 #[test]
 fn session_run_and_solve_session_are_byte_identical_kb4() {
-    session_both_ways("se_kb4", "params = { model = \"kb4\", reference = \"rgb\" }");
+    session_both_ways(
+        "se_kb4",
+        "params = { model = \"kb4\", reference = \"rgb\" }",
+    );
 }
 
 #[test]
 fn session_run_and_solve_session_are_byte_identical_fix_k3() {
-    session_both_ways("se_fixk3", "params = { model = \"brown5\", fix_k3 = true, reference = \"rgb\" }");
+    session_both_ways(
+        "se_fixk3",
+        "params = { model = \"brown5\", fix_k3 = true, reference = \"rgb\" }",
+    );
 }

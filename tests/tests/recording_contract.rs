@@ -91,12 +91,7 @@ fn same_results(a: &Path, b: &Path) -> Result<(), String> {
 
 /// Rewrites a recording message by message with the mcap crate: `options`
 /// for the container, `sequence` to renumber.
-fn rewrite(
-    src: &Path,
-    dst: &Path,
-    options: mcap::WriteOptions,
-    sequence: impl Fn(u32) -> u32,
-) {
+fn rewrite(src: &Path, dst: &Path, options: mcap::WriteOptions, sequence: impl Fn(u32) -> u32) {
     let bytes = read(src);
     let mut w = options
         .profile("ros2")
@@ -150,7 +145,8 @@ fn a_session_written_from_the_doc_alone_solves_the_same_both_ways() {
     }
     // The robot context and the depth were used: every camera-to-base
     // method ran, and the views are numbered by their frames.
-    let summary: serde_json::Value = serde_json::from_slice(&read(&a.join("summary.json"))).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&read(&a.join("summary.json"))).unwrap();
     for method in ["paper", "se3", "fused"] {
         assert!(
             summary["extrinsics"]
@@ -191,7 +187,10 @@ fn a_session_written_from_the_doc_alone_solves_the_same_both_ways() {
     assert!(o.status.success(), "{}", stderr(&o));
     for out in [&c, &d] {
         if let Err(diff) = same_results(&a, out) {
-            panic!("{}: the zstd copy solves differently:\n{diff}", out.display());
+            panic!(
+                "{}: the zstd copy solves differently:\n{diff}",
+                out.display()
+            );
         }
     }
 }
@@ -209,14 +208,18 @@ fn sequence_numbers_left_at_zero_fail_both_commands_clearly() {
     rewrite(
         &dir.join("session.mcap"),
         &zero.join("session.mcap"),
-        mcap::WriteOptions::new().use_chunks(false).compression(None),
+        mcap::WriteOptions::new()
+            .use_chunks(false)
+            .compression(None),
         |_| 0,
     );
     let o = run(&sb, &zero, &sb.path("run"));
     let log = stderr(&o);
     assert!(!o.status.success(), "{log}");
     assert!(
-        log.contains("session.mcap") && log.contains("sequence number 0") && log.contains("Sequence numbers"),
+        log.contains("session.mcap")
+            && log.contains("sequence number 0")
+            && log.contains("Sequence numbers"),
         "{log}"
     );
     assert!(!log.contains("panicked"), "{log}");

@@ -153,4 +153,3 @@ fn wait_for_consumers(
     }
     Ok(())
 }
-

@@ -8,8 +8,8 @@ use std::collections::BTreeMap;
 use rigcal_math::calibrate::{CalibrationOptions, FixedParameters};
 use rigcal_math::Board;
 use rigcal_messages::Ack;
-use rigcal_runtime::Received;
 use rigcal_pipeline::SolverParams;
+use rigcal_runtime::Received;
 use rigcal_session::{Event, Intake, IntakeConfig, IntakeMessage, Scene, SessionAssembler};
 
 use crate::{JournalEntry, SolverNodeError};

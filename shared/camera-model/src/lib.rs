@@ -121,9 +121,8 @@ impl FromStr for CameraModel {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::from_name(s).ok_or_else(|| {
-            format!("unknown camera model {s:?}: use {}", Self::names_listed())
-        })
+        Self::from_name(s)
+            .ok_or_else(|| format!("unknown camera model {s:?}: use {}", Self::names_listed()))
     }
 }
 

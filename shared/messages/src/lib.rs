@@ -712,7 +712,10 @@ mod tests {
             ResultHeader::TYPE_NAME,
             Ack::TYPE_NAME,
         ] {
-            assert!(name.starts_with("rigcal/") && name.ends_with("/v1"), "{name}");
+            assert!(
+                name.starts_with("rigcal/") && name.ends_with("/v1"),
+                "{name}"
+            );
         }
     }
 

@@ -233,7 +233,11 @@ pub(crate) fn validate(
     let board = *raw.board.get_ref();
     let board_line = cx.line(&raw.board);
     if let Err(message) = board.validate() {
-        let subject = if message.contains("square") { "board.square_m" } else { "board" };
+        let subject = if message.contains("square") {
+            "board.square_m"
+        } else {
+            "board"
+        };
         cx.push(subject, board_line, GraphErrorKind::BadBoard { message });
     }
     let cameras_line = cx.line(&raw.cameras);
@@ -293,8 +297,7 @@ pub(crate) fn validate(
             );
         }
         if let Some(b) = &sc.board {
-            if (b.cols, b.rows) != (board.cols, board.rows) || b.square_m != board.square_m
-            {
+            if (b.cols, b.rows) != (board.cols, board.rows) || b.square_m != board.square_m {
                 cx.push(
                     "scene.board",
                     line,

@@ -31,7 +31,10 @@ pub struct PoseConfig {
 
 impl PoseConfig {
     fn is_finite(&self) -> bool {
-        self.xyz_m.iter().chain(&self.rpy_deg).all(|v| v.is_finite())
+        self.xyz_m
+            .iter()
+            .chain(&self.rpy_deg)
+            .all(|v| v.is_finite())
     }
 }
 
@@ -118,7 +121,10 @@ impl SceneConfig {
         let r = &self.rig;
         let norm = r.lift_axis.iter().map(|v| v * v).sum::<f64>().sqrt();
         if !norm.is_finite() {
-            return Err(format!("rig.lift_axis must be finite, got {:?}", r.lift_axis));
+            return Err(format!(
+                "rig.lift_axis must be finite, got {:?}",
+                r.lift_axis
+            ));
         }
         if norm <= 1e-9 {
             return Err("rig.lift_axis must not be zero".into());

@@ -563,7 +563,12 @@ impl Iterator for RecordingStream {
                 Ok(Some(item)) => {
                     self.last = Some((topic_name.clone(), message.log_time));
                     if topic.as_ref().is_some_and(Topic::is_intake) {
-                        match self.check_sequence(&topic_name, &item, &message.data, message.log_time) {
+                        match self.check_sequence(
+                            &topic_name,
+                            &item,
+                            &message.data,
+                            message.log_time,
+                        ) {
                             Ok(true) => {}
                             Ok(false) => {
                                 self.resends += 1;

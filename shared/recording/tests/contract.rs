@@ -19,7 +19,9 @@ fn frame(camera: &str, seq: u64, format: PixelFormat) -> (FrameHeader, Vec<u8>) 
         2,
         format,
     );
-    let pixels = (0..h.payload_len()).map(|i| (i as u64 + seq) as u8).collect();
+    let pixels = (0..h.payload_len())
+        .map(|i| (i as u64 + seq) as u8)
+        .collect();
     (h, pixels)
 }
 
@@ -59,7 +61,9 @@ fn write_with(path: &Path, o: Options, msgs: &[Encoded]) {
     let mut w = o
         .write
         .profile("ros2")
-        .create(std::io::BufWriter::new(std::fs::File::create(path).unwrap()))
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(path).unwrap(),
+        ))
         .unwrap();
     let metadata = mcap::records::Metadata {
         name: "rigcal".into(),
@@ -92,7 +96,9 @@ fn write_with(path: &Path, o: Options, msgs: &[Encoded]) {
 
 fn plain() -> Options {
     Options {
-        write: mcap::WriteOptions::new().use_chunks(false).compression(None),
+        write: mcap::WriteOptions::new()
+            .use_chunks(false)
+            .compression(None),
         metadata_after_messages: false,
     }
 }
@@ -103,7 +109,14 @@ fn zstd_and_lz4_chunks_read_like_uncompressed_ones() {
     let mut msgs = messages();
     // A flat 16-bit image compresses to far less than itself: the record
     // inside the chunk is longer than the whole compressed file.
-    let h = FrameHeader::new(9, 9, CameraId::new("depth").unwrap(), 400, 300, PixelFormat::Depth16);
+    let h = FrameHeader::new(
+        9,
+        9,
+        CameraId::new("depth").unwrap(),
+        400,
+        300,
+        PixelFormat::Depth16,
+    );
     msgs.push(encode::encode_frame(&h, &vec![7; h.payload_len()]).unwrap());
     let plain_path = dir.path().join("plain.mcap");
     write_with(&plain_path, plain(), &msgs);
@@ -123,7 +136,10 @@ fn zstd_and_lz4_chunks_read_like_uncompressed_ones() {
         };
         write_with(&path, o, &msgs);
         let got = read_recording(&path).unwrap();
-        assert!(std::fs::metadata(&path).unwrap().len() < 240_000, "{name}: not compressed");
+        assert!(
+            std::fs::metadata(&path).unwrap().len() < 240_000,
+            "{name}: not compressed"
+        );
         assert_eq!(got.damage, None, "{name}");
         assert_eq!(got.items, want.items, "{name}");
         assert_eq!(got.pipeline_toml.as_deref(), Some("[pipeline]\n"), "{name}");
@@ -250,7 +266,10 @@ fn the_topic_names_the_camera_and_the_depth_stream() {
     m.topic = "/rigcal/Front Camera/image_raw".into();
     write_with(&path, plain(), &[m]);
     let e = read_recording(&path).unwrap_err().to_string();
-    assert!(e.contains("\"Front Camera\"") && e.contains("not a camera id"), "{e}");
+    assert!(
+        e.contains("\"Front Camera\"") && e.contains("not a camera id"),
+        "{e}"
+    );
     let e = read_summary(&path).unwrap_err().to_string();
     assert!(e.contains("not a camera id"), "{e}");
     // Images on a driver's own topic are not rigcal's: nothing to read.
@@ -288,7 +307,9 @@ fn sequence_numbers_that_repeat_are_refused_and_resends_dropped() {
     write_with(&path, plain(), &back);
     let e = read_recording(&path).unwrap_err().to_string();
     assert!(
-        e.contains("/rigcal/rgb/image_raw") && e.contains("sequence number 0") && e.contains("had 1"),
+        e.contains("/rigcal/rgb/image_raw")
+            && e.contains("sequence number 0")
+            && e.contains("had 1"),
         "{e}"
     );
     // Map and odometry poses number apart: the same number on the one
@@ -302,7 +323,10 @@ fn sequence_numbers_that_repeat_are_refused_and_resends_dropped() {
     poses.push(encode::encode_pose(&again));
     write_with(&path, plain(), &poses);
     let e = read_recording(&path).unwrap_err().to_string();
-    assert!(e.contains("/rigcal/odom (odom poses)") && e.contains("message 3"), "{e}");
+    assert!(
+        e.contains("/rigcal/odom (odom poses)") && e.contains("message 3"),
+        "{e}"
+    );
     // A resend (the same message again, as a recorder of a lockstep run
     // catches it) is dropped.
     let mut resent = messages();

@@ -55,8 +55,8 @@ use iceoryx2::prelude::*;
 use rigcal_pipeline::{Iceoryx2Isolation, ResolvedNode, ResolvedPort};
 
 pub use any_input::{AnyInput, Received};
-pub use status_line::StatusLine;
 pub use scheduling::{Scheduling, SchedulingError, CPUS_VAR, RT_PRIORITY_VAR};
+pub use status_line::StatusLine;
 
 pub use ports::{
     sample_types as ports_sample, Input, Output, Sequenced, SliceInput, SliceOutput, SliceSample,

@@ -203,5 +203,4 @@ height_range_m = [0.0, 0.3]
         let err = Scene::from_toml(&SCENE.replace("[0.0, 0.3]", "[0.3, 0.0]")).unwrap_err();
         assert!(err.to_string().contains("height_range_m"), "{err}");
     }
-
 }

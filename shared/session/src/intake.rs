@@ -227,15 +227,18 @@ impl Intake {
             event,
         };
         let result: Result<Vec<Entry>, String> = match m {
-            IntakeMessage::Corners(c) => self
-                .corners(c)
-                .map(|event| vec![entry(c.stamp_ns, event)]),
+            IntakeMessage::Corners(c) => {
+                self.corners(c).map(|event| vec![entry(c.stamp_ns, event)])
+            }
             IntakeMessage::Depth(h, pixels) => self.depth(h, pixels),
             // A robot message that cannot be used becomes a note, so the
             // result says so.
             IntakeMessage::Pose(_) | IntakeMessage::Lift(_) | IntakeMessage::Command(_) => {
                 Ok(match robot_event(m) {
-                    Ok(e) => e.map(|event| entry(stamp, Some(event))).into_iter().collect(),
+                    Ok(e) => e
+                        .map(|event| entry(stamp, Some(event)))
+                        .into_iter()
+                        .collect(),
                     Err(why) => {
                         out.rejected = Some(why.clone());
                         vec![entry(
@@ -476,7 +479,10 @@ mod tests {
         let Some(Event::Note { text }) = &b.entries[0].event else {
             panic!("{b:?}")
         };
-        assert!(text.contains("camera `rgb`") && text.contains("repeats"), "{text}");
+        assert!(
+            text.contains("camera `rgb`") && text.contains("repeats"),
+            "{text}"
+        );
         let c = i.accept(IntakeMessage::Corners(&corners("rgb", 0, 300, 54)));
         assert!(c.entries.is_empty() && c.rejected.unwrap().contains("repeats"));
     }

@@ -18,7 +18,6 @@
 //! The solver node and `rigcal solve-session` both call [`solve`], so a
 //! replayed pipeline and the offline command give the same numbers.
 
-
 mod assembler;
 mod config;
 mod depth;

@@ -301,5 +301,4 @@ mod tests {
         let (dt, _) = extrinsics::transform_error(&se3, &spec.base_from_camera);
         assert!(dt.norm() < 0.03, "{dt}");
     }
-
 }

@@ -145,7 +145,12 @@ impl Findings {
     }
 
     /// A bad parameter value.
-    pub fn bad_param(&mut self, subject: impl Into<String>, line: usize, message: impl Into<String>) {
+    pub fn bad_param(
+        &mut self,
+        subject: impl Into<String>,
+        line: usize,
+        message: impl Into<String>,
+    ) {
         self.push(
             subject,
             line,
@@ -161,7 +166,13 @@ impl Findings {
     }
 
     /// A camera id that is not in `[[cameras]]`.
-    pub fn unknown_camera(&mut self, node: &NodeView<'_>, subject: String, line: usize, camera: &str) {
+    pub fn unknown_camera(
+        &mut self,
+        node: &NodeView<'_>,
+        subject: String,
+        line: usize,
+        camera: &str,
+    ) {
         self.push(
             subject,
             line,
@@ -297,8 +308,7 @@ impl Serialize for NodeKind {
 impl<'de> Deserialize<'de> for NodeKind {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let name = String::deserialize(d)?;
-        Self::from_name(&name)
-            .ok_or_else(|| serde::de::Error::unknown_variant(&name, Self::NAMES))
+        Self::from_name(&name).ok_or_else(|| serde::de::Error::unknown_variant(&name, Self::NAMES))
     }
 }
 
@@ -338,6 +348,9 @@ mod tests {
         use PortType::*;
         assert_eq!(outputs_phrase(&[]), "has no outputs");
         assert_eq!(outputs_phrase(&[Corners]), "outputs Corners");
-        assert_eq!(outputs_phrase(&[Frame, Pose, Ack]), "outputs Frame, Pose or Ack");
+        assert_eq!(
+            outputs_phrase(&[Frame, Pose, Ack]),
+            "outputs Frame, Pose or Ack"
+        );
     }
 }

@@ -151,7 +151,10 @@ impl Kind for ReplayParams {
             let message = if self.source.extension().is_some_and(|e| e == "mcap") {
                 Some("a poses file goes beside a folder of images; a recording carries its own poses".to_string())
             } else if !node.has_output(PortType::Pose) {
-                Some(format!("{} needs a Pose output to be sent on", poses.display()))
+                Some(format!(
+                    "{} needs a Pose output to be sent on",
+                    poses.display()
+                ))
             } else {
                 None
             };

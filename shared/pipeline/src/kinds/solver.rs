@@ -82,7 +82,11 @@ impl Kind for SolverParams {
                 },
             );
         }
-        let frames: Vec<_> = node.inputs.iter().filter(|p| p.ty == PortType::Frame).collect();
+        let frames: Vec<_> = node
+            .inputs
+            .iter()
+            .filter(|p| p.ty == PortType::Frame)
+            .collect();
         if let Some(second) = frames.get(1) {
             findings.bad_param(
                 format!("{id}.{}", second.port),

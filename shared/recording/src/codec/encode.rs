@@ -150,7 +150,13 @@ pub fn encode_lift(l: &LiftState) -> Encoded {
     w.f64(l.height_mm);
     w.u8(l.motion as u8);
     w.string(l.last_error().unwrap_or(""));
-    encoded("/rigcal/lift/state".into(), &LIFT_STATE, l.seq, l.stamp_ns, w)
+    encoded(
+        "/rigcal/lift/state".into(),
+        &LIFT_STATE,
+        l.seq,
+        l.stamp_ns,
+        w,
+    )
 }
 
 /// A command as `rigcal_msgs/msg/Command` on `/rigcal/commands`.

@@ -133,8 +133,7 @@ impl Topic {
     /// topic's own schema, and on `/rigcal/odom` also
     /// `geometry_msgs/msg/PoseStamped` (a pose without covariance).
     pub fn accepts(&self, name: &str) -> bool {
-        name == self.schema().name
-            || (*self == Self::Poses && name == POSE_STAMPED_SCHEMA_NAME)
+        name == self.schema().name || (*self == Self::Poses && name == POSE_STAMPED_SCHEMA_NAME)
     }
 
     /// True for the topics the pipeline takes in (frames, corners, poses,
@@ -185,10 +184,19 @@ mod tests {
         assert_eq!(Topic::parse("/rigcal/odom"), Some(Ok(Topic::Poses)));
         assert_eq!(Topic::parse("/rigcal/lift/state"), Some(Ok(Topic::Lift)));
         assert_eq!(Topic::parse("/rigcal//ack"), Some(Ok(Topic::Ack)));
-        for foreign in ["/camera/color/image_raw", "/rigcal/rgb/points", "/rigcal", "/tf"] {
+        for foreign in [
+            "/camera/color/image_raw",
+            "/rigcal/rgb/points",
+            "/rigcal",
+            "/tf",
+        ] {
             assert_eq!(Topic::parse(foreign), None, "{foreign}");
         }
-        for bad in ["/rigcal/RGB/image_raw", "/rigcal/a/b/corners", "/rigcal//image_raw"] {
+        for bad in [
+            "/rigcal/RGB/image_raw",
+            "/rigcal/a/b/corners",
+            "/rigcal//image_raw",
+        ] {
             let e = Topic::parse(bad).unwrap().unwrap_err();
             assert_eq!(e.topic, bad);
             assert!(e.to_string().contains("not a camera id"), "{e}");

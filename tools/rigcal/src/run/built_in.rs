@@ -14,11 +14,21 @@ type NodeMain = fn(&str, &Path) -> ExitCode;
 
 /// The kinds this binary runs itself, with their entry points.
 const BUILT_IN: &[(NodeKind, NodeMain)] = &[
-    (NodeKind::Replay, |bin, config| rigcal_runtime::node_main_with_config(bin, config, rigcal_replay::run)),
-    (NodeKind::Detector, |bin, config| rigcal_runtime::node_main_with_config(bin, config, rigcal_detector::run)),
-    (NodeKind::Solver, |bin, config| rigcal_runtime::node_main_with_config(bin, config, rigcal_solver::run)),
-    (NodeKind::Publisher, |bin, config| rigcal_runtime::node_main_with_config(bin, config, rigcal_publisher::run)),
-    (NodeKind::Recorder, |bin, config| rigcal_runtime::node_main_with_config(bin, config, rigcal_recorder::run)),
+    (NodeKind::Replay, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_replay::run)
+    }),
+    (NodeKind::Detector, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_detector::run)
+    }),
+    (NodeKind::Solver, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_solver::run)
+    }),
+    (NodeKind::Publisher, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_publisher::run)
+    }),
+    (NodeKind::Recorder, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_recorder::run)
+    }),
 ];
 
 /// Whether `rigcal run --node KIND` can run this kind in this binary.
@@ -28,10 +38,12 @@ pub fn is_built_in(kind: NodeKind) -> bool {
 
 /// `rigcal run --node KIND --config NODE.json`: one node, in this process.
 pub fn run_node(kind: &str, config: &Path) -> anyhow::Result<ExitCode> {
-    let Some((kind, main)) = NodeKind::from_name(kind)
-        .and_then(|k| BUILT_IN.iter().find(|(b, _)| *b == k))
+    let Some((kind, main)) =
+        NodeKind::from_name(kind).and_then(|k| BUILT_IN.iter().find(|(b, _)| *b == k))
     else {
-        anyhow::bail!("node kind {kind:?} is not built into rigcal; run its own binary rigcal-{kind}");
+        anyhow::bail!(
+            "node kind {kind:?} is not built into rigcal; run its own binary rigcal-{kind}"
+        );
     };
     let bin = kind.default_exec();
     // Name the process like the standalone binary (ps, top, the tests).
@@ -50,7 +62,11 @@ mod tests {
     #[test]
     fn exec_only_kinds_are_never_linked_in() {
         for (kind, _) in BUILT_IN {
-            assert_eq!(kind.build(), Build::MultiCall, "{kind} is exec-only but linked into rigcal");
+            assert_eq!(
+                kind.build(),
+                Build::MultiCall,
+                "{kind} is exec-only but linked into rigcal"
+            );
         }
     }
 
@@ -58,7 +74,10 @@ mod tests {
     fn every_multi_call_kind_is_linked_in() {
         for &kind in NodeKind::ALL {
             if kind.build() == Build::MultiCall {
-                assert!(is_built_in(kind), "{kind} is multi-call but rigcal cannot run it");
+                assert!(
+                    is_built_in(kind),
+                    "{kind} is multi-call but rigcal cannot run it"
+                );
             }
         }
     }

@@ -34,7 +34,10 @@ use std::time::Duration;
 use anyhow::Context;
 use rigcal_pipeline::{Pipeline, RunContext};
 
-use preflight::{check_recordings, isolation, recorded_pipeline, remove_stale_resources, resolve_executables, RunLock};
+use preflight::{
+    check_recordings, isolation, recorded_pipeline, remove_stale_resources, resolve_executables,
+    RunLock,
+};
 use supervisor::{Outcome, Supervisor};
 
 #[derive(clap::Args)]
