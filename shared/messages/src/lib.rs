@@ -543,6 +543,15 @@ code_enum!(
         LiftTo = 2,
         /// Drive to waypoint `waypoint` at (`x`, `y`, `yaw`) in the map.
         GoToWaypoint = 3,
+        /// Stop the lift where it is (a fault, Ctrl-C, an abort).
+        LiftStop = 4,
+        /// The frames of the last [`CommandKind::CaptureNow`] are not a view
+        /// (blurred, the robot moved, the board was not found): the solver
+        /// drops the corners stamped since that capture.
+        RejectCapture = 5,
+        /// The procedure is over: sources end their streams, so the solver
+        /// solves.
+        Finish = 6,
     }
 );
 

@@ -229,6 +229,24 @@ pub(crate) fn validate(
     };
     let mode = raw.pipeline.mode;
 
+    // The clock: faster than real time only where nothing real is driven.
+    let rate = raw.runtime.clock_rate;
+    if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) || (mode != Mode::Sim && rate != 1.0) {
+        let line = text
+            .lines()
+            .position(|l| l.trim_start().starts_with("clock_rate"))
+            .map_or(1, |i| i + 1);
+        cx.errors.push(GraphError {
+            subject: "runtime.clock_rate".into(),
+            line,
+            kind: GraphErrorKind::BadScene {
+                message: format!(
+                    "[runtime] clock_rate = {rate}: must be 1 outside mode = \"sim\", and in (0, 1000] there"
+                ),
+            },
+        });
+    }
+
     // Board and cameras.
     let board = *raw.board.get_ref();
     let board_line = cx.line(&raw.board);

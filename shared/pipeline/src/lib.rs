@@ -50,6 +50,7 @@
 //! assert_eq!(order, ["replay", "detector", "solver", "publisher"]);
 //! ```
 
+pub mod clock;
 mod graph;
 pub mod kinds;
 mod model;
@@ -58,6 +59,7 @@ pub mod scene;
 
 use std::path::{Path, PathBuf};
 
+pub use clock::Clock;
 pub use graph::{GraphError, GraphErrorKind};
 pub use kinds::detector::DetectorParams;
 pub use kinds::publisher::PublisherParams;

@@ -18,6 +18,9 @@ pub enum Mode {
     Live,
     /// `mode = "replay"`: sources read a recording.
     Replay,
+    /// `mode = "sim"`: a simulated robot, lift rig and camera stand in for
+    /// the hardware, on the runtime's (possibly faster) clock.
+    Sim,
 }
 
 impl fmt::Display for Mode {
@@ -25,6 +28,7 @@ impl fmt::Display for Mode {
         f.write_str(match self {
             Self::Live => "live",
             Self::Replay => "replay",
+            Self::Sim => "sim",
         })
     }
 }
@@ -143,6 +147,9 @@ pub struct RuntimeSection {
     pub grace_ms: u64,
     /// First restart delay; doubles per restart of the same node.
     pub restart_backoff_ms: u64,
+    /// How fast the run's clock goes against the wall: 1 is real time; a
+    /// simulated pipeline (`mode = "sim"`) may run faster (e.g. 20).
+    pub clock_rate: f64,
 }
 
 impl Default for RuntimeSection {
@@ -154,6 +161,7 @@ impl Default for RuntimeSection {
             ready_timeout_ms: 10_000,
             grace_ms: 3_000,
             restart_backoff_ms: 100,
+            clock_rate: 1.0,
         }
     }
 }

@@ -34,6 +34,9 @@ pub struct RunContext {
     pub run_dir: PathBuf,
     /// The run's iceoryx2 isolation.
     pub iceoryx2: Iceoryx2Isolation,
+    /// The run's clock: every node takes its time from it.
+    #[serde(default)]
+    pub clock: crate::Clock,
 }
 
 /// A port of a node, with the service it maps to and the QoS both ends use.

@@ -52,6 +52,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::identifiers::UniqueListenerId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
+pub use rigcal_pipeline::Clock;
 use rigcal_pipeline::{Iceoryx2Isolation, ResolvedNode, ResolvedPort};
 
 pub use any_input::{AnyInput, Received};
@@ -330,6 +331,22 @@ impl Runtime {
     /// Sleeps up to `d`; `false` when a termination signal arrived.
     pub fn sleep(&self, d: Duration) -> bool {
         self.node.wait(d).is_ok()
+    }
+
+    /// The run's clock; take "now" from it, never from the wall.
+    pub fn clock(&self) -> Clock {
+        self.config.run.clock
+    }
+
+    /// Run time now (ns since the Unix epoch, on the run's clock).
+    pub fn now_ns(&self) -> u64 {
+        self.config.run.clock.now_ns()
+    }
+
+    /// Sleeps `d` of run time (shorter on the wall when the clock is fast);
+    /// `false` when a termination signal arrived.
+    pub fn sleep_run(&self, d: Duration) -> bool {
+        self.sleep(self.config.run.clock.wall_duration(d))
     }
 
     /// Tells the launcher the node's ports are open.

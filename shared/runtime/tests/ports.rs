@@ -63,6 +63,7 @@ fn node(
             out_dir: iso.root.join("out"),
             run_dir: iso.root.join("run"),
             iceoryx2: iso.clone(),
+            clock: Default::default(),
         },
     }
 }

@@ -1012,6 +1012,7 @@ mod iox {
                     prefix: prefix.into(),
                     root: root.into(),
                 },
+                clock: Default::default(),
             },
         }
     }

@@ -63,7 +63,7 @@ pub trait Kind:
     Default + Clone + PartialEq + fmt::Debug + Serialize + DeserializeOwned + Sized
 {
     /// Modes a node of this kind can run in.
-    const MODES: &'static [Mode] = &[Mode::Live, Mode::Replay];
+    const MODES: &'static [Mode] = &[Mode::Live, Mode::Replay, Mode::Sim];
     /// Whether it ends by itself.
     const LIFECYCLE: Lifecycle = Lifecycle::Service;
     /// How it is built.

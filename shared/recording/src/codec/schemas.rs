@@ -76,7 +76,7 @@ pub static LIFT_STATE: RosSchema = RosSchema {
 pub static COMMAND: RosSchema = RosSchema {
     name: "rigcal_msgs/msg/Command",
     text: concat!(
-        "# kind: 1 capture now, 2 lift to height, 3 go to waypoint\nstd_msgs/Header header\nuint64 seq\nuint8 kind\nfloat64 lift_height_mm\nuint32 waypoint\nfloat64 x\nfloat64 y\nfloat64 yaw\n",
+        "# kind: 1 capture now, 2 lift to height, 3 go to waypoint, 4 stop the lift,\n# 5 reject the last capture, 6 the procedure is over\nstd_msgs/Header header\nuint64 seq\nuint8 kind\nfloat64 lift_height_mm\nuint32 waypoint\nfloat64 x\nfloat64 y\nfloat64 yaw\n",
         deps!()
     ),
 };

@@ -104,6 +104,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         out_dir: out_dir.clone(),
         run_dir: run_dir.clone(),
         iceoryx2: iso.clone(),
+        clock: rigcal_pipeline::Clock::starting_now(pipeline.runtime.clock_rate),
     };
 
     let stop = Arc::new(AtomicBool::new(false));
