@@ -89,6 +89,10 @@ impl SessionAssembler {
             notes: self.notes.clone(),
             without_context: BTreeMap::new(),
         };
+        // Corners since the last capture request wait for its verdict: a
+        // rejection drops them, the next command keeps them.
+        let mut pending: Option<Vec<Taken>> = None;
+        let mut rejected = 0usize;
         let mut station: Option<usize> = None;
         let mut waypoint = 0usize;
         let mut localization: Option<Planar> = None;
@@ -97,7 +101,20 @@ impl SessionAssembler {
 
         for i in order {
             match &self.events[i].1 {
+                Event::Capture => {
+                    for t in pending.replace(Vec::new()).into_iter().flatten() {
+                        t.commit(&mut out);
+                    }
+                }
+                Event::CaptureRejected => {
+                    if pending.take().is_some() {
+                        rejected += 1;
+                    }
+                }
                 Event::GoToWaypoint { waypoint: w } => {
+                    for t in pending.take().into_iter().flatten() {
+                        t.commit(&mut out);
+                    }
                     station = Some(station.map_or(0, |s| s + 1));
                     waypoint = *w as usize;
                     localization = None;
@@ -117,38 +134,128 @@ impl SessionAssembler {
                         .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
                         .collect();
                     let name = format!("{camera}-{frame_seq:04}");
-                    let entry = out.cameras.entry(camera.clone()).or_default();
-                    entry.image_size = *image_size;
-                    entry.all.push((
-                        *frame_seq,
-                        ViewObservation {
+                    let view = match (station, localization, height_m) {
+                        (Some(station), Some(loc), Some(h)) => Some(ExtrinsicView {
                             name: name.clone(),
+                            station,
+                            waypoint,
+                            map_from_base: loc,
+                            odom_from_base: odometry,
+                            lift_height_m: h,
                             corners: corners.clone(),
-                        },
-                    ));
-                    let (Some(station), Some(loc), Some(h)) = (station, localization, height_m)
-                    else {
-                        *out.without_context.entry(camera.clone()).or_default() += 1;
-                        continue;
+                            corner_depth_m: depth
+                                .get(&(camera.as_str(), *frame_seq))
+                                .map(|d| d.to_vec()),
+                        }),
+                        _ => None,
                     };
-                    entry.views.push(ExtrinsicView {
-                        name,
-                        station,
-                        waypoint,
-                        map_from_base: loc,
-                        odom_from_base: odometry,
-                        lift_height_m: h,
-                        corners,
-                        corner_depth_m: depth
-                            .get(&(camera.as_str(), *frame_seq))
-                            .map(|d| d.to_vec()),
-                    });
-                    entry.frame_seq.push(*frame_seq);
+                    let taken = Taken {
+                        camera: camera.clone(),
+                        frame_seq: *frame_seq,
+                        image_size: *image_size,
+                        observation: ViewObservation { name, corners },
+                        view,
+                    };
+                    match &mut pending {
+                        Some(p) => p.push(taken),
+                        None => taken.commit(&mut out),
+                    }
                 }
                 Event::CornerDepth { .. } => {}
                 Event::Note { text } => out.notes.push(text.clone()),
             }
         }
+        for t in pending.into_iter().flatten() {
+            t.commit(&mut out);
+        }
+        if rejected > 0 {
+            out.notes.push(format!(
+                "{rejected} capture(s) rejected by the sequencer; their frames are not used"
+            ));
+        }
         out
+    }
+}
+
+/// One camera's corners of a frame, with the robot context in force at its
+/// stamp, waiting for the verdict on its capture.
+struct Taken {
+    camera: String,
+    frame_seq: u64,
+    image_size: [u32; 2],
+    observation: ViewObservation,
+    view: Option<ExtrinsicView>,
+}
+
+impl Taken {
+    fn commit(self, out: &mut Assembled) {
+        let entry = out.cameras.entry(self.camera.clone()).or_default();
+        entry.image_size = self.image_size;
+        entry.all.push((self.frame_seq, self.observation));
+        match self.view {
+            Some(v) => {
+                entry.views.push(v);
+                entry.frame_seq.push(self.frame_seq);
+            }
+            None => *out.without_context.entry(self.camera).or_default() += 1,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn corners(frame_seq: u64) -> Event {
+        Event::Corners {
+            camera: "rgb".into(),
+            frame_seq,
+            image_size: [640, 480],
+            corners: vec![Some([1.0, 2.0]); 4],
+        }
+    }
+
+    fn robot_context(a: &mut SessionAssembler) {
+        a.push(1, Event::GoToWaypoint { waypoint: 0 });
+        a.push(2, Event::localization(Planar::new(1.0, 0.0, 0.0)));
+        a.push(3, Event::Lift { height_m: 0.1 });
+    }
+
+    #[test]
+    fn a_rejected_capture_drops_its_frames_and_says_so() {
+        let mut a = SessionAssembler::new();
+        robot_context(&mut a);
+        a.push(10, Event::Capture);
+        a.push(11, corners(1));
+        a.push(12, Event::CaptureRejected);
+        a.push(20, Event::Capture);
+        a.push(21, corners(2));
+        // Arrival order does not matter: the verdict of capture 3 comes
+        // before its (late) corners arrive, the stamps order them.
+        a.push(32, Event::CaptureRejected);
+        a.push(31, corners(3));
+        a.push(30, Event::Capture);
+        let out = a.assemble();
+        let rgb = &out.cameras["rgb"];
+        assert_eq!(rgb.frame_seq, vec![2]);
+        assert_eq!(rgb.all.len(), 1);
+        assert!(out.notes.iter().any(|n| n.contains("2 capture(s) rejected")));
+    }
+
+    #[test]
+    fn frames_without_a_verdict_are_kept() {
+        let mut a = SessionAssembler::new();
+        robot_context(&mut a);
+        a.push(10, Event::Capture);
+        a.push(11, corners(1));
+        a.push(20, Event::GoToWaypoint { waypoint: 1 });
+        a.push(30, Event::Capture);
+        a.push(31, corners(2));
+        let out = a.assemble();
+        assert_eq!(out.cameras["rgb"].all.len(), 2);
+        // The second view has no localization at its new station.
+        assert_eq!(out.cameras["rgb"].views.len(), 1);
+        assert_eq!(out.without_context["rgb"], 1);
+        assert!(out.notes.is_empty());
     }
 }

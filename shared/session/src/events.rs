@@ -16,6 +16,12 @@ pub enum Event {
         /// The waypoint's index in the sequencer's plan.
         waypoint: u32,
     },
+    /// The sequencer asked for a capture: the corners stamped from here to
+    /// the next command are its frames (kept unless it rejects them).
+    Capture,
+    /// The sequencer rejected its last capture (blur, motion, no board):
+    /// the corners stamped since that [`Event::Capture`] are dropped.
+    CaptureRejected,
     /// A localization (map) pose of the base: x, y (m), yaw (rad).
     Localization {
         /// x in the map (m).
@@ -110,9 +116,10 @@ impl Event {
             Self::GoToWaypoint { .. } => 0,
             Self::Localization { .. } | Self::Odometry { .. } => 1,
             Self::Lift { .. } => 2,
-            Self::Corners { .. } => 3,
-            Self::CornerDepth { .. } => 4,
-            Self::Note { .. } => 5,
+            Self::Capture => 3,
+            Self::Corners { .. } => 4,
+            Self::CornerDepth { .. } => 5,
+            Self::Note { .. } | Self::CaptureRejected => 6,
         }
     }
 }

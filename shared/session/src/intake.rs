@@ -424,6 +424,8 @@ fn robot_event(m: IntakeMessage<'_>) -> Result<Option<Event>, String> {
             Ok(CommandKind::GoToWaypoint) => Ok(Some(Event::GoToWaypoint {
                 waypoint: c.waypoint,
             })),
+            Ok(CommandKind::CaptureNow) => Ok(Some(Event::Capture)),
+            Ok(CommandKind::RejectCapture) => Ok(Some(Event::CaptureRejected)),
             Ok(_) => Ok(None),
             Err(e) => Err(format!("command {}: {e}", c.seq)),
         },
