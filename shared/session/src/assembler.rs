@@ -239,7 +239,10 @@ mod tests {
         let rgb = &out.cameras["rgb"];
         assert_eq!(rgb.frame_seq, vec![2]);
         assert_eq!(rgb.all.len(), 1);
-        assert!(out.notes.iter().any(|n| n.contains("2 capture(s) rejected")));
+        assert!(out
+            .notes
+            .iter()
+            .any(|n| n.contains("2 capture(s) rejected")));
     }
 
     #[test]

@@ -29,6 +29,9 @@ pub mod detector;
 pub mod publisher;
 pub mod recorder;
 pub mod replay;
+pub mod sequencer;
+pub mod sim_camera;
+pub mod sim_robot;
 pub mod solver;
 
 /// Whether a node ends by itself.
@@ -284,6 +287,12 @@ kinds! {
     Publisher = "publisher" => publisher::PublisherParams,
     /// Taps topics into an MCAP recording.
     Recorder = "recorder" => recorder::RecorderParams,
+    /// Drives the on-robot procedure: goals, lift moves, captures, verdicts.
+    Sequencer = "sequencer" => sequencer::SequencerParams,
+    /// A simulated mobile base (sim mode).
+    SimRobot = "sim-robot" => sim_robot::SimRobotParams,
+    /// Simulated cameras rendering the board (sim mode).
+    SimCamera = "sim-camera" => sim_camera::SimCameraParams,
 }
 
 impl NodeKind {
