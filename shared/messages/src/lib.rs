@@ -451,6 +451,9 @@ code_enum!(
         Map = 1,
         /// The wheel-odometry frame (smooth, drifts).
         Odom = 2,
+        /// A simulator's ground truth in the map frame (only simulated
+        /// cameras read it; the solver never uses it).
+        Truth = 3,
     }
 );
 

@@ -608,7 +608,8 @@ pub(crate) fn validate(
         }
     }
 
-    // Start order: producers first; Ack edges are feedback and do not order.
+    // Start order: producers first; Ack and Command edges are feedback (the
+    // sequencer commands the nodes it listens to) and do not order.
     let active: Vec<usize> = (0..nodes.len()).filter(|&i| nodes[i].4).collect();
     if active.is_empty() && !nodes.is_empty() {
         cx.push("nodes", 1, GraphErrorKind::NoNodes);
@@ -713,7 +714,7 @@ fn topo_order(
         state[i] = 1;
         stack.push(i);
         for inp in &inputs[i] {
-            if inp.ty == PortType::Ack {
+            if matches!(inp.ty, PortType::Ack | PortType::Command) {
                 continue;
             }
             if let Some(&p) = by_id.get(inp.from_node.as_str()) {

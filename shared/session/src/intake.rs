@@ -403,6 +403,8 @@ fn robot_event(m: IntakeMessage<'_>) -> Result<Option<Event>, String> {
             match p.frame() {
                 Ok(PoseFrame::Map) => Ok(Some(Event::localization(pose))),
                 Ok(PoseFrame::Odom) => Ok(Some(Event::odometry(pose))),
+                // A simulator's truth is never a measurement.
+                Ok(PoseFrame::Truth) => Ok(None),
                 Err(e) => Err(format!("pose {}: {e}", p.seq)),
             }
         }

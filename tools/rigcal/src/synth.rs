@@ -27,17 +27,15 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use rigcal_detect::render::{render_view, RenderParams};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rigcal_math::extrinsics::{NoiseModel, Planar};
 use rigcal_math::synth::{self, SessionSpec};
-use rigcal_math::{Board, Camera};
+use rigcal_math::Board;
 use rigcal_messages::{
     CameraId, Command, CommandKind, Corner, Corners, FrameHeader, LiftMotion, LiftState,
     PixelFormat, Pose, PoseFrame, WireType, MAX_CORNERS, TEXT_CAPACITY,
 };
 use rigcal_recording::RecordingWriter;
-use rigcal_report::extrinsics::ExtrinsicEntry;
 
 #[derive(clap::Args, Debug)]
 pub struct SynthArgs {
@@ -126,41 +124,6 @@ fn parse_mount(s: &str) -> anyhow::Result<Isometry3<f64>> {
     ))
 }
 
-/// The simulated RGB-D unit: the colour camera, and two IR cameras with a
-/// 50 mm baseline, the left one 15 mm to the colour camera's left (as on a
-/// RealSense D435), with a small rotation each.
-fn unit_camera(id: &str) -> anyhow::Result<(Camera, Isometry3<f64>, PixelFormat)> {
-    Ok(match id {
-        "rgb" => (
-            Camera::brown5(900.0, 900.0, 640.0, 360.0, [-0.05, 0.02, 0.0, 0.0, 0.0]),
-            Isometry3::identity(),
-            PixelFormat::Rgb8,
-        ),
-        "ir_left" => (
-            Camera::brown5(640.0, 640.0, 640.0, 360.0, [-0.02, 0.005, 0.0, 0.0, 0.0]),
-            Isometry3::new(
-                Vector3::new(-0.015, 0.0005, 0.0002),
-                Vector3::new(0.002, -0.003, 0.001),
-            ),
-            PixelFormat::Gray8,
-        ),
-        "ir_right" => (
-            Camera::brown5(641.0, 641.0, 638.0, 361.0, [-0.02, 0.005, 0.0, 0.0, 0.0]),
-            Isometry3::new(
-                Vector3::new(0.035, 0.0003, -0.0004),
-                Vector3::new(-0.001, 0.002, -0.002),
-            ),
-            PixelFormat::Gray8,
-        ),
-        other => bail!("unknown camera '{other}': use rgb, ir_left, ir_right"),
-    })
-}
-
-fn quaternion_xyzw(yaw: f64) -> [f64; 4] {
-    let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
-    [q.i, q.j, q.k, q.w]
-}
-
 fn pose_message(
     frame: PoseFrame,
     seq: u64,
@@ -179,7 +142,7 @@ fn pose_message(
         seq,
         stamp_ns,
         position: [p.x, p.y, 0.0],
-        orientation_xyzw: quaternion_xyzw(p.yaw),
+        orientation_xyzw: rigcal_sim::quaternion_xyzw(p.yaw),
         covariance,
     }
 }
@@ -236,14 +199,17 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
     if a.cameras.is_empty() {
         bail!("--cameras needs at least one camera");
     }
-    let units: Vec<(String, Camera, Isometry3<f64>, PixelFormat)> = a
+    let units: Vec<rigcal_sim::Unit> = a
         .cameras
         .iter()
-        .map(|id| unit_camera(id).map(|(c, t, f)| (id.clone(), c, t, f)))
+        .map(|id| {
+            rigcal_sim::unit(id)
+                .with_context(|| format!("unknown camera '{id}': use rgb, ir_left, ir_right"))
+        })
         .collect::<anyhow::Result<_>>()?;
     let board = Board::new(9, 6, 0.03)?;
     let mut spec = SessionSpec::paper_like();
-    spec.camera = units[0].1;
+    spec.camera = units[0].camera;
     if let Some(m) = &a.camera_in_base {
         spec.base_from_camera = parse_mount(m)?;
     }
@@ -344,38 +310,22 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
         ))?;
         let true_base = session.true_map_from_base[vi].isometry();
         let map_from_board = spec.rig.map_from_board(session.true_heights_m[vi]);
-        for (ci, (id, camera, first_from_this, format)) in units.iter().enumerate() {
-            let base_from_this = spec.base_from_camera * first_from_this;
+        for (ci, u) in units.iter().enumerate() {
+            let base_from_this = spec.base_from_camera * u.first_from_this;
             let camera_from_board = (true_base * base_from_this).inverse() * map_from_board;
-            let params = RenderParams {
-                blur_sigma: 0.8,
-                noise_sigma: 2.0,
-                ..RenderParams::clean()
-            };
-            let rendered = render_view(
-                camera,
+            let (pixels, true_corners) = rigcal_sim::render_frame(
+                u,
                 &board,
                 &camera_from_board,
-                width as usize,
-                height as usize,
-                &params,
+                &rigcal_sim::render_params(0.8, 2.0),
                 a.seed * 1000 + vi as u64 * 10 + ci as u64,
             );
-            let cam_id = CameraId::new(id).map_err(|e| anyhow::anyhow!("camera id: {e:?}"))?;
-            let header = FrameHeader::new(seq, t_ns, cam_id, width, height, *format);
-            let pixels = match format {
-                PixelFormat::Rgb8 => rendered
-                    .image
-                    .data
-                    .iter()
-                    .flat_map(|&g| [g, g, g])
-                    .collect(),
-                _ => rendered.image.data.clone(),
-            };
+            let cam_id = CameraId::new(&u.id).map_err(|e| anyhow::anyhow!("camera id: {e:?}"))?;
+            let header = FrameHeader::new(seq, t_ns, cam_id, width, height, u.format);
             w.write_frame(&header, &pixels)?;
             if let Some(px) = a.corner_noise {
                 w.write_corners(&noisy_corners(
-                    &rendered.corners,
+                    &true_corners,
                     px,
                     &mut noise_rng,
                     seq,
@@ -386,8 +336,8 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
                 ))?;
             }
             if ci == 0 {
-                let depth = render_depth(
-                    camera,
+                let depth = rigcal_sim::render_depth(
+                    &u.camera,
                     &board,
                     &camera_from_board,
                     width,
@@ -410,7 +360,19 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
     }
     w.finish()?;
     bar.finish_and_clear();
-    let truth = truth_json(&spec, &units, &session, a.seed);
+    let views: Vec<rigcal_sim::TruthView> = session
+        .views
+        .iter()
+        .enumerate()
+        .map(|(i, v)| rigcal_sim::TruthView {
+            name: v.name.clone(),
+            station: v.station,
+            waypoint: v.waypoint,
+            true_map_from_base: session.true_map_from_base[i],
+            true_lift_height_m: session.true_heights_m[i],
+        })
+        .collect();
+    let truth = rigcal_sim::truth_json(&units, &spec.base_from_camera, &spec.rig, &views, a.seed);
     rigcal_report::write_atomic(
         &a.out.join("truth.json"),
         (serde_json::to_string_pretty(&truth)? + "\n").as_bytes(),
@@ -473,43 +435,6 @@ fn noisy_corners(
     }
 }
 
-/// Registered depth (camera z, mm, little-endian u16; 0 = no return) of the
-/// board plane, with relative Gaussian noise; the background has no return.
-fn render_depth(
-    camera: &Camera,
-    board: &Board,
-    camera_from_board: &Isometry3<f64>,
-    width: u32,
-    height: u32,
-    rel_noise: f64,
-    rng: &mut synth::SynthRng,
-) -> Vec<u8> {
-    let board_from_camera = camera_from_board.inverse();
-    let origin = board_from_camera.translation.vector;
-    let s = board.square_m();
-    let (xmax, ymax) = ((board.cols() as f64) * s, (board.rows() as f64) * s);
-    let mut out = Vec::with_capacity((width * height * 2) as usize);
-    for v in 0..height {
-        for u in 0..width {
-            let mut mm = 0u16;
-            if let Ok(ray) = camera.unproject(&nalgebra::Vector2::new(u as f64, v as f64)) {
-                let d = board_from_camera.rotation * ray;
-                if d.z.abs() > 1e-9 {
-                    let lambda = -origin.z / d.z;
-                    let p = origin + d * lambda;
-                    // The printed area including one square of margin.
-                    if lambda > 0.0 && p.x > -s && p.y > -s && p.x < xmax && p.y < ymax {
-                        let z = (ray * lambda).z * (1.0 + rel_noise * synth::standard_normal(rng));
-                        mm = (z * 1e3).round().clamp(0.0, u16::MAX as f64) as u16;
-                    }
-                }
-            }
-            out.extend_from_slice(&mm.to_le_bytes());
-        }
-    }
-    out
-}
-
 /// The pipeline file a session folder holds.
 pub const SESSION_PIPELINE: &str = "pipeline.toml";
 
@@ -517,11 +442,7 @@ pub const SESSION_PIPELINE: &str = "pipeline.toml";
 /// detector, depth, poses, lift states and commands straight to the solver,
 /// lockstep; the `[scene]` is the simulated rig with the nominal mount the
 /// paper assumes.
-fn session_pipeline(
-    spec: &SessionSpec,
-    a: &SessionArgs,
-    units: &[(String, Camera, Isometry3<f64>, PixelFormat)],
-) -> String {
+fn session_pipeline(spec: &SessionSpec, a: &SessionArgs, units: &[rigcal_sim::Unit]) -> String {
     let scene = rigcal_session::Scene {
         rig: spec.rig,
         nominal_rotation: Some(synth::nominal_mount_rotation()),
@@ -533,7 +454,7 @@ fn session_pipeline(
         board: Board::new(9, 6, 0.03).expect("the paper's board"),
     };
     let (w, h) = (spec.image_size[0] as u64, spec.image_size[1] as u64);
-    let ids: Vec<&str> = units.iter().map(|u| u.0.as_str()).collect();
+    let ids: Vec<&str> = units.iter().map(|u| u.id.as_str()).collect();
     let mut t = format!(
         "# Replays the simulated session written by `rigcal synth session --seed {}`\n\
          # (session.mcap beside this file):  rigcal run --recording DIR --out OUT\n\n\
@@ -552,8 +473,9 @@ fn session_pipeline(
         rigcal_recording::SESSION_RECORDING
     );
     t += "inputs = { ack = \"solver/acks\" }\n";
-    for (id, _, _, format) in units {
-        let bytes = w * h * if *format == PixelFormat::Rgb8 { 3 } else { 1 };
+    for u in units {
+        let (id, format) = (&u.id, u.format);
+        let bytes = w * h * if format == PixelFormat::Rgb8 { 3 } else { 1 };
         t += &format!(
             "outputs.{id} = {{ type = \"Frame\", max_bytes = {bytes}, queue_depth = 2, subscribers = 2 }}\n"
         );
@@ -574,8 +496,8 @@ fn session_pipeline(
     t += " }\noutputs.corners = { type = \"Corners\", queue_depth = 8, subscribers = 2 }\n";
     t += &format!(
         "\n[nodes.solver]\nkind = \"solver\"\nrestart = \"on-failure\"\nparams = {{ model = \"{}\", reference = \"{}\" }}\n",
-        units[0].1.model.name(),
-        units[0].0
+        units[0].camera.model.name(),
+        units[0].id
     );
     t += "inputs = { corners = \"detector/corners\", depth = \"replay/depth\", poses = \"replay/poses\", lift = \"replay/lift\", commands = \"replay/commands\" }\n";
     t += "outputs.result = { type = \"CalibrationResult\", max_bytes = 1048576, queue_depth = 8, subscribers = 2, history = 8 }\n";
@@ -584,61 +506,3 @@ fn session_pipeline(
     t
 }
 
-fn truth_json(
-    spec: &SessionSpec,
-    units: &[(String, Camera, Isometry3<f64>, PixelFormat)],
-    session: &synth::Session,
-    seed: u64,
-) -> serde_json::Value {
-    let mut cameras = serde_json::Map::new();
-    let mut extrinsics = Vec::new();
-    let first = &units[0].0;
-    for (id, camera, first_from_this, _) in units {
-        let k = camera.camera_matrix();
-        cameras.insert(
-            id.clone(),
-            serde_json::json!({
-                "image_size": spec.image_size,
-                "model": camera.model.name(),
-                "camera_matrix": [[k[(0, 0)], 0.0, k[(0, 2)]], [0.0, k[(1, 1)], k[(1, 2)]], [0.0, 0.0, 1.0]],
-                "distortion": camera.distortion_coefficients(),
-            }),
-        );
-        let base_from_this = spec.base_from_camera * first_from_this;
-        extrinsics.push(ExtrinsicEntry::truth(
-            "base",
-            &format!("camera_{id}"),
-            &base_from_this,
-        ));
-        if id != first {
-            extrinsics.push(ExtrinsicEntry::truth(
-                &format!("camera_{first}"),
-                &format!("camera_{id}"),
-                first_from_this,
-            ));
-        }
-    }
-    let rig = &spec.rig;
-    serde_json::json!({
-        "seed": seed,
-        "cameras": cameras,
-        "extrinsics": extrinsics,
-        "nominal_base_from_camera": rigcal_report::extrinsics::matrix_of(&Isometry3::from_parts(
-            Translation3::from(spec.base_from_camera.translation.vector),
-            synth::nominal_mount_rotation(),
-        )),
-        "rig": {
-            "map_from_rig": rigcal_report::extrinsics::matrix_of(&rig.map_from_rig),
-            "lift_axis": [rig.lift_axis.x, rig.lift_axis.y, rig.lift_axis.z],
-            "rig_from_board_at_zero": rigcal_report::extrinsics::matrix_of(&rig.rig_from_board_at_zero),
-            "height_range_m": [rig.height_range_m.0, rig.height_range_m.1],
-        },
-        "views": session.views.iter().enumerate().map(|(i, v)| serde_json::json!({
-            "name": v.name,
-            "station": v.station,
-            "waypoint": v.waypoint,
-            "true_map_from_base": [session.true_map_from_base[i].x, session.true_map_from_base[i].y, session.true_map_from_base[i].yaw],
-            "true_lift_height_m": session.true_heights_m[i],
-        })).collect::<Vec<_>>(),
-    })
-}

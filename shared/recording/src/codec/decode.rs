@@ -162,6 +162,7 @@ pub fn decode(
             let frame = match frame_id.as_str() {
                 "map" => PoseFrame::Map,
                 "odom" => PoseFrame::Odom,
+                "truth" => PoseFrame::Truth,
                 _ => return Err(DecodeError::UnknownPoseFrame { frame_id }),
             };
             ReplayItem::Pose(Pose {

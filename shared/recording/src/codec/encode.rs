@@ -124,6 +124,7 @@ pub fn encode_pose(p: &Pose) -> Encoded {
     let frame = match p.frame() {
         Ok(PoseFrame::Map) => "map",
         Ok(PoseFrame::Odom) => "odom",
+        Ok(PoseFrame::Truth) => "truth",
         Err(_) => "unknown",
     };
     stamp(&mut w, p.stamp_ns, frame);

@@ -29,6 +29,15 @@ const BUILT_IN: &[(NodeKind, NodeMain)] = &[
     (NodeKind::Recorder, |bin, config| {
         rigcal_runtime::node_main_with_config(bin, config, rigcal_recorder::run)
     }),
+    (NodeKind::Sequencer, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_sequencer::run)
+    }),
+    (NodeKind::SimRobot, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_sim_robot::run)
+    }),
+    (NodeKind::SimCamera, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_sim_camera::run)
+    }),
 ];
 
 /// Whether `rigcal run --node KIND` can run this kind in this binary.

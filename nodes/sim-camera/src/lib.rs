@@ -1,0 +1,245 @@
+//! The simulated cameras (`sim-camera`): see
+//! `rigcal_pipeline::SimCameraParams`.
+//!
+//! Contract:
+//! * on a capture request it takes the sim robot's latest true pose and
+//!   asks the simulated rig for the board's true height (`GET
+//!   <rig_url>/sim/truth`), renders every camera through its true
+//!   intrinsics and mount (`rigcal_sim::render_frame`), and publishes one
+//!   frame per camera (and registered depth of the first on `depth`), all
+//!   numbered by the capture and stamped on the run's clock at or after the
+//!   request;
+//! * a capture it cannot render (no true pose yet, the rig's truth not
+//!   answering) publishes nothing and says why: the sequencer's capture
+//!   timeout then applies, as with a real camera that drops a frame;
+//! * on the procedure's finish it ends every stream and writes
+//!   `<out_dir>/truth.json` (the views the sequencer did not reject);
+//! * it runs until stopped.
+
+use std::time::Duration;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rigcal_math::extrinsics::Planar;
+use rigcal_math::{synth, Board, Camera};
+use rigcal_messages::*;
+use rigcal_pipeline::{NodeParams, SimCameraParams};
+use rigcal_runtime::{Runtime, RuntimeError, SliceOutput, Wake};
+use rigcal_sim::{TruthView, Unit};
+
+/// Why the node ended.
+#[derive(Debug, thiserror::Error)]
+pub enum SimCameraError {
+    /// A port failed.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    /// Started with another kind's params.
+    #[error("the sim-camera was started with another kind's params")]
+    WrongParams,
+    /// The config describes no usable camera, board or scene.
+    #[error("sim-camera: {0}")]
+    Config(String),
+    /// `truth.json` could not be written.
+    #[error(transparent)]
+    Write(#[from] rigcal_report::ReportError),
+}
+
+impl rigcal_runtime::NodeError for SimCameraError {
+    fn is_final(&self) -> bool {
+        matches!(self, Self::Config(_) | Self::WrongParams)
+    }
+}
+
+/// The cameras the params describe (presets by id where none is given).
+pub fn units(p: &SimCameraParams, cameras: &[String]) -> Result<Vec<Unit>, String> {
+    if p.units.is_empty() {
+        let first = cameras.first().ok_or("the pipeline lists no camera")?;
+        let mut u = rigcal_sim::unit(first).or_else(|| rigcal_sim::unit("rgb")).ok_or("no preset")?;
+        u.id = first.clone();
+        let mut out = vec![u];
+        for id in &cameras[1..] {
+            out.push(rigcal_sim::unit(id).ok_or_else(|| {
+                format!("camera `{id}` has no preset (rgb, ir_left, ir_right): describe it in params.units")
+            })?);
+        }
+        return Ok(out);
+    }
+    p.units
+        .iter()
+        .map(|u| {
+            let model: rigcal_math::CameraModel = u.model.parse().map_err(|e| format!("camera `{}`: {e}", u.id))?;
+            let mut params = u.intrinsics.to_vec();
+            params.extend(&u.distortion);
+            let camera = Camera::from_params(model, &params).map_err(|e| format!("camera `{}`: {e}", u.id))?;
+            Ok(Unit {
+                id: u.id.clone(),
+                camera,
+                first_from_this: u.first_from_this.as_ref().map_or(Isometry3::identity(), rigcal_session::pose_isometry),
+                format: if u.format == "gray8" { PixelFormat::Gray8 } else { PixelFormat::Rgb8 },
+                image_size: u.image_size,
+            })
+        })
+        .collect()
+}
+
+/// The board's true height (mm) from the simulated rig.
+fn rig_truth_mm(agent: &ureq::Agent, url: &str) -> Result<f64, String> {
+    let u = format!("{}/sim/truth", url.trim_end_matches('/'));
+    let mut r = agent.get(&u).call().map_err(|e| format!("{u}: {e}"))?;
+    let body = r.body_mut().read_to_string().map_err(|e| format!("{u}: {e}"))?;
+    let v: serde_json::Value = serde_json::from_str(&body).map_err(|e| format!("{u}: not JSON: {e}"))?;
+    v.get("height_mm")
+        .and_then(serde_json::Value::as_f64)
+        .filter(|h| h.is_finite())
+        .ok_or_else(|| format!("{u}: no finite `height_mm` in {body}"))
+}
+
+struct Capture {
+    view: TruthView,
+    rejected: bool,
+}
+
+/// Runs the cameras until stopped.
+pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
+    let NodeParams::SimCamera(p) = rt.config().params.clone() else {
+        return Err(SimCameraError::WrongParams);
+    };
+    let cfg = rt.config();
+    let units = units(&p, &cfg.cameras).map_err(SimCameraError::Config)?;
+    let b = cfg.board;
+    let board = Board::new(b.cols as usize, b.rows as usize, b.square_m).map_err(|e| SimCameraError::Config(format!("board: {e}")))?;
+    let scene = cfg
+        .scene
+        .as_ref()
+        .ok_or_else(|| SimCameraError::Config("the pipeline has no [scene] (the rig to render)".into()))
+        .and_then(|s| rigcal_session::Scene::from_config(s).map_err(|e| SimCameraError::Config(e.to_string())))?;
+    let mount = p
+        .mount
+        .as_ref()
+        .map_or(synth::SessionSpec::paper_like().base_from_camera, rigcal_session::pose_isometry);
+    let commands = rt.input::<Command>("commands")?;
+    let truth = rt.input::<Pose>("truth")?;
+    let mut outputs: Vec<(usize, SliceOutput<'_, FrameHeader>)> = Vec::new();
+    for (i, u) in units.iter().enumerate() {
+        if cfg.output(&u.id).is_some() {
+            outputs.push((i, rt.slice_output::<FrameHeader>(&u.id)?));
+        }
+    }
+    let depth = match cfg.output(rigcal_pipeline::DEPTH_STREAM) {
+        Some(_) => Some(rt.slice_output::<FrameHeader>(rigcal_pipeline::DEPTH_STREAM)?),
+        None => None,
+    };
+    let agent: ureq::Agent = ureq::Agent::config_builder()
+        .timeout_global(Some(Duration::from_secs(2)))
+        .build()
+        .into();
+    rt.report_ready();
+
+    let mut true_pose: Option<Planar> = None;
+    let mut captures: Vec<Capture> = Vec::new();
+    let mut n = 0u64;
+    let mut station = 0usize;
+    let mut waypoint = 0usize;
+    let mut stations_seen = 0usize;
+    let mut depth_rng = synth::rng(p.seed ^ 0xdeb7);
+    let mut finished = false;
+    loop {
+        if rt.wait(&[commands.listener(), truth.listener()], Duration::from_millis(20))? == Wake::Stop {
+            return Ok(());
+        }
+        while let Some(t) = truth.receive()? {
+            if t.frame() == Ok(PoseFrame::Truth) {
+                let q = t.orientation_xyzw;
+                let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1])).atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
+                true_pose = Some(Planar::new(t.position[0], t.position[1], yaw));
+            }
+        }
+        while let Some(c) = commands.receive()? {
+            match c.kind() {
+                Ok(CommandKind::GoToWaypoint) => {
+                    station = stations_seen;
+                    stations_seen += 1;
+                    waypoint = c.waypoint as usize;
+                }
+                Ok(CommandKind::CaptureNow) if !finished => {
+                    // The latest truth, not one queued before the request.
+                    while let Some(t) = truth.receive()? {
+                        let q = t.orientation_xyzw;
+                        let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1])).atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
+                        true_pose = Some(Planar::new(t.position[0], t.position[1], yaw));
+                    }
+                    let Some(base) = true_pose else {
+                        eprintln!("capture {}: no true pose from the sim robot yet; no frames", c.seq);
+                        continue;
+                    };
+                    let height_mm = match rig_truth_mm(&agent, &p.rig_url) {
+                        Ok(h) => h,
+                        Err(e) => {
+                            eprintln!("capture {}: the rig's truth: {e}; no frames", c.seq);
+                            continue;
+                        }
+                    };
+                    n += 1;
+                    let stamp = rt.now_ns().max(c.stamp_ns);
+                    let blur = if p.blurred_captures.contains(&(n as u32)) { 4.0 } else { p.blur_sigma };
+                    let params = rigcal_sim::render_params(blur, p.noise_sigma);
+                    let h_m = height_mm * 1e-3;
+                    let map_from_board = scene.rig.map_from_board(h_m);
+                    let base_iso = Isometry3::from_parts(
+                        Translation3::new(base.x, base.y, 0.0),
+                        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), base.yaw),
+                    );
+                    for (i, out) in &outputs {
+                        let u = &units[*i];
+                        let camera_from_board = (base_iso * mount * u.first_from_this).inverse() * map_from_board;
+                        let (pixels, _) = rigcal_sim::render_frame(u, &board, &camera_from_board, &params, p.seed * 100_003 + n * 10 + *i as u64);
+                        let id = CameraId::new(&u.id).map_err(|_| SimCameraError::Config(format!("bad camera id `{}`", u.id)))?;
+                        let [w, h] = u.image_size;
+                        out.send_copy(FrameHeader::new(n, stamp, id, w, h, u.format), &pixels)?;
+                        if *i == 0 {
+                            if let Some(d) = &depth {
+                                let px = rigcal_sim::render_depth(&u.camera, &board, &camera_from_board, w, h, p.depth_noise, &mut depth_rng);
+                                let did = CameraId::new(rigcal_pipeline::DEPTH_STREAM).map_err(|_| SimCameraError::Config("depth id".into()))?;
+                                d.send_copy(FrameHeader::new(n, stamp, did, w, h, PixelFormat::Depth16), &px)?;
+                            }
+                        }
+                    }
+                    captures.push(Capture {
+                        view: TruthView {
+                            name: format!("capture{n:04}"),
+                            station,
+                            waypoint,
+                            true_map_from_base: base,
+                            true_lift_height_m: h_m,
+                        },
+                        rejected: false,
+                    });
+                }
+                Ok(CommandKind::RejectCapture) => {
+                    if let Some(last) = captures.last_mut() {
+                        last.rejected = true;
+                    }
+                }
+                Ok(CommandKind::Finish) if !finished => {
+                    finished = true;
+                    let stamp = rt.now_ns();
+                    for (i, out) in &outputs {
+                        let id = CameraId::new(&units[*i].id).map_err(|_| SimCameraError::Config("camera id".into()))?;
+                        out.send_copy(FrameHeader::end_of_stream(n + 1, stamp, id), &[])?;
+                    }
+                    if let Some(d) = &depth {
+                        let did = CameraId::new(rigcal_pipeline::DEPTH_STREAM).map_err(|_| SimCameraError::Config("depth id".into()))?;
+                        d.send_copy(FrameHeader::end_of_stream(n + 1, stamp, did), &[])?;
+                    }
+                    let views: Vec<TruthView> = captures.iter().filter(|c| !c.rejected).map(|c| c.view.clone()).collect();
+                    let doc = rigcal_sim::truth_json(&units, &mount, &scene.rig, &views, p.seed);
+                    let out_dir = &rt.config().run.out_dir;
+                    let _ = std::fs::create_dir_all(out_dir);
+                    rigcal_report::write_atomic(&out_dir.join("truth.json"), (serde_json::to_string_pretty(&doc).unwrap_or_default() + "\n").as_bytes())?;
+                    eprintln!("{} captures ({} kept); truth.json written", captures.len(), views.len());
+                }
+                _ => {}
+            }
+        }
+        rt.report_status(&format!("{n} captures"), false);
+    }
+}
