@@ -10,8 +10,7 @@
 //!   `<out_dir>/procedure.json` (rewritten atomically), so the views
 //!   accepted are never lost; a restarted sequencer resumes after the last
 //!   accepted view;
-//! * progress goes to the launcher: views done of planned as the progress
-//!   bar, and run k of n, accepted / rejected counts and the current step as
+//! * progress goes to the launcher: bars of runs and views done, and accepted / rejected counts and the current step as
 //!   the status line;
 //! * on a stop request (Ctrl-C) it sends a lift stop before it exits;
 //! * an aborted procedure still sends `Finish` (the views accepted are
@@ -23,7 +22,9 @@ use std::time::{Duration, Instant};
 
 use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, PortType};
-use rigcal_procedure::{Action, Detection, Input, LiftMotion as PLift, Plan, PoseSource, Procedure, Report};
+use rigcal_procedure::{
+    Action, Detection, Input, LiftMotion as PLift, Plan, PoseSource, Procedure, Report,
+};
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
 use serde::Serialize;
 
@@ -54,7 +55,9 @@ pub enum SequencerError {
     #[error(transparent)]
     Report(#[from] rigcal_report::ReportError),
     /// A command's consumers did not connect.
-    #[error("the `{port}` output has {connected} of its {consumers} consumers after {waited_ms} ms")]
+    #[error(
+        "the `{port}` output has {connected} of its {consumers} consumers after {waited_ms} ms"
+    )]
     ConsumersMissing {
         /// The port.
         port: String,
@@ -72,7 +75,10 @@ pub enum SequencerError {
 
 impl rigcal_runtime::NodeError for SequencerError {
     fn is_final(&self) -> bool {
-        matches!(self, Self::Aborted(_) | Self::Plan(_) | Self::Scene(_) | Self::WrongParams)
+        matches!(
+            self,
+            Self::Aborted(_) | Self::Plan(_) | Self::Scene(_) | Self::WrongParams
+        )
     }
 }
 
@@ -122,14 +128,21 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
         })
         .collect();
     if !accepted.is_empty() {
-        eprintln!("resuming after {} accepted views ({})", accepted.len(), journal_path.display());
+        eprintln!(
+            "resuming after {} accepted views ({})",
+            accepted.len(),
+            journal_path.display()
+        );
         procedure.resume(&accepted);
     }
     let mut journal = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&journal_path)
-        .map_err(|source| SequencerError::Io { path: journal_path.clone(), source })?;
+        .map_err(|source| SequencerError::Io {
+            path: journal_path.clone(),
+            source,
+        })?;
 
     let poses = rt.input::<Pose>("poses")?;
     let lift = rt.input::<LiftState>("lift")?;
@@ -166,10 +179,14 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
     let mut seq = 0u64;
     let mut last_stamp = 0u64;
     let mut aborted: Option<String> = None;
+    let mut last_bars = None;
     let listeners = [poses.listener(), lift.listener(), corners.listener()];
     let write_report = |reports: &[Report], procedure: &Procedure, now: u64| {
         let tilt = Plan::tilt_span_deg(
-            procedure.accepted().iter().filter_map(|&i| procedure.plan().views.get(i)),
+            procedure
+                .accepted()
+                .iter()
+                .filter_map(|&i| procedure.plan().views.get(i)),
         );
         let r = ProcedureReport {
             progress: procedure.progress(),
@@ -200,10 +217,15 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
                     _ => continue,
                 };
                 let q = p.orientation_xyzw;
-                let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1])).atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
+                let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1]))
+                    .atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
                 actions.extend(procedure.step(
                     now,
-                    Input::Pose { source, stamp_ns: p.stamp_ns, pose: [p.position[0], p.position[1], yaw] },
+                    Input::Pose {
+                        source,
+                        stamp_ns: p.stamp_ns,
+                        pose: [p.position[0], p.position[1], yaw],
+                    },
                 ));
             }
             while let Some(l) = lift.receive()? {
@@ -214,7 +236,12 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
                 };
                 actions.extend(procedure.step(
                     now,
-                    Input::Lift { stamp_ns: l.stamp_ns, motion, height_mm: l.height_mm, error: l.last_error() },
+                    Input::Lift {
+                        stamp_ns: l.stamp_ns,
+                        motion,
+                        height_mm: l.height_mm,
+                        error: l.last_error(),
+                    },
                 ));
             }
             while let Some(c) = corners.receive()? {
@@ -222,7 +249,8 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
                     continue;
                 }
                 let points = c.points();
-                let pts: Vec<Option<[f64; 2]>> = points.iter().map(|p| p.map(|(x, y)| [x, y])).collect();
+                let pts: Vec<Option<[f64; 2]>> =
+                    points.iter().map(|p| p.map(|(x, y)| [x, y])).collect();
                 actions.extend(procedure.step(
                     now,
                     Input::Corners(Detection {
@@ -249,7 +277,10 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
                     let line = serde_json::to_string(&r).unwrap_or_default();
                     writeln!(journal, "{line}")
                         .and_then(|_| journal.flush())
-                        .map_err(|source| SequencerError::Io { path: journal_path.clone(), source })?;
+                        .map_err(|source| SequencerError::Io {
+                            path: journal_path.clone(),
+                            source,
+                        })?;
                     reports.push(r);
                     journaled = true;
                 }
@@ -264,7 +295,16 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
             }
         }
         let p = procedure.progress();
-        rt.report_progress(p.done as u64, p.planned as u64);
+        let bars = (p.run, p.runs, p.done, p.planned);
+        if last_bars != Some(bars) {
+            rt.report_bar(
+                "runs",
+                p.run.saturating_sub(u32::from(!procedure.is_done())) as u64,
+                p.runs as u64,
+            );
+            rt.report_bar("views", p.done as u64, p.planned as u64);
+            last_bars = Some(bars);
+        }
         rt.report_status(
             &format!(
                 "run {}/{} · {} accepted, {} rejected, {} skipped · {}",
@@ -291,7 +331,9 @@ fn read_journal(path: &std::path::Path) -> Vec<Report> {
         return Vec::new();
     };
     // A line cut short by a crash is the only thing that can be damaged.
-    text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect()
+    text.lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
 }
 
 fn log(r: &Report) {
@@ -326,7 +368,12 @@ pub fn command(a: &Action, seq: u64, stamp_ns: u64) -> Command {
         yaw: 0.0,
     };
     c.kind = match *a {
-        Action::Goal { waypoint, x, y, yaw } => {
+        Action::Goal {
+            waypoint,
+            x,
+            y,
+            yaw,
+        } => {
             (c.waypoint, c.x, c.y, c.yaw) = (waypoint, x, y, yaw);
             CommandKind::GoToWaypoint
         }

@@ -53,7 +53,9 @@ impl rigcal_runtime::NodeError for SimCameraError {
 pub fn units(p: &SimCameraParams, cameras: &[String]) -> Result<Vec<Unit>, String> {
     if p.units.is_empty() {
         let first = cameras.first().ok_or("the pipeline lists no camera")?;
-        let mut u = rigcal_sim::unit(first).or_else(|| rigcal_sim::unit("rgb")).ok_or("no preset")?;
+        let mut u = rigcal_sim::unit(first)
+            .or_else(|| rigcal_sim::unit("rgb"))
+            .ok_or("no preset")?;
         u.id = first.clone();
         let mut out = vec![u];
         for id in &cameras[1..] {
@@ -66,15 +68,26 @@ pub fn units(p: &SimCameraParams, cameras: &[String]) -> Result<Vec<Unit>, Strin
     p.units
         .iter()
         .map(|u| {
-            let model: rigcal_math::CameraModel = u.model.parse().map_err(|e| format!("camera `{}`: {e}", u.id))?;
+            let model: rigcal_math::CameraModel = u
+                .model
+                .parse()
+                .map_err(|e| format!("camera `{}`: {e}", u.id))?;
             let mut params = u.intrinsics.to_vec();
             params.extend(&u.distortion);
-            let camera = Camera::from_params(model, &params).map_err(|e| format!("camera `{}`: {e}", u.id))?;
+            let camera = Camera::from_params(model, &params)
+                .map_err(|e| format!("camera `{}`: {e}", u.id))?;
             Ok(Unit {
                 id: u.id.clone(),
                 camera,
-                first_from_this: u.first_from_this.as_ref().map_or(Isometry3::identity(), rigcal_session::pose_isometry),
-                format: if u.format == "gray8" { PixelFormat::Gray8 } else { PixelFormat::Rgb8 },
+                first_from_this: u
+                    .first_from_this
+                    .as_ref()
+                    .map_or(Isometry3::identity(), rigcal_session::pose_isometry),
+                format: if u.format == "gray8" {
+                    PixelFormat::Gray8
+                } else {
+                    PixelFormat::Rgb8
+                },
                 image_size: u.image_size,
             })
         })
@@ -85,8 +98,12 @@ pub fn units(p: &SimCameraParams, cameras: &[String]) -> Result<Vec<Unit>, Strin
 fn rig_truth_mm(agent: &ureq::Agent, url: &str) -> Result<f64, String> {
     let u = format!("{}/sim/truth", url.trim_end_matches('/'));
     let mut r = agent.get(&u).call().map_err(|e| format!("{u}: {e}"))?;
-    let body = r.body_mut().read_to_string().map_err(|e| format!("{u}: {e}"))?;
-    let v: serde_json::Value = serde_json::from_str(&body).map_err(|e| format!("{u}: not JSON: {e}"))?;
+    let body = r
+        .body_mut()
+        .read_to_string()
+        .map_err(|e| format!("{u}: {e}"))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&body).map_err(|e| format!("{u}: not JSON: {e}"))?;
     v.get("height_mm")
         .and_then(serde_json::Value::as_f64)
         .filter(|h| h.is_finite())
@@ -106,16 +123,21 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
     let cfg = rt.config();
     let units = units(&p, &cfg.cameras).map_err(SimCameraError::Config)?;
     let b = cfg.board;
-    let board = Board::new(b.cols as usize, b.rows as usize, b.square_m).map_err(|e| SimCameraError::Config(format!("board: {e}")))?;
+    let board = Board::new(b.cols as usize, b.rows as usize, b.square_m)
+        .map_err(|e| SimCameraError::Config(format!("board: {e}")))?;
     let scene = cfg
         .scene
         .as_ref()
-        .ok_or_else(|| SimCameraError::Config("the pipeline has no [scene] (the rig to render)".into()))
-        .and_then(|s| rigcal_session::Scene::from_config(s).map_err(|e| SimCameraError::Config(e.to_string())))?;
-    let mount = p
-        .mount
-        .as_ref()
-        .map_or(synth::SessionSpec::paper_like().base_from_camera, rigcal_session::pose_isometry);
+        .ok_or_else(|| {
+            SimCameraError::Config("the pipeline has no [scene] (the rig to render)".into())
+        })
+        .and_then(|s| {
+            rigcal_session::Scene::from_config(s).map_err(|e| SimCameraError::Config(e.to_string()))
+        })?;
+    let mount = p.mount.as_ref().map_or(
+        synth::SessionSpec::paper_like().base_from_camera,
+        rigcal_session::pose_isometry,
+    );
     let commands = rt.input::<Command>("commands")?;
     let truth = rt.input::<Pose>("truth")?;
     let mut outputs: Vec<(usize, SliceOutput<'_, FrameHeader>)> = Vec::new();
@@ -143,13 +165,18 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
     let mut depth_rng = synth::rng(p.seed ^ 0xdeb7);
     let mut finished = false;
     loop {
-        if rt.wait(&[commands.listener(), truth.listener()], Duration::from_millis(20))? == Wake::Stop {
+        if rt.wait(
+            &[commands.listener(), truth.listener()],
+            Duration::from_millis(20),
+        )? == Wake::Stop
+        {
             return Ok(());
         }
         while let Some(t) = truth.receive()? {
             if t.frame() == Ok(PoseFrame::Truth) {
                 let q = t.orientation_xyzw;
-                let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1])).atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
+                let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1]))
+                    .atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
                 true_pose = Some(Planar::new(t.position[0], t.position[1], yaw));
             }
         }
@@ -164,11 +191,15 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                     // The latest truth, not one queued before the request.
                     while let Some(t) = truth.receive()? {
                         let q = t.orientation_xyzw;
-                        let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1])).atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
+                        let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1]))
+                            .atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
                         true_pose = Some(Planar::new(t.position[0], t.position[1], yaw));
                     }
                     let Some(base) = true_pose else {
-                        eprintln!("capture {}: no true pose from the sim robot yet; no frames", c.seq);
+                        eprintln!(
+                            "capture {}: no true pose from the sim robot yet; no frames",
+                            c.seq
+                        );
                         continue;
                     };
                     let height_mm = match rig_truth_mm(&agent, &p.rig_url) {
@@ -180,7 +211,11 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                     };
                     n += 1;
                     let stamp = rt.now_ns().max(c.stamp_ns);
-                    let blur = if p.blurred_captures.contains(&(n as u32)) { 4.0 } else { p.blur_sigma };
+                    let blur = if p.blurred_captures.contains(&(n as u32)) {
+                        4.0
+                    } else {
+                        p.blur_sigma
+                    };
                     let params = rigcal_sim::render_params(blur, p.noise_sigma);
                     let h_m = height_mm * 1e-3;
                     let map_from_board = scene.rig.map_from_board(h_m);
@@ -190,16 +225,37 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                     );
                     for (i, out) in &outputs {
                         let u = &units[*i];
-                        let camera_from_board = (base_iso * mount * u.first_from_this).inverse() * map_from_board;
-                        let (pixels, _) = rigcal_sim::render_frame(u, &board, &camera_from_board, &params, p.seed * 100_003 + n * 10 + *i as u64);
-                        let id = CameraId::new(&u.id).map_err(|_| SimCameraError::Config(format!("bad camera id `{}`", u.id)))?;
+                        let camera_from_board =
+                            (base_iso * mount * u.first_from_this).inverse() * map_from_board;
+                        let (pixels, _) = rigcal_sim::render_frame(
+                            u,
+                            &board,
+                            &camera_from_board,
+                            &params,
+                            p.seed * 100_003 + n * 10 + *i as u64,
+                        );
+                        let id = CameraId::new(&u.id).map_err(|_| {
+                            SimCameraError::Config(format!("bad camera id `{}`", u.id))
+                        })?;
                         let [w, h] = u.image_size;
                         out.send_copy(FrameHeader::new(n, stamp, id, w, h, u.format), &pixels)?;
                         if *i == 0 {
                             if let Some(d) = &depth {
-                                let px = rigcal_sim::render_depth(&u.camera, &board, &camera_from_board, w, h, p.depth_noise, &mut depth_rng);
-                                let did = CameraId::new(rigcal_pipeline::DEPTH_STREAM).map_err(|_| SimCameraError::Config("depth id".into()))?;
-                                d.send_copy(FrameHeader::new(n, stamp, did, w, h, PixelFormat::Depth16), &px)?;
+                                let px = rigcal_sim::render_depth(
+                                    &u.camera,
+                                    &board,
+                                    &camera_from_board,
+                                    w,
+                                    h,
+                                    p.depth_noise,
+                                    &mut depth_rng,
+                                );
+                                let did = CameraId::new(rigcal_pipeline::DEPTH_STREAM)
+                                    .map_err(|_| SimCameraError::Config("depth id".into()))?;
+                                d.send_copy(
+                                    FrameHeader::new(n, stamp, did, w, h, PixelFormat::Depth16),
+                                    &px,
+                                )?;
                             }
                         }
                     }
@@ -223,19 +279,32 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                     finished = true;
                     let stamp = rt.now_ns();
                     for (i, out) in &outputs {
-                        let id = CameraId::new(&units[*i].id).map_err(|_| SimCameraError::Config("camera id".into()))?;
+                        let id = CameraId::new(&units[*i].id)
+                            .map_err(|_| SimCameraError::Config("camera id".into()))?;
                         out.send_copy(FrameHeader::end_of_stream(n + 1, stamp, id), &[])?;
                     }
                     if let Some(d) = &depth {
-                        let did = CameraId::new(rigcal_pipeline::DEPTH_STREAM).map_err(|_| SimCameraError::Config("depth id".into()))?;
+                        let did = CameraId::new(rigcal_pipeline::DEPTH_STREAM)
+                            .map_err(|_| SimCameraError::Config("depth id".into()))?;
                         d.send_copy(FrameHeader::end_of_stream(n + 1, stamp, did), &[])?;
                     }
-                    let views: Vec<TruthView> = captures.iter().filter(|c| !c.rejected).map(|c| c.view.clone()).collect();
+                    let views: Vec<TruthView> = captures
+                        .iter()
+                        .filter(|c| !c.rejected)
+                        .map(|c| c.view.clone())
+                        .collect();
                     let doc = rigcal_sim::truth_json(&units, &mount, &scene.rig, &views, p.seed);
                     let out_dir = &rt.config().run.out_dir;
                     let _ = std::fs::create_dir_all(out_dir);
-                    rigcal_report::write_atomic(&out_dir.join("truth.json"), (serde_json::to_string_pretty(&doc).unwrap_or_default() + "\n").as_bytes())?;
-                    eprintln!("{} captures ({} kept); truth.json written", captures.len(), views.len());
+                    rigcal_report::write_atomic(
+                        &out_dir.join("truth.json"),
+                        (serde_json::to_string_pretty(&doc).unwrap_or_default() + "\n").as_bytes(),
+                    )?;
+                    eprintln!(
+                        "{} captures ({} kept); truth.json written",
+                        captures.len(),
+                        views.len()
+                    );
                 }
                 _ => {}
             }

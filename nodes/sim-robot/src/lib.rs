@@ -39,7 +39,11 @@ impl rigcal_runtime::NodeError for SimRobotError {}
 
 fn compose(a: &Planar, b: &Planar) -> Planar {
     let (s, c) = a.yaw.sin_cos();
-    Planar::new(a.x + c * b.x - s * b.y, a.y + s * b.x + c * b.y, a.yaw + b.yaw)
+    Planar::new(
+        a.x + c * b.x - s * b.y,
+        a.y + s * b.x + c * b.y,
+        a.yaw + b.yaw,
+    )
 }
 
 fn wrap(a: f64) -> f64 {
@@ -71,7 +75,19 @@ impl Base {
         let odom_from_map = Planar::new(g(&mut rng, 0.5), g(&mut rng, 0.5), g(&mut rng, 0.3));
         let truth = Planar::new(p.start[0], p.start[1], p.start[2].to_radians());
         let creeps_left = p.creep.iter().map(|c| (c.waypoint, c.captures)).collect();
-        Self { p, rng, truth, goal: None, odom_from_map, loc_error: Planar::new(0.0, 0.0, 0.0), stopped_at: Some(0), settled: false, creep_until: 0, creeps_left, last_goal_position: None }
+        Self {
+            p,
+            rng,
+            truth,
+            goal: None,
+            odom_from_map,
+            loc_error: Planar::new(0.0, 0.0, 0.0),
+            stopped_at: Some(0),
+            settled: false,
+            creep_until: 0,
+            creeps_left,
+            last_goal_position: None,
+        }
     }
 
     fn gauss(&mut self, s: f64) -> f64 {
@@ -121,9 +137,18 @@ impl Base {
     /// A capture request at the goal `waypoint`: maybe creep.
     pub fn capture(&mut self, now: u64) {
         let Some((w, _)) = self.goal else { return };
-        if let Some(c) = self.creeps_left.iter_mut().find(|(cw, n)| *cw == w && *n > 0) {
+        if let Some(c) = self
+            .creeps_left
+            .iter_mut()
+            .find(|(cw, n)| *cw == w && *n > 0)
+        {
             c.1 -= 1;
-            let duration = self.p.creep.iter().find(|c| c.waypoint == w).map_or(0, |c| c.duration_ms);
+            let duration = self
+                .p
+                .creep
+                .iter()
+                .find(|c| c.waypoint == w)
+                .map_or(0, |c| c.duration_ms);
             self.creep_until = now + duration * 1_000_000;
         }
     }
@@ -131,7 +156,13 @@ impl Base {
     /// Advances the motion by `dt` seconds to run time `now`.
     pub fn advance(&mut self, now: u64, dt: f64) {
         if now < self.creep_until {
-            let v = self.p.creep.iter().find(|c| Some(c.waypoint) == self.goal.map(|g| g.0)).map_or(0.0, |c| c.speed_mm_s) * 1e-3;
+            let v = self
+                .p
+                .creep
+                .iter()
+                .find(|c| Some(c.waypoint) == self.goal.map(|g| g.0))
+                .map_or(0.0, |c| c.speed_mm_s)
+                * 1e-3;
             self.truth.x += v * dt * self.truth.yaw.cos();
             self.truth.y += v * dt * self.truth.yaw.sin();
             return;
@@ -174,7 +205,11 @@ impl Base {
 
     /// The localization estimate, once it has settled after the last stop.
     pub fn localization(&self) -> Planar {
-        Planar::new(self.truth.x + self.loc_error.x, self.truth.y + self.loc_error.y, self.truth.yaw + self.loc_error.yaw)
+        Planar::new(
+            self.truth.x + self.loc_error.x,
+            self.truth.y + self.loc_error.y,
+            self.truth.yaw + self.loc_error.yaw,
+        )
     }
 }
 
@@ -216,7 +251,9 @@ pub fn run(rt: Runtime) -> Result<(), SimRobotError> {
         let now = rt.now_ns();
         while let Some(c) = commands.receive()? {
             match c.kind() {
-                Ok(CommandKind::GoToWaypoint) if c.x.is_finite() && c.y.is_finite() && c.yaw.is_finite() => {
+                Ok(CommandKind::GoToWaypoint)
+                    if c.x.is_finite() && c.y.is_finite() && c.yaw.is_finite() =>
+                {
                     base.goal(c.waypoint, c.x, c.y, c.yaw)
                 }
                 Ok(CommandKind::GoToWaypoint) => eprintln!("goal {} is not finite: ignored", c.seq),
@@ -230,12 +267,26 @@ pub fn run(rt: Runtime) -> Result<(), SimRobotError> {
         truth.send(pose(PoseFrame::Truth, n_truth, now, &base.truth, 0.0, 0.0))?;
         if now >= next_odom {
             n_odom += 1;
-            poses.send(pose(PoseFrame::Odom, n_odom, now, &base.odom(), odom_xy, odom_yaw))?;
+            poses.send(pose(
+                PoseFrame::Odom,
+                n_odom,
+                now,
+                &base.odom(),
+                odom_xy,
+                odom_yaw,
+            ))?;
             next_odom = now + (1e9 / p.odom_rate_hz) as u64;
         }
         if now >= next_map && (base.settled || base.goal.is_none()) {
             n_map += 1;
-            poses.send(pose(PoseFrame::Map, n_map, now, &base.localization(), loc_xy, loc_yaw))?;
+            poses.send(pose(
+                PoseFrame::Map,
+                n_map,
+                now,
+                &base.localization(),
+                loc_xy,
+                loc_yaw,
+            ))?;
             next_map = now + (1e9 / p.map_rate_hz) as u64;
         }
     }

@@ -354,6 +354,16 @@ impl Runtime {
         StatusLine::Ready.emit();
     }
 
+    /// A named progress bar of this node (`runs`, `views`), `done` of `total`.
+    pub fn report_bar(&self, name: &str, done: u64, total: u64) {
+        StatusLine::Bar {
+            name: name.to_string(),
+            done,
+            total,
+        }
+        .emit();
+    }
+
     /// Progress over the recording, `done` of `total`.
     pub fn report_progress(&self, done: u64, total: u64) {
         StatusLine::Progress { done, total }.emit();

@@ -34,6 +34,16 @@ pub enum StatusLine {
     /// What the node is doing, for its status bar (`in=.. out=.. drops=..
     /// state=..`).
     Status(String),
+    /// A named progress bar of the node's own (the sequencer's `runs` and
+    /// `views`): `done` of `total`.
+    Bar {
+        /// The bar's name (one word).
+        name: String,
+        /// Done so far.
+        done: u64,
+        /// In all.
+        total: u64,
+    },
 }
 
 impl StatusLine {
@@ -43,6 +53,7 @@ impl StatusLine {
             Self::Ready => format!("{PREFIX}ready"),
             Self::Progress { done, total } => format!("{PREFIX}progress {done} {total}"),
             Self::Status(s) => format!("{PREFIX}status {s}"),
+            Self::Bar { name, done, total } => format!("{PREFIX}bar {name} {done} {total}"),
         }
     }
 
@@ -54,6 +65,22 @@ impl StatusLine {
         match word {
             "ready" if rest.is_empty() => Some(Self::Ready),
             "status" if !rest.is_empty() => Some(Self::Status(rest.to_string())),
+            "bar" => {
+                let mut it = rest.split(' ');
+                match (it.next(), it.next(), it.next(), it.next()) {
+                    (Some(name), Some(d), Some(t), None) if !name.is_empty() => {
+                        match (d.parse(), t.parse()) {
+                            (Ok(done), Ok(total)) => Some(Self::Bar {
+                                name: name.to_string(),
+                                done,
+                                total,
+                            }),
+                            _ => None,
+                        }
+                    }
+                    _ => None,
+                }
+            }
             "progress" => {
                 let mut it = rest.split(' ').map(str::parse::<u64>);
                 match (it.next(), it.next(), it.next()) {
@@ -88,6 +115,11 @@ mod tests {
                 total: u64::MAX,
             },
             StatusLine::Status("in=3 out=2 drops=0 state=running".into()),
+            StatusLine::Bar {
+                name: "views".into(),
+                done: 3,
+                total: 30,
+            },
         ] {
             assert_eq!(StatusLine::parse(&l.to_line()), Some(l));
         }
@@ -105,6 +137,8 @@ mod tests {
             "@rigcal progress 1 x",
             "@rigcal progress 1 2 3",
             "@rigcal progress -1 2",
+            "@rigcal bar views 1",
+            "@rigcal bar views 1 2 3",
             "@rigcal hello",
         ] {
             assert_eq!(StatusLine::parse(l), None, "{l:?}");

@@ -99,7 +99,12 @@ pub fn render_frame(
         seed,
     );
     let pixels = match unit.format {
-        PixelFormat::Rgb8 => rendered.image.data.iter().flat_map(|&g| [g, g, g]).collect(),
+        PixelFormat::Rgb8 => rendered
+            .image
+            .data
+            .iter()
+            .flat_map(|&g| [g, g, g])
+            .collect(),
         _ => rendered.image.data,
     };
     (pixels, rendered.corners)
@@ -141,7 +146,6 @@ pub fn render_depth(
     }
     out
 }
-
 
 /// The truth of one view.
 #[derive(Debug, Clone, PartialEq)]

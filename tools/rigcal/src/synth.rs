@@ -505,4 +505,3 @@ fn session_pipeline(spec: &SessionSpec, a: &SessionArgs, units: &[rigcal_sim::Un
     t += "\n[nodes.publisher]\nkind = \"publisher\"\ninputs = { result = \"solver/result\" }\n";
     t
 }
-

@@ -62,6 +62,7 @@ fn a_session_recording_replays_with_truth() {
             ReplayItem::Pose(p) => match p.frame().unwrap() {
                 PoseFrame::Map => map_poses += 1,
                 PoseFrame::Odom => odom_poses += 1,
+                PoseFrame::Truth => panic!("a session recording carries no truth poses"),
             },
             ReplayItem::Lift(_) => lifts += 1,
             ReplayItem::Corners(_) => corners += 1,

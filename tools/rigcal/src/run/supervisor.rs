@@ -80,6 +80,8 @@ pub(super) struct Supervisor {
     rx: Receiver<Event>,
     multi: MultiProgress,
     progress: ProgressBar,
+    /// Named bars of the nodes (`node/name`), made on first use.
+    bars: BTreeMap<String, ProgressBar>,
 }
 
 impl Supervisor {
@@ -134,6 +136,7 @@ impl Supervisor {
             rx,
             multi,
             progress,
+            bars: BTreeMap::new(),
         })
     }
 
@@ -168,6 +171,21 @@ impl Supervisor {
             Some(StatusLine::Status(s)) => {
                 n.bar.set_message(s.clone());
                 n.status = s;
+            }
+            Some(StatusLine::Bar { name, done, total }) => {
+                let key = format!("{}/{name}", n.id);
+                let multi = &self.multi;
+                let bar = self.bars.entry(key).or_insert_with(|| {
+                    let b = multi.add(ProgressBar::new(total));
+                    b.set_style(
+                        ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len}")
+                            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+                    );
+                    b.set_prefix(name.clone());
+                    b
+                });
+                bar.set_length(total);
+                bar.set_position(done);
             }
             Some(StatusLine::Progress { done, total }) => {
                 // 0: a recording whose length is not known up front.

@@ -1,0 +1,190 @@
+//! The on-robot procedure closed in simulation (`pipeline.sim.toml`): the
+//! sequencer drives a simulated rig over real HTTP, a simulated base and
+//! camera; the real detector, solver and publisher calibrate. Each test
+//! runs one run of the procedure on its own free port, iceoryx2 prefix and
+//! out directory, at a fast clock, bounded in time.
+
+use std::net::TcpListener;
+use std::path::Path;
+use std::time::Duration;
+
+use rigcal_tests::*;
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// `pipeline.sim.toml` for one run on a free port at 50x, with
+/// replacements.
+fn sim_pipeline(replacements: &[(&str, &str)]) -> String {
+    let mut text = std::fs::read_to_string(repo().join("pipeline.sim.toml")).unwrap();
+    let port = free_port().to_string();
+    for (a, b) in [
+        ("127.0.0.1:18080", format!("127.0.0.1:{port}")),
+        ("runs = 15", "runs = 1".into()),
+        ("clock_rate = 20.0", "clock_rate = 50.0".into()),
+    ] {
+        assert!(
+            text.contains(a),
+            "pipeline.sim.toml no longer contains {a:?}"
+        );
+        text = text.replace(a, &b);
+    }
+    for (a, b) in replacements {
+        assert!(
+            text.contains(a),
+            "pipeline.sim.toml no longer contains {a:?}"
+        );
+        text = text.replace(a, b);
+    }
+    text
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_slice(&read(p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn reports<'a>(procedure: &'a serde_json::Value, kind: &str) -> Vec<&'a serde_json::Value> {
+    procedure["reports"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["report"] == kind)
+        .collect()
+}
+
+fn run_sim(tag: &str, text: &str) -> (Sandbox, std::path::PathBuf, std::process::Output) {
+    let sb = Sandbox::new(tag);
+    let pipeline = sb.pipeline("sim.toml", text);
+    let out = sb.path("out");
+    let o = sb.run_pipeline(&pipeline, &out, Duration::from_secs(240));
+    (sb, out, o)
+}
+
+#[test]
+fn one_run_of_the_procedure_calibrates_the_camera_against_the_truth() {
+    let (_sb, out, o) = run_sim("simok", &sim_pipeline(&[]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let procedure = json(&out.join("procedure.json"));
+    let planned = procedure["progress"]["planned"].as_u64().unwrap();
+    let accepted = reports(&procedure, "accepted").len() as u64;
+    assert!(planned >= 20, "{procedure}");
+    assert_eq!(accepted, planned, "{}", stderr(&o));
+    // Turned views were planned and detected by the real detector.
+    let turns = procedure["turns_deg"].as_array().unwrap();
+    assert!(
+        turns.iter().all(|t| t.as_array().unwrap().len() >= 2),
+        "{turns:?}"
+    );
+    let truth = json(&out.join("truth.json"));
+    assert_eq!(truth["views"].as_array().unwrap().len() as u64, accepted);
+    let cal = json(&out.join("rgb/calibration.json"));
+    let fx = cal["camera_matrix"][0][0].as_f64().unwrap();
+    let true_fx = truth["cameras"]["rgb"]["camera_matrix"][0][0]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (fx - true_fx).abs() / true_fx < 0.01,
+        "fx {fx} vs {true_fx}"
+    );
+    assert!(out.join("summary.json").exists());
+}
+
+#[test]
+fn a_lift_that_stalls_and_comes_back_is_retried_and_the_views_are_kept() {
+    // The rig stalls once mid-move; the bridge reports the fault, the
+    // sequencer stops the rig, waits and retries.
+    let text = sim_pipeline(&[(
+        "encoder_sigma_mm = 0.1, seed = 1 }",
+        "encoder_sigma_mm = 0.1, seed = 1, faults = [{ kind = \"stall\", at_mm = 100.0 }] }",
+    )]);
+    let (_sb, out, o) = run_sim("simstall", &text);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let procedure = json(&out.join("procedure.json"));
+    let faults = reports(&procedure, "fault");
+    assert!(!faults.is_empty(), "{}", stderr(&o));
+    assert!(
+        faults[0]["then"].as_str().unwrap().starts_with("retry"),
+        "{faults:?}"
+    );
+    let planned = procedure["progress"]["planned"].as_u64().unwrap();
+    assert_eq!(reports(&procedure, "accepted").len() as u64, planned);
+    assert!(out.join("rgb/calibration.json").exists());
+}
+
+#[test]
+fn a_goal_never_reached_skips_the_waypoint_and_the_rest_is_solved() {
+    let text = sim_pipeline(&[
+        (
+            "start = [0.0, 0.0, 0.0],",
+            "start = [0.0, 0.0, 0.0], unreachable_waypoints = [2],",
+        ),
+        (
+            "on_fault = \"retry\"",
+            "on_fault = \"retry\"\nretries = 1\ngoal_timeout_ms = 20000\nfault_retry_ms = 1000",
+        ),
+    ]);
+    let (_sb, out, o) = run_sim("simgoal", &text);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let procedure = json(&out.join("procedure.json"));
+    let skipped = reports(&procedure, "skipped");
+    assert_eq!(skipped.len(), 1, "{skipped:?}");
+    assert!(
+        skipped[0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("not reached"),
+        "{skipped:?}"
+    );
+    let accepted = reports(&procedure, "accepted").len() as u64;
+    let planned = procedure["progress"]["planned"].as_u64().unwrap();
+    assert_eq!(accepted + skipped[0]["count"].as_u64().unwrap(), planned);
+    assert!(out.join("rgb/calibration.json").exists());
+}
+
+#[test]
+fn a_robot_that_drifts_during_the_capture_gets_that_capture_rejected() {
+    let text = sim_pipeline(&[(
+        "start = [0.0, 0.0, 0.0],",
+        "start = [0.0, 0.0, 0.0], creep = [{ waypoint = 1, captures = 1, speed_mm_s = 40.0, duration_ms = 400 }],",
+    )]);
+    let (_sb, out, o) = run_sim("simdrift", &text);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let procedure = json(&out.join("procedure.json"));
+    let rejected = reports(&procedure, "rejected");
+    assert_eq!(rejected.len(), 1, "{rejected:?}");
+    assert!(
+        rejected[0]["reason"].as_str().unwrap().contains("moved"),
+        "{rejected:?}"
+    );
+    let planned = procedure["progress"]["planned"].as_u64().unwrap();
+    assert_eq!(reports(&procedure, "accepted").len() as u64, planned);
+    // The rejected capture's frames are not in the solve.
+    let cal = json(&out.join("rgb/calibration.json"));
+    assert!(
+        cal.to_string().contains("rejected by the sequencer"),
+        "{cal}"
+    );
+}
+
+#[test]
+fn a_rig_that_does_not_answer_aborts_under_the_abort_policy_and_keeps_what_was_taken() {
+    let text = sim_pipeline(&[
+        (
+            "encoder_sigma_mm = 0.1, seed = 1 }",
+            "encoder_sigma_mm = 0.1, seed = 1, faults = [{ kind = \"no_answer\", after_requests = 200 }] }",
+        ),
+        ("on_fault = \"retry\"", "on_fault = \"abort\""),
+    ]);
+    let (_sb, out, o) = run_sim("simabort", &text);
+    let procedure = json(&out.join("procedure.json"));
+    assert_eq!(reports(&procedure, "aborted").len(), 1, "{}", stderr(&o));
+    let accepted = reports(&procedure, "accepted").len();
+    assert!(accepted >= 1, "{}", stderr(&o));
+    // The views taken before the fault are journaled and solved.
+    assert!(out.join("rgb/calibration.json").exists(), "{}", stderr(&o));
+}
