@@ -26,9 +26,11 @@ use crate::graph::GraphErrorKind;
 use crate::model::{Input, Mode, Output, PortType};
 
 pub mod detector;
+pub mod lift;
 pub mod publisher;
 pub mod recorder;
 pub mod replay;
+pub mod sim_rig;
 pub mod solver;
 
 /// Whether a node ends by itself.
@@ -284,6 +286,10 @@ kinds! {
     Publisher = "publisher" => publisher::PublisherParams,
     /// Taps topics into an MCAP recording.
     Recorder = "recorder" => recorder::RecorderParams,
+    /// Drives the lift rig over HTTP and publishes its state.
+    Lift = "lift" => lift::LiftParams,
+    /// The simulated lift rig: the rig's HTTP contract on the run's clock.
+    SimRig = "sim-rig" => sim_rig::SimRigParams,
 }
 
 impl NodeKind {
