@@ -38,3 +38,36 @@ pub mod bridge;
 pub mod client;
 pub mod contract;
 pub mod sim;
+
+use bridge::Bridge;
+use client::{RigClient, RigError};
+use rigcal_messages::LiftState;
+use rigcal_pipeline::Clock;
+
+/// One turn of a bridge's loop: sends every request `bridge` wants now
+/// (one at a time, each bounded by the client's timeout), hands it each
+/// answer, and passes every state it then publishes (plus one after the
+/// last request) to `publish`. Returns the failed requests' errors, for
+/// the log. The `lift` node and the tests run this between their waits.
+pub fn pump<E>(
+    bridge: &mut Bridge,
+    client: &RigClient,
+    clock: &Clock,
+    mut publish: impl FnMut(LiftState) -> Result<(), E>,
+) -> Result<Vec<RigError>, E> {
+    let mut errors = Vec::new();
+    while let Some(request) = bridge.next_request(clock.now_ns()) {
+        let result = client.send(request);
+        if let Err(e) = &result {
+            errors.push(e.clone());
+        }
+        bridge.answer(clock.now_ns(), result);
+        if let Some(s) = bridge.publish(clock.now_ns()) {
+            publish(s)?;
+        }
+    }
+    if let Some(s) = bridge.publish(clock.now_ns()) {
+        publish(s)?;
+    }
+    Ok(errors)
+}

@@ -13,6 +13,7 @@ mod check;
 mod convert;
 mod detect;
 mod run;
+mod sim_rig;
 mod solve_session;
 mod synth;
 
@@ -43,6 +44,8 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Solve a recorded calibration session offline (intrinsics, camera-to-camera, camera-to-base).
     SolveSession(solve_session::SolveSessionArgs),
+    /// Serve a simulated lift rig over HTTP (for firmware developers and tests).
+    SimRig(sim_rig::SimRigArgs),
 }
 
 fn main() -> ExitCode {
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Synth(args) => synth::run(args),
         Command::SolveSession(args) => solve_session::run(args),
+        Command::SimRig(args) => sim_rig::run(args),
     };
     match result {
         Ok(code) => code,

@@ -19,6 +19,7 @@ pub enum SimFaultKind {
     /// Accepts the connection and never answers.
     NoAnswer,
     /// Answers every rig request with 500 (a motor driver fault).
+    #[serde(rename = "http_500")]
     Http500,
     /// The lift stops at `at_mm` on its way while still reporting that it
     /// moves, until a `POST /stop`.
@@ -329,6 +330,14 @@ mod tests {
         ] {
             let err = SimFault::parse_spec(spec).unwrap_err();
             assert!(err.contains(says), "{spec}: {err}");
+        }
+    }
+
+    #[test]
+    fn serde_spells_fault_kinds_as_their_names() {
+        for (k, name) in SimFaultKind::ALL {
+            assert_eq!(serde_json::to_string(&k).unwrap(), format!("\"{name}\""));
+            assert_eq!(SimFaultKind::from_name(name), Some(k));
         }
     }
 

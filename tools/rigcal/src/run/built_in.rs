@@ -29,6 +29,12 @@ const BUILT_IN: &[(NodeKind, NodeMain)] = &[
     (NodeKind::Recorder, |bin, config| {
         rigcal_runtime::node_main_with_config(bin, config, rigcal_recorder::run)
     }),
+    (NodeKind::Lift, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_lift::run)
+    }),
+    (NodeKind::SimRig, |bin, config| {
+        rigcal_runtime::node_main_with_config(bin, config, rigcal_sim_rig::run)
+    }),
 ];
 
 /// Whether `rigcal run --node KIND` can run this kind in this binary.
