@@ -26,12 +26,14 @@ use crate::graph::GraphErrorKind;
 use crate::model::{Input, Mode, Output, PortType};
 
 pub mod detector;
+pub mod lift;
 pub mod publisher;
 pub mod recorder;
 pub mod replay;
 pub mod sequencer;
 pub mod sim_camera;
 pub mod sim_robot;
+pub mod sim_rig;
 pub mod solver;
 
 /// Whether a node ends by itself.
@@ -293,6 +295,10 @@ kinds! {
     SimRobot = "sim-robot" => sim_robot::SimRobotParams,
     /// Simulated cameras rendering the board (sim mode).
     SimCamera = "sim-camera" => sim_camera::SimCameraParams,
+    /// Drives the lift rig over HTTP and publishes its state.
+    Lift = "lift" => lift::LiftParams,
+    /// The simulated lift rig: the rig's HTTP contract on the run's clock.
+    SimRig = "sim-rig" => sim_rig::SimRigParams,
 }
 
 impl NodeKind {
