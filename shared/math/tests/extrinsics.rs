@@ -272,3 +272,120 @@ fn rig_views_alone_are_flagged_and_turns_fix_the_focal_length() {
     );
     assert!(rms_turns < 0.005, "with turns: {rms_turns}");
 }
+
+/// Issue 14 section 0: on a session with in-place turns of +-15 deg and
+/// 0.25 px corners, the intrinsics calibrated from the session's own views
+/// are uncertain (cy by about 2 px, i.e. 0.13 deg of pitch). The bundle
+/// over intrinsics and mount must carry that into the mount's covariance:
+/// every axis' error within 4 sd (the fixed-intrinsics solve is off by
+/// about 25 sd in pitch), and the refined fx within 4 sd as well.
+#[test]
+fn the_bundle_over_intrinsics_and_mount_reports_an_uncertainty_that_covers_its_error() {
+    use rigcal_math::calibrate::{calibrate, CalibrationOptions};
+    use rigcal_math::extrinsics::joint_bundle;
+    let spec = SessionSpec {
+        turns_rad: vec![(-15f64).to_radians(), 15f64.to_radians()],
+        noise: NoiseModel {
+            corner_px: 0.25,
+            ..NoiseModel::default()
+        },
+        ..SessionSpec::paper_like()
+    };
+    let options = CalibrationOptions::default();
+    for seed in [3, 4] {
+        let s = synth::session(&mut synth::rng(900 + seed), &spec, &board());
+        let views: Vec<_> = s.views.iter().map(ExtrinsicView::observation).collect();
+        let cal = calibrate(&board(), spec.image_size, &views, &options).unwrap();
+        for kind in [JointKind::Se3, JointKind::Fused] {
+            let b = joint_bundle(
+                kind,
+                &cal.camera,
+                &options.fix,
+                &board(),
+                &spec.rig,
+                &s.views,
+                &spec.noise,
+            )
+            .unwrap();
+            let e = &b.extrinsic;
+            let (dt, dr) = transform_error(&e.parent_from_child, &spec.base_from_camera);
+            let sd = e.std_dev;
+            let pairs = [
+                (dt.x * 1e3, sd.x_mm),
+                (dt.y * 1e3, sd.y_mm),
+                (dt.z * 1e3, sd.z_mm),
+                (dr.x.to_degrees(), sd.roll_deg),
+                (dr.y.to_degrees(), sd.pitch_deg),
+                (dr.z.to_degrees(), sd.yaw_deg),
+            ];
+            for (axis, (err, sd)) in ["x", "y", "z", "roll", "pitch", "yaw"].iter().zip(pairs) {
+                let sd = sd.unwrap();
+                assert!(
+                    err.abs() <= 4.0 * sd,
+                    "seed {seed} {kind:?} {axis}: error {err} vs sd {sd}"
+                );
+            }
+            let cov = b.intrinsics_covariance.as_ref().unwrap();
+            let fx_err = b.camera.fx - spec.camera.fx;
+            assert!(
+                fx_err.abs() <= 4.0 * cov[(0, 0)].sqrt(),
+                "seed {seed} {kind:?}: fx error {fx_err} vs sd {}",
+                cov[(0, 0)].sqrt()
+            );
+            assert!(
+                e.notes.iter().any(|n| n.contains("intrinsics")),
+                "{:?}",
+                e.notes
+            );
+        }
+    }
+}
+
+/// Issue 14 section 4: the paper's fixed rotation biases its translation by
+/// about the misalignment times the range; with the bias bound folded in,
+/// its standard deviations cover its error, and a note says how.
+#[test]
+fn the_paper_entry_with_its_bias_bound_covers_its_error() {
+    use rigcal_math::extrinsics::paper_with_bias_bound;
+    let spec = SessionSpec::paper_like();
+    for seed in [1, 2] {
+        let s = synth::session(&mut synth::rng(950 + seed), &spec, &board());
+        let se3 = run_joint(JointKind::Se3, &spec, &s.views).unwrap();
+        let plain = run_paper(&spec, &s.views).unwrap();
+        let bounded = paper_with_bias_bound(
+            &spec.camera,
+            &board(),
+            &spec.rig,
+            &s.views,
+            &nominal_mount_rotation(),
+            1.0,
+            &se3.parent_from_child.rotation,
+        )
+        .unwrap();
+        assert_eq!(plain.parent_from_child, bounded.parent_from_child);
+        let (dt, _) = transform_error(&bounded.parent_from_child, &spec.base_from_camera);
+        let sd = bounded.std_dev;
+        let plain_sd = plain.std_dev;
+        for (k, (s, p)) in [
+            (sd.x_mm, plain_sd.x_mm),
+            (sd.y_mm, plain_sd.y_mm),
+            (sd.z_mm, plain_sd.z_mm),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let (s, p) = (s.unwrap(), p.unwrap());
+            assert!(s > p, "axis {k}: {s} vs the spread {p}");
+            assert!(
+                (dt[k] * 1e3).abs() <= 2.0 * s,
+                "seed {seed} axis {k}: error {} mm vs sd {s} mm",
+                dt[k] * 1e3
+            );
+        }
+        assert!(
+            bounded.notes.iter().any(|n| n.contains("bias bound")),
+            "{:?}",
+            bounded.notes
+        );
+    }
+}

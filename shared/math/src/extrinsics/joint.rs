@@ -18,12 +18,13 @@
 //! the fit shows and the problem solved again, so priors and reprojections
 //! are balanced by what the data say.
 
-use nalgebra::{DVector, Isometry3, Matrix6, Point3, Translation3, Vector6};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Point3, Translation3, Vector6};
 
 use super::{
     average_poses, board_pose, transform_error, usable, wrap_angle, AxisStdDev, Extrinsic,
     ExtrinsicError, ExtrinsicView, Method, NoiseModel, Planar, Rig,
 };
+use crate::calibrate::FixedParameters;
 use crate::loss::RobustLoss;
 use crate::lsq::{self, BlockProblem};
 use crate::so3::perturb_left;
@@ -38,12 +39,56 @@ pub enum JointKind {
     Fused,
 }
 
-/// The unknowns: the mount, every station's base pose, every view's lift height.
+/// The unknowns: the mount, every station's base pose, every view's lift
+/// height and (in the bundle) the camera's free intrinsics.
 #[derive(Clone)]
 struct JointState {
     base_from_camera: Isometry3<f64>,
     stations: Vec<Planar>,
     heights: Vec<f64>,
+    camera: Camera,
+}
+
+/// `camera` with `delta` added to parameter `index` of `[fx, fy, cx, cy, dist..]`.
+fn add_to_parameter(camera: &mut Camera, index: usize, delta: f64) {
+    match index {
+        0 => camera.fx += delta,
+        1 => camera.fy += delta,
+        2 => camera.cx += delta,
+        3 => camera.cy += delta,
+        i => camera.distortion[i - 4] += delta,
+    }
+}
+
+/// The free directions of the intrinsics in the parameter vector
+/// `[fx, fy, cx, cy, dist..]`, as the intrinsics solve frees them: one per
+/// free parameter, `fx` and `fy` together when the aspect ratio is fixed.
+fn intrinsic_directions(camera: &Camera, fix: &FixedParameters) -> Vec<Vec<(usize, f64)>> {
+    let mut dirs = Vec::new();
+    if fix.aspect_ratio {
+        let aspect = if camera.fx != 0.0 {
+            camera.fy / camera.fx
+        } else {
+            1.0
+        };
+        dirs.push(vec![(0, 1.0), (1, aspect)]);
+    } else {
+        dirs.push(vec![(0, 1.0)]);
+        dirs.push(vec![(1, 1.0)]);
+    }
+    if !fix.principal_point {
+        dirs.push(vec![(2, 1.0)]);
+        dirs.push(vec![(3, 1.0)]);
+    }
+    let names = camera.model.param_names();
+    for (i, name) in names.iter().enumerate().skip(4) {
+        let fixed =
+            (fix.k3 && *name == "k3") || (fix.zero_tangential && (*name == "p1" || *name == "p2"));
+        if !fixed {
+            dirs.push(vec![(i, 1.0)]);
+        }
+    }
+    dirs
 }
 
 /// One residual block of the joint problem.
@@ -67,8 +112,9 @@ enum Block {
 
 /// The joint least-squares problem over [`JointState`].
 struct JointProblem<'a> {
-    camera: &'a Camera,
     rig: &'a Rig,
+    /// Free directions of the intrinsics (empty: the camera is held fixed).
+    intrinsics: Vec<Vec<(usize, f64)>>,
     object: Vec<Point3<f64>>,
     views: Vec<&'a ExtrinsicView>,
     view_station: Vec<usize>,
@@ -88,13 +134,17 @@ impl JointProblem<'_> {
     fn height_offset(&self, v: usize) -> usize {
         6 + 3 * self.n_stations + v
     }
+
+    fn intrinsics_offset(&self) -> usize {
+        6 + 3 * self.n_stations + self.views.len()
+    }
 }
 
 impl BlockProblem for JointProblem<'_> {
     type State = JointState;
 
     fn dimension(&self) -> usize {
-        6 + 3 * self.n_stations + self.views.len()
+        self.intrinsics_offset() + self.intrinsics.len()
     }
 
     fn block_count(&self) -> usize {
@@ -116,7 +166,7 @@ impl BlockProblem for JointProblem<'_> {
                 let base = s.stations[self.view_station[view]].isometry();
                 let camera_from_board = (base * s.base_from_camera).inverse()
                     * self.rig.map_from_board(s.heights[view]);
-                let Some(u) = self
+                let Some(u) = s
                     .camera
                     .project(&(camera_from_board * self.object[corner]).coords)
                 else {
@@ -163,6 +213,12 @@ impl BlockProblem for JointProblem<'_> {
         for (v, h) in n.heights.iter_mut().enumerate() {
             *h += d[self.height_offset(v)];
         }
+        let io = self.intrinsics_offset();
+        for (k, dir) in self.intrinsics.iter().enumerate() {
+            for &(i, w) in dir {
+                add_to_parameter(&mut n.camera, i, w * d[io + k]);
+            }
+        }
         n
     }
 
@@ -179,15 +235,28 @@ impl BlockProblem for JointProblem<'_> {
                 1 => n.stations[k].y += step,
                 _ => n.stations[k].yaw += step,
             }
-        } else {
+        } else if index < self.intrinsics_offset() {
             n.heights[index - 6 - 3 * self.n_stations] += step;
+        } else {
+            for &(i, w) in &self.intrinsics[index - self.intrinsics_offset()] {
+                add_to_parameter(&mut n.camera, i, w * step);
+            }
         }
         n
     }
 
-    /// Every coordinate is of order metres or radians: one small step.
-    fn step(&self, _index: usize) -> f64 {
-        1e-7
+    /// Poses and heights are of order metres or radians: one small step;
+    /// focal lengths and the principal point are pixels (the residuals are
+    /// linear in them), distortion coefficients of order 0.1.
+    fn step(&self, index: usize) -> f64 {
+        let io = self.intrinsics_offset();
+        if index < io {
+            1e-7
+        } else if self.intrinsics[index - io].iter().any(|&(i, _)| i < 4) {
+            1e-3
+        } else {
+            1e-6
+        }
     }
 }
 
@@ -211,8 +280,12 @@ fn unobservable_directions(info: &Matrix6<f64>) -> Vec<String> {
     out
 }
 
-/// The joint estimators (b) and (d). `initial` overrides the initial mount
-/// (else per-view PnP estimates are averaged).
+/// The joint estimators (b) and (d) with the camera's intrinsics held
+/// exactly at `camera`: right when the camera is known far better than the
+/// session can tell (a camera calibrated on many more views); otherwise the
+/// intrinsics' error reaches the mount and its covariance does not say so.
+/// The session solve uses [`joint_bundle`]. The initial mount is the
+/// average of the per-view PnP estimates.
 pub fn joint(
     kind: JointKind,
     camera: &Camera,
@@ -221,6 +294,55 @@ pub fn joint(
     views: &[ExtrinsicView],
     noise: &NoiseModel,
 ) -> Result<Extrinsic, ExtrinsicError> {
+    joint_impl(kind, camera, None, board, rig, views, noise).map(|b| b.extrinsic)
+}
+
+/// What [`joint_bundle`] estimated: the mount and the intrinsics it was
+/// solved with.
+#[derive(Debug, Clone)]
+pub struct JointBundle {
+    /// `base_from_camera` with its covariance, marginal over the intrinsics,
+    /// the station poses and the lift heights.
+    pub extrinsic: Extrinsic,
+    /// The intrinsics refined with the mount (the session's views with
+    /// their board poses tied to the rig, the mount and the robot poses).
+    pub camera: Camera,
+    /// Covariance of the full parameter vector `[fx, fy, cx, cy, dist..]`
+    /// of `camera` (zero rows and columns for fixed parameters), marginal
+    /// over everything else; `None` when the information is singular.
+    pub intrinsics_covariance: Option<DMatrix<f64>>,
+}
+
+/// The joint estimators (b) and (d) as one bundle adjustment over the
+/// camera's intrinsics (those `fix` leaves free, starting from `camera`,
+/// usually the intrinsics-only calibration of the same views), the mount,
+/// every station's base pose and every lift height. Each view's board pose
+/// is then not free (as in the intrinsics solve) but the rig's board at the
+/// lift height seen from the mount on the station's base, so the robot's
+/// views constrain the intrinsics too, and the mount's covariance (the
+/// marginal of the inverse information) carries the intrinsics'
+/// uncertainty instead of treating them as exact.
+pub fn joint_bundle(
+    kind: JointKind,
+    camera: &Camera,
+    fix: &FixedParameters,
+    board: &Board,
+    rig: &Rig,
+    views: &[ExtrinsicView],
+    noise: &NoiseModel,
+) -> Result<JointBundle, ExtrinsicError> {
+    joint_impl(kind, camera, Some(fix), board, rig, views, noise)
+}
+
+fn joint_impl(
+    kind: JointKind,
+    camera: &Camera,
+    fix: Option<&FixedParameters>,
+    board: &Board,
+    rig: &Rig,
+    views: &[ExtrinsicView],
+    noise: &NoiseModel,
+) -> Result<JointBundle, ExtrinsicError> {
     let method = match kind {
         JointKind::Se3 => Method::Se3,
         JointKind::Fused => Method::Fused,
@@ -295,8 +417,9 @@ pub fn joint(
             _ => k += 1,
         }
     }
+    let intrinsics = fix.map_or_else(Vec::new, |f| intrinsic_directions(camera, f));
     joint_once(
-        kind, method, camera, board, rig, &good, &initial, noise, notes,
+        kind, method, camera, intrinsics, board, rig, &good, &initial, noise, notes,
     )
 }
 
@@ -325,13 +448,14 @@ fn joint_once(
     kind: JointKind,
     method: Method,
     camera: &Camera,
+    intrinsics: Vec<Vec<(usize, f64)>>,
     board: &Board,
     rig: &Rig,
     good: &[&ExtrinsicView],
     initial: &[Isometry3<f64>],
     noise: &NoiseModel,
     mut notes: Vec<String>,
-) -> Result<Extrinsic, ExtrinsicError> {
+) -> Result<JointBundle, ExtrinsicError> {
     let start = average_poses(initial).expect("non-empty");
 
     // Stations in order of first appearance.
@@ -413,9 +537,10 @@ fn joint_once(
         odom_yaw_rad: noise.odom_yaw_rad.max(1e-9),
         lift_m: noise.lift_m.max(1e-7),
     };
+    let n_intrinsics = intrinsics.len();
     let mut problem = JointProblem {
-        camera,
         rig,
+        intrinsics,
         object,
         views: good.to_vec(),
         view_station,
@@ -431,7 +556,8 @@ fn joint_once(
         .map(|b| match *b {
             Block::Corner { view, .. } => {
                 let so = problem.station_offset(problem.view_station[view]);
-                vec![
+                let io = problem.intrinsics_offset();
+                [
                     0,
                     1,
                     2,
@@ -443,6 +569,9 @@ fn joint_once(
                     so + 2,
                     problem.height_offset(view),
                 ]
+                .into_iter()
+                .chain(io..io + n_intrinsics)
+                .collect()
             }
             Block::Localization { station } => {
                 let so = problem.station_offset(station);
@@ -463,6 +592,7 @@ fn joint_once(
         base_from_camera: start,
         stations: station_loc,
         heights: good.iter().map(|v| v.lift_height_m).collect(),
+        camera: *camera,
     };
     // Huber at 3 sigma on each corner's whitened residual (lsq's residuals are
     // whitened, so the loss's parameter is in sigmas although it is named px).
@@ -471,18 +601,26 @@ fn joint_once(
         .ok_or_else(|| ExtrinsicError::SolveFailed("no finite cost".into()))?;
     // Re-weight the corners by the noise the fit shows, so priors and
     // reprojections are balanced by what the data say, then solve again.
+    // A fit weighted with a wrong corner noise leaves residuals that are
+    // not the noise either (a too-large starting sigma lets the priors pull
+    // the corners off), so this repeats until the noise settles.
     let corners = problem
         .blocks
         .iter()
         .filter(|b| matches!(b, Block::Corner { .. }))
         .count();
-    let reproj_sq = reprojection_sum_squares(&problem, &sol.state) * problem.corner_sigma.powi(2);
-    let dof = (2 * corners) as f64 - 6.0 - good.len() as f64;
-    let fitted_sigma = (reproj_sq / dof.max(1.0)).sqrt();
-    if fitted_sigma.is_finite()
-        && fitted_sigma > 1e-6
-        && ((fitted_sigma / problem.corner_sigma) - 1.0).abs() > 0.05
-    {
+    let dof = (2 * corners) as f64 - 6.0 - good.len() as f64 - n_intrinsics as f64;
+    let mut fitted_sigma = problem.corner_sigma;
+    for _ in 0..5 {
+        let reproj_sq =
+            reprojection_sum_squares(&problem, &sol.state) * problem.corner_sigma.powi(2);
+        fitted_sigma = (reproj_sq / dof.max(1.0)).sqrt();
+        if !(fitted_sigma.is_finite()
+            && fitted_sigma > 1e-6
+            && ((fitted_sigma / problem.corner_sigma) - 1.0).abs() > 0.02)
+        {
+            break;
+        }
         problem.corner_sigma = fitted_sigma;
         sol = lsq::solve(&problem, sol.state, loss, 100)
             .ok_or_else(|| ExtrinsicError::SolveFailed("no finite cost".into()))?;
@@ -495,9 +633,35 @@ fn joint_once(
     ));
     notes.push("the rig's pose in the map is not refined: a common shift of the rig and every base pose is invisible to the cameras, so it is only as known as the map".into());
     let x = sol.state.base_from_camera;
+    let refined = sol.state.camera;
+    let mut intrinsics_covariance = None;
+    if n_intrinsics > 0 {
+        let p = camera.params();
+        let q = refined.params();
+        let names = camera.model.param_names();
+        let moved: Vec<String> = (0..4)
+            .map(|i| format!("{} {:.2} -> {:.2}", names[i], p[i], q[i]))
+            .collect();
+        notes.push(format!(
+            "intrinsics ({n_intrinsics} free parameters) refined with the mount, every view's board pose tied to the rig, the mount and its station's base pose: {}; the covariance is marginal over them",
+            moved.join(", ")
+        ));
+    }
     let (covariance, std_dev) = match &sol.covariance {
         Some(c) => {
             let c6 = Matrix6::from_fn(|i, j| c[(i, j)]);
+            if n_intrinsics > 0 {
+                let np = camera.model.param_len();
+                let io = problem.intrinsics_offset();
+                let mut m = DMatrix::zeros(np, n_intrinsics);
+                for (k, dir) in problem.intrinsics.iter().enumerate() {
+                    for &(i, w) in dir {
+                        m[(i, k)] = w;
+                    }
+                }
+                let ci = c.view((io, io), (n_intrinsics, n_intrinsics)).into_owned();
+                intrinsics_covariance = Some(&m * ci * m.transpose());
+            }
             (Some(c6), AxisStdDev::from_covariance(&c6, &x))
         }
         None => {
@@ -521,14 +685,18 @@ fn joint_once(
     if !sol.converged {
         notes.push(format!("did not converge in {} iterations", sol.iterations));
     }
-    Ok(Extrinsic {
-        parent: "base".into(),
-        child: "camera".into(),
-        method,
-        parent_from_child: x,
-        covariance,
-        std_dev,
-        notes,
+    Ok(JointBundle {
+        extrinsic: Extrinsic {
+            parent: "base".into(),
+            child: "camera".into(),
+            method,
+            parent_from_child: x,
+            covariance,
+            std_dev,
+            notes,
+        },
+        camera: refined,
+        intrinsics_covariance,
     })
 }
 

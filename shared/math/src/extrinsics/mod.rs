@@ -33,7 +33,10 @@
 //!   `c_camera` from depth (or PnP without depth) and `c_base` from rig
 //!   geometry and localization; the rotation is the configured nominal one;
 //!   translations are z-score filtered and averaged. A misaligned mount puts
-//!   `|c_camera| * angle` into the translation (17 mm per degree per metre).
+//!   `|c_camera| * angle` into the translation (17 mm per degree per metre);
+//!   [`paper_with_bias_bound`] bounds that bias by the angle between an
+//!   estimated rotation (`se3`'s) and the nominal one times the range, and
+//!   folds it into the standard deviations.
 //! * [`joint`] with [`JointKind::Se3`]: `base_from_camera` (6 DoF), every
 //!   station's base pose (3 DoF, with its localization as a prior) and every
 //!   lift height (with its prior), by robust nonlinear least squares on all
@@ -48,6 +51,11 @@
 //!   localization's heading allows (an in-place turn is invariant under a
 //!   common rotation of all base headings and the mount), and the covariance
 //!   says so.
+//! * [`joint_bundle`]: either of the two as one bundle that also refines the
+//!   camera's intrinsics: every view's board pose is the rig's board seen
+//!   from the mount on its station's base, so the session's views constrain
+//!   the intrinsics, and the mount's covariance, marginal over them, carries
+//!   their uncertainty ([`joint`] holds them exact).
 //!
 //! * [`hand_eye_from_odometry`]: Park's AX = XB from wheel odometry and
 //!   board poses, motions within each waypoint; the camera height needs a
@@ -69,8 +77,8 @@ mod joint;
 mod paper;
 
 pub use hand_eye::hand_eye_from_odometry;
-pub use joint::{joint, JointKind};
-pub use paper::{paper, paper_corner_indices};
+pub use joint::{joint, joint_bundle, JointBundle, JointKind};
+pub use paper::{paper, paper_corner_indices, paper_with_bias_bound};
 
 /// A planar pose on the map floor.
 #[derive(Debug, Clone, Copy, PartialEq)]

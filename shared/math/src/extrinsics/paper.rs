@@ -8,7 +8,9 @@
 //! from the rig geometry and localization. The rotation is the configured
 //! nominal one, not estimated; the standard deviations are standard errors
 //! of the kept views' mean and have no rotation part. No usable view is
-//! [`ExtrinsicError::TooFewViews`].
+//! [`ExtrinsicError::TooFewViews`]. [`paper_with_bias_bound`] returns the
+//! same estimate with standard deviations that also cover the fixed
+//! rotation's bias (bounded with an estimated rotation).
 //!
 //! It is kept as the paper wrote it, bias included (a misaligned mount puts
 //! about 17 mm per degree per metre of range into the translation), so that
@@ -33,7 +35,9 @@ pub fn paper_corner_indices(board: &Board) -> Vec<usize> {
 }
 
 /// The paper's method (eq. 17-21): translation by vector addition with a
-/// fixed nominal rotation, z-score filtered mean over the views.
+/// fixed nominal rotation, z-score filtered mean over the views. Its
+/// standard deviations are the spread of the views only: see
+/// [`paper_with_bias_bound`] for ones that cover the fixed rotation's bias.
 pub fn paper(
     camera: &Camera,
     board: &Board,
@@ -42,9 +46,60 @@ pub fn paper(
     nominal_base_from_camera: &UnitQuaternion<f64>,
     zscore: f64,
 ) -> Result<Extrinsic, ExtrinsicError> {
-    let mut notes = vec![format!(
-        "rotation fixed to the nominal mount (eq. 19), not estimated; a misaligned mount biases the translation by about 17 mm per degree per metre of range, which the standard deviations do not contain"
-    )];
+    paper_impl(
+        camera,
+        board,
+        rig,
+        views,
+        nominal_base_from_camera,
+        zscore,
+        None,
+    )
+}
+
+/// The paper's method as [`paper`] computes it (the same translation, the
+/// rotation still the nominal one), with standard deviations that cover
+/// the bias of its fixed rotation. `estimated_base_from_camera` is an
+/// estimate of the true mount rotation (the `se3` entry's): the bias bound
+/// is the angle between it and the nominal rotation times the mean
+/// camera-to-corners range of the views (a rotation error `a` moves
+/// `R c_camera` by at most `a |c_camera|`). Each axis' standard deviation
+/// is the root-sum-square of the views' spread and that bound; a note gives
+/// both.
+pub fn paper_with_bias_bound(
+    camera: &Camera,
+    board: &Board,
+    rig: &Rig,
+    views: &[ExtrinsicView],
+    nominal_base_from_camera: &UnitQuaternion<f64>,
+    zscore: f64,
+    estimated_base_from_camera: &UnitQuaternion<f64>,
+) -> Result<Extrinsic, ExtrinsicError> {
+    paper_impl(
+        camera,
+        board,
+        rig,
+        views,
+        nominal_base_from_camera,
+        zscore,
+        Some(estimated_base_from_camera),
+    )
+}
+
+fn paper_impl(
+    camera: &Camera,
+    board: &Board,
+    rig: &Rig,
+    views: &[ExtrinsicView],
+    nominal_base_from_camera: &UnitQuaternion<f64>,
+    zscore: f64,
+    estimated: Option<&UnitQuaternion<f64>>,
+) -> Result<Extrinsic, ExtrinsicError> {
+    let mut notes = vec![match estimated {
+        None => "rotation fixed to the nominal mount (eq. 19), not estimated; a misaligned mount biases the translation by about 17 mm per degree per metre of range, which the standard deviations do not contain".to_string(),
+        Some(_) => "rotation fixed to the nominal mount (eq. 19), not estimated; a misaligned mount biases the translation by about 17 mm per degree per metre of range".to_string(),
+    }];
+    let mut ranges = Vec::new();
     let idx = paper_corner_indices(board);
     let obj = board.object_points();
     let mut translations = Vec::new();
@@ -92,6 +147,7 @@ pub fn paper(
             a + (base_from_board * obj[*i]).coords
         }) / n;
         translations.push(c_base - nominal_base_from_camera * c_cam);
+        ranges.push(c_cam.norm());
     }
     if translations.len() < 1 {
         return Err(ExtrinsicError::TooFewViews {
@@ -119,9 +175,26 @@ pub fn paper(
         sd[k] = (var / m).sqrt();
     }
     notes.push(format!(
-        "z-score filter |z| > {zscore} per axis over {} views; standard deviations are standard errors of the kept views' mean",
-        translations.len()
+        "z-score filter |z| > {zscore} per axis over {} views; the views' spread (standard errors of the kept views' mean) is {:.2}/{:.2}/{:.2} mm in x/y/z",
+        translations.len(),
+        sd[0] * 1e3,
+        sd[1] * 1e3,
+        sd[2] * 1e3
     ));
+    if let Some(r) = estimated {
+        let angle = r.angle_to(nominal_base_from_camera);
+        let range = ranges.iter().sum::<f64>() / ranges.len() as f64;
+        let bound = angle * range;
+        for v in &mut sd {
+            *v = (*v * *v + bound * bound).sqrt();
+        }
+        notes.push(format!(
+            "bias bound {:.1} mm: the estimated (se3) rotation is {:.3} deg from the nominal one, times the mean range {:.3} m to the corners; each standard deviation is the root-sum-square of the spread and this bound",
+            bound * 1e3,
+            angle.to_degrees(),
+            range
+        ));
+    }
     Ok(Extrinsic {
         parent: "base".into(),
         child: "camera".into(),
