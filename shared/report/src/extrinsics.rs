@@ -9,7 +9,10 @@
 //!
 //! `matrix` maps child-frame points into the parent frame, translation in
 //! metres. Rotation standard deviations are about the parent's x, y, z axes.
-//! A standard deviation the method cannot give is `null`.
+//! A standard deviation the method cannot give is `null`. Methods that
+//! refine the intrinsics with the transform (`se3`, `fused`) add
+//! `"intrinsics"`: the camera they were solved with, with its standard
+//! deviations.
 
 use nalgebra::Isometry3;
 use rigcal_math::extrinsics::{AxisStdDev, Extrinsic, Method};
@@ -60,6 +63,57 @@ pub struct ExtrinsicEntry {
     /// what limits it), as sentences; may be empty.
     #[serde(default)]
     pub notes: Vec<String>,
+    /// The intrinsics this estimate was solved with, where the method
+    /// refined them with the transform (`se3`, `fused`): use the transform
+    /// with these, not the file's own intrinsics, for consistent
+    /// projections. Absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intrinsics: Option<EntryIntrinsics>,
+}
+
+/// The intrinsics an extrinsic entry was solved with, in calibration.json's
+/// form (`model`, `camera_matrix`, `distortion`, `std_dev` per parameter name).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EntryIntrinsics {
+    /// The camera model's name (`brown5`, `brown8`, `kb4`).
+    pub model: String,
+    /// `[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`, pixels.
+    pub camera_matrix: [[f64; 3]; 3],
+    /// Distortion coefficients in OpenCV order.
+    pub distortion: Vec<f64>,
+    /// 1-sigma of every parameter by name (`fx`, `cy`, `k1`, ...; 0 when
+    /// held fixed); empty when the information was singular.
+    pub std_dev: std::collections::BTreeMap<String, f64>,
+}
+
+impl EntryIntrinsics {
+    /// From a camera and the covariance of its parameter vector
+    /// `[fx, fy, cx, cy, dist..]` (`None`: no standard deviations).
+    pub fn new(camera: &rigcal_math::Camera, covariance: Option<&nalgebra::DMatrix<f64>>) -> Self {
+        let k = camera.camera_matrix();
+        let names = camera.model.param_names();
+        let std_dev = covariance
+            .filter(|c| c.nrows() == names.len() && c.ncols() == names.len())
+            .map(|c| {
+                names
+                    .iter()
+                    .enumerate()
+                    .map(|(i, n)| (n.to_string(), c[(i, i)].max(0.0).sqrt()))
+                    .filter(|(_, v)| v.is_finite())
+                    .collect()
+            })
+            .unwrap_or_default();
+        Self {
+            model: camera.model.name().to_string(),
+            camera_matrix: [
+                [k[(0, 0)], 0.0, k[(0, 2)]],
+                [0.0, k[(1, 1)], k[(1, 2)]],
+                [0.0, 0.0, 1.0],
+            ],
+            distortion: camera.distortion_coefficients().to_vec(),
+            std_dev,
+        }
+    }
 }
 
 /// Row-major 4x4 of a transform: `matrix[r][c]` is row `r`, column `c` of
@@ -103,6 +157,7 @@ impl ExtrinsicEntry {
                     .collect()
             }),
             notes: e.notes.clone(),
+            intrinsics: None,
         }
     }
 
@@ -123,6 +178,7 @@ impl ExtrinsicEntry {
             },
             covariance: None,
             notes: Vec::new(),
+            intrinsics: None,
         }
     }
 
