@@ -10,7 +10,7 @@ use rigcal_math::extrinsics::{self, JointKind, Method};
 use rigcal_math::stereo::stereo_calibrate;
 use rigcal_math::{Board, Camera};
 use rigcal_report::calibration::CalibrationFile;
-use rigcal_report::extrinsics::{ExtrinsicEntry, SkippedMethod};
+use rigcal_report::extrinsics::{EntryIntrinsics, ExtrinsicEntry, SkippedMethod};
 
 use crate::{Scene, SessionAssembler};
 
@@ -123,9 +123,54 @@ pub fn solve(
         cameras.get(&reference),
         assembled.cameras.get(&reference),
     ) {
+        // se3 and fused: one bundle over the intrinsics (from the
+        // intrinsics-only calibration, with its free parameters), the mount,
+        // the station poses and the lift heights, so the mount's covariance
+        // carries the intrinsics' uncertainty.
+        let mut joint_entries = Vec::new();
+        let mut se3_rotation = None;
+        for (kind, method) in [
+            (JointKind::Se3, Method::Se3),
+            (JointKind::Fused, Method::Fused),
+        ] {
+            match extrinsics::joint_bundle(
+                kind,
+                camera,
+                &options.fix,
+                board,
+                &scene.rig,
+                &cv.views,
+                &scene.noise,
+            ) {
+                Ok(b) => {
+                    if kind == JointKind::Se3 {
+                        se3_rotation = Some(b.extrinsic.parent_from_child.rotation);
+                    }
+                    let mut entry = ExtrinsicEntry::new(&b.extrinsic, "base", &child);
+                    entry.intrinsics = Some(EntryIntrinsics::new(
+                        &b.camera,
+                        b.intrinsics_covariance.as_ref(),
+                    ));
+                    joint_entries.push(entry);
+                }
+                Err(e) => skipped.push(SkippedMethod::new(method, &child, e.to_string())),
+            }
+        }
+        // The paper's method, its standard deviations covering the bias of
+        // its fixed rotation (bounded with se3's rotation) where se3 ran.
         match scene.nominal_rotation {
             Some(nominal) => {
-                match extrinsics::paper(camera, board, &scene.rig, &cv.views, &nominal, 1.0) {
+                let paper = match &se3_rotation {
+                    Some(r) => extrinsics::paper_with_bias_bound(
+                        camera, board, &scene.rig, &cv.views, &nominal, 1.0, r,
+                    ),
+                    None => extrinsics::paper(camera, board, &scene.rig, &cv.views, &nominal, 1.0)
+                        .map(|mut e| {
+                            e.notes.push("no se3 estimate to bound the fixed rotation's bias with: the standard deviations are the views' spread only".into());
+                            e
+                        }),
+                };
+                match paper {
                     Ok(e) => per_camera
                         .entry(reference.clone())
                         .or_default()
@@ -141,18 +186,10 @@ pub fn solve(
                 "no [scene] nominal_mount configured",
             )),
         }
-        for (kind, method) in [
-            (JointKind::Se3, Method::Se3),
-            (JointKind::Fused, Method::Fused),
-        ] {
-            match extrinsics::joint(kind, camera, board, &scene.rig, &cv.views, &scene.noise) {
-                Ok(e) => per_camera
-                    .entry(reference.clone())
-                    .or_default()
-                    .push(ExtrinsicEntry::new(&e, "base", &child)),
-                Err(e) => skipped.push(SkippedMethod::new(method, &child, e.to_string())),
-            }
-        }
+        per_camera
+            .entry(reference.clone())
+            .or_default()
+            .extend(joint_entries);
         // Hand-eye from odometry: on planar motion the height is unobservable
         // (said as such); with the height the rig geometry gives (se3's z)
         // it recovers the rest.
@@ -297,6 +334,24 @@ mod tests {
         let f = &r.files["rgb"];
         let methods: Vec<&str> = f.extrinsics.iter().map(|e| e.method.as_str()).collect();
         assert_eq!(methods, ["paper", "se3", "fused"]);
+        // se3 and fused say which intrinsics they were solved with; the
+        // paper's entry says how its standard deviations cover its bias.
+        for e in &f.extrinsics[1..] {
+            let i = e.intrinsics.as_ref().expect("the bundle's intrinsics");
+            assert!(
+                (i.camera_matrix[0][0] - spec.camera.fx).abs() < 20.0,
+                "{i:?}"
+            );
+            assert!(i.std_dev["fx"] > 0.0, "{i:?}");
+        }
+        assert!(
+            f.extrinsics[0]
+                .notes
+                .iter()
+                .any(|n| n.contains("bias bound")),
+            "{:?}",
+            f.extrinsics[0].notes
+        );
         let se3 = f.extrinsics[1].isometry();
         let (dt, _) = extrinsics::transform_error(&se3, &spec.base_from_camera);
         assert!(dt.norm() < 0.03, "{dt}");
