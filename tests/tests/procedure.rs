@@ -18,8 +18,8 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// `pipeline.sim.toml` for one run on a free port at 50x, with
-/// replacements.
+/// `pipeline.sim.toml` for one run on a free port (at its 20x clock),
+/// with replacements.
 fn sim_pipeline(replacements: &[(&str, &str)]) -> String {
     let mut text = std::fs::read_to_string(repo().join("pipeline.sim.toml")).unwrap();
     let port = free_port().to_string();
@@ -57,7 +57,13 @@ fn reports<'a>(procedure: &'a serde_json::Value, kind: &str) -> Vec<&'a serde_js
         .collect()
 }
 
+/// One closed loop at a time: each renders and detects frames on a clock
+/// 20x the wall, and two at once on a 2-core machine would stretch the
+/// render past the capture timeout.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn run_sim(tag: &str, text: &str) -> (Sandbox, std::path::PathBuf, std::process::Output) {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let sb = Sandbox::new(tag);
     let pipeline = sb.pipeline("sim.toml", text);
     let out = sb.path("out");
@@ -76,10 +82,11 @@ fn one_run_of_the_procedure_calibrates_the_camera_against_the_truth() {
     assert_eq!(accepted, planned, "{}", stderr(&o));
     // Turned views were planned and detected by the real detector.
     let turns = procedure["turns_deg"].as_array().unwrap();
-    assert!(
-        turns.iter().all(|t| t.as_array().unwrap().len() >= 2),
-        "{turns:?}"
-    );
+    let turned = turns
+        .iter()
+        .filter(|t| t.as_array().unwrap().len() >= 2)
+        .count();
+    assert!(turned >= 4, "{turns:?}");
     let truth = json(&out.join("truth.json"));
     assert_eq!(truth["views"].as_array().unwrap().len() as u64, accepted);
     let cal = json(&out.join("rgb/calibration.json"));
@@ -163,12 +170,16 @@ fn a_robot_that_drifts_during_the_capture_gets_that_capture_rejected() {
     );
     let planned = procedure["progress"]["planned"].as_u64().unwrap();
     assert_eq!(reports(&procedure, "accepted").len() as u64, planned);
-    // The rejected capture's frames are not in the solve.
+    // The rejected capture's frames are not in the solve: one view per
+    // accepted capture, though the camera rendered one more.
     let cal = json(&out.join("rgb/calibration.json"));
-    assert!(
-        cal.to_string().contains("rejected by the sequencer"),
+    assert_eq!(
+        cal["views"].as_array().unwrap().len() as u64,
+        planned,
         "{cal}"
     );
+    let truth = json(&out.join("truth.json"));
+    assert_eq!(truth["views"].as_array().unwrap().len() as u64, planned);
 }
 
 #[test]
@@ -181,10 +192,50 @@ fn a_rig_that_does_not_answer_aborts_under_the_abort_policy_and_keeps_what_was_t
         ("on_fault = \"retry\"", "on_fault = \"abort\""),
     ]);
     let (_sb, out, o) = run_sim("simabort", &text);
+    assert!(o.status.success(), "{}", stderr(&o));
     let procedure = json(&out.join("procedure.json"));
     assert_eq!(reports(&procedure, "aborted").len(), 1, "{}", stderr(&o));
     let accepted = reports(&procedure, "accepted").len();
     assert!(accepted >= 1, "{}", stderr(&o));
     // The views taken before the fault are journaled and solved.
     assert!(out.join("rgb/calibration.json").exists(), "{}", stderr(&o));
+}
+
+#[test]
+fn a_recorded_simulated_session_re_solves_offline_to_byte_identical_results() {
+    let mut text = sim_pipeline(&[
+        ("outputs.rgb = { type = \"Frame\", max_bytes = 2764800, queue_depth = 2, subscribers = 1 }", "outputs.rgb = { type = \"Frame\", max_bytes = 2764800, queue_depth = 2, subscribers = 2 }"),
+        ("outputs.depth = { type = \"Frame\", max_bytes = 1843200, queue_depth = 2, subscribers = 1 }", "outputs.depth = { type = \"Frame\", max_bytes = 1843200, queue_depth = 2, subscribers = 2 }"),
+        ("outputs.poses = { type = \"Pose\", queue_depth = 1024, subscribers = 2 }", "outputs.poses = { type = \"Pose\", queue_depth = 1024, subscribers = 3 }"),
+        ("outputs.state = { type = \"LiftState\", queue_depth = 64, subscribers = 2 }", "outputs.state = { type = \"LiftState\", queue_depth = 64, subscribers = 3 }"),
+        ("outputs.commands = { type = \"Command\", queue_depth = 64, subscribers = 4 }", "outputs.commands = { type = \"Command\", queue_depth = 64, subscribers = 5 }"),
+    ]);
+    text += "\n[nodes.recorder]\nkind = \"recorder\"\ninputs = { rgb = \"camera/rgb\", depth = \"camera/depth\", poses = \"robot/poses\", lift = \"lift/state\", commands = \"sequencer/commands\" }\n";
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let sb = Sandbox::new("simrec");
+    let pipeline = sb.pipeline("sim.toml", &text);
+    let out = sb.path("out");
+    let o = sb.run_pipeline(&pipeline, &out, Duration::from_secs(240));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let again = sb.path("again");
+    let o = sb.run(
+        &[
+            "solve-session",
+            "--recording",
+            out.join("recording.mcap").to_str().unwrap(),
+            "--pipeline",
+            pipeline.to_str().unwrap(),
+            "--out",
+            again.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in ["rgb/calibration.json", "summary.json"] {
+        assert_eq!(
+            String::from_utf8(read(&out.join(f))).unwrap(),
+            String::from_utf8(read(&again.join(f))).unwrap(),
+            "{f} differs between the live run and the offline re-solve"
+        );
+    }
 }

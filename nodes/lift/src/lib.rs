@@ -65,6 +65,11 @@ pub fn run_until(rt: Runtime, stop: &AtomicBool) -> Result<(), LiftError> {
     let out = rt.output::<LiftState>("state")?;
     let mut bridge = Bridge::new(BridgeConfig::from_params(&params, &clock), rt.now_ns());
     rt.report_ready();
+    // Its first states reach every consumer alike (the solver and a
+    // recorder), or a live run and its recording would differ.
+    if !out.await_consumers(std::time::Duration::from_secs(10)) {
+        eprintln!("lift: not every consumer of `state` connected within 10 s; publishing anyway");
+    }
     eprintln!("lift: bridging {}", client.base());
     let listeners: Vec<_> = commands.iter().map(|c| c.listener()).collect();
     loop {

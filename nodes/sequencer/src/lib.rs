@@ -14,7 +14,8 @@
 //!   the status line;
 //! * on a stop request (Ctrl-C) it sends a lift stop before it exits;
 //! * an aborted procedure still sends `Finish` (the views accepted are
-//!   solved) and the node exits as finished-incomplete.
+//!   solved and published) and the node exits normally: the abort is the
+//!   procedure's outcome, in the log and in `procedure.json`.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -68,17 +69,11 @@ pub enum SequencerError {
         /// How long it waited.
         waited_ms: u64,
     },
-    /// The procedure was aborted by its fault policy.
-    #[error("procedure aborted: {0}")]
-    Aborted(String),
 }
 
 impl rigcal_runtime::NodeError for SequencerError {
     fn is_final(&self) -> bool {
-        matches!(
-            self,
-            Self::Aborted(_) | Self::Plan(_) | Self::Scene(_) | Self::WrongParams
-        )
+        matches!(self, Self::Plan(_) | Self::Scene(_) | Self::WrongParams)
     }
 }
 
@@ -319,11 +314,13 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
             break;
         }
     }
-    match aborted {
-        Some(reason) if reason.starts_with("stopped") => Ok(()),
-        Some(reason) => Err(SequencerError::Aborted(reason)),
-        None => Ok(()),
+    // An abort by policy is the procedure's outcome, not the node's
+    // failure: the views accepted are solved and published, and
+    // procedure.json says why it stopped.
+    if let Some(reason) = aborted.filter(|r| !r.starts_with("stopped")) {
+        eprintln!("the procedure was aborted ({reason}); the views accepted so far are solved");
     }
+    Ok(())
 }
 
 fn read_journal(path: &std::path::Path) -> Vec<Report> {

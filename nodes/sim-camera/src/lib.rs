@@ -94,22 +94,6 @@ pub fn units(p: &SimCameraParams, cameras: &[String]) -> Result<Vec<Unit>, Strin
         .collect()
 }
 
-/// The board's true height (mm) from the simulated rig.
-fn rig_truth_mm(agent: &ureq::Agent, url: &str) -> Result<f64, String> {
-    let u = format!("{}/sim/truth", url.trim_end_matches('/'));
-    let mut r = agent.get(&u).call().map_err(|e| format!("{u}: {e}"))?;
-    let body = r
-        .body_mut()
-        .read_to_string()
-        .map_err(|e| format!("{u}: {e}"))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&body).map_err(|e| format!("{u}: not JSON: {e}"))?;
-    v.get("height_mm")
-        .and_then(serde_json::Value::as_f64)
-        .filter(|h| h.is_finite())
-        .ok_or_else(|| format!("{u}: no finite `height_mm` in {body}"))
-}
-
 struct Capture {
     view: TruthView,
     rejected: bool,
@@ -150,10 +134,12 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
         Some(_) => Some(rt.slice_output::<FrameHeader>(rigcal_pipeline::DEPTH_STREAM)?),
         None => None,
     };
-    let agent: ureq::Agent = ureq::Agent::config_builder()
-        .timeout_global(Some(Duration::from_secs(2)))
-        .build()
-        .into();
+    let rig = rigcal_liftrig::client::RigClient::new(
+        &p.rig_url,
+        Default::default(),
+        Duration::from_secs(2),
+    )
+    .map_err(|e| SimCameraError::Config(format!("rig_url: {e}")))?;
     rt.report_ready();
 
     let mut true_pose: Option<Planar> = None;
@@ -202,8 +188,15 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                         );
                         continue;
                     };
-                    let height_mm = match rig_truth_mm(&agent, &p.rig_url) {
-                        Ok(h) => h,
+                    let height_mm = match rig.truth() {
+                        Ok(t) if t.height_mm.is_finite() => t.height_mm,
+                        Ok(t) => {
+                            eprintln!(
+                                "capture {}: the rig's true height is {}; no frames",
+                                c.seq, t.height_mm
+                            );
+                            continue;
+                        }
                         Err(e) => {
                             eprintln!("capture {}: the rig's truth: {e}; no frames", c.seq);
                             continue;

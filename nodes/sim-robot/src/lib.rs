@@ -171,7 +171,9 @@ impl Base {
         let (dx, dy) = (g.x - self.truth.x, g.y - self.truth.y);
         let d = dx.hypot(dy);
         let dyaw = wrap(g.yaw - self.truth.yaw);
-        if d < 1e-6 && dyaw.abs() < 1e-9 {
+        // A reached goal is done, as for a navigation stack: a base that
+        // crept off it stays where it crept to.
+        if self.stopped_at.is_some() || (d < 1e-6 && dyaw.abs() < 1e-9) {
             if self.stopped_at.is_none() {
                 self.stopped_at = Some(now);
             }
@@ -239,6 +241,16 @@ pub fn run(rt: Runtime) -> Result<(), SimRobotError> {
     let truth = rt.output::<Pose>("truth")?;
     let mut base = Base::new(p.clone());
     rt.report_ready();
+    // Its first poses reach every consumer alike (sequencer, solver, a
+    // recorder).
+    for o in [&poses, &truth] {
+        if !o.await_consumers(Duration::from_secs(10)) {
+            eprintln!(
+                "sim-robot: not every consumer of `{}` connected within 10 s",
+                o.port().port
+            );
+        }
+    }
     let (mut n_map, mut n_odom, mut n_truth) = (0u64, 0u64, 0u64);
     let (mut next_map, mut next_odom) = (0u64, 0u64);
     let mut last = rt.now_ns();

@@ -247,6 +247,21 @@ impl<T: PortMessage> Output<'_, T> {
         self.service.dynamic_config().number_of_subscribers()
     }
 
+    /// Waits up to `timeout` (wall) until every consumer the pipeline
+    /// declares is connected, so a source's first messages reach all of
+    /// them alike (a live run and its recording then hold the same
+    /// messages). `false` when the timeout passed first.
+    pub fn await_consumers(&self, timeout: std::time::Duration) -> bool {
+        let t0 = std::time::Instant::now();
+        while self.subscriber_count() < self.ep.cfg.consumers {
+            if t0.elapsed() > timeout {
+                return false;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        true
+    }
+
     /// The port's resolved config (name, service, type, QoS).
     pub fn port(&self) -> &ResolvedPort {
         &self.ep.cfg

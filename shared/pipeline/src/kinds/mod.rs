@@ -32,8 +32,8 @@ pub mod recorder;
 pub mod replay;
 pub mod sequencer;
 pub mod sim_camera;
-pub mod sim_robot;
 pub mod sim_rig;
+pub mod sim_robot;
 pub mod solver;
 
 /// Whether a node ends by itself.
