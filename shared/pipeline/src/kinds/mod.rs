@@ -349,13 +349,14 @@ mod tests {
     }
 
     #[test]
-    fn the_two_ends_of_the_run_finish_on_their_own() {
+    fn the_ends_of_the_run_finish_on_their_own() {
         let finishing: Vec<&str> = NodeKind::ALL
             .iter()
             .filter(|k| k.lifecycle() == Lifecycle::FinishesOnItsOwn)
             .map(|k| k.name())
             .collect();
-        assert_eq!(finishing, ["replay", "publisher"]);
+        // The sources that end (a recording, the procedure) and the sink.
+        assert_eq!(finishing, ["replay", "publisher", "sequencer"]);
     }
 
     #[test]
