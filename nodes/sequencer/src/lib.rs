@@ -211,15 +211,13 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
                     Ok(PoseFrame::Odom) => PoseSource::Odom,
                     _ => continue,
                 };
-                let q = p.orientation_xyzw;
-                let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1]))
-                    .atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
+                let pl = rigcal_session::intake::planar(&p);
                 actions.extend(procedure.step(
                     now,
                     Input::Pose {
                         source,
                         stamp_ns: p.stamp_ns,
-                        pose: [p.position[0], p.position[1], yaw],
+                        pose: [pl.x, pl.y, pl.yaw],
                     },
                 ));
             }

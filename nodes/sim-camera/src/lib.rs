@@ -94,6 +94,19 @@ pub fn units(p: &SimCameraParams, cameras: &[String]) -> Result<Vec<Unit>, Strin
         .collect()
 }
 
+/// Takes every queued true pose of the sim robot, keeping the last.
+fn drain_truth(
+    truth: &rigcal_runtime::Input<'_, Pose>,
+    latest: &mut Option<Planar>,
+) -> Result<(), SimCameraError> {
+    while let Some(t) = truth.receive()? {
+        if t.frame() == Ok(PoseFrame::Truth) {
+            *latest = Some(rigcal_session::intake::planar(&t));
+        }
+    }
+    Ok(())
+}
+
 struct Capture {
     view: TruthView,
     rejected: bool,
@@ -158,14 +171,7 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
         {
             return Ok(());
         }
-        while let Some(t) = truth.receive()? {
-            if t.frame() == Ok(PoseFrame::Truth) {
-                let q = t.orientation_xyzw;
-                let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1]))
-                    .atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
-                true_pose = Some(Planar::new(t.position[0], t.position[1], yaw));
-            }
-        }
+        drain_truth(&truth, &mut true_pose)?;
         while let Some(c) = commands.receive()? {
             match c.kind() {
                 Ok(CommandKind::GoToWaypoint) => {
@@ -175,12 +181,7 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                 }
                 Ok(CommandKind::CaptureNow) if !finished => {
                     // The latest truth, not one queued before the request.
-                    while let Some(t) = truth.receive()? {
-                        let q = t.orientation_xyzw;
-                        let yaw = (2.0 * (q[3] * q[2] + q[0] * q[1]))
-                            .atan2(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]));
-                        true_pose = Some(Planar::new(t.position[0], t.position[1], yaw));
-                    }
+                    drain_truth(&truth, &mut true_pose)?;
                     let Some(base) = true_pose else {
                         eprintln!(
                             "capture {}: no true pose from the sim robot yet; no frames",

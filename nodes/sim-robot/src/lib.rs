@@ -19,7 +19,7 @@
 use std::time::Duration;
 
 use rigcal_math::extrinsics::Planar;
-use rigcal_math::synth::{self, SynthRng};
+use rigcal_math::synth::{self, compose_planar, SynthRng};
 use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, SimRobotParams};
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
@@ -36,15 +36,6 @@ pub enum SimRobotError {
 }
 
 impl rigcal_runtime::NodeError for SimRobotError {}
-
-fn compose(a: &Planar, b: &Planar) -> Planar {
-    let (s, c) = a.yaw.sin_cos();
-    Planar::new(
-        a.x + c * b.x - s * b.y,
-        a.y + s * b.x + c * b.y,
-        a.yaw + b.yaw,
-    )
-}
 
 fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
@@ -113,7 +104,7 @@ impl Base {
         if new_place {
             // Driving somewhere else: the odom frame drifts arbitrarily.
             let d = Planar::new(self.gauss(0.5), self.gauss(0.5), self.gauss(0.3));
-            self.odom_from_map = compose(&d, &self.odom_from_map);
+            self.odom_from_map = compose_planar(&d, &self.odom_from_map);
         } else {
             // An in-place turn: odometry errs a little.
             let (xy, yaw) = (self.p.odom_xy_m, self.p.odom_yaw_deg.to_radians());
@@ -126,7 +117,10 @@ impl Base {
                 t.yaw.sin() * t.x - t.yaw.cos() * t.y,
                 -t.yaw,
             );
-            self.odom_from_map = compose(&compose(&compose(&self.odom_from_map, &t), &e), &inv_t);
+            self.odom_from_map = compose_planar(
+                &compose_planar(&compose_planar(&self.odom_from_map, &t), &e),
+                &inv_t,
+            );
         }
         self.last_goal_position = Some((x, y));
         self.goal = Some((waypoint, target));
@@ -202,7 +196,7 @@ impl Base {
 
     /// The odometry pose.
     pub fn odom(&self) -> Planar {
-        compose(&self.odom_from_map, &self.truth)
+        compose_planar(&self.odom_from_map, &self.truth)
     }
 
     /// The localization estimate, once it has settled after the last stop.
@@ -212,22 +206,6 @@ impl Base {
             self.truth.y + self.loc_error.y,
             self.truth.yaw + self.loc_error.yaw,
         )
-    }
-}
-
-fn pose(frame: PoseFrame, seq: u64, stamp_ns: u64, p: &Planar, xy: f64, yaw: f64) -> Pose {
-    let mut covariance = [0.0; 36];
-    covariance[0] = xy * xy;
-    covariance[7] = xy * xy;
-    covariance[35] = yaw * yaw;
-    Pose {
-        version: Pose::VERSION,
-        frame: frame.code(),
-        seq,
-        stamp_ns,
-        position: [p.x, p.y, 0.0],
-        orientation_xyzw: rigcal_sim::quaternion_xyzw(p.yaw),
-        covariance,
     }
 }
 
@@ -276,10 +254,17 @@ pub fn run(rt: Runtime) -> Result<(), SimRobotError> {
         base.advance(now, now.saturating_sub(last) as f64 * 1e-9);
         last = now;
         n_truth += 1;
-        truth.send(pose(PoseFrame::Truth, n_truth, now, &base.truth, 0.0, 0.0))?;
+        truth.send(rigcal_sim::pose_message(
+            PoseFrame::Truth,
+            n_truth,
+            now,
+            &base.truth,
+            0.0,
+            0.0,
+        ))?;
         if now >= next_odom {
             n_odom += 1;
-            poses.send(pose(
+            poses.send(rigcal_sim::pose_message(
                 PoseFrame::Odom,
                 n_odom,
                 now,
@@ -291,7 +276,7 @@ pub fn run(rt: Runtime) -> Result<(), SimRobotError> {
         }
         if now >= next_map && (base.settled || base.goal.is_none()) {
             n_map += 1;
-            poses.send(pose(
+            poses.send(rigcal_sim::pose_message(
                 PoseFrame::Map,
                 n_map,
                 now,

@@ -396,7 +396,8 @@ pub fn session(rng: &mut SynthRng, spec: &SessionSpec, board: &Board) -> Session
     }
 }
 
-fn compose_planar(
+/// `a ∘ b` of two planar poses (b expressed in a's frame).
+pub fn compose_planar(
     a: &crate::extrinsics::Planar,
     b: &crate::extrinsics::Planar,
 ) -> crate::extrinsics::Planar {

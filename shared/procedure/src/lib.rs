@@ -405,7 +405,7 @@ impl Procedure {
     /// One input at run time `now` (ns); see the crate docs.
     pub fn step(&mut self, now: u64, input: Input<'_>) -> Vec<Action> {
         let mut out = Vec::new();
-        self.observe(now, input);
+        self.observe(input);
         // Each pass either changes the phase or waits; a handful of
         // transitions per input at most.
         for _ in 0..16 {
@@ -418,7 +418,7 @@ impl Procedure {
         out
     }
 
-    fn observe(&mut self, now: u64, input: Input<'_>) {
+    fn observe(&mut self, input: Input<'_>) {
         match input {
             Input::Tick => {}
             Input::Pose {
@@ -471,7 +471,6 @@ impl Procedure {
                 }
             }
         }
-        let _ = now;
     }
 
     /// Whether the robot has been still for `stable_ms` (by odometry, or by

@@ -14,7 +14,7 @@ use rigcal_detect::render::{render_view, RenderParams};
 use rigcal_math::extrinsics::{Planar, Rig};
 use rigcal_math::synth;
 use rigcal_math::{Board, Camera};
-use rigcal_messages::PixelFormat;
+use rigcal_messages::{PixelFormat, Pose, PoseFrame, WireType};
 use rigcal_report::extrinsics::ExtrinsicEntry;
 
 /// One simulated camera.
@@ -229,4 +229,29 @@ pub fn truth_json(
 pub fn quaternion_xyzw(yaw: f64) -> [f64; 4] {
     let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
     [q.i, q.j, q.k, q.w]
+}
+
+/// A planar base pose as a `Pose` message, with a diagonal covariance of
+/// `sigma_xy` (m) on x and y and `sigma_yaw` (rad) on yaw.
+pub fn pose_message(
+    frame: PoseFrame,
+    seq: u64,
+    stamp_ns: u64,
+    p: &Planar,
+    sigma_xy: f64,
+    sigma_yaw: f64,
+) -> Pose {
+    let mut covariance = [0.0; 36];
+    covariance[0] = sigma_xy * sigma_xy;
+    covariance[7] = sigma_xy * sigma_xy;
+    covariance[35] = sigma_yaw * sigma_yaw;
+    Pose {
+        version: Pose::VERSION,
+        frame: frame.code(),
+        seq,
+        stamp_ns,
+        position: [p.x, p.y, 0.0],
+        orientation_xyzw: quaternion_xyzw(p.yaw),
+        covariance,
+    }
 }

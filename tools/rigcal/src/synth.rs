@@ -33,7 +33,7 @@ use rigcal_math::synth::{self, SessionSpec};
 use rigcal_math::Board;
 use rigcal_messages::{
     CameraId, Command, CommandKind, Corner, Corners, FrameHeader, LiftMotion, LiftState,
-    PixelFormat, Pose, PoseFrame, WireType, MAX_CORNERS, TEXT_CAPACITY,
+    PixelFormat, PoseFrame, WireType, MAX_CORNERS, TEXT_CAPACITY,
 };
 use rigcal_recording::RecordingWriter;
 
@@ -122,29 +122,6 @@ fn parse_mount(s: &str) -> anyhow::Result<Isometry3<f64>> {
         Translation3::new(v[0], v[1], v[2]),
         r,
     ))
-}
-
-fn pose_message(
-    frame: PoseFrame,
-    seq: u64,
-    stamp_ns: u64,
-    p: &Planar,
-    sigma_xy: f64,
-    sigma_yaw: f64,
-) -> Pose {
-    let mut covariance = [0.0; 36];
-    covariance[0] = sigma_xy * sigma_xy;
-    covariance[7] = sigma_xy * sigma_xy;
-    covariance[35] = sigma_yaw * sigma_yaw;
-    Pose {
-        version: Pose::VERSION,
-        frame: frame.code(),
-        seq,
-        stamp_ns,
-        position: [p.x, p.y, 0.0],
-        orientation_xyzw: rigcal_sim::quaternion_xyzw(p.yaw),
-        covariance,
-    }
 }
 
 fn command(
@@ -268,7 +245,7 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
                 &truth,
             ))?;
             t_ns += 2_000_000_000;
-            w.write_pose(&pose_message(
+            w.write_pose(&rigcal_sim::pose_message(
                 PoseFrame::Map,
                 next(&mut n_map),
                 t_ns,
@@ -277,7 +254,7 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
                 loc_yaw,
             ))?;
             if let Some(o) = view.odom_from_base {
-                w.write_pose(&pose_message(
+                w.write_pose(&rigcal_sim::pose_message(
                     PoseFrame::Odom,
                     next(&mut n_odom),
                     t_ns,
