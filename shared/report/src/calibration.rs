@@ -8,7 +8,7 @@
 
 use nalgebra::Vector2;
 use rigcal_math::aggregate::FilteredMean;
-use rigcal_math::calibrate::{Calibration, CalibrationOptions, RobustLoss};
+use rigcal_math::calibrate::{Calibration, CalibrationOptions, RobustLoss, ViewObservation};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 
@@ -115,6 +115,48 @@ pub struct SolverInfo {
     pub residual_sigma_px: f64,
 }
 
+/// One corner of [`ViewResiduals::corners`]: `[index, [x, y], [dx, dy]]`,
+/// the corner's index in the board's row-major order, where it was observed
+/// (pixels, OpenCV convention) and observed minus projected (pixels).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CornerResidual(pub usize, pub [f64; 2], pub [f64; 2]);
+
+/// `residuals` entry: the per-corner residuals of one used view after the
+/// final solve (corners removed as outliers are not listed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ViewResiduals {
+    /// The view's name (as in `views`).
+    pub view: String,
+    /// Every corner of the view that took part in the final solve.
+    pub corners: Vec<CornerResidual>,
+}
+
+/// One input file of [`Provenance::inputs`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InputFile {
+    /// The path as the user gave it (not canonicalized).
+    pub path: String,
+    /// SHA-256 of the file's bytes, lower-case hex.
+    pub sha256: String,
+    /// The file's size in bytes.
+    pub bytes: u64,
+}
+
+/// `provenance`: what the result was computed from.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Provenance {
+    /// The pipeline configuration (`pipeline.toml`) the result was computed
+    /// with, as a file; absent for `rigcal calibrate`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pipeline: Option<InputFile>,
+    /// The pipeline configuration's text, as it was read.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pipeline_text: Option<String>,
+    /// The recording, images or corner files the views came from.
+    #[serde(default)]
+    pub inputs: Vec<InputFile>,
+}
+
 /// The paper's z-score aggregation over runs, reported beside the joint solve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 ///
@@ -210,6 +252,12 @@ pub struct CalibrationFile {
     /// Extrinsic methods that could not run, and why; omitted when empty.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extrinsics_skipped: Vec<crate::extrinsics::SkippedMethod>,
+    /// Per used view, the residual of every corner in the final solve.
+    #[serde(default)]
+    pub residuals: Vec<ViewResiduals>,
+    /// The inputs the result was computed from; absent when unknown.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
 }
 
 fn finite_or_null(v: f64) -> Value {
@@ -217,15 +265,21 @@ fn finite_or_null(v: f64) -> Value {
 }
 
 impl CalibrationFile {
-    /// The file of a calibration; `view_names` are the input views in order.
+    /// The file of a calibration of `observations` (the input views, in the
+    /// order they were calibrated).
     ///
-    /// `view_names` pairs with the calibration's per-view results by
-    /// position; if the lengths differ, `views` gets the shorter count.
-    /// `camera`, `aggregation`, `extrinsics` and `extrinsics_skipped` start
-    /// empty for the caller to fill. Non-finite figures (a singular
-    /// covariance, say) are kept as they are and become null in
+    /// The views pair with the calibration's per-view results by position;
+    /// if the lengths differ, `views` gets the shorter count.
+    /// `camera`, `aggregation`, `extrinsics`, `extrinsics_skipped` and
+    /// `provenance` start empty for the caller to fill. Non-finite figures (a
+    /// singular covariance, say) are kept as they are and become null in
     /// [`Self::to_json`].
-    pub fn new(cal: &Calibration, view_names: &[String], options: &CalibrationOptions) -> Self {
+    pub fn new(
+        cal: &Calibration,
+        observations: &[ViewObservation],
+        options: &CalibrationOptions,
+    ) -> Self {
+        let view_names: Vec<String> = observations.iter().map(|v| v.name.clone()).collect();
         let model = cal.camera.model;
         let names = model.param_names();
         let std = cal.std_devs();
@@ -314,6 +368,24 @@ impl CalibrationFile {
             corners_used: cal.corners_used,
             residual_sigma_px: cal.residual_sigma_px,
         };
+        let residuals = observations
+            .iter()
+            .zip(&cal.residuals)
+            .filter(|(_, r)| r.iter().any(Option::is_some))
+            .map(|(obs, r)| ViewResiduals {
+                view: obs.name.clone(),
+                corners: obs
+                    .corners
+                    .iter()
+                    .zip(r)
+                    .enumerate()
+                    .filter_map(|(i, (o, r))| match (o, r) {
+                        (Some(o), Some(r)) => Some(CornerResidual(i, [o.x, o.y], [r.x, r.y])),
+                        _ => None,
+                    })
+                    .collect(),
+            })
+            .collect();
         Self {
             rigcal_version: env!("CARGO_PKG_VERSION").to_string(),
             camera: None,
@@ -332,6 +404,8 @@ impl CalibrationFile {
             aggregation: None,
             extrinsics: Vec::new(),
             extrinsics_skipped: Vec::new(),
+            residuals,
+            provenance: None,
         }
     }
 

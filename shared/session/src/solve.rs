@@ -75,8 +75,7 @@ pub fn solve(
         let views: Vec<ViewObservation> = cv.all.iter().map(|(_, v)| v.clone()).collect();
         match calibrate(board, cv.image_size, &views, options) {
             Ok(cal) => {
-                let names: Vec<String> = views.iter().map(|v| v.name.clone()).collect();
-                let mut f = CalibrationFile::new(&cal, &names, options);
+                let mut f = CalibrationFile::new(&cal, &views, options);
                 f.camera = Some(id.clone());
                 cameras.insert(id.clone(), cal.camera);
                 files.insert(id.clone(), f);

@@ -160,14 +160,13 @@ impl CalibrateArgs {
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let set = load_corner_set(&args)?;
     let options = args.options();
-    let names: Vec<String> = set.views.iter().map(|v| v.name.clone()).collect();
     let source = args
         .corners
         .as_ref()
         .map_or_else(|| "the images".to_string(), |p| p.display().to_string());
     let cal = calibrate(&set.board, set.image_size, &set.views, &options)
         .with_context(|| format!("calibrating from {source}"))?;
-    let mut file = CalibrationFile::new(&cal, &names, &options);
+    let mut file = CalibrationFile::new(&cal, &set.views, &options);
     file.camera = args.camera.clone();
     if let Some(n) = args.run_size {
         file.aggregation = Some(aggregate_runs(&set, &options, n, args.zscore)?);
