@@ -242,3 +242,22 @@ pub fn read(p: &Path) -> Vec<u8> {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// The test-only Python (`<workspace>/.venv-test/bin/python`, with OpenCV,
+/// NumPy and PyYAML; made by `.ci/python-venv`), for checks against tools
+/// nobody here wrote. `None`, after saying so on stderr, when it is missing
+/// outside CI; under CI (the `CI` environment variable set) a missing venv
+/// fails the test instead, so the check can never pass by not running.
+pub fn test_python(test: &str) -> Option<PathBuf> {
+    let p = repo().join(".venv-test/bin/python");
+    if p.exists() {
+        return Some(p);
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{test}: {} is missing; .ci/run makes it with .ci/python-venv",
+        p.display()
+    );
+    eprintln!("{test}: skipped: no {}; run .ci/python-venv", p.display());
+    None
+}

@@ -31,6 +31,8 @@
 use std::io::Cursor;
 use std::path::Path;
 
+pub mod remap;
+
 use rigcal_detect::rgb_to_gray;
 pub use rigcal_detect::GrayBuffer;
 
@@ -110,19 +112,7 @@ pub fn has_image_extension(path: &Path) -> bool {
 /// composited. The result is tightly packed: `width * height` bytes,
 /// row-major, row 0 at the top. Errors as listed at [`DecodeError`].
 pub fn decode_gray(bytes: &[u8]) -> Result<GrayBuffer, DecodeError> {
-    let (encoding, format) = format_of(bytes).ok_or(DecodeError::UnknownFormat)?;
-    if encoding == Encoding::Jpeg && !jpeg_is_complete(bytes) {
-        return Err(DecodeError::TruncatedJpeg);
-    }
-    let mut reader = image::ImageReader::with_format(Cursor::new(bytes), format);
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_SIDE);
-    limits.max_image_height = Some(MAX_SIDE);
-    limits.max_alloc = Some(MAX_ALLOC);
-    reader.limits(limits);
-    let img = reader
-        .decode()
-        .map_err(|e| DecodeError::Decode(e.to_string()))?;
+    let img = decode_image(bytes)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     if img.color().has_color() {
         let rgb = img.to_rgb8();
@@ -134,6 +124,26 @@ pub fn decode_gray(bytes: &[u8]) -> Result<GrayBuffer, DecodeError> {
             height: h,
         })
     }
+}
+
+/// Decodes an image as it is (colour, depth and alpha kept), with the same
+/// format guessing, size limits and truncation check as [`decode_gray`]:
+/// for tools that write images back (`rigcal undistort`), not for the
+/// detector.
+pub fn decode_image(bytes: &[u8]) -> Result<image::DynamicImage, DecodeError> {
+    let (encoding, format) = format_of(bytes).ok_or(DecodeError::UnknownFormat)?;
+    if encoding == Encoding::Jpeg && !jpeg_is_complete(bytes) {
+        return Err(DecodeError::TruncatedJpeg);
+    }
+    let mut reader = image::ImageReader::with_format(Cursor::new(bytes), format);
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_SIDE);
+    limits.max_image_height = Some(MAX_SIDE);
+    limits.max_alloc = Some(MAX_ALLOC);
+    reader.limits(limits);
+    reader
+        .decode()
+        .map_err(|e| DecodeError::Decode(e.to_string()))
 }
 
 /// The format the bytes start with, if the decoder reads it.

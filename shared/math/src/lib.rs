@@ -20,6 +20,7 @@ pub mod pnp;
 pub mod so3;
 pub mod stereo;
 pub mod synth;
+pub mod undistort;
 pub mod zhang;
 
 pub use board::Board;

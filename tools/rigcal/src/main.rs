@@ -16,6 +16,7 @@ mod run;
 mod sim_rig;
 mod solve_session;
 mod synth;
+mod undistort;
 
 #[derive(Parser)]
 #[command(
@@ -46,6 +47,8 @@ enum Command {
     SolveSession(solve_session::SolveSessionArgs),
     /// Serve a simulated lift rig over HTTP (for firmware developers and tests).
     SimRig(sim_rig::SimRigArgs),
+    /// Undistort images with a calibration (a stereo pair: rectified side by side).
+    Undistort(undistort::UndistortArgs),
 }
 
 fn main() -> ExitCode {
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
         Command::Synth(args) => synth::run(args),
         Command::SolveSession(args) => solve_session::run(args),
         Command::SimRig(args) => sim_rig::run(args),
+        Command::Undistort(args) => undistort::run(args),
     };
     match result {
         Ok(code) => code,
