@@ -52,3 +52,119 @@ fn undistorted_images_match_opencv_within_half_a_grey_level() {
     );
     assert!(out.contains("worst rms"), "{out}");
 }
+
+#[test]
+fn a_stereo_result_rectifies_pairs_as_opencv_does() {
+    let Some(python) = test_python("rectify") else {
+        return;
+    };
+    let sb = Sandbox::new("rectify");
+    let out = sb.path("out");
+    let o = sb.run_pipeline(
+        &repo().join("pipeline.toml"),
+        &out,
+        Duration::from_secs(300),
+    );
+    assert!(o.status.success(), "rigcal run: {}", stderr(&o));
+    let data = repo().join("data/opencv-stereo-640x480");
+    let mut images: Vec<String> = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
+        .map(|p| p.display().to_string())
+        .collect();
+    images.sort();
+    let child = std::process::Command::new(python)
+        .arg(repo().join("tests/python/rectify_check.py"))
+        .arg(rigcal_tests::bin("rigcal"))
+        .arg(&out)
+        .arg(sb.path("work"))
+        .args(["9", "6"])
+        .args(&images)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let o = wait_bounded(child, Duration::from_secs(180));
+    let text = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{text}{}", stderr(&o));
+    assert!(
+        o.status.success(),
+        "rectify_check failed:\n{text}{}",
+        stderr(&o)
+    );
+    assert!(
+        text.contains("13 pairs (13 with the board found)"),
+        "{text}"
+    );
+}
+
+#[test]
+fn bad_images_are_named_and_the_good_ones_still_written() {
+    let sb = Sandbox::new("undist_bad");
+    let data = repo().join("data/opencv-stereo-640x480");
+    let cal = sb.path("cal");
+    let (l1, l2) = (data.join("left01.jpg"), data.join("left02.jpg"));
+    let (l3, l4) = (data.join("left03.jpg"), data.join("left04.jpg"));
+    let o = sb.run(
+        &[
+            "calibrate",
+            "--board",
+            "9x6",
+            "--square",
+            "30mm",
+            "--out",
+            cal.to_str().unwrap(),
+            l1.to_str().unwrap(),
+            l2.to_str().unwrap(),
+            l3.to_str().unwrap(),
+            l4.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "calibrate: {}", stderr(&o));
+    let corrupt = sb.path("corrupt.jpg");
+    let bytes = std::fs::read(&l2).unwrap();
+    std::fs::write(&corrupt, &bytes[..bytes.len() / 2]).unwrap();
+    let small = sb.path("small.pgm");
+    std::fs::write(&small, b"P5 4 4 255\n0123456789abcdef").unwrap();
+    let out = sb.path("und");
+    let o = sb.run(
+        &[
+            "undistort",
+            cal.to_str().unwrap(),
+            l1.to_str().unwrap(),
+            corrupt.to_str().unwrap(),
+            small.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("corrupt.jpg") && err.contains("small.pgm"),
+        "{err}"
+    );
+    assert!(
+        err.contains("4x4 pixels, but the calibration is for 640x480"),
+        "{err}"
+    );
+    assert!(out.join("left01.png").is_file());
+    let o = sb.run(
+        &[
+            "undistort",
+            sb.path("nowhere").to_str().unwrap(),
+            l1.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("nowhere"),
+        "{}",
+        stderr(&o)
+    );
+}
