@@ -32,12 +32,11 @@
 //! argument, so a test steps a simulated hour in milliseconds and a fault
 //! case is an exact, repeatable sequence of inputs.
 
-pub mod coverage;
-pub mod plan;
+pub pub mod plan;
 
 use std::collections::BTreeMap;
 
-pub use coverage::Coverage;
+pub use rigcal_guide::Coverage;
 pub use plan::{Plan, PlanError, PlannedView};
 use rigcal_pipeline::{FaultPolicy, SequencerParams};
 use serde::{Deserialize, Serialize};

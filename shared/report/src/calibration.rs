@@ -320,19 +320,11 @@ impl CalibrationFile {
                 message: w.to_string(),
             })
             .collect();
-        let [w, h] = cal.image_size;
-        let mut grid = Vec::new();
-        for i in 0..17 {
-            for j in 0..17 {
-                let p = Vector2::new(
-                    (w as f64 - 1.0) * i as f64 / 16.0,
-                    (h as f64 - 1.0) * j as f64 / 16.0,
-                );
-                if let Some(u) = cal.projection_uncertainty_px(&p) {
-                    grid.push(u);
-                }
-            }
-        }
+        let grid: Vec<f64> = cal
+            .projection_uncertainty_grid(17)
+            .into_iter()
+            .map(|(_, u)| u)
+            .collect();
         let centre = cal
             .projection_uncertainty_px(&Vector2::new(cal.camera.cx, cal.camera.cy))
             .unwrap_or(f64::NAN);

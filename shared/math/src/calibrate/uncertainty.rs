@@ -53,6 +53,85 @@ impl Calibration {
         let m = nalgebra::Matrix2::new(s[(0, 0)], s[(0, 1)], s[(1, 0)], s[(1, 1)]);
         Some(m.symmetric_eigenvalues().max().max(0.0).sqrt())
     }
+
+    /// Projection uncertainty over an `n x n` grid (as
+    /// [`Self::projection_uncertainty_grid`]) with the camera's orientation
+    /// re-fit, as mrcal reports it: a perturbation of the intrinsics that
+    /// only turns every ray alike (a shifted principal point against a
+    /// rotated camera, say) is not an error of the projection, because the
+    /// camera's pose absorbs it. The intrinsics' effect on the grid's
+    /// projections, `J_theta`, is taken less its least-squares fit by a
+    /// small rotation of the rays over the whole grid, `J_w A`; each pixel's
+    /// covariance is `(J_theta - J_w A) Sigma (J_theta - J_w A)^T` and the
+    /// figure its worst direction. At most [`Self::projection_uncertainty_grid`]'s.
+    pub fn aligned_projection_uncertainty_grid(&self, n: usize) -> Vec<(Vector2<f64>, f64)> {
+        let [w, h] = self.image_size;
+        let n = n.max(2);
+        let k = self.camera.model.param_len();
+        // Per grid point: pixel, J_theta (2 x k), J_w (2 x 3).
+        let mut rows = Vec::with_capacity(n * n);
+        for i in 0..n {
+            for j in 0..n {
+                let p = Vector2::new(
+                    (w as f64 - 1.0) * i as f64 / (n - 1) as f64,
+                    (h as f64 - 1.0) * j as f64 / (n - 1) as f64,
+                );
+                let Ok(ray) = self.camera.unproject(&p) else {
+                    continue;
+                };
+                if ray.z <= 0.0 {
+                    continue;
+                }
+                let r = ray / ray.z;
+                let Some(jac) = self.camera.project_with_jacobian(&r) else {
+                    continue;
+                };
+                let jt = DMatrix::from_fn(2, k, |a, b| jac.d_params[(a, b)]);
+                // d project(exp(w) r) / dw at w = 0: d_point * (-[r]x).
+                let jw = jac.d_point * (-r.cross_matrix());
+                rows.push((p, jt, DMatrix::from_fn(2, 3, |a, b| jw[(a, b)])));
+            }
+        }
+        let mut ww = DMatrix::<f64>::zeros(3, 3);
+        let mut wt = DMatrix::<f64>::zeros(3, k);
+        for (_, jt, jw) in &rows {
+            ww += jw.transpose() * jw;
+            wt += jw.transpose() * jt;
+        }
+        let Some(a) = ww.try_inverse().map(|inv| inv * wt) else {
+            return self.projection_uncertainty_grid(n);
+        };
+        rows.into_iter()
+            .map(|(p, jt, jw)| {
+                let d = jt - jw * &a;
+                let s = &d * &self.covariance * d.transpose();
+                let m = nalgebra::Matrix2::new(s[(0, 0)], s[(0, 1)], s[(1, 0)], s[(1, 1)]);
+                (p, m.symmetric_eigenvalues().max().max(0.0).sqrt())
+            })
+            .collect()
+    }
+
+    /// [`Self::projection_uncertainty_px`] over an `n x n` grid of pixels
+    /// from `(0, 0)` to `(width - 1, height - 1)` (corners included), as
+    /// `(pixel, uncertainty)`; pixels that cannot be unprojected are left
+    /// out. calibration.json's `projection_uncertainty` is this with `n = 17`.
+    pub fn projection_uncertainty_grid(&self, n: usize) -> Vec<(Vector2<f64>, f64)> {
+        let [w, h] = self.image_size;
+        let n = n.max(2);
+        let mut grid = Vec::with_capacity(n * n);
+        for i in 0..n {
+            for j in 0..n {
+                let p = Vector2::new(
+                    (w as f64 - 1.0) * i as f64 / (n - 1) as f64,
+                    (h as f64 - 1.0) * j as f64 / (n - 1) as f64,
+                );
+                if let Some(u) = self.projection_uncertainty_px(&p) {
+                    grid.push((p, u));
+                }
+            }
+        }
+        grid
+    }
 }
 
 /// Covariance of the full parameter vector `[fx, fy, cx, cy, dist..]` and

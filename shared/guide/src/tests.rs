@@ -1,0 +1,103 @@
+use super::*;
+use rigcal_math::synth::{board_poses, default_camera, observe, rng, PoseSpec};
+
+const SIZE: [u32; 2] = [1280, 720];
+
+fn guide_with(spec: &PoseSpec, n: usize, seed: u64) -> Guide {
+    let board = Board::new(9, 6, 0.03).unwrap();
+    let cam = default_camera();
+    let mut r = rng(seed);
+    let poses = board_poses(&mut r, &cam, SIZE, &board, spec, n);
+    let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.2);
+    let mut g = Guide::new(board, SIZE, GuideOptions::default());
+    for (i, v) in views.into_iter().enumerate() {
+        assert!(g.add(&format!("v{i}"), v));
+    }
+    g
+}
+
+#[test]
+fn metrics_follow_ros_definitions() {
+    // A 3x2 board drawn as an axis-aligned rectangle 200x100 px centred in
+    // a 1000x500 image: X = Y = 0.5 (centred), size sqrt(2e4 / 5e5), no skew.
+    let pts = [
+        (400.0, 200.0),
+        (500.0, 200.0),
+        (600.0, 200.0),
+        (400.0, 300.0),
+        (500.0, 300.0),
+        (600.0, 300.0),
+    ];
+    let corners: Vec<_> = pts.iter().map(|&(x, y)| Some(Vector2::new(x, y))).collect();
+    let m = ViewMetrics::of(&corners, 3, 2, [1000, 500]).unwrap();
+    assert!(
+        (m.x - 0.5).abs() < 1e-9 && (m.y - 0.5).abs() < 1e-9,
+        "{m:?}"
+    );
+    assert!((m.size - (2e4f64 / 5e5).sqrt()).abs() < 1e-9);
+    assert!(m.skew.abs() < 1e-9);
+    // Shear the right column down by 50 px: the top-right angle opens.
+    let mut sheared = corners.clone();
+    for i in [2, 5] {
+        sheared[i] = sheared[i].map(|p| p + Vector2::new(0.0, 50.0));
+    }
+    assert!(ViewMetrics::of(&sheared, 3, 2, [1000, 500]).unwrap().skew > 0.3);
+    // A missing outer corner: not measured.
+    let mut partial = corners;
+    partial[5] = None;
+    assert!(ViewMetrics::of(&partial, 3, 2, [1000, 500]).is_none());
+}
+
+#[test]
+fn a_board_kept_in_the_middle_is_told_to_go_to_the_corners() {
+    let spec = PoseSpec {
+        distance_m: (1.2, 1.6),
+        margin_px: 245.0,
+        ..PoseSpec::default()
+    };
+    let mut g = guide_with(&spec, 25, 3);
+    let s = g.status();
+    assert!(!s.good_enough, "{}", s.render());
+    for r in CORNER_REGIONS {
+        assert_eq!(s.regions[r], 0, "{}", s.render());
+    }
+    let text = s.render();
+    assert!(
+        text.contains("never reached the image's top-left corner, top-right corner, bottom-left corner and bottom-right corner"),
+        "{text}"
+    );
+    assert!(
+        text.contains("next: move the board into the top-left corner"),
+        "{text}"
+    );
+    assert!(s.uncertainty.is_some());
+}
+
+#[test]
+fn a_well_covered_camera_is_good_enough() {
+    let mut g = guide_with(&PoseSpec::default(), 30, 5);
+    let s = g.status();
+    let text = s.render();
+    assert!(s.good_enough, "{text}");
+    assert!(text.contains("good enough"), "{text}");
+    assert!(s.bars.iter().all(|b| b.progress > 0.5), "{text}");
+    assert_eq!(s.std_dev.len(), 9);
+}
+
+#[test]
+fn few_views_are_not_good_enough_and_bad_detections_do_not_count() {
+    let mut g = guide_with(&PoseSpec::default(), 4, 7);
+    assert!(!g.status().good_enough);
+    assert!(!g.add("short", vec![None; 3]));
+    let mut nan = vec![Some(Vector2::new(1.0, 1.0)); 54];
+    nan[0] = Some(Vector2::new(f64::NAN, 1.0));
+    assert!(!g.add("nan", nan));
+    assert_eq!(g.views(), 4);
+    let empty = Guide::new(
+        Board::new(9, 6, 0.03).unwrap(),
+        SIZE,
+        GuideOptions::default(),
+    )
+    .status();
+    assert_eq!(empty.next, "show the board to the camera");
+}
