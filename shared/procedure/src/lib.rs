@@ -32,7 +32,7 @@
 //! argument, so a test steps a simulated hour in milliseconds and a fault
 //! case is an exact, repeatable sequence of inputs.
 
-pub pub mod plan;
+pub mod plan;
 
 use std::collections::BTreeMap;
 
