@@ -57,6 +57,7 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
 
     let listeners: Vec<_> = ports.iter().map(AnyInput::listener).collect();
     let mut published = 0u64;
+    let mut guidance = Guidance::default();
     loop {
         if step.due() {
             let r = step.solve();
@@ -123,6 +124,9 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
                 }
             }
         }
+        if !step.solved() {
+            guidance.show(&rt, &mut step);
+        }
         rt.report_status(
             if step.solved() {
                 "solved"
@@ -133,6 +137,55 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
         );
     }
     Ok(())
+}
+
+/// Live coverage guidance in the terminal of `rigcal run`: per camera, the
+/// X, Y, size and skew bars (percent of ROS's required range) and, when it
+/// changes, the verdict or the next step as a line of the solver's log.
+#[derive(Default)]
+struct Guidance {
+    last: Option<Instant>,
+    /// How long the last update took: the next one waits at least 4x as
+    /// long, so the running calibrations never take more than a fifth of
+    /// the solver's time.
+    cost: Duration,
+    said: std::collections::BTreeMap<String, String>,
+}
+
+impl Guidance {
+    fn show(&mut self, rt: &Runtime, step: &mut SolverStep) {
+        let gap = (self.cost * 4).max(Duration::from_secs(2));
+        if self.last.is_some_and(|t| t.elapsed() < gap) {
+            return;
+        }
+        let t0 = Instant::now();
+        for (camera, s) in step.guidance() {
+            for b in &s.bars {
+                rt.report_bar(
+                    &format!("{camera}:{}", b.name),
+                    (b.progress * 100.0).round() as u64,
+                    100,
+                );
+            }
+            let line = if s.good_enough {
+                format!("good enough ({} views)", s.views)
+            } else {
+                format!("next: {}", s.next)
+            };
+            if self.said.get(&camera) != Some(&line) {
+                let unc = s.uncertainty.as_ref().map_or(String::new(), |u| {
+                    format!(
+                        ", projection uncertainty {:.2} px over 90% of the image",
+                        u.p90_px
+                    )
+                });
+                eprintln!("camera `{camera}`: {} views{unc}; {line}", s.views);
+                self.said.insert(camera, line);
+            }
+        }
+        self.cost = t0.elapsed();
+        self.last = Some(Instant::now());
+    }
 }
 
 fn wait_for_consumers(

@@ -5,6 +5,7 @@
 
 use std::collections::BTreeMap;
 
+use rigcal_guide::{Guide, GuideOptions, GuideStatus};
 use rigcal_math::calibrate::{CalibrationOptions, FixedParameters};
 use rigcal_math::Board;
 use rigcal_messages::Ack;
@@ -34,6 +35,9 @@ struct CameraState {
     views: usize,
     ended: bool,
     last_stamp: u64,
+    /// Live coverage guidance, made at the camera's first view (it needs
+    /// the image size).
+    guide: Option<Guide>,
 }
 
 /// A camera's result: the calibration.json document, or why not.
@@ -152,10 +156,36 @@ impl SolverStep {
                 }
             }
             Some(event) => {
-                if let Event::Corners { camera, .. } = event {
+                if let Event::Corners {
+                    camera,
+                    frame_seq,
+                    image_size,
+                    corners,
+                } = event
+                {
                     if let Some(cam) = self.cameras.get_mut(camera) {
                         cam.views += 1;
                         cam.last_stamp = cam.last_stamp.max(e.stamp_ns);
+                        let guide = cam.guide.get_or_insert_with(|| {
+                            Guide::new(
+                                self.board.clone(),
+                                *image_size,
+                                GuideOptions {
+                                    model: self.params.model,
+                                    min_corners: self.params.min_corners,
+                                    ..GuideOptions::default()
+                                },
+                            )
+                        });
+                        if guide.image_size() == *image_size {
+                            guide.add(
+                                &format!("{camera} frame {frame_seq}"),
+                                corners
+                                    .iter()
+                                    .map(|c| c.map(|[x, y]| nalgebra::Vector2::new(x, y)))
+                                    .collect(),
+                            );
+                        }
                     }
                 }
                 self.session.push(e.stamp_ns, event.clone());
@@ -176,6 +206,15 @@ impl SolverStep {
     /// True once [`SolverStep::solve`] ran.
     pub fn solved(&self) -> bool {
         self.solved
+    }
+
+    /// The live coverage guidance of every camera that has views, in id
+    /// order (each re-calibrates its views when new ones came in).
+    pub fn guidance(&mut self) -> Vec<(String, GuideStatus)> {
+        self.cameras
+            .iter_mut()
+            .filter_map(|(id, c)| Some((id.clone(), c.guide.as_mut()?.status())))
+            .collect()
     }
 
     /// Views taken so far for `camera`.

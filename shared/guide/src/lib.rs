@@ -147,7 +147,7 @@ impl Default for GuideOptions {
     fn default() -> Self {
         Self {
             model: CameraModel::Brown5,
-            good_enough_px: 0.75,
+            good_enough_px: 0.3,
             min_views: 10,
             min_corners: 6,
             grid: (8, 6),
@@ -410,10 +410,16 @@ impl Guide {
     fn gaps(&self, bars: &[Bar], solved: &Solved, good_enough: bool) -> (Vec<String>, String) {
         let mut gaps = Vec::new();
         let mut next = None;
+        // The image's very corners: the heat-map's corner cells (a region
+        // of the 3x3 split can hold corners without the board ever getting
+        // near the corner itself).
+        let (gc, gr) = (self.coverage.cols, self.coverage.rows);
+        let corner_cells = [0, gc - 1, (gr - 1) * gc, gr * gc - 1];
         let never: Vec<&str> = CORNER_REGIONS
             .iter()
-            .filter(|&&r| self.regions[r] == 0)
-            .map(|&r| REGION_NAMES[r])
+            .zip(corner_cells)
+            .filter(|&(&r, cell)| self.regions[r] == 0 || self.coverage.counts[cell] == 0)
+            .map(|(&r, _)| REGION_NAMES[r])
             .collect();
         if !self.views.is_empty() && !never.is_empty() {
             gaps.push(format!(

@@ -8,7 +8,7 @@ fn guide_with(spec: &PoseSpec, n: usize, seed: u64) -> Guide {
     let cam = default_camera();
     let mut r = rng(seed);
     let poses = board_poses(&mut r, &cam, SIZE, &board, spec, n);
-    let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.2);
+    let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.1);
     let mut g = Guide::new(board, SIZE, GuideOptions::default());
     for (i, v) in views.into_iter().enumerate() {
         assert!(g.add(&format!("v{i}"), v));
@@ -75,7 +75,7 @@ fn a_board_kept_in_the_middle_is_told_to_go_to_the_corners() {
 
 #[test]
 fn a_well_covered_camera_is_good_enough() {
-    let mut g = guide_with(&PoseSpec::default(), 30, 5);
+    let mut g = guide_with(&PoseSpec::default(), 60, 5);
     let s = g.status();
     let text = s.render();
     assert!(s.good_enough, "{text}");

@@ -36,8 +36,8 @@ pub mod plan;
 
 use std::collections::BTreeMap;
 
-pub use rigcal_guide::Coverage;
 pub use plan::{Plan, PlanError, PlannedView};
+pub use rigcal_guide::Coverage;
 use rigcal_pipeline::{FaultPolicy, SequencerParams};
 use serde::{Deserialize, Serialize};
 

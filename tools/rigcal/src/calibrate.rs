@@ -70,7 +70,7 @@ pub struct CalibrateArgs {
     pub inputs: Vec<PathBuf>,
 }
 
-fn parse_board_size(s: &str) -> Result<(usize, usize), String> {
+pub(crate) fn parse_board_size(s: &str) -> Result<(usize, usize), String> {
     let (a, b) = s
         .split_once(['x', 'X'])
         .ok_or_else(|| format!("'{s}' is not COLSxROWS (e.g. 9x6)"))?;
@@ -109,7 +109,7 @@ pub fn parse_length_m(s: &str) -> Result<f64, String> {
     Ok(v * scale)
 }
 
-fn parse_model(s: &str) -> Result<CameraModel, String> {
+pub(crate) fn parse_model(s: &str) -> Result<CameraModel, String> {
     s.parse()
 }
 

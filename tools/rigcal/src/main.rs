@@ -12,6 +12,7 @@ mod calibrate;
 mod check;
 mod convert;
 mod detect;
+mod guide;
 mod run;
 mod sim_rig;
 mod solve_session;
@@ -47,6 +48,8 @@ enum Command {
     SolveSession(solve_session::SolveSessionArgs),
     /// Serve a simulated lift rig over HTTP (for firmware developers and tests).
     SimRig(sim_rig::SimRigArgs),
+    /// Coverage guidance for a hand-held calibration: what is covered, how well the camera is known, where to put the board next.
+    Guide(guide::GuideArgs),
     /// Undistort images with a calibration (a stereo pair: rectified side by side).
     Undistort(undistort::UndistortArgs),
 }
@@ -69,6 +72,7 @@ fn main() -> ExitCode {
         Command::SolveSession(args) => solve_session::run(args),
         Command::SimRig(args) => sim_rig::run(args),
         Command::Undistort(args) => undistort::run(args),
+        Command::Guide(args) => guide::run(args),
     };
     match result {
         Ok(code) => code,

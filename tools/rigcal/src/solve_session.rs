@@ -26,7 +26,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use rigcal_detector::DetectorStep;
-use rigcal_messages::{FrameHeader, PixelFormat};
+use rigcal_messages::{Corners, FrameHeader, PixelFormat};
 use rigcal_pipeline::{NodeParams, PortType, SolverParams, DEPTH_STREAM};
 use rigcal_recording::{open_recording, ReplayItem};
 use rigcal_session::{solve, Intake, IntakeConfig, IntakeMessage, Scene, SessionAssembler};
@@ -139,6 +139,43 @@ fn setup(
     })
 }
 
+/// The corners of a recorded frame, found as the pipeline finds them: a raw
+/// frame as it is, a compressed image decoded to Gray8 as replay sends it
+/// (an unreadable image as an empty frame, which has no board, with a
+/// warning), both through the detector node's own step. `None` for items
+/// that are not frames. Depth frames are the caller's to leave out.
+pub fn detect_recorded(detector: &DetectorStep, item: &ReplayItem) -> Option<Corners> {
+    match item {
+        ReplayItem::Frame { header, pixels } => Some(detector.process(header, pixels)),
+        ReplayItem::CompressedFrame {
+            camera,
+            seq,
+            stamp_ns,
+            data,
+            ..
+        } => {
+            let gray = rigcal_imageio::decode_gray(data).unwrap_or_else(|e| {
+                eprintln!("skipping unreadable image {camera} frame {seq}: {e}");
+                rigcal_imageio::GrayBuffer {
+                    data: Vec::new(),
+                    width: 0,
+                    height: 0,
+                }
+            });
+            let header = FrameHeader::new(
+                *seq,
+                *stamp_ns,
+                *camera,
+                gray.width as u32,
+                gray.height as u32,
+                PixelFormat::Gray8,
+            );
+            Some(detector.process(&header, &gray.data))
+        }
+        _ => None,
+    }
+}
+
 /// Solves the recording and writes the result files.
 pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     let recording = rigcal_recording::session_recording(&args.recording)
@@ -203,37 +240,17 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
                         take(&mut asm, IntakeMessage::Depth(header, pixels));
                     }
                 } else if is_camera(id) && !args.recorded_corners {
-                    let corners = detector.process(header, pixels);
-                    take(&mut asm, IntakeMessage::Corners(&corners));
+                    if let Some(corners) = detect_recorded(&detector, item) {
+                        take(&mut asm, IntakeMessage::Corners(&corners));
+                    }
                 }
             }
-            ReplayItem::CompressedFrame {
-                camera,
-                seq,
-                stamp_ns,
-                data,
-                ..
-            } if is_camera(camera.as_str()) && !args.recorded_corners => {
-                // As replay sends it: decoded to Gray8, an unreadable image
-                // as an empty frame (which has no board).
-                let gray = rigcal_imageio::decode_gray(data).unwrap_or_else(|e| {
-                    eprintln!("skipping unreadable image {camera} frame {seq}: {e}");
-                    rigcal_imageio::GrayBuffer {
-                        data: Vec::new(),
-                        width: 0,
-                        height: 0,
-                    }
-                });
-                let header = FrameHeader::new(
-                    *seq,
-                    *stamp_ns,
-                    *camera,
-                    gray.width as u32,
-                    gray.height as u32,
-                    PixelFormat::Gray8,
-                );
-                let corners = detector.process(&header, &gray.data);
-                take(&mut asm, IntakeMessage::Corners(&corners));
+            ReplayItem::CompressedFrame { camera, .. }
+                if is_camera(camera.as_str()) && !args.recorded_corners =>
+            {
+                if let Some(corners) = detect_recorded(&detector, item) {
+                    take(&mut asm, IntakeMessage::Corners(&corners));
+                }
             }
             ReplayItem::Corners(c) if args.recorded_corners => {
                 take(&mut asm, IntakeMessage::Corners(c))

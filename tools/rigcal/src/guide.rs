@@ -1,0 +1,291 @@
+//! `rigcal guide`: coverage guidance for a hand-held calibration, from
+//! images, a corners.json or a recording.
+//!
+//! ```text
+//! rigcal guide --board 9x6 --square 30mm IMAGES_OR_DIRS...
+//! rigcal guide --corners corners.json
+//! rigcal guide --recording REC.mcap [--camera ID] [--recorded-corners]
+//! ```
+//!
+//! The views are taken in order, as a live camera would show them. Each
+//! time the advice changes, a line says so (`after N views: next: ...`);
+//! at the end each camera's whole status is printed: the X, Y, size and
+//! skew bars, the sensor heat-map, the standard deviations, and either
+//! "good enough" or the gaps and what to show next (see `rigcal-guide`).
+//! Live cameras come with the capture node; the pipeline's solver shows
+//! the same guidance during `rigcal run`.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use nalgebra::Vector2;
+use rigcal_detector::DetectorStep;
+use rigcal_guide::{Guide, GuideOptions};
+use rigcal_math::{Board, CameraModel};
+use rigcal_messages::PixelFormat;
+use rigcal_recording::{open_recording, ReplayItem};
+use rigcal_report::corners::CornersFile;
+
+use crate::calibrate::{parse_board_size, parse_length_m, parse_model};
+
+#[derive(clap::Args, Debug)]
+pub struct GuideArgs {
+    /// Images or directories of images, in the order they were taken.
+    pub inputs: Vec<PathBuf>,
+    /// Detected corners (what `rigcal detect --json` writes) instead of images.
+    #[arg(long)]
+    pub corners: Option<PathBuf>,
+    /// An MCAP recording (its frames are detected as the pipeline does).
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
+    /// With --recording: only this camera (default: every camera).
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// With --recording: use the recorded corner topics instead of detecting.
+    #[arg(long)]
+    pub recorded_corners: bool,
+    /// Inner corners of the chessboard, COLSxROWS (images; a recording's
+    /// own pipeline says it otherwise).
+    #[arg(long, value_parser = parse_board_size)]
+    pub board: Option<(usize, usize)>,
+    /// Square size with unit: 30mm, 3cm or 0.03m.
+    #[arg(long, value_parser = parse_length_m)]
+    pub square: Option<f64>,
+    /// The model the running calibration fits.
+    #[arg(long, default_value = "brown5", value_parser = parse_model)]
+    pub model: CameraModel,
+    /// Good enough once the projection uncertainty (1 sigma) is at most
+    /// this over 90% of the image, pixels.
+    #[arg(long, default_value_t = 0.3)]
+    pub good_enough_px: f64,
+    /// ... and at least this many views are in.
+    #[arg(long, default_value_t = 10)]
+    pub min_views: usize,
+    /// Print the status as JSON (one object per camera) instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One camera's guide and the advice said last.
+struct Camera {
+    guide: Guide,
+    said: String,
+}
+
+struct Guides {
+    board: Board,
+    options: GuideOptions,
+    cameras: BTreeMap<String, Camera>,
+}
+
+impl Guides {
+    fn add(
+        &mut self,
+        camera: &str,
+        name: &str,
+        size: [u32; 2],
+        corners: Vec<Option<Vector2<f64>>>,
+    ) {
+        let cam = self
+            .cameras
+            .entry(camera.to_string())
+            .or_insert_with(|| Camera {
+                guide: Guide::new(self.board.clone(), size, self.options.clone()),
+                said: String::new(),
+            });
+        if cam.guide.image_size() != size {
+            eprintln!(
+                "warning: {name}: {}x{} pixels, but camera {camera} started at {}x{}; not used",
+                size[0],
+                size[1],
+                cam.guide.image_size()[0],
+                cam.guide.image_size()[1]
+            );
+            return;
+        }
+        if !cam.guide.add(name, corners) {
+            return;
+        }
+        let s = cam.guide.status();
+        let line = if s.good_enough {
+            "good enough".to_string()
+        } else {
+            format!("next: {}", s.next)
+        };
+        if line != cam.said {
+            println!("{camera}: after {} views: {line}", s.views);
+            cam.said = line;
+        }
+    }
+}
+
+pub fn run(args: GuideArgs) -> anyhow::Result<ExitCode> {
+    let options = GuideOptions {
+        model: args.model,
+        good_enough_px: args.good_enough_px,
+        min_views: args.min_views,
+        ..GuideOptions::default()
+    };
+    let mut guides = match (&args.corners, &args.recording) {
+        (Some(_), Some(_)) => bail!("give --corners or --recording, not both"),
+        (Some(path), None) => {
+            let set = CornersFile::load(path)?;
+            let mut g = Guides {
+                board: set.board.clone(),
+                options,
+                cameras: BTreeMap::new(),
+            };
+            for v in set.views {
+                g.add("camera", &v.name, set.image_size, v.corners);
+            }
+            g
+        }
+        (None, Some(path)) => from_recording(&args, path, options)?,
+        (None, None) => from_images(&args, options)?,
+    };
+    if guides.cameras.is_empty() {
+        bail!("no view with enough of the board in the input");
+    }
+    if args.json {
+        let all: BTreeMap<&String, rigcal_guide::GuideStatus> = guides
+            .cameras
+            .iter_mut()
+            .map(|(id, c)| (id, c.guide.status()))
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&all)?);
+    } else {
+        for (id, c) in guides.cameras.iter_mut() {
+            println!("\n== camera {id}");
+            print!("{}", c.guide.status().render());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn board_of(args: &GuideArgs) -> anyhow::Result<Option<Board>> {
+    match (args.board, args.square) {
+        (Some((c, r)), Some(sq)) => Ok(Some(Board::new(c, r, sq)?)),
+        (Some((c, r)), None) => Ok(Some(Board::new(c, r, 0.03)?)),
+        (None, Some(_)) => bail!("--square needs --board"),
+        (None, None) => Ok(None),
+    }
+}
+
+fn from_images(args: &GuideArgs, options: GuideOptions) -> anyhow::Result<Guides> {
+    if args.inputs.is_empty() {
+        bail!("give image files or directories, --corners corners.json or --recording REC.mcap");
+    }
+    let Some(board) = board_of(args)? else {
+        bail!("guiding from images needs --board COLSxROWS (e.g. --board 9x6 --square 30mm)");
+    };
+    let files = crate::detect::expand_inputs(&args.inputs)?;
+    let detector = DetectorStep::new(board.cols() as u32, board.rows() as u32)?;
+    let mut g = Guides {
+        board,
+        options,
+        cameras: BTreeMap::new(),
+    };
+    for f in files {
+        let gray = match rigcal_imageio::read_gray(&f) {
+            Ok(g) => g,
+            Err(e) => {
+                eprintln!("warning: {}: {e}; skipped", f.display());
+                continue;
+            }
+        };
+        let header = rigcal_messages::FrameHeader::new(
+            0,
+            0,
+            rigcal_messages::CameraId::new("camera").unwrap_or_default(),
+            gray.width as u32,
+            gray.height as u32,
+            PixelFormat::Gray8,
+        );
+        let c = detector.process(&header, &gray.data);
+        let name = f.display().to_string();
+        g.add(
+            "camera",
+            &name,
+            [gray.width as u32, gray.height as u32],
+            points(&c),
+        );
+    }
+    Ok(g)
+}
+
+fn points(c: &rigcal_messages::Corners) -> Vec<Option<Vector2<f64>>> {
+    c.points()
+        .into_iter()
+        .map(|p| p.map(|(x, y)| Vector2::new(x, y)))
+        .collect()
+}
+
+fn from_recording(
+    args: &GuideArgs,
+    path: &std::path::Path,
+    options: GuideOptions,
+) -> anyhow::Result<Guides> {
+    let recording = rigcal_recording::session_recording(path).unwrap_or_else(|| path.to_path_buf());
+    let (info, mut stream) = open_recording(&recording)?;
+    let board = match board_of(args)? {
+        Some(b) => b,
+        None => {
+            let Some(text) = info.pipeline_toml.as_deref() else {
+                bail!(
+                    "{}: holds no pipeline to take the board from; give --board and --square",
+                    recording.display()
+                );
+            };
+            let p = rigcal_pipeline::parse(text, &recording)
+                .with_context(|| format!("{}: the recorded pipeline", recording.display()))?;
+            Board::new(
+                p.board.cols as usize,
+                p.board.rows as usize,
+                p.board.square_m,
+            )?
+        }
+    };
+    let detector = DetectorStep::new(board.cols() as u32, board.rows() as u32)?;
+    let mut g = Guides {
+        board,
+        options,
+        cameras: BTreeMap::new(),
+    };
+    let wanted = |id: &str| {
+        id != rigcal_pipeline::DEPTH_STREAM && args.camera.as_deref().is_none_or(|c| c == id)
+    };
+    for item in stream.by_ref() {
+        let item = item?;
+        let corners = match &item {
+            ReplayItem::Corners(c) if args.recorded_corners => Some((**c).clone()),
+            ReplayItem::Frame { header, .. }
+                if !args.recorded_corners && header.pixel_format() != Ok(PixelFormat::Depth16) =>
+            {
+                crate::solve_session::detect_recorded(&detector, &item)
+            }
+            ReplayItem::CompressedFrame { .. } if !args.recorded_corners => {
+                crate::solve_session::detect_recorded(&detector, &item)
+            }
+            _ => None,
+        };
+        let Some(c) = corners else { continue };
+        let id = c.camera_id.as_str().to_string();
+        if !wanted(&id) || c.is_end_of_stream() {
+            continue;
+        }
+        if (c.board_cols as usize, c.board_rows as usize) != (g.board.cols(), g.board.rows()) {
+            continue;
+        }
+        let name = format!("{id} frame {}", c.frame_seq);
+        g.add(&id, &name, [c.image_width, c.image_height], points(&c));
+    }
+    if let Some(d) = stream.damage() {
+        eprintln!(
+            "warning: {}: {d}; guided with the messages before it",
+            recording.display()
+        );
+    }
+    Ok(g)
+}
