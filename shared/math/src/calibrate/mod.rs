@@ -63,6 +63,7 @@ pub use crate::loss::RobustLoss;
 use lm::{levenberg_marquardt, Parameterization, SolverView};
 use outliers::reject_outliers;
 pub use outliers::OutlierRejection;
+pub use uncertainty::projection_uncertainty_px;
 
 /// The corners seen in one view: `board.corner_count()` entries, row-major,
 /// `None` where a corner was not seen.

@@ -42,17 +42,34 @@ impl Calibration {
     /// eigenvalue of `Sigma_u` (the worst direction), or `None` when the pixel
     /// cannot be unprojected.
     pub fn projection_uncertainty_px(&self, pixel: &Vector2<f64>) -> Option<f64> {
-        let ray = self.camera.unproject(pixel).ok()?;
-        if ray.z <= 0.0 {
-            return None;
-        }
-        let j = self.camera.project_with_jacobian(&(ray / ray.z))?;
-        let n = self.camera.model.param_len();
-        let jd = DMatrix::from_fn(2, n, |r, c| j.d_params[(r, c)]);
-        let s = &jd * &self.covariance * jd.transpose();
-        let m = nalgebra::Matrix2::new(s[(0, 0)], s[(0, 1)], s[(1, 0)], s[(1, 1)]);
-        Some(m.symmetric_eigenvalues().max().max(0.0).sqrt())
+        projection_uncertainty_px(&self.camera, &self.covariance, pixel)
     }
+}
+
+/// [`Calibration::projection_uncertainty_px`] for any camera and covariance
+/// of its parameter vector `[fx, fy, cx, cy, dist..]` (a calibration read
+/// back from its file, say): pixels, 1 sigma in the worst direction, of where
+/// the fixed viewing ray of `pixel` lands. `None` when the pixel cannot be
+/// unprojected or the covariance is not `param_len x param_len`; not finite
+/// (or 0) when the covariance is not (a singular one).
+pub fn projection_uncertainty_px(
+    camera: &Camera,
+    covariance: &DMatrix<f64>,
+    pixel: &Vector2<f64>,
+) -> Option<f64> {
+    let n = camera.model.param_len();
+    if covariance.nrows() != n || covariance.ncols() != n {
+        return None;
+    }
+    let ray = camera.unproject(pixel).ok()?;
+    if ray.z <= 0.0 {
+        return None;
+    }
+    let j = camera.project_with_jacobian(&(ray / ray.z))?;
+    let jd = DMatrix::from_fn(2, n, |r, c| j.d_params[(r, c)]);
+    let s = &jd * covariance * jd.transpose();
+    let m = nalgebra::Matrix2::new(s[(0, 0)], s[(0, 1)], s[(1, 0)], s[(1, 1)]);
+    Some(m.symmetric_eigenvalues().max().max(0.0).sqrt())
 }
 
 /// Covariance of the full parameter vector `[fx, fy, cx, cy, dist..]` and
