@@ -32,4 +32,6 @@ pub use config::{
 pub use depth::{sample_depth16, DepthPairing, MAX_PENDING_CORNERS, MAX_PENDING_DEPTH};
 pub use events::Event;
 pub use intake::{Entry, Intake, IntakeConfig, IntakeMessage, Taken};
-pub use solve::{solve, SessionResult};
+pub use solve::{
+    solve, BoardPose, BoardSummary, PlanarSummary, SceneSummary, SessionResult, StationSummary,
+};

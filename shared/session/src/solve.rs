@@ -27,17 +27,160 @@ pub struct SessionResult {
     pub notes: Vec<String>,
     /// Cameras whose intrinsics failed, and why (they have no file).
     pub failed: BTreeMap<String, String>,
+    /// Where the session happened (summary.json's `scene`): the rig, the
+    /// stations the robot stopped at and the board poses; `None` without a
+    /// `[scene]` or without views of the reference camera.
+    pub scene: Option<SceneSummary>,
+}
+
+/// summary.json's `scene`: what a top-down or side view of the session
+/// needs, in the `map` frame (metres; `T_a_b` maps b-points into a, 4x4
+/// row-major).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SceneSummary {
+    /// The camera whose views placed the stations (`camera_<id>`): the one
+    /// whose base extrinsics the methods estimate.
+    pub reference: String,
+    /// The rig's pose on the map.
+    pub map_from_rig: [[f64; 4]; 4],
+    /// The board: inner corners and square size.
+    pub board: BoardSummary,
+    /// Every stop of the robot with a view of the reference camera, in
+    /// stamp order.
+    pub stations: Vec<StationSummary>,
+    /// The board's pose on the map at each distinct lift height of those
+    /// views (rounded to the millimetre), lowest first.
+    pub board_poses: Vec<BoardPose>,
+}
+
+/// The board of [`SceneSummary::board`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BoardSummary {
+    /// Inner corners per row.
+    pub cols: usize,
+    /// Inner corners per column.
+    pub rows: usize,
+    /// Square side, metres.
+    pub square_m: f64,
+}
+
+/// One stop of the robot ([`SceneSummary::stations`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StationSummary {
+    /// The station's index (a stop of the robot; in-place turns are new
+    /// stations).
+    pub station: usize,
+    /// The waypoint it was at.
+    pub waypoint: usize,
+    /// The measured (localization) base pose: metres on the map floor and
+    /// heading in degrees, counter-clockwise from the map's x axis.
+    pub map_from_base: PlanarSummary,
+    /// Views of the reference camera taken there.
+    pub views: usize,
+    /// Their lift heights, metres, rounded to the millimetre, distinct,
+    /// lowest first.
+    pub lift_heights_m: Vec<f64>,
+}
+
+/// A planar pose: `x_m`, `y_m` on the map floor, `yaw_deg` about the vertical.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PlanarSummary {
+    /// Metres along the map's x axis.
+    pub x_m: f64,
+    /// Metres along the map's y axis.
+    pub y_m: f64,
+    /// Heading, degrees, counter-clockwise from the map's x axis.
+    pub yaw_deg: f64,
+}
+
+/// The board on the map at one lift height ([`SceneSummary::board_poses`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BoardPose {
+    /// The lift's measured height, metres, rounded to the millimetre.
+    pub lift_height_m: f64,
+    /// `T_map_board` at that height, from the rig geometry.
+    pub map_from_board: [[f64; 4]; 4],
+}
+
+/// The distinct heights of `v` to the millimetre (measured heights differ
+/// by the lift's noise), lowest first.
+fn distinct_sorted(v: Vec<f64>) -> Vec<f64> {
+    let mut v: Vec<f64> = v
+        .into_iter()
+        .map(|h| (h * 1e3).round() / 1e3 + 0.0)
+        .collect();
+    v.sort_by(f64::total_cmp);
+    v.dedup();
+    v
+}
+
+impl SceneSummary {
+    fn new(
+        scene: &Scene,
+        reference: &str,
+        views: &[rigcal_math::extrinsics::ExtrinsicView],
+    ) -> Self {
+        let mut stations: Vec<StationSummary> = Vec::new();
+        let mut heights = Vec::new();
+        for v in views {
+            heights.push(v.lift_height_m);
+            match stations.iter_mut().find(|s| s.station == v.station) {
+                Some(s) => {
+                    s.views += 1;
+                    s.lift_heights_m.push(v.lift_height_m);
+                }
+                None => stations.push(StationSummary {
+                    station: v.station,
+                    waypoint: v.waypoint,
+                    map_from_base: PlanarSummary {
+                        x_m: v.map_from_base.x,
+                        y_m: v.map_from_base.y,
+                        yaw_deg: v.map_from_base.yaw.to_degrees(),
+                    },
+                    views: 1,
+                    lift_heights_m: vec![v.lift_height_m],
+                }),
+            }
+        }
+        for s in &mut stations {
+            s.lift_heights_m = distinct_sorted(std::mem::take(&mut s.lift_heights_m));
+        }
+        let b = &scene.board;
+        Self {
+            reference: frame_name(reference),
+            map_from_rig: rigcal_report::extrinsics::matrix_of(&scene.rig.map_from_rig),
+            board: BoardSummary {
+                cols: b.cols(),
+                rows: b.rows(),
+                square_m: b.square_m(),
+            },
+            stations,
+            board_poses: distinct_sorted(heights)
+                .into_iter()
+                .map(|h| BoardPose {
+                    lift_height_m: h,
+                    map_from_board: rigcal_report::extrinsics::matrix_of(
+                        &scene.rig.map_from_board(h),
+                    ),
+                })
+                .collect(),
+        }
+    }
 }
 
 impl SessionResult {
     /// The run's summary document (`summary.json`): every extrinsic, every
-    /// method that could not run and why, and the notes.
+    /// method that could not run and why, the notes, and (with a scene) the
+    /// `scene` the session happened in.
     pub fn summary_json(&self) -> String {
-        let summary = serde_json::json!({
+        let mut summary = serde_json::json!({
             "extrinsics": self.extrinsics,
             "extrinsics_skipped": self.skipped,
             "notes": self.notes,
         });
+        if let Some(scene) = &self.scene {
+            summary["scene"] = serde_json::to_value(scene).expect("a scene always serializes");
+        }
         serde_json::to_string_pretty(&summary).expect("a summary always serializes") + "\n"
     }
 }
@@ -104,8 +247,13 @@ pub fn solve(
             skipped,
             notes,
             failed,
+            scene: None,
         };
     };
+    let scene_summary = scene.and_then(|s| {
+        let views = &assembled.cameras.get(&reference)?.views;
+        (!views.is_empty()).then(|| SceneSummary::new(s, &reference, views))
+    });
     let mut per_camera: BTreeMap<String, Vec<ExtrinsicEntry>> = BTreeMap::new();
     let child = frame_name(&reference);
     if scene.is_none() && cameras.contains_key(&reference) {
@@ -274,6 +422,7 @@ pub fn solve(
         skipped,
         notes,
         failed,
+        scene: scene_summary,
     }
 }
 
