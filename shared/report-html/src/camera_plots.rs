@@ -29,6 +29,15 @@ fn image_plot_size([w, h]: [u32; 2]) -> (u32, u32) {
     (PLOT_W, inner_h as u32 + 112)
 }
 
+/// A magnification for people: `50`, `0.5`.
+fn times(s: f64) -> String {
+    if s >= 1.0 {
+        format!("{s:.0}")
+    } else {
+        short(s)
+    }
+}
+
 /// `1, 2, 5 x 10^k` at or below `v` (> 0).
 fn nice_below(v: f64) -> f64 {
     if !(v > 0.0 && v.is_finite()) {
@@ -85,13 +94,13 @@ pub(crate) fn plots(
         let mut norms: Vec<f64> = residuals.iter().map(|(_, d)| d[0].hypot(d[1])).collect();
         norms.sort_by(f64::total_cmp);
         let p99 = percentile(&norms, 0.99).max(1e-6);
-        let scale = nice_below(0.05 * camera.image_size[0] as f64 / p99);
-        let reference_px = nice_below(percentile(&norms, 0.9).max(1e-6));
+        let scale = nice_below(0.08 * camera.image_size[0] as f64 / p99);
+        let reference_px = nice_below(p99);
         let caption = format!(
             "Every used corner's residual (observed minus projected position), {} corners of {} views, drawn from where the corner was seen and magnified {}x; the black arrow at the top right is a {} px residual at the same scale. Random directions are noise; a pattern (a swirl, all outwards at the edges, one region pointing one way) means the model or the corners are off there.",
             residuals.len(),
             camera.residuals.len(),
-            short(scale),
+            times(scale),
             short(reference_px)
         );
         let size = image_plot_size(camera.image_size);
@@ -160,10 +169,13 @@ pub(crate) fn plots(
                 let below = vals.iter().filter(|v| **v < GOOD_UNCERTAINTY_PX).count();
                 let centre = projection_uncertainty_px(cam, cov, &Vector2::new(cam.cx, cam.cy));
                 let caption = format!(
-                    "1-sigma uncertainty of where a fixed viewing ray lands in the image (pixels, worst direction), from the intrinsics covariance through the {} model's Jacobian (J Sigma J^T); pose and corner noise are not included. Inside the red outline it is below {} px ({:.0}% of the image). At the principal point: {} px; worst: {} px.",
+                    "1-sigma uncertainty of where a fixed viewing ray lands in the image (pixels, worst direction), from the intrinsics covariance through the {} model's Jacobian (J Sigma J^T); pose and corner noise are not included. {} At the principal point: {} px; worst: {} px.",
                     camera.model,
-                    GOOD_UNCERTAINTY_PX,
-                    100.0 * below as f64 / vals.len() as f64,
+                    if below == 0 {
+                        format!("Nowhere is it below {GOOD_UNCERTAINTY_PX} px, so there is no red outline; the white outline encloses the area below 1 px.")
+                    } else {
+                        format!("Inside the red outline it is below {GOOD_UNCERTAINTY_PX} px ({:.0}% of the image), inside the white one below 1 px.", 100.0 * below as f64 / vals.len() as f64)
+                    },
                     centre.map_or("-".into(), |c| format!("{c:.3}")),
                     format_args!("{:.3}", vals.iter().cloned().fold(0.0, f64::max))
                 );
@@ -191,7 +203,7 @@ pub(crate) fn plots(
                 if arrow_scale == 1.0 {
                     " (true length)".to_string()
                 } else {
-                    format!(", drawn at {}x their length", short(arrow_scale))
+                    format!(", drawn at {}x their length", times(arrow_scale))
                 },
                 max
             );
@@ -215,7 +227,11 @@ fn residual_vectors(
     reference_px: f64,
 ) -> DrawResult {
     let (main, _) = root.split_horizontally(PLOT_W - BAR_W);
-    let (mut chart, plane) = image_chart(&main, "Residual vectors (magnified)", camera.image_size)?;
+    let (mut chart, plane) = image_chart(
+        &main,
+        &format!("Residual vectors, magnified {}x", times(scale)),
+        camera.image_size,
+    )?;
     let colour = RGBColor(31, 90, 180);
     chart.draw_series(residuals.iter().map(|(p, d)| {
         let a = plane.at(p[0], p[1]);
@@ -229,9 +245,9 @@ fn residual_vectors(
     )?;
     let [w, _] = camera.image_size;
     let len = scale * reference_px;
-    let y = plane.at(0.0, 0.05 * camera.image_size[1] as f64).1;
-    let x1 = w as f64 * 0.97;
-    let x0 = x1 - len;
+    let y = plane.at(0.0, 0.04 * camera.image_size[1] as f64).1;
+    let x0 = w as f64 * 0.80;
+    let x1 = x0 + len;
     for seg in arrow((x0, y), (x1, y), len.min(w as f64 * 0.015)) {
         chart.draw_series(std::iter::once(PathElement::new(
             seg,
@@ -239,8 +255,11 @@ fn residual_vectors(
         )))?;
     }
     chart.draw_series(std::iter::once(Text::new(
-        format!("{} px x {}", short(reference_px), short(scale)),
-        (x0, y - 0.02 * camera.image_size[1] as f64),
+        format!("= {} px residual", short(reference_px)),
+        (
+            x1 + 0.01 * w as f64,
+            y + 0.015 * camera.image_size[1] as f64,
+        ),
         (SANS, 14),
     )))?;
     Ok(())
@@ -377,7 +396,7 @@ fn coverage(root: &Area, camera: &CameraResult, residuals: &[([f64; 2], [f64; 2]
                 )
             }),
     )?;
-    colour_bar(&bar, 0.0, max, "corners per cell")?;
+    colour_bar(&bar, 0.0, max, "corners per cell", false)?;
     Ok(())
 }
 
@@ -412,13 +431,15 @@ pub(crate) fn uncertainty_grid(
 fn uncertainty(root: &Area, camera: &CameraResult, grid: &UncertaintyGrid) -> DrawResult {
     let [w, h] = camera.image_size;
     let (cw, ch) = (w as f64 / grid.cols as f64, h as f64 / grid.rows as f64);
-    let max = grid
-        .values
-        .iter()
-        .flatten()
-        .cloned()
-        .fold(0.0, f64::max)
-        .max(1e-9);
+    let vals = || grid.values.iter().flatten().cloned();
+    // A log colour scale: the corners are often 100x worse than the centre,
+    // and a linear scale would paint the middle one flat colour.
+    let hi = vals().fold(0.0, f64::max).max(1e-9).log10();
+    let lo = vals()
+        .fold(f64::INFINITY, f64::min)
+        .max(1e-9)
+        .log10()
+        .min(hi - 0.5);
     let (main, bar) = root.split_horizontally(PLOT_W - BAR_W);
     let (mut chart, plane) =
         image_chart(&main, "Projection uncertainty, 1 sigma", camera.image_size)?;
@@ -430,62 +451,87 @@ fn uncertainty(root: &Area, camera: &CameraResult, grid: &UncertaintyGrid) -> Dr
     };
     chart.draw_series((0..grid.rows * grid.cols).map(|i| {
         let colour = match grid.values[i] {
-            Some(v) => viridis(v / max),
+            Some(v) => viridis((v.max(1e-9).log10() - lo) / (hi - lo)),
             None => RGBColor(200, 200, 200),
         };
         Rectangle::new(cell(i % grid.cols, i / grid.cols), colour.filled())
     }))?;
-    // The outline: every cell edge between a cell below the threshold and
-    // one that is not (or the image border next to one below).
-    let good = |c: isize, r: isize| {
-        c >= 0
-            && r >= 0
-            && (c as usize) < grid.cols
-            && (r as usize) < grid.rows
-            && grid.values[r as usize * grid.cols + c as usize]
-                .is_some_and(|v| v < GOOD_UNCERTAINTY_PX)
-    };
-    let mut edges = Vec::new();
-    for r in 0..grid.rows as isize {
-        for c in 0..grid.cols as isize {
-            if !good(c, r) {
-                continue;
-            }
-            let (x0, x1) = (c as f64 * cw, (c + 1) as f64 * cw);
-            let (y0, y1) = (r as f64 * ch, (r + 1) as f64 * ch);
-            if !good(c - 1, r) {
-                edges.push(vec![plane.at(x0, y0), plane.at(x0, y1)]);
-            }
-            if !good(c + 1, r) {
-                edges.push(vec![plane.at(x1, y0), plane.at(x1, y1)]);
-            }
-            if !good(c, r - 1) {
-                edges.push(vec![plane.at(x0, y0), plane.at(x1, y0)]);
-            }
-            if !good(c, r + 1) {
-                edges.push(vec![plane.at(x0, y1), plane.at(x1, y1)]);
-            }
+    let mut outlined = false;
+    for (limit, colour) in [(GOOD_UNCERTAINTY_PX, RED), (1.0, WHITE)] {
+        let edges = outline(grid, limit, &plane, cw, ch);
+        if edges.is_empty() {
+            continue;
         }
-    }
-    if !edges.is_empty() {
+        outlined = true;
         chart
             .draw_series(
                 edges
                     .into_iter()
-                    .map(|e| PathElement::new(e, RED.stroke_width(3))),
+                    .map(move |e| PathElement::new(e, colour.stroke_width(3))),
             )?
-            .label(format!("below {GOOD_UNCERTAINTY_PX} px inside"))
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(3)));
+            .label(format!("below {limit} px inside"))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(3))
+            });
+    }
+    if outlined {
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
+            .background_style(RGBColor(150, 150, 150).mix(0.9))
             .border_style(BLACK.mix(0.3))
             .label_font((SANS, 14))
             .draw()?;
     }
-    colour_bar(&bar, 0.0, max, "uncertainty (pixels, 1 sigma)")?;
+    colour_bar(
+        &bar,
+        lo,
+        hi,
+        "uncertainty (pixels, 1 sigma, log scale)",
+        true,
+    )?;
     Ok(())
+}
+
+/// Every cell edge between a cell below `limit` and one that is not (or the
+/// image border next to one below), in chart coordinates.
+fn outline(
+    grid: &UncertaintyGrid,
+    limit: f64,
+    plane: &crate::draw::ImagePlane,
+    cw: f64,
+    ch: f64,
+) -> Vec<Vec<(f64, f64)>> {
+    let below = |c: isize, r: isize| {
+        c >= 0
+            && r >= 0
+            && (c as usize) < grid.cols
+            && (r as usize) < grid.rows
+            && grid.values[r as usize * grid.cols + c as usize].is_some_and(|v| v < limit)
+    };
+    let mut edges = Vec::new();
+    for r in 0..grid.rows as isize {
+        for c in 0..grid.cols as isize {
+            if !below(c, r) {
+                continue;
+            }
+            let (x0, x1) = (c as f64 * cw, (c + 1) as f64 * cw);
+            let (y0, y1) = (r as f64 * ch, (r + 1) as f64 * ch);
+            if !below(c - 1, r) {
+                edges.push(vec![plane.at(x0, y0), plane.at(x0, y1)]);
+            }
+            if !below(c + 1, r) {
+                edges.push(vec![plane.at(x1, y0), plane.at(x1, y1)]);
+            }
+            if !below(c, r - 1) {
+                edges.push(vec![plane.at(x0, y0), plane.at(x1, y0)]);
+            }
+            if !below(c, r + 1) {
+                edges.push(vec![plane.at(x0, y1), plane.at(x1, y1)]);
+            }
+        }
+    }
+    edges
 }
 
 /// Per grid cell centre: actual pixel minus the pinhole pixel of its ray
@@ -516,23 +562,13 @@ fn distortion_field(
     out
 }
 
-/// Magnification that makes the longest arrow about 6% of the width (1 when
-/// it already is that long or longer: then arrows are shortened).
+/// The `1, 2, 5 x 10^k` magnification that makes the longest arrow at most
+/// about 6% of the width (below 1: arrows are shortened).
 fn arrow_scale(max: f64, [w, _]: [u32; 2]) -> f64 {
     if max <= 0.0 {
         return 1.0;
     }
-    let s = 0.06 * w as f64 / max;
-    if s >= 1.0 {
-        nice_below(s)
-    } else {
-        1.0 / nice_below(1.0 / s).max(1.0)
-            / if (1.0 / s) > nice_below(1.0 / s) {
-                2.0
-            } else {
-                1.0
-            }
-    }
+    nice_below(0.06 * w as f64 / max)
 }
 
 fn distortion(
@@ -599,7 +635,7 @@ fn distortion(
         .border_style(BLACK.mix(0.3))
         .label_font((SANS, 14))
         .draw()?;
-    colour_bar(&bar, 0.0, max, "distortion (pixels)")?;
+    colour_bar(&bar, 0.0, max, "distortion (pixels)", false)?;
     Ok(())
 }
 

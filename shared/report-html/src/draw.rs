@@ -99,8 +99,9 @@ pub(crate) fn viridis(t: f64) -> RGBColor {
     RGBColor(lerp(a.0, b.0), lerp(a.1, b.1), lerp(a.2, b.2))
 }
 
-/// A vertical colour bar for values `lo..hi` (viridis), labelled `label`.
-pub(crate) fn colour_bar(area: &Area, lo: f64, hi: f64, label: &str) -> DrawResult {
+/// A vertical colour bar for values `lo..hi` (viridis), labelled `label`;
+/// with `log`, `lo..hi` are log10 of the values (ticks show the values).
+pub(crate) fn colour_bar(area: &Area, lo: f64, hi: f64, label: &str, log: bool) -> DrawResult {
     let hi = if hi > lo { hi } else { lo + 1.0 };
     let mut chart = ChartBuilder::on(area)
         .margin_top(50)
@@ -115,7 +116,13 @@ pub(crate) fn colour_bar(area: &Area, lo: f64, hi: f64, label: &str) -> DrawResu
         .disable_x_axis()
         .y_desc(label)
         .y_labels(8)
-        .y_label_formatter(&|v| short(*v))
+        .y_label_formatter(&|v| {
+            if log {
+                short(10f64.powf(*v))
+            } else {
+                short(*v)
+            }
+        })
         .label_style((SANS, 13))
         .axis_desc_style((SANS, 14))
         .draw()?;
@@ -134,7 +141,7 @@ pub(crate) fn colour_bar(area: &Area, lo: f64, hi: f64, label: &str) -> DrawResu
 /// A number for a tick label: few digits, no trailing noise.
 pub(crate) fn short(v: f64) -> String {
     let a = v.abs();
-    if a == 0.0 {
+    if a < 1e-9 {
         "0".into()
     } else if a >= 100.0 {
         format!("{v:.0}")
@@ -148,15 +155,14 @@ pub(crate) fn short(v: f64) -> String {
 }
 
 /// A chart over the image plane `0..width x 0..height` pixels, y down as in
-/// the image (the chart's y is flipped: use [`ImagePlane::at`]).
-pub(crate) struct ImagePlane {
-    pub height: f64,
-}
+/// the image: the chart's y is `-v` (labelled `v`), so ticks fall on round
+/// pixel rows; use [`ImagePlane::at`].
+pub(crate) struct ImagePlane;
 
 impl ImagePlane {
     /// Chart coordinates of image pixel `(u, v)`.
     pub fn at(&self, u: f64, v: f64) -> (f64, f64) {
-        (u, self.height - v)
+        (u, -v)
     }
 }
 
@@ -173,19 +179,19 @@ pub(crate) fn image_chart<'a, 'b>(
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(56)
-        .build_cartesian_2d(0.0..w, 0.0..h)?;
+        .build_cartesian_2d(0.0..w, -h..0.0)?;
     chart
         .configure_mesh()
         .light_line_style(WHITE.mix(0.0))
         .bold_line_style(BLACK.mix(0.08))
         .x_desc("u (pixels, right)")
         .y_desc("v (pixels, down)")
-        .y_label_formatter(&|v| format!("{:.0}", h - v))
+        .y_label_formatter(&|v| format!("{:.0}", -v + 0.0))
         .x_label_formatter(&|v| format!("{v:.0}"))
         .label_style((SANS, 13))
         .axis_desc_style((SANS, 14))
         .draw()?;
-    Ok((chart, ImagePlane { height: h }))
+    Ok((chart, ImagePlane))
 }
 
 /// Line segments of an arrow from `a` to `b` (chart coordinates): the shaft

@@ -76,7 +76,7 @@ pub(crate) fn plots(session: &SessionInput, plot_dir: &Path) -> Result<Vec<Plot>
     );
     if !scene.stations.is_empty() || !scene.board_poses.is_empty() {
         let caption = format!(
-            "The session on the map, seen from above (metres): the lift rig, the board at each of its {} lift height(s), the {} station(s) the robot stopped at (dot: base origin as localization measured it, line: heading; colour: waypoint) and {placed} (orange dot, line: its optical axis).",
+            "The session on the map, seen from above (metres): the lift rig, the board at each of its {} lift height(s), the {} station(s) the robot stopped at (dot: base origin as localization measured it, line: heading; colour: waypoint) and {placed} (black dot, line: its optical axis).",
             scene.board_poses.len(),
             scene.stations.len()
         );
@@ -136,7 +136,7 @@ pub(crate) fn plots(session: &SessionInput, plot_dir: &Path) -> Result<Vec<Plot>
             ),
         ] {
             let caption = format!(
-                "Where each method puts the {} camera's optical centre in the base frame ({what}, millimetres), with its 1-sigma ellipse (from the entry's 6x6 covariance, or its per-axis standard deviations where it has none). Estimates: {list}.",
+                "Where each method puts the {} camera's optical centre in the base frame ({what}, millimetres), with its 1-sigma ellipse (from the entry's 6x6 covariance, or its per-axis standard deviations where it has none); estimates that coincide are drawn wider first, so both show. Estimates: {list}.",
                 scene.reference
             );
             let png = render(&plot_dir.join(name), (PLOT_W, PLOT_H), |root| {
@@ -271,10 +271,10 @@ fn scene_top(root: &Area, scene: &SceneInput, placement: Option<&ExtrinsicEntry>
                 (rig.translation.x - 0.05, rig.translation.y - 0.05),
                 (rig.translation.x + 0.05, rig.translation.y + 0.05),
             ],
-            BLACK.filled(),
+            BLACK.stroke_width(2),
         )))?
-        .label("lift rig")
-        .legend(|(x, y)| Rectangle::new([(x + 3, y - 5), (x + 13, y + 5)], BLACK.filled()));
+        .label("lift rig (its origin)")
+        .legend(|(x, y)| Rectangle::new([(x + 3, y - 5), (x + 13, y + 5)], BLACK.stroke_width(2)));
     let green = RGBColor(0, 128, 0);
     chart
         .draw_series(boards.iter().map(|(_, c)| {
@@ -313,11 +313,11 @@ fn scene_top(root: &Area, scene: &SceneInput, placement: Option<&ExtrinsicEntry>
                     colour.filled(),
                 )
             }))?
-            .label(format!("waypoint {w}: base at its stations"))
+            .label(format!("waypoint {w}: base origin and heading"))
             .legend(move |(x, y)| Circle::new((x + 8, y), 4, colour.filled()));
     }
     if let Some(e) = placement {
-        let orange = RGBColor(255, 140, 0);
+        let orange = BLACK;
         chart.draw_series(cameras.iter().map(|(c, z)| {
             PathElement::new(vec![(c.x, c.y), (z.x, z.y)], orange.stroke_width(1))
         }))?;
@@ -470,7 +470,7 @@ fn scene_side(root: &Area, scene: &SceneInput, placement: Option<&ExtrinsicEntry
         .label("base origin at each station (colour: waypoint)")
         .legend(|(x, y)| Circle::new((x + 8, y), 4, waypoint_colour(0).filled()));
     if let Some(e) = placement {
-        let orange = RGBColor(255, 140, 0);
+        let orange = BLACK;
         for c in &cameras {
             for (_, b) in &boards {
                 let centre = Point3::from((b[0].coords + b[2].coords) * 0.5);
@@ -594,8 +594,11 @@ fn mount_view(
         .label_style((SANS, 13))
         .axis_desc_style((SANS, 14))
         .draw()?;
-    for (e, p) in mounts.iter().zip(&pts) {
+    for (k, (e, p)) in mounts.iter().zip(&pts).enumerate() {
         let colour = method_colour(&e.method);
+        // Earlier methods wider, so coinciding estimates (fused is se3
+        // without turns) both show.
+        let width = 2 + 2 * (mounts.len() - 1 - k) as u32;
         let sd = p.2.map(|c| {
             let cov = [[c[(i, i)], c[(i, j)]], [c[(j, i)], c[(j, j)]]];
             (cov, c[(i, i)].max(0.0).sqrt(), c[(j, j)].max(0.0).sqrt())
@@ -603,14 +606,14 @@ fn mount_view(
         if let Some((cov, _, _)) = sd {
             chart.draw_series(std::iter::once(PathElement::new(
                 ellipse((p.0, p.1), cov),
-                colour.stroke_width(2),
+                colour.stroke_width(width),
             )))?;
         }
         chart
             .draw_series(std::iter::once(Cross::new(
                 (p.0, p.1),
-                6,
-                colour.stroke_width(2),
+                4 + 2 * width as i32,
+                colour.stroke_width(width),
             )))?
             .label(match sd {
                 Some((_, a, b)) => format!("{}: sd {:.1} x {:.1} mm", e.method, a, b),
