@@ -12,6 +12,7 @@ mod calibrate;
 mod check;
 mod convert;
 mod detect;
+mod report;
 mod run;
 mod sim_rig;
 mod solve_session;
@@ -46,6 +47,8 @@ enum Command {
     SolveSession(solve_session::SolveSessionArgs),
     /// Serve a simulated lift rig over HTTP (for firmware developers and tests).
     SimRig(sim_rig::SimRigArgs),
+    /// Write report.html (plots embedded, and as PNGs) for a result directory.
+    Report(report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
         Command::Synth(args) => synth::run(args),
         Command::SolveSession(args) => solve_session::run(args),
         Command::SimRig(args) => sim_rig::run(args),
+        Command::Report(args) => report::run(args),
     };
     match result {
         Ok(code) => code,
