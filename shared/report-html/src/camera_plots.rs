@@ -144,7 +144,7 @@ pub(crate) fn plots(
     if !camera.views.is_empty() {
         let removed = camera.views.iter().filter(|v| !v.used).count();
         let caption = format!(
-            "RMS reprojection error of each of the {} input views, in input order (blue: used). {} view(s) not used are marked red: a red bar is a view removed as an outlier, at its RMS when it was removed; a red triangle is a view that never entered the solve (see the list of removed views). The dashed line is the overall RMS.",
+            "RMS reprojection error of each of the {} input views, in input order (blue: used). A red triangle marks each of the {} view(s) not used, with a red bar at its RMS when it was removed as an outlier (none for a view that never entered the solve; the list of removed views says why). The dashed line is the overall RMS.",
             camera.views.len(),
             removed
         );

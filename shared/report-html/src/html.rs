@@ -224,7 +224,7 @@ fn camera(h: &mut String, c: &CameraResult, plots: &[Plot]) {
         for (n, v) in names.iter().zip(cam.params()) {
             let s = c.std_dev.iter().find(|(k, _)| k == n).and_then(|(_, s)| *s);
             let unit = if ["fx", "fy", "cx", "cy"].contains(n) {
-                " px"
+                " (px)"
             } else {
                 ""
             };
