@@ -154,7 +154,10 @@ fn check_page(exe: &Path, sb: &Sandbox, tag: &str, page: &Path) -> PathBuf {
         .to_rgb8();
     // Not blank: text and tables (grey) cover a good part of it, and the
     // first plots' data (colour) shows.
-    let inked = img.pixels().filter(|p| p.0.iter().any(|c| *c < 200)).count();
+    let inked = img
+        .pixels()
+        .filter(|p| p.0.iter().any(|c| *c < 200))
+        .count();
     let coloured = coloured_pixels(&img);
     assert!(
         inked > img.width() as usize * img.height() as usize / 50 && coloured > 2000,
