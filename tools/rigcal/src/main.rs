@@ -13,6 +13,7 @@ mod check;
 mod convert;
 mod detect;
 mod guide;
+mod report;
 mod run;
 mod sim_rig;
 mod solve_session;
@@ -52,6 +53,8 @@ enum Command {
     Guide(guide::GuideArgs),
     /// Undistort images with a calibration (a stereo pair: rectified side by side).
     Undistort(undistort::UndistortArgs),
+    /// Write report.html (plots embedded, and as PNGs) for a result directory.
+    Report(report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -73,6 +76,7 @@ fn main() -> ExitCode {
         Command::SimRig(args) => sim_rig::run(args),
         Command::Undistort(args) => undistort::run(args),
         Command::Guide(args) => guide::run(args),
+        Command::Report(args) => report::run(args),
     };
     match result {
         Ok(code) => code,
