@@ -39,6 +39,11 @@ pub enum MathError {
     /// the message says which.
     #[error("invalid camera: {0}")]
     InvalidCamera(String),
+    /// A stereo pair that cannot be rectified (zero baseline, empty image,
+    /// a rectification without a finite camera matrix); the message says
+    /// which.
+    #[error("cannot rectify the stereo pair: {0}")]
+    DegenerateStereo(String),
     /// The iterative inversion of the distortion did not converge.
     #[error(
         "undistortion did not converge at pixel ({u:.3}, {v:.3}) after {iterations} iterations"

@@ -14,6 +14,9 @@
 
 use nalgebra::{DVector, Isometry3, Matrix6, Point3, Vector2, Vector6};
 
+mod rectify;
+pub use rectify::{stereo_rectify, StereoRectification};
+
 use crate::calibrate::{
     calibrate, Calibration, CalibrationError, CalibrationOptions, ViewObservation,
 };
