@@ -65,6 +65,7 @@ fn node(
             run_dir: iso.root.join("run"),
             iceoryx2: iso.clone(),
             clock,
+            inputs: Default::default(),
         },
     }
 }

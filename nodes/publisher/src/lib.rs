@@ -5,6 +5,12 @@
 //! (a result flagged `FLAG_SUMMARY`) goes to `<out_dir>/summary.json`. It
 //! exits once every
 //! camera of the pipeline has a result, non-zero when one of them failed.
+//! Then it writes the same results in the other formats
+//! (`rigcal_export::write_derived_files`: `opencv.yaml`, `camera_info.yaml`,
+//! `kalibr.yaml` per camera, the stereo and camchain files at the top),
+//! computed from the documents it wrote, exactly as `rigcal solve-session`
+//! computes them; a file that cannot be written is named and fails the run,
+//! the calibration.json files stay.
 //! (Publishing to zenoh / ROS 2 is the bridge's job, a later node.)
 
 use std::collections::BTreeMap;
@@ -24,6 +30,10 @@ pub enum PublisherError {
     /// A result file could not be written.
     #[error(transparent)]
     Write(#[from] rigcal_report::ReportError),
+    /// Files of the other formats that could not be written (each named);
+    /// the calibration.json files were written.
+    #[error("{0}")]
+    Derived(String),
     /// Cameras without a result: how many, and each with its reason.
     #[error("no result for {0} camera(s): {1}")]
     Failed(usize, String),
@@ -34,7 +44,7 @@ pub enum PublisherError {
 /// ones the solver will not send again.
 impl rigcal_runtime::NodeError for PublisherError {
     fn is_final(&self) -> bool {
-        matches!(self, Self::Failed(..))
+        matches!(self, Self::Failed(..) | Self::Derived(_))
     }
 }
 
@@ -85,6 +95,9 @@ pub fn run(rt: Runtime) -> Result<(), PublisherError> {
     rt.report_ready();
     let cameras = rt.config().cameras.clone();
     let mut outcome: BTreeMap<String, Result<PathBuf, String>> = BTreeMap::new();
+    // The documents written, for the other formats.
+    let mut documents: BTreeMap<String, String> = BTreeMap::new();
+    let mut summary: Option<String> = None;
     let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
     // Every input is drained on every wake, timeouts included, and once
     // before the first wait: the solver's wait_for_consumers sees this
@@ -97,6 +110,14 @@ pub fn run(rt: Runtime) -> Result<(), PublisherError> {
             while let Some(sample) = input.receive()? {
                 let header = *sample.user_header();
                 let r = publish(&out_dir, &header, sample.payload())?;
+                if r.is_ok() {
+                    let text = String::from_utf8_lossy(sample.payload()).into_owned();
+                    if header.flags & FLAG_SUMMARY != 0 {
+                        summary = Some(text);
+                    } else {
+                        documents.insert(header.camera_id.as_str().to_string(), text);
+                    }
+                }
                 if header.flags & FLAG_SUMMARY != 0 {
                     if let Ok(path) = &r {
                         println!("wrote {}", path.display());
@@ -123,6 +144,7 @@ pub fn run(rt: Runtime) -> Result<(), PublisherError> {
             break;
         }
     }
+    let derived = write_derived(&out_dir, &documents, summary.as_deref());
     rt.report_status("done", true);
     let failed: Vec<String> = cameras
         .iter()
@@ -132,10 +154,39 @@ pub fn run(rt: Runtime) -> Result<(), PublisherError> {
             None => Some(format!("{c} (stopped before its result came)")),
         })
         .collect();
-    if failed.is_empty() {
-        Ok(())
-    } else {
-        Err(PublisherError::Failed(failed.len(), failed.join("; ")))
+    if !failed.is_empty() {
+        return Err(PublisherError::Failed(failed.len(), failed.join("; ")));
+    }
+    derived
+}
+
+/// The other formats of the documents written (`(camera, calibration.json
+/// text)`, the summary), beside them.
+pub fn write_derived(
+    out_dir: &Path,
+    documents: &BTreeMap<String, String>,
+    summary: Option<&str>,
+) -> Result<(), PublisherError> {
+    if documents.is_empty() {
+        return Ok(());
+    }
+    let docs: Vec<(String, String)> = documents
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let set = rigcal_export::json::from_documents(out_dir, &docs, summary)
+        .map_err(|e| PublisherError::Derived(e.to_string()))?;
+    let report =
+        rigcal_export::write_derived_files(out_dir, &set, rigcal_export::Layout::PerCamera);
+    for w in &report.warnings {
+        eprintln!("warning: {w}");
+    }
+    for p in &report.written {
+        println!("wrote {}", p.display());
+    }
+    match report.failures().as_slice() {
+        [] => Ok(()),
+        f => Err(PublisherError::Derived(f.join("; "))),
     }
 }
 

@@ -53,6 +53,7 @@ fn the_node_serves_until_stopped_on_the_runs_clock() {
             run_dir: iso.root.join("run"),
             iceoryx2: iso.clone(),
             clock,
+            inputs: Default::default(),
         },
     };
     let stop = Arc::new(AtomicBool::new(false));

@@ -59,6 +59,17 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
     let mut published = 0u64;
     loop {
         if step.due() {
+            // Hashed now, when the recordings have been read: what the
+            // result was computed from (as `rigcal solve-session` records).
+            let inputs = &rt.config().run.inputs;
+            match rigcal_report::calibration::Provenance::of_session(
+                inputs.pipeline.as_deref(),
+                Some(&rt.config().pipeline_text),
+                &inputs.recordings,
+            ) {
+                Ok(p) => step.set_provenance(p),
+                Err(e) => eprintln!("warning: the results carry no provenance: {e}"),
+            }
             let r = step.solve();
             wait_for_consumers(&rt, &results)?;
             let last_stamp = r.cameras.iter().map(|c| c.stamp_ns).max().unwrap_or(0);

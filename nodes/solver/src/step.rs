@@ -66,6 +66,7 @@ pub struct SolverStep {
     intake: Intake,
     session: SessionAssembler,
     solved: bool,
+    provenance: Option<rigcal_report::calibration::Provenance>,
 }
 
 /// Exactly what `rigcal calibrate` builds for `--model M [--fix-k3]`.
@@ -113,6 +114,7 @@ impl SolverStep {
             intake,
             session: SessionAssembler::new(),
             solved: false,
+            provenance: None,
         })
     }
 
@@ -173,6 +175,12 @@ impl SolverStep {
                 .all(|c| c.ended || self.params.target_views.is_some_and(|t| c.views >= t))
     }
 
+    /// What every calibration.json of the solve records as its
+    /// provenance (none until set).
+    pub fn set_provenance(&mut self, provenance: rigcal_report::calibration::Provenance) {
+        self.provenance = Some(provenance);
+    }
+
     /// True once [`SolverStep::solve`] ran.
     pub fn solved(&self) -> bool {
         self.solved
@@ -199,7 +207,11 @@ impl SolverStep {
             .iter()
             .map(|(id, state)| {
                 let document = match r.files.get(id) {
-                    Some(f) => Ok(f.to_json()),
+                    Some(f) => {
+                        let mut f = f.clone();
+                        f.provenance = self.provenance.clone();
+                        Ok(f.to_json())
+                    }
                     None if state.views == 0 => {
                         Err(format!("camera `{id}`: no view with a board was received"))
                     }

@@ -15,7 +15,7 @@ use rigcal_report::calibration::{
 use rigcal_report::extrinsics::ExtrinsicEntry;
 use serde_json::Value;
 
-use crate::{camera_result, files, CameraResult, ExportError, ResultSet};
+use crate::{camera_result, files, CameraResult, ExportError, Layout, ResultSet, WriteReport};
 
 fn field<'v>(path: &Path, v: &'v Value, key: &str) -> Result<&'v Value, ExportError> {
     v.get(key)
@@ -159,6 +159,30 @@ pub fn read_dir(dir: &Path) -> Result<ResultSet, ExportError> {
     Ok(set)
 }
 
+/// The model of a run's documents as written: `(camera id, calibration.json
+/// text)` and the summary.json text (its `stereo` entries, then each
+/// file's own). `dir` names the result in errors.
+pub fn from_documents(
+    dir: &Path,
+    documents: &[(String, String)],
+    summary: Option<&str>,
+) -> Result<ResultSet, ExportError> {
+    let mut set = ResultSet::default();
+    let mut own = Vec::new();
+    for (id, text) in documents {
+        let path = dir.join(id).join(files::CALIBRATION);
+        let v = parse(&path, text)?;
+        set.cameras.push(camera_of(&path, &v, id)?);
+        own.extend(entries(&path, &v)?);
+    }
+    if let Some(s) = summary {
+        let path = dir.join(files::SUMMARY);
+        set.add_stereo_entries(&entries(&path, &parse(&path, s)?)?);
+    }
+    set.add_stereo_entries(&own);
+    Ok(set)
+}
+
 /// A calibration.json for a camera known only by its parameters (converted
 /// from another format): the intrinsics, and the statistics it does not
 /// have as null (RMS, sigma, projection uncertainty) or empty (views,
@@ -209,4 +233,45 @@ pub fn minimal_file(cam: &CameraResult, source: Option<InputFile>) -> Calibratio
             inputs: vec![s],
         }),
     }
+}
+
+/// `set` as calibration.json files ([`minimal_file`]; the right camera of
+/// a pair carries the pair's `stereo` entry, as a run's files do) and, per
+/// camera, a `summary.json` with every pair. `source` (the converted file)
+/// goes into each file's provenance and the entries' notes.
+pub fn write_minimal(
+    dir: &Path,
+    set: &ResultSet,
+    layout: Layout,
+    source: Option<InputFile>,
+) -> WriteReport {
+    let mut report = WriteReport::default();
+    let note = match &source {
+        Some(s) => format!("converted from {}; no uncertainty", s.path),
+        None => "converted; no uncertainty".to_string(),
+    };
+    let entries: Vec<ExtrinsicEntry> = set.pairs.iter().map(|p| p.entry(&note)).collect();
+    for cam in &set.cameras {
+        let mut f = minimal_file(cam, source.clone());
+        f.extrinsics = entries
+            .iter()
+            .filter(|e| e.child == cam.frame())
+            .cloned()
+            .collect();
+        let path = match layout {
+            Layout::Single => dir.join(files::CALIBRATION),
+            Layout::PerCamera => dir.join(&cam.id).join(files::CALIBRATION),
+        };
+        report.write(path, &f.to_json());
+    }
+    if layout == Layout::PerCamera {
+        let summary = serde_json::json!({
+            "extrinsics": entries,
+            "extrinsics_skipped": [],
+            "notes": [note],
+        });
+        let text = serde_json::to_string_pretty(&summary).expect("a summary serializes") + "\n";
+        report.write(dir.join(files::SUMMARY), &text);
+    }
+    report
 }

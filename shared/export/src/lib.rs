@@ -423,7 +423,7 @@ pub struct WriteReport {
 }
 
 impl WriteReport {
-    fn write(&mut self, path: PathBuf, text: &str) {
+    pub(crate) fn write(&mut self, path: PathBuf, text: &str) {
         match rigcal_report::write_atomic(&path, text.as_bytes()) {
             Ok(()) => self.written.push(path),
             Err(e) => self.failed.push(e.into()),
@@ -439,37 +439,36 @@ impl WriteReport {
 /// Writes a whole result: each camera's `calibration.json` first (so no
 /// other format's failure can cost it), then `summary.json` (when
 /// `summary` is given; per-camera layout), then every derived format
-/// ([`write_derived_files`]). `files` are `(camera id, file)`.
+/// ([`write_derived_files`]), computed from the JSON text just written
+/// (exactly what the publisher node computes them from). `files` are
+/// `(camera id, file)`.
 ///
 /// Errors: a calibration.json or summary.json that cannot be written ends
 /// it at once; the derived files' outcome is in the [`WriteReport`].
 pub fn write_result_files(
     dir: &Path,
     files: &[(String, CalibrationFile)],
-    extrinsics: &[ExtrinsicEntry],
     summary: Option<&str>,
     layout: Layout,
 ) -> Result<WriteReport, ExportError> {
     let mut report = WriteReport::default();
+    let mut documents = Vec::new();
     for (id, f) in files {
         let path = match layout {
             Layout::Single => dir.join(files::CALIBRATION),
             Layout::PerCamera => dir.join(id).join(files::CALIBRATION),
         };
-        rigcal_report::write_atomic(&path, f.to_json().as_bytes())?;
+        let text = f.to_json();
+        rigcal_report::write_atomic(&path, text.as_bytes())?;
         report.written.push(path);
+        documents.push((id.clone(), text));
     }
     if let Some(s) = summary {
         let path = dir.join(files::SUMMARY);
         rigcal_report::write_atomic(&path, s.as_bytes())?;
         report.written.push(path);
     }
-    let set = ResultSet::from_files(
-        files.iter().map(|(id, f)| (id.as_str(), f)),
-        extrinsics,
-        dir,
-    );
-    match set {
+    match json::from_documents(dir, &documents, summary) {
         Ok(set) => {
             let derived = write_derived_files(dir, &set, layout);
             report.written.extend(derived.written);
@@ -492,7 +491,25 @@ pub fn write_result_files(
 /// publisher node) comes through here, so a new format (the HTML report)
 /// is added here and nowhere else.
 pub fn write_derived_files(dir: &Path, set: &ResultSet, layout: Layout) -> WriteReport {
+    // The HTML report (report.html) is added here, when it exists.
+    write_formats(
+        dir,
+        set,
+        layout,
+        &[Format::Opencv, Format::Ros, Format::Kalibr],
+    )
+}
+
+/// The files of `formats` only (what [`write_derived_files`] writes for
+/// them; [`Format::Json`] is [`json::write_minimal`]'s and ignored here).
+pub fn write_formats(
+    dir: &Path,
+    set: &ResultSet,
+    layout: Layout,
+    formats: &[Format],
+) -> WriteReport {
     let mut report = WriteReport::default();
+    let want = |f: Format| formats.contains(&f);
     let cam_dir = |id: &str| match layout {
         Layout::Single => dir.to_path_buf(),
         Layout::PerCamera => dir.join(id),
@@ -511,7 +528,9 @@ pub fn write_derived_files(dir: &Path, set: &ResultSet, layout: Layout) -> Write
     }
     for cam in &set.cameras {
         let d = cam_dir(&cam.id);
-        report.write(d.join(files::OPENCV), &render_opencv_mono(cam));
+        if want(Format::Opencv) {
+            report.write(d.join(files::OPENCV), &render_opencv_mono(cam));
+        }
         // A camera in several pairs carries the first one's rectification.
         let stereo = rectified.iter().find_map(|(p, _, _, rect)| {
             if p.left == cam.id {

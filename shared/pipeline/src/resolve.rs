@@ -37,6 +37,24 @@ pub struct RunContext {
     /// The run's clock: every node takes its time from it.
     #[serde(default)]
     pub clock: crate::Clock,
+    /// What the run reads, for its results' provenance.
+    #[serde(default)]
+    pub inputs: RunInputs,
+}
+
+/// The files a run reads, for its results' provenance (the solver hashes
+/// them into calibration.json's `provenance`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunInputs {
+    /// The pipeline file the run follows, as given to `rigcal run` (a
+    /// session folder's `pipeline.toml` when none was given).
+    #[serde(default)]
+    pub pipeline: Option<PathBuf>,
+    /// The recordings the run's replay nodes play, as the files read (a
+    /// session folder as its `session.mcap`).
+    #[serde(default)]
+    pub recordings: Vec<PathBuf>,
 }
 
 /// A port of a node, with the service it maps to and the QoS both ends use.

@@ -105,6 +105,7 @@ fn resolution_gives_both_ends_the_same_service_and_qos() {
             root: "/tmp/x".into(),
         },
         clock: Default::default(),
+        inputs: Default::default(),
     };
     let det = p.resolve_node("detector", &run).unwrap();
     let rep = p.resolve_node("replay", &run).unwrap();

@@ -142,6 +142,51 @@ pub struct InputFile {
     pub bytes: u64,
 }
 
+impl InputFile {
+    /// The file at `path`, hashed (streamed: a recording never has to fit
+    /// in memory); `path` is recorded as given.
+    pub fn of(path: &std::path::Path) -> Result<Self, crate::ReportError> {
+        use sha2::Digest;
+        use std::io::Read;
+        let io = |source| crate::ReportError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut file = std::fs::File::open(path).map_err(io)?;
+        let mut hasher = sha2::Sha256::new();
+        let mut buf = vec![0u8; 1 << 16];
+        let mut bytes = 0u64;
+        loop {
+            let n = file.read(&mut buf).map_err(io)?;
+            if n == 0 {
+                break;
+            }
+            hasher.update(&buf[..n]);
+            bytes += n as u64;
+        }
+        Ok(Self {
+            path: path.display().to_string(),
+            sha256: hex(&hasher.finalize()),
+            bytes,
+        })
+    }
+
+    /// `text` as if it were a file at `path` (a pipeline read from a
+    /// recording's metadata, say): its hash and length.
+    pub fn of_text(path: &str, text: &str) -> Self {
+        use sha2::Digest;
+        Self {
+            path: path.to_string(),
+            sha256: hex(&sha2::Sha256::digest(text.as_bytes())),
+            bytes: text.len() as u64,
+        }
+    }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 /// `provenance`: what the result was computed from.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Provenance {
@@ -155,6 +200,27 @@ pub struct Provenance {
     /// The recording, images or corner files the views came from.
     #[serde(default)]
     pub inputs: Vec<InputFile>,
+}
+
+impl Provenance {
+    /// The provenance of a session solve: the pipeline file it followed
+    /// (`None` when it followed a recording's own pipeline, whose text is
+    /// then `pipeline_text`), that pipeline's text, and the recordings,
+    /// each hashed now.
+    pub fn of_session(
+        pipeline: Option<&std::path::Path>,
+        pipeline_text: Option<&str>,
+        inputs: &[std::path::PathBuf],
+    ) -> Result<Self, crate::ReportError> {
+        Ok(Self {
+            pipeline: pipeline.map(InputFile::of).transpose()?,
+            pipeline_text: pipeline_text.map(str::to_string),
+            inputs: inputs
+                .iter()
+                .map(|p| InputFile::of(p))
+                .collect::<Result<_, _>>()?,
+        })
+    }
 }
 
 /// The paper's z-score aggregation over runs, reported beside the joint solve.
@@ -454,5 +520,28 @@ pub fn aggregation_section(
         parameters,
         camera_matrix: [[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]],
         distortion: p[4..].to_vec(),
+    }
+}
+
+#[cfg(test)]
+mod provenance_tests {
+    use super::*;
+
+    #[test]
+    fn input_files_carry_their_sha256_and_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.txt");
+        std::fs::write(&p, "abc").unwrap();
+        let f = InputFile::of(&p).unwrap();
+        // SHA-256("abc"), FIPS 180-2's test vector.
+        assert_eq!(
+            f.sha256,
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+        assert_eq!(f.bytes, 3);
+        assert_eq!(f.path, p.display().to_string());
+        assert_eq!(InputFile::of_text("x", "abc").sha256, f.sha256);
+        let missing = InputFile::of(&dir.path().join("none")).unwrap_err();
+        assert!(missing.to_string().contains("none"), "{missing}");
     }
 }

@@ -64,6 +64,7 @@ fn node(
             run_dir: iso.root.join("run"),
             iceoryx2: iso.clone(),
             clock: Default::default(),
+            inputs: Default::default(),
         },
     }
 }

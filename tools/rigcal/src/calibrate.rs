@@ -5,7 +5,11 @@
 //! rigcal calibrate --corners corners.json [same options]
 //! ```
 //!
-//! Writes `DIR/calibration.json` atomically and prints a short summary.
+//! Writes `DIR/calibration.json` atomically, then the same result in the
+//! other formats (`opencv.yaml`, `camera_info.yaml`, `kalibr.yaml`, see
+//! `rigcal_export`), and prints a short summary. The result's provenance
+//! lists every input file (the images, or the corners.json) with its
+//! SHA-256.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -16,7 +20,9 @@ use rigcal_math::calibrate::{
     calibrate, CalibrationOptions, FixedParameters, OutlierRejection, RobustLoss,
 };
 use rigcal_math::{Board, CameraModel, ViewObservation};
-use rigcal_report::calibration::{aggregation_section, CalibrationFile, RunEntry};
+use rigcal_report::calibration::{
+    aggregation_section, CalibrationFile, InputFile, Provenance, RunEntry,
+};
 use rigcal_report::corners::{CornerSet, CornersFile};
 
 #[derive(clap::Args, Debug)]
@@ -171,10 +177,33 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     if let Some(n) = args.run_size {
         file.aggregation = Some(aggregate_runs(&set, &options, n, args.zscore)?);
     }
-    let path = args.out.join("calibration.json");
-    rigcal_report::write_atomic(&path, file.to_json().as_bytes())?;
+    file.provenance = Some(provenance(&args)?);
+    let id = file.camera.clone().unwrap_or_else(|| "camera".into());
+    let report = rigcal_export::write_result_files(
+        &args.out,
+        &[(id, file.clone())],
+        None,
+        rigcal_export::Layout::Single,
+    )?;
+    let path = args.out.join(rigcal_export::files::CALIBRATION);
     print_summary(&file, &path);
-    Ok(ExitCode::SUCCESS)
+    crate::export::finish(report)
+}
+
+/// Every input file, hashed: the corners.json, or each image given.
+fn provenance(args: &CalibrateArgs) -> anyhow::Result<Provenance> {
+    let files = match &args.corners {
+        Some(p) => vec![p.clone()],
+        None => crate::detect::expand_inputs(&args.inputs)?,
+    };
+    Ok(Provenance {
+        pipeline: None,
+        pipeline_text: None,
+        inputs: files
+            .iter()
+            .map(|p| InputFile::of(p))
+            .collect::<Result<_, _>>()?,
+    })
 }
 
 fn load_corner_set(args: &CalibrateArgs) -> anyhow::Result<CornerSet> {

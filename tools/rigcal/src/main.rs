@@ -12,6 +12,7 @@ mod calibrate;
 mod check;
 mod convert;
 mod detect;
+mod export;
 mod run;
 mod sim_rig;
 mod solve_session;
@@ -36,6 +37,8 @@ enum Command {
     Convert(convert::ConvertArgs),
     /// Validate a pipeline.toml (syntax, types, graph) without running it.
     Check(check::CheckArgs),
+    /// A result in another format: OpenCV, ROS camera_info, Kalibr or JSON.
+    Export(export::ExportArgs),
     /// Find the chessboard in images; --json prints corners.json.
     Detect(detect::DetectArgs),
     /// Run a pipeline: one process per node, supervised, until the recording is solved.
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::Check(args) => check::run(args),
         Command::Convert(args) => convert::run(args),
         Command::Detect(args) => detect::run(args),
+        Command::Export(args) => export::run(args),
         Command::Run(args) => run::run(args),
         Command::Synth(args) => synth::run(args),
         Command::SolveSession(args) => solve_session::run(args),

@@ -19,7 +19,10 @@
 //! the same recording. `--scene` (a TOML file with a `[scene]` table)
 //! overrides the recorded scene; `--recorded-corners` uses the recording's
 //! corner topics instead of detecting. Writes `DIR/<camera>/calibration.json`
-//! per camera and `DIR/summary.json` with every extrinsic.
+//! per camera, `DIR/summary.json` with every extrinsic, and the other
+//! formats (`rigcal_export::write_result_files`). The provenance lists the
+//! `--pipeline` file (none when the recording's own pipeline is followed;
+//! its text is there either way) and the recording read, with SHA-256.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -144,13 +147,17 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     let recording = rigcal_recording::session_recording(&args.recording)
         .unwrap_or_else(|| args.recording.clone());
     let (info, mut stream) = open_recording(&recording)?;
+    // The pipeline text the solve follows, for the files' provenance.
+    let pipeline_text = match &args.pipeline {
+        Some(p) => Some(
+            std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read pipeline file {}", p.display()))?,
+        ),
+        None => info.pipeline_toml.clone(),
+    };
     let setup = match &args.pipeline {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read pipeline file {}", p.display()))?;
-            setup(&args, Some(&text), p)?
-        }
-        None => setup(&args, info.pipeline_toml.as_deref(), &args.recording)?,
+        Some(p) => setup(&args, pipeline_text.as_deref(), p)?,
+        None => setup(&args, pipeline_text.as_deref(), &args.recording)?,
     };
     let detector = DetectorStep::new(setup.board.cols, setup.board.rows)?;
     let mut intake = Intake::new(IntakeConfig {
@@ -263,14 +270,36 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
         &rigcal_solver::step::calibration_options(&setup.params),
         intake.reference(),
     );
-    for (id, f) in &result.files {
-        let p = args.out.join(id).join("calibration.json");
-        rigcal_report::write_atomic(&p, f.to_json().as_bytes())?;
+    let provenance = rigcal_report::calibration::Provenance::of_session(
+        args.pipeline.as_deref(),
+        pipeline_text.as_deref(),
+        std::slice::from_ref(&recording),
+    )?;
+    let files: Vec<(String, rigcal_report::calibration::CalibrationFile)> = result
+        .files
+        .iter()
+        .map(|(id, f)| {
+            let mut f = f.clone();
+            f.provenance = Some(provenance.clone());
+            (id.clone(), f)
+        })
+        .collect();
+    let summary = result.summary_json();
+    let report = rigcal_export::write_result_files(
+        &args.out,
+        &files,
+        Some(&summary),
+        rigcal_export::Layout::PerCamera,
+    )?;
+    for (id, f) in &files {
         println!(
             "{id}: {} views, RMS {:.3} px -> {}",
             f.views.iter().filter(|v| v.used).count(),
             f.rms_px,
-            p.display()
+            args.out
+                .join(id)
+                .join(rigcal_export::files::CALIBRATION)
+                .display()
         );
     }
     for e in &result.extrinsics {
@@ -285,9 +314,5 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
     for s in &result.skipped {
         println!("  {} for {}: not run: {}", s.method, s.child, s.reason);
     }
-    rigcal_report::write_atomic(
-        &args.out.join("summary.json"),
-        result.summary_json().as_bytes(),
-    )?;
-    Ok(ExitCode::SUCCESS)
+    crate::export::finish(report)
 }

@@ -1013,6 +1013,7 @@ mod iox {
                     root: root.into(),
                 },
                 clock: Default::default(),
+                inputs: Default::default(),
             },
         }
     }

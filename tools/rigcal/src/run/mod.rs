@@ -105,6 +105,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         run_dir: run_dir.clone(),
         iceoryx2: iso.clone(),
         clock: rigcal_pipeline::Clock::starting_now(pipeline.runtime.clock_rate),
+        inputs: run_inputs(&pipeline),
     };
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -139,6 +140,26 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
 }
 
 const DEFAULT_PIPELINE: &str = "pipeline.toml";
+
+/// The files the run reads, for the results' provenance: the pipeline file
+/// (as given) and each replay node's recording as the file replay opens (a
+/// session folder's `session.mcap`; folders of images are not listed).
+fn run_inputs(pipeline: &Pipeline) -> rigcal_pipeline::RunInputs {
+    let recordings = pipeline
+        .active_nodes()
+        .filter_map(|n| match &n.params {
+            rigcal_pipeline::NodeParams::Replay(p) => Some(pipeline.resolve_path(&p.source)),
+            _ => None,
+        })
+        .filter_map(|src| {
+            rigcal_recording::session_recording(&src).or(src.is_file().then_some(src))
+        })
+        .collect();
+    rigcal_pipeline::RunInputs {
+        pipeline: Some(pipeline.path.clone()),
+        recordings,
+    }
+}
 
 /// The pipeline to run: `PIPELINE`, a session folder's own, or the default,
 /// with `--recording` in place of its source. `None` when it does not
