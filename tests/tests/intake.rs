@@ -87,13 +87,45 @@ fn stereo_both_ways(tag: &str, params: &str) {
         b.iter().map(|f| &f.0).collect::<Vec<_>>()
     );
     for (x, y) in a.iter().zip(&b) {
+        let run_bytes = if x.0.ends_with("calibration.json") {
+            without_pipeline_file(&x.1, &pipeline, &y.1)
+        } else {
+            x.1.clone()
+        };
         assert!(
-            x.1 == y.1,
+            run_bytes == y.1,
             "{tag}: {} differs between run and solve-session",
             x.0
         );
     }
     println!("{tag}: {} files byte-identical", a.len());
+}
+
+/// The run's calibration.json without `provenance.pipeline`, checked to
+/// name `pipeline`, the file it followed. `rigcal run PIPELINE` follows a
+/// file, `solve-session --recording` (no `--pipeline`) the pipeline the
+/// recording carries, which has no file: the provenance says so truthfully
+/// and is the only difference allowed. The text followed must be the same
+/// (`pipeline_text`, compared with the rest of the file byte for byte).
+fn without_pipeline_file(run: &[u8], pipeline: &Path, solve: &[u8]) -> Vec<u8> {
+    let mut v: serde_json::Value = serde_json::from_slice(run).unwrap();
+    let s: serde_json::Value = serde_json::from_slice(solve).unwrap();
+    assert!(
+        s["provenance"].get("pipeline").is_none(),
+        "solve-session followed no file"
+    );
+    let file = v["provenance"]
+        .as_object_mut()
+        .unwrap()
+        // shift_remove: keep the other keys in their order.
+        .shift_remove("pipeline")
+        .expect("the run names its pipeline file");
+    assert_eq!(file["path"], pipeline.to_str().unwrap());
+    assert_eq!(
+        file["bytes"].as_u64().unwrap() as usize,
+        s["provenance"]["pipeline_text"].as_str().unwrap().len()
+    );
+    (serde_json::to_string_pretty(&v).unwrap() + "\n").into_bytes()
 }
 
 #[test]
