@@ -47,8 +47,9 @@ pub struct RunContext {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunInputs {
-    /// The pipeline file the run follows, as given to `rigcal run` (a
-    /// session folder's `pipeline.toml` when none was given).
+    /// The pipeline file the run follows, as given to `rigcal run` (or the
+    /// default `pipeline.toml`); none when the run follows a session
+    /// folder's own pipeline, which its recording carries.
     #[serde(default)]
     pub pipeline: Option<PathBuf>,
     /// The recordings the run's replay nodes play, as the files read (a

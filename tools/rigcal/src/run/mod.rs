@@ -105,7 +105,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         run_dir: run_dir.clone(),
         iceoryx2: iso.clone(),
         clock: rigcal_pipeline::Clock::starting_now(pipeline.runtime.clock_rate),
-        inputs: run_inputs(&pipeline),
+        inputs: run_inputs(&pipeline, session_own_pipeline(&args)),
     };
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -141,10 +141,25 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
 
 const DEFAULT_PIPELINE: &str = "pipeline.toml";
 
+/// Whether the run follows a session folder's own pipeline (`rigcal run
+/// --recording DIR` without a PIPELINE): the text the session's recording
+/// carries too, so it is part of the recording, not a pipeline file of its
+/// own; `rigcal solve-session --recording DIR/session.mcap` records it the
+/// same way.
+fn session_own_pipeline(args: &RunArgs) -> bool {
+    args.pipeline.is_none()
+        && args
+            .recording
+            .as_ref()
+            .is_some_and(|r| recorded_pipeline(r).is_some())
+}
+
 /// The files the run reads, for the results' provenance: the pipeline file
-/// (as given) and each replay node's recording as the file replay opens (a
-/// session folder's `session.mcap`; folders of images are not listed).
-fn run_inputs(pipeline: &Pipeline) -> rigcal_pipeline::RunInputs {
+/// (as given; none for a session's own pipeline, see
+/// [`session_own_pipeline`]) and each replay node's recording as the file
+/// replay opens (a session folder's `session.mcap`; folders of images are
+/// not listed).
+fn run_inputs(pipeline: &Pipeline, session_own: bool) -> rigcal_pipeline::RunInputs {
     let recordings = pipeline
         .active_nodes()
         .filter_map(|n| match &n.params {
@@ -156,7 +171,7 @@ fn run_inputs(pipeline: &Pipeline) -> rigcal_pipeline::RunInputs {
         })
         .collect();
     rigcal_pipeline::RunInputs {
-        pipeline: Some(pipeline.path.clone()),
+        pipeline: (!session_own).then(|| pipeline.path.clone()),
         recordings,
     }
 }
