@@ -232,10 +232,33 @@ fn a_recorded_simulated_session_re_solves_offline_to_byte_identical_results() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     for f in ["rgb/calibration.json", "summary.json"] {
+        let (live, offline) = (read(&out.join(f)), read(&again.join(f)));
+        let live = if f.ends_with("calibration.json") {
+            with_inputs_of(&live, &offline)
+        } else {
+            live
+        };
         assert_eq!(
-            String::from_utf8(read(&out.join(f))).unwrap(),
-            String::from_utf8(read(&again.join(f))).unwrap(),
+            String::from_utf8(live).unwrap(),
+            String::from_utf8(offline).unwrap(),
             "{f} differs between the live run and the offline re-solve"
         );
     }
+}
+
+/// The live run's calibration.json with the offline re-solve's
+/// `provenance.inputs`, checked to be what differs truthfully: the live
+/// run read no recording (its views came from the simulated camera; it
+/// wrote the recording meanwhile), the re-solve read that recording. All
+/// the rest, the pipeline file and its text included, must be identical.
+fn with_inputs_of(live: &[u8], offline: &[u8]) -> Vec<u8> {
+    let mut v: serde_json::Value = serde_json::from_slice(live).unwrap();
+    let o: serde_json::Value = serde_json::from_slice(offline).unwrap();
+    assert_eq!(v["provenance"]["inputs"], serde_json::json!([]));
+    assert!(o["provenance"]["inputs"][0]["path"]
+        .as_str()
+        .unwrap()
+        .ends_with("recording.mcap"));
+    v["provenance"]["inputs"] = o["provenance"]["inputs"].clone();
+    (serde_json::to_string_pretty(&v).unwrap() + "\n").into_bytes()
 }

@@ -135,8 +135,10 @@ fn record_of_replay_holds_the_same_messages() {
     assert!(o.status.success(), "{}", stderr(&o));
     for cam in ["left", "right"] {
         let f = format!("{cam}/calibration.json");
+        // Two recordings: the provenance names each (its path and hash);
+        // the calibration itself must be the same, byte for byte.
         assert!(
-            read(&a.join(&f)) == read(&b.join(&f)),
+            without_provenance(&read(&a.join(&f))) == without_provenance(&read(&b.join(&f))),
             "{cam}: the raw recording calibrates differently from the compressed one"
         );
     }
@@ -316,4 +318,15 @@ fn recorded_results_carry_camera_info_for_ros_tools() {
     }
     seen.sort();
     assert_eq!(seen, ["left", "right"]);
+}
+
+/// A calibration.json without its `provenance`, as the bytes it would be.
+fn without_provenance(bytes: &[u8]) -> Vec<u8> {
+    let mut v: serde_json::Value = serde_json::from_slice(bytes).unwrap();
+    assert!(v
+        .as_object_mut()
+        .unwrap()
+        .shift_remove("provenance")
+        .is_some());
+    (serde_json::to_string_pretty(&v).unwrap() + "\n").into_bytes()
 }
