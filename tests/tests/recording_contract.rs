@@ -68,9 +68,31 @@ fn solve_session(sb: &Sandbox, recording: &Path, out: &Path) -> std::process::Ou
 
 /// The bytes of each result file, with where they differ when they do.
 fn same_results(a: &Path, b: &Path) -> Result<(), String> {
+    compare_results(a, b, false)
+}
+
+/// [`same_results`] for results of two different recordings of the same
+/// messages: each calibration.json's provenance names its own recording,
+/// everything else must be byte-identical.
+fn same_results_but_provenance(a: &Path, b: &Path) -> Result<(), String> {
+    compare_results(a, b, true)
+}
+
+fn without_provenance(bytes: Vec<u8>) -> Vec<u8> {
+    let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+    if let Some(o) = v.as_object_mut() {
+        o.shift_remove("provenance");
+    }
+    (serde_json::to_string_pretty(&v).unwrap() + "\n").into_bytes()
+}
+
+fn compare_results(a: &Path, b: &Path, ignore_provenance: bool) -> Result<(), String> {
     let mut diffs = Vec::new();
     for f in RESULT_FILES {
-        let (x, y) = (read(&a.join(f)), read(&b.join(f)));
+        let (mut x, mut y) = (read(&a.join(f)), read(&b.join(f)));
+        if ignore_provenance && f.ends_with("calibration.json") {
+            (x, y) = (without_provenance(x), without_provenance(y));
+        }
         if x != y {
             let line = String::from_utf8_lossy(&x)
                 .lines()
@@ -186,7 +208,7 @@ fn a_session_written_from_the_doc_alone_solves_the_same_both_ways() {
     let o = solve_session(&sb, &zstd.join("session.mcap"), &d);
     assert!(o.status.success(), "{}", stderr(&o));
     for out in [&c, &d] {
-        if let Err(diff) = same_results(&a, out) {
+        if let Err(diff) = same_results_but_provenance(&a, out) {
             panic!(
                 "{}: the zstd copy solves differently:\n{diff}",
                 out.display()
