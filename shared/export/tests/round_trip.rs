@@ -264,10 +264,13 @@ fn a_result_directory_has_every_file_and_reads_back() {
             "left/camera_info.yaml",
             "left/kalibr.yaml",
             "left/opencv.yaml",
+            "left/report.html",
             "opencv.yaml",
+            "report.html",
             "right/camera_info.yaml",
             "right/kalibr.yaml",
-            "right/opencv.yaml"
+            "right/opencv.yaml",
+            "right/report.html"
         ]
     );
     let (back, _) = read_result(dir.path()).unwrap();

@@ -58,10 +58,9 @@ pub(crate) fn page(p: &Page) -> String {
     let mut h = String::new();
     let _ = write!(
         h,
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{}</title><style>{STYLE}</style>{SCRIPT_HEAD}</head><body>\n<h1>{}</h1>\n<p class=\"meta\">Result directory: <code>{}</code>. Made by rigcal {} from the result files alone; the plots are also PNG files in <code>report/</code> beside each report.html.</p>\n",
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{}</title><style>{STYLE}</style>{SCRIPT_HEAD}</head><body>\n<h1>{}</h1>\n<p class=\"meta\">Made by rigcal {} from the result files beside this page alone; the plots are also PNG files in <code>report/</code> beside each report.html.</p>\n",
         esc(&p.title),
         esc(&p.title),
-        esc(&p.dir.display().to_string()),
         env!("CARGO_PKG_VERSION")
     );
     if p.session.is_some() || p.cameras.len() > 1 {
@@ -91,6 +90,13 @@ pub(crate) fn page(p: &Page) -> String {
     h.push_str("<p id=\"render-check\" data-state=\"pending\">(the plots' check runs when the page has loaded)</p>\n");
     h.push_str(SCRIPT_TAIL);
     h.push_str("\n</body></html>\n");
+    // Paths in notes are said relative to the result directory, so the page
+    // is the same wherever the directory is (rigcal run and solve-session
+    // give byte-identical reports of the same result).
+    let prefix = format!("{}/", esc(&p.dir.display().to_string()));
+    if prefix.len() > 1 {
+        h = h.replace(&prefix, "");
+    }
     h
 }
 
