@@ -75,6 +75,8 @@ struct Camera {
 }
 
 struct Guides {
+    /// Progress lines go to stderr, so stdout is only the JSON.
+    json: bool,
     board: Board,
     options: GuideOptions,
     cameras: BTreeMap<String, Camera>,
@@ -115,7 +117,12 @@ impl Guides {
             format!("next: {}", s.next)
         };
         if line != cam.said {
-            println!("{camera}: after {} views: {line}", s.views);
+            let text = format!("{camera}: after {} views: {line}", s.views);
+            if self.json {
+                eprintln!("{text}");
+            } else {
+                println!("{text}");
+            }
             cam.said = line;
         }
     }
@@ -133,6 +140,7 @@ pub fn run(args: GuideArgs) -> anyhow::Result<ExitCode> {
         (Some(path), None) => {
             let set = CornersFile::load(path)?;
             let mut g = Guides {
+                json: args.json,
                 board: set.board.clone(),
                 options,
                 cameras: BTreeMap::new(),
@@ -183,6 +191,7 @@ fn from_images(args: &GuideArgs, options: GuideOptions) -> anyhow::Result<Guides
     let files = crate::detect::expand_inputs(&args.inputs)?;
     let detector = DetectorStep::new(board.cols() as u32, board.rows() as u32)?;
     let mut g = Guides {
+        json: args.json,
         board,
         options,
         cameras: BTreeMap::new(),
@@ -249,6 +258,7 @@ fn from_recording(
     };
     let detector = DetectorStep::new(board.cols() as u32, board.rows() as u32)?;
     let mut g = Guides {
+        json: args.json,
         board,
         options,
         cameras: BTreeMap::new(),
