@@ -5,8 +5,9 @@
 //! rigcal undistort RESULT IMAGES_OR_DIRS... --out DIR [--camera ID]
 //! ```
 //!
-//! `RESULT` is a calibration.json, a directory holding one, or a pipeline's
-//! out directory (one subdirectory per camera). Each image is resampled
+//! `RESULT` is anything `rigcal export` reads (`rigcal_export::read_result`):
+//! a calibration.json, a directory holding one, a pipeline's out directory
+//! (one subdirectory per camera), or an OpenCV, ROS or Kalibr YAML. Each image is resampled
 //! bilinearly through the map OpenCV's `initUndistortRectifyMap` builds
 //! (outside the image is black) and written losslessly.
 //!
@@ -27,9 +28,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
+use rigcal_export::{CameraResult, ResultSet, StereoPair};
 use rigcal_math::undistort::undistort_map;
-use rigcal_math::{Camera, CameraModel};
-use rigcal_report::calibration::CalibrationFile;
 
 use crate::detect::expand_inputs;
 
@@ -48,88 +48,50 @@ pub struct UndistortArgs {
     pub camera: Option<String>,
 }
 
-/// The calibration a result path names: the file itself, `DIR/calibration.json`,
-/// or `DIR/<camera>/calibration.json`.
-fn result_file(result: &Path, camera: Option<&str>) -> anyhow::Result<PathBuf> {
-    if result.is_file() {
-        return Ok(result.to_path_buf());
-    }
-    if !result.is_dir() {
-        bail!(
-            "{}: no such calibration file or result directory",
-            result.display()
-        );
-    }
-    if let Some(id) = camera {
-        let p = result.join(id).join("calibration.json");
-        if p.is_file() {
-            return Ok(p);
-        }
-        bail!("{}: camera {id} has no calibration.json", result.display());
-    }
-    let p = result.join("calibration.json");
-    if p.is_file() {
-        return Ok(p);
-    }
-    let cameras = camera_dirs(result)?;
-    match cameras.as_slice() {
-        [one] => Ok(result.join(one).join("calibration.json")),
-        [] => bail!(
-            "{}: no calibration.json in it or in a camera subdirectory",
-            result.display()
-        ),
-        many => bail!(
+/// The one camera to undistort with: `--camera ID`, or the only camera of
+/// the result.
+fn single_camera<'a>(
+    set: &'a ResultSet,
+    result: &Path,
+    camera: Option<&str>,
+) -> anyhow::Result<&'a CameraResult> {
+    let ids = || {
+        set.cameras
+            .iter()
+            .map(|c| c.id.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match (camera, set.cameras.as_slice()) {
+        (Some(id), _) => set.camera(id).with_context(|| {
+            format!(
+                "{}: has no camera {id} (it holds {})",
+                result.display(),
+                ids()
+            )
+        }),
+        (None, [one]) => Ok(one),
+        (None, []) => bail!("{}: holds no camera", result.display()),
+        (None, _) => bail!(
             "{}: holds the cameras {}; say which with --camera",
             result.display(),
-            many.join(", ")
+            ids()
         ),
     }
-}
-
-/// Subdirectories of a pipeline out directory that hold a calibration.json.
-fn camera_dirs(dir: &Path) -> anyhow::Result<Vec<String>> {
-    let mut ids = Vec::new();
-    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
-        let e = e.with_context(|| format!("reading {}", dir.display()))?;
-        if e.path().join("calibration.json").is_file() {
-            ids.push(e.file_name().to_string_lossy().into_owned());
-        }
-    }
-    ids.sort();
-    Ok(ids)
-}
-
-/// A calibration.json and its camera.
-pub fn load_camera(path: &Path) -> anyhow::Result<(CalibrationFile, Camera)> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let file: CalibrationFile = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a calibration.json", path.display()))?;
-    let model = CameraModel::from_name(&file.model)
-        .with_context(|| format!("{}: unknown camera model {:?}", path.display(), file.model))?;
-    let k = file.camera_matrix;
-    let mut params = vec![k[0][0], k[1][1], k[0][2], k[1][2]];
-    params.extend_from_slice(&file.distortion);
-    let camera = Camera::from_params(model, &params)
-        .with_context(|| format!("{}: camera_matrix and distortion", path.display()))?;
-    Ok((file, camera))
 }
 
 pub fn run(args: UndistortArgs) -> anyhow::Result<ExitCode> {
-    if args.camera.is_none()
-        && args.result.is_dir()
-        && !args.result.join("calibration.json").is_file()
-    {
-        if let Some(pair) = stereo_pair(&args.result)? {
-            return run_stereo(&args, &pair);
+    let (set, _) = rigcal_export::read_result(&args.result)?;
+    if args.camera.is_none() && set.cameras.len() > 1 {
+        if let Some(pair) = set.pairs.first() {
+            return run_stereo(&args, &set, pair);
         }
     }
-    let path = result_file(&args.result, args.camera.as_deref())?;
-    let (file, camera) = load_camera(&path)?;
+    let cam = single_camera(&set, &args.result, args.camera.as_deref())?;
     let images = expand_inputs(&args.images)?;
-    let [w, h] = file.image_size;
-    let map = undistort_map(&camera, w as usize, h as usize)
-        .with_context(|| format!("{}: undistortion map", path.display()))?;
+    let [w, h] = cam.image_size;
+    let map = undistort_map(&cam.camera, w as usize, h as usize)
+        .with_context(|| format!("{}: undistortion map of {}", args.result.display(), cam.id))?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut failed = 0;
@@ -143,11 +105,12 @@ pub fn run(args: UndistortArgs) -> anyhow::Result<ExitCode> {
         }
     }
     println!(
-        "undistorted {} of {} image(s) with {} ({} {}x{})",
+        "undistorted {} of {} image(s) with {} ({} {} {}x{})",
         images.len() - failed,
         images.len(),
-        path.display(),
-        file.model,
+        args.result.display(),
+        cam.id,
+        cam.camera.model,
         w,
         h
     );
@@ -190,38 +153,6 @@ fn undistort_one(
     Ok(out_path)
 }
 
-/// Two cameras calibrated together, from a pipeline out directory.
-struct StereoPair {
-    /// Camera ids, left (the `stereo` entry's parent) first.
-    ids: [String; 2],
-    files: [PathBuf; 2],
-    /// Maps left-camera points into the right camera (OpenCV's R, T).
-    right_from_left: nalgebra::Isometry3<f64>,
-}
-
-/// The pair a directory holds: the first `stereo` entry (in camera order)
-/// whose parent and child both have a calibration in it.
-fn stereo_pair(dir: &Path) -> anyhow::Result<Option<StereoPair>> {
-    let ids = camera_dirs(dir)?;
-    for child in &ids {
-        let path = dir.join(child).join("calibration.json");
-        let (file, _) = load_camera(&path)?;
-        for e in file.extrinsics.iter().filter(|e| e.method == "stereo") {
-            let Some(parent) = e.parent.strip_prefix("camera_") else {
-                continue;
-            };
-            if e.child == format!("camera_{child}") && ids.iter().any(|i| i == parent) {
-                return Ok(Some(StereoPair {
-                    ids: [parent.to_string(), child.clone()],
-                    files: [dir.join(parent).join("calibration.json"), path],
-                    right_from_left: e.isometry().inverse(),
-                }));
-            }
-        }
-    }
-    Ok(None)
-}
-
 /// The pair key of an image of camera `id`: its file stem without the id.
 fn pair_key(path: &Path, id: &str) -> Option<String> {
     let stem = path.file_stem()?.to_string_lossy().into_owned();
@@ -229,43 +160,34 @@ fn pair_key(path: &Path, id: &str) -> Option<String> {
     Some(format!("{}{}", &stem[..at], &stem[at + id.len()..]))
 }
 
-fn run_stereo(args: &UndistortArgs, pair: &StereoPair) -> anyhow::Result<ExitCode> {
-    let (lf, left) = load_camera(&pair.files[0])?;
-    let (rf, right) = load_camera(&pair.files[1])?;
-    if lf.image_size != rf.image_size {
-        bail!(
-            "{} and {}: the pair's image sizes differ ({:?} and {:?})",
-            pair.files[0].display(),
-            pair.files[1].display(),
-            lf.image_size,
-            rf.image_size
-        );
-    }
-    let [w, h] = lf.image_size;
-    let rect = rigcal_math::stereo::stereo_rectify(
-        &left,
-        &right,
-        lf.image_size,
-        &pair.right_from_left,
-        -1.0,
-    )
-    .with_context(|| format!("rectifying {} and {}", pair.ids[0], pair.ids[1]))?;
+fn run_stereo(
+    args: &UndistortArgs,
+    set: &ResultSet,
+    pair: &StereoPair,
+) -> anyhow::Result<ExitCode> {
+    let (left, right) = set
+        .pair_cameras(pair)
+        .context("a stereo pair names a camera the result does not hold")?;
+    let rect = rigcal_export::rectify(left, right, pair)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.result.display()))?;
+    let [w, h] = left.image_size;
     let k1 = rect.p1.fixed_view::<3, 3>(0, 0).into_owned();
     let k2 = rect.p2.fixed_view::<3, 3>(0, 0).into_owned();
     let maps = [
-        rigcal_math::undistort::rectify_map(&left, &rect.r1, &k1, w as usize, h as usize)?,
-        rigcal_math::undistort::rectify_map(&right, &rect.r2, &k2, w as usize, h as usize)?,
+        rigcal_math::undistort::rectify_map(&left.camera, &rect.r1, &k1, w as usize, h as usize)?,
+        rigcal_math::undistort::rectify_map(&right.camera, &rect.r2, &k2, w as usize, h as usize)?,
     ];
+    let ids = [left.id.clone(), right.id.clone()];
     // Images by pair key; the longer id first, so `left` in `left_ir` does
     // not take an image of camera `left_ir`.
     let mut by_key: std::collections::BTreeMap<String, [Option<PathBuf>; 2]> = Default::default();
     let mut unmatched = Vec::new();
     let mut order = [0usize, 1];
-    order.sort_by_key(|&i| std::cmp::Reverse(pair.ids[i].len()));
+    order.sort_by_key(|&i| std::cmp::Reverse(ids[i].len()));
     for img in expand_inputs(&args.images)? {
         match order
             .iter()
-            .find_map(|&i| pair_key(&img, &pair.ids[i]).map(|k| (i, k)))
+            .find_map(|&i| pair_key(&img, &ids[i]).map(|k| (i, k)))
         {
             Some((i, key)) => by_key.entry(key).or_default()[i] = Some(img),
             None => unmatched.push(img),
@@ -275,8 +197,8 @@ fn run_stereo(args: &UndistortArgs, pair: &StereoPair) -> anyhow::Result<ExitCod
         eprintln!(
             "warning: {}: its name contains neither {} nor {}; skipped",
             img.display(),
-            pair.ids[0],
-            pair.ids[1]
+            ids[0],
+            ids[1]
         );
     }
     std::fs::create_dir_all(&args.out)
@@ -305,10 +227,10 @@ fn run_stereo(args: &UndistortArgs, pair: &StereoPair) -> anyhow::Result<ExitCod
     }
     println!(
         "rectified {written} pair(s) of {} and {} (f = {:.2} px, baseline {:.4} m){}",
-        pair.ids[0],
-        pair.ids[1],
+        ids[0],
+        ids[1],
         rect.p1[(0, 0)],
-        pair.right_from_left.translation.vector.norm(),
+        pair.right_from_left().translation.vector.norm(),
         if failed > 0 {
             format!("; {failed} skipped or failed")
         } else {
