@@ -226,6 +226,7 @@ fn the_report_of_a_robot_session_renders_in_a_browser() {
         "rgb/report/coverage.png",
         "rgb/report/uncertainty.png",
         "rgb/report/distortion.png",
+        "rgb/report/undistortion.png",
         "ir_left/report/residuals.png",
     ] {
         assert!(
@@ -235,6 +236,18 @@ fn the_report_of_a_robot_session_renders_in_a_browser() {
     }
     for p in &pngs {
         let img = image::open(p).unwrap().to_rgb8();
+        if p.ends_with("report/undistortion.png") {
+            // A photograph, grey for a grey camera: not empty means many
+            // grey levels.
+            let levels: std::collections::BTreeSet<u8> = img.pixels().map(|px| px[1]).collect();
+            assert!(
+                levels.len() > 50,
+                "{}: {} grey levels",
+                p.display(),
+                levels.len()
+            );
+            continue;
+        }
         let n = coloured_pixels(&img);
         assert!(
             n > 300,

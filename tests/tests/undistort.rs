@@ -168,3 +168,78 @@ fn bad_images_are_named_and_the_good_ones_still_written() {
         stderr(&o)
     );
 }
+
+/// The report's before/after pair is the first used view as it was read
+/// and as `rigcal undistort` writes it; an input changed since the
+/// calibration gets no pair, and the report says which file changed.
+#[test]
+fn the_report_pairs_the_first_view_with_its_undistorted_image() {
+    let sb = Sandbox::new("undist_report");
+    let data = repo().join("data/opencv-stereo-640x480");
+    let imgs = sb.path("imgs");
+    std::fs::create_dir_all(&imgs).unwrap();
+    let mut args = vec![
+        "calibrate".to_string(),
+        "--board".into(),
+        "9x6".into(),
+        "--square".into(),
+        "30mm".into(),
+        "--out".into(),
+        sb.path("cal").display().to_string(),
+    ];
+    for n in [
+        "left01.jpg",
+        "left02.jpg",
+        "left03.jpg",
+        "left04.jpg",
+        "left05.jpg",
+    ] {
+        std::fs::copy(data.join(n), imgs.join(n)).unwrap();
+        args.push(imgs.join(n).display().to_string());
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = sb.run(&args, Duration::from_secs(120));
+    assert!(o.status.success(), "calibrate: {}", stderr(&o));
+    let cal = sb.path("cal");
+    let pair = image::open(cal.join("report/undistortion.png"))
+        .expect("calibrate's report has the before/after pair")
+        .to_rgb8();
+    let o = sb.run(
+        &[
+            "undistort",
+            cal.to_str().unwrap(),
+            imgs.join("left01.jpg").to_str().unwrap(),
+            "--out",
+            sb.path("und").to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert!(o.status.success(), "undistort: {}", stderr(&o));
+    let after = image::open(sb.path("und/left01.png")).unwrap().to_rgb8();
+    let before = image::open(imgs.join("left01.jpg")).unwrap().to_rgb8();
+    assert_eq!(pair.dimensions(), (2 * 640 + 8, 480));
+    let half = |x0: u32| image::imageops::crop_imm(&pair, x0, 0, 640, 480).to_image();
+    assert!(half(0) == before, "the left half is not the view as read");
+    assert!(
+        half(648) == after,
+        "the right half is not what rigcal undistort writes"
+    );
+    let page = std::fs::read_to_string(cal.join("report.html")).unwrap();
+    assert!(page.contains("before and after undistortion"));
+
+    // The image changes after the calibration: no pair, and a note naming it.
+    std::fs::write(
+        imgs.join("left01.jpg"),
+        b"not the image that was calibrated",
+    )
+    .unwrap();
+    let o = sb.run(&["report", cal.to_str().unwrap()], Duration::from_secs(60));
+    assert!(o.status.success(), "report: {}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("left01.jpg has changed since the calibration"),
+        "{err}"
+    );
+    let page = std::fs::read_to_string(cal.join("report.html")).unwrap();
+    assert!(!page.contains("before and after undistortion"));
+}

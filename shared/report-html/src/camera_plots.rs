@@ -216,6 +216,8 @@ pub(crate) fn plots(
             )?;
         }
     }
+    let pair = crate::before_after::before_after(camera, &plot_dir.join("undistortion.png"), notes);
+    out.extend(pair);
     Ok(out)
 }
 

@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{DMatrix, Isometry3};
 use rigcal_math::{Camera, CameraModel};
-use rigcal_report::calibration::{RemovedEntry, ViewEntry, ViewResiduals, WarningEntry};
+use rigcal_report::calibration::{
+    InputFile, Provenance, RemovedEntry, ViewEntry, ViewResiduals, WarningEntry,
+};
 use rigcal_report::extrinsics::{ExtrinsicEntry, SkippedMethod};
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
@@ -49,6 +51,9 @@ pub(crate) struct CameraResult {
     pub residuals: Vec<ViewResiduals>,
     pub extrinsics: Vec<ExtrinsicEntry>,
     pub skipped: Vec<SkippedMethod>,
+    /// The recording, images or corner files `provenance` names (empty for
+    /// a file without provenance).
+    pub inputs: Vec<InputFile>,
     /// What could not be read or shown, as sentences naming the file.
     pub notes: Vec<String>,
 }
@@ -255,6 +260,9 @@ pub(crate) fn read_camera(dir: &Path) -> Result<CameraResult, ReportHtmlError> {
         residuals,
         extrinsics: key(&v, "extrinsics", &path, &mut notes).unwrap_or_default(),
         skipped: key(&v, "extrinsics_skipped", &path, &mut notes).unwrap_or_default(),
+        inputs: key::<Provenance>(&v, "provenance", &path, &mut notes)
+            .map(|p| p.inputs)
+            .unwrap_or_default(),
         notes,
     })
 }

@@ -24,7 +24,9 @@
 //! views marked), residual histogram against the Rayleigh density of the
 //! solver's residual sigma, corner coverage of the sensor, projection
 //! uncertainty (1 sigma, from the intrinsics covariance through the model's
-//! Jacobian, with the area below 0.1 px outlined) and the distortion field.
+//! Jacobian, with the area below 0.1 px outlined), the distortion field, and
+//! one view before and after undistortion (its image found through the
+//! file's `provenance`; see `before_after`).
 //! Per robot session (summary.json with a `scene`): top-down and side views
 //! of the rig, board poses, stations and cameras on the map, and the mount
 //! of every method in the base frame with its 1-sigma ellipse.
@@ -41,6 +43,7 @@
 //! # Ok::<(), rigcal_report_html::ReportHtmlError>(())
 //! ```
 
+mod before_after;
 mod camera_plots;
 mod draw;
 mod html;
