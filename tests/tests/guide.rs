@@ -108,5 +108,5 @@ fn a_well_covered_recording_is_good_enough() {
     let rec = recording(&sb, &sb.path("full"), &spec, 36, 12);
     let out = guide(&sb, &rec);
     assert!(out.trim_end().ends_with("good enough"), "{out}");
-    assert!(out.contains("cam: after"), "{out}");
+    assert!(out.contains("camera `cam`: 1 views; next: "), "{out}");
 }

@@ -160,7 +160,7 @@ struct Guidance {
     /// long, so the running calibrations never take more than a fifth of
     /// the solver's time.
     cost: Duration,
-    said: std::collections::BTreeMap<String, String>,
+    announcer: rigcal_guide::Announcer,
 }
 
 impl Guidance {
@@ -178,20 +178,8 @@ impl Guidance {
                     100,
                 );
             }
-            let line = if s.good_enough {
-                format!("good enough ({} views)", s.views)
-            } else {
-                format!("next: {}", s.next)
-            };
-            if self.said.get(&camera) != Some(&line) {
-                let unc = s.uncertainty.as_ref().map_or(String::new(), |u| {
-                    format!(
-                        ", projection uncertainty {:.2} px over 90% of the image",
-                        u.p90_px
-                    )
-                });
-                eprintln!("camera `{camera}`: {} views{unc}; {line}", s.views);
-                self.said.insert(camera, line);
+            if let Some(line) = self.announcer.announce(&camera, &s) {
+                eprintln!("{line}");
             }
         }
         self.cost = t0.elapsed();

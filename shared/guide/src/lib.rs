@@ -201,6 +201,54 @@ pub struct GuideStatus {
     pub next: String,
 }
 
+impl GuideStatus {
+    /// `good enough`, or `next: <what to do>`: the part of the guidance
+    /// that is worth saying again only when it changes.
+    pub fn headline(&self) -> String {
+        if self.good_enough {
+            "good enough".to_string()
+        } else {
+            format!("next: {}", self.next)
+        }
+    }
+
+    /// The one line a terminal shows for camera `camera`: views, the
+    /// projection uncertainty once there is one, and the headline.
+    pub fn line(&self, camera: &str) -> String {
+        let unc = self.uncertainty.as_ref().map_or(String::new(), |u| {
+            format!(
+                ", projection uncertainty {:.2} px over 90% of the image",
+                u.p90_px
+            )
+        });
+        format!(
+            "camera `{camera}`: {} views{unc}; {}",
+            self.views,
+            self.headline()
+        )
+    }
+}
+
+/// Says each camera's guidance once per change of its headline, so a
+/// terminal shows a new line only when the advice is new.
+#[derive(Debug, Clone, Default)]
+pub struct Announcer {
+    said: std::collections::BTreeMap<String, String>,
+}
+
+impl Announcer {
+    /// [`GuideStatus::line`] of `camera` when its headline differs from
+    /// the one said last for it (and remembers it), else `None`.
+    pub fn announce(&mut self, camera: &str, status: &GuideStatus) -> Option<String> {
+        let headline = status.headline();
+        if self.said.get(camera) == Some(&headline) {
+            return None;
+        }
+        self.said.insert(camera.to_string(), headline);
+        Some(status.line(camera))
+    }
+}
+
 /// One camera's guidance state.
 #[derive(Debug, Clone)]
 pub struct Guide {
@@ -220,6 +268,10 @@ struct Solved {
     uncertainty: Option<Uncertainty>,
     error: Option<String>,
 }
+
+/// Up to this many views, [`Guide::worth_solving`] says yes after every
+/// new view.
+pub const SOLVE_EVERY_VIEW_UP_TO: usize = 20;
 
 /// Region names of the 3x3 split, row-major.
 const REGION_NAMES: [&str; 9] = [
@@ -300,6 +352,19 @@ impl Guide {
     /// Views taken in so far.
     pub fn views(&self) -> usize {
         self.views.len()
+    }
+
+    /// Whether enough views came in since the last running calibration
+    /// for [`Guide::status`] to be worth its cost when views stream in:
+    /// every view up to [`SOLVE_EVERY_VIEW_UP_TO`], then once the views
+    /// grew by a tenth. Feeding n views and asking whenever this says so
+    /// costs O(log n) calibrations past the first ones, not n.
+    pub fn worth_solving(&self) -> bool {
+        let n = self.views.len();
+        match &self.solved {
+            None => true,
+            Some((at, _)) => n > *at && (n <= SOLVE_EVERY_VIEW_UP_TO || n * 10 >= *at * 11),
+        }
     }
 
     /// The guidance now. Re-calibrates when views came in since the last

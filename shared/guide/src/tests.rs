@@ -101,3 +101,34 @@ fn few_views_are_not_good_enough_and_bad_detections_do_not_count() {
     .status();
     assert_eq!(empty.next, "show the board to the camera");
 }
+
+#[test]
+fn streamed_views_are_solved_on_a_schedule_and_announced_once_per_change() {
+    let board = Board::new(9, 6, 0.03).unwrap();
+    let cam = default_camera();
+    let mut r = rng(5);
+    let spec = PoseSpec::default();
+    let poses = board_poses(&mut r, &cam, SIZE, &board, &spec, 80);
+    let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.1);
+    let mut g = Guide::new(board, SIZE, GuideOptions::default());
+    let mut announcer = Announcer::default();
+    let (mut solves, mut lines) = (Vec::new(), 0);
+    for (i, v) in views.into_iter().enumerate() {
+        assert!(g.add(&format!("v{i}"), v));
+        if g.worth_solving() {
+            let s = g.status();
+            solves.push(s.views);
+            lines += usize::from(announcer.announce("cam", &s).is_some());
+            // Said once: the same status again says nothing.
+            assert!(announcer.announce("cam", &s).is_none());
+        }
+    }
+    // Every view up to 20, then each time the views grew by a tenth.
+    let expect: Vec<usize> = (1..=20)
+        .chain([22, 25, 28, 31, 35, 39, 43, 48, 53, 59, 65, 72, 80])
+        .collect();
+    assert_eq!(solves, expect);
+    assert!(lines >= 1 && lines <= solves.len(), "{lines}");
+    let s = g.status();
+    assert_eq!(s.headline().starts_with("next: "), !s.good_enough);
+}

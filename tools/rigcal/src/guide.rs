@@ -22,7 +22,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context};
 use nalgebra::Vector2;
 use rigcal_detector::DetectorStep;
-use rigcal_guide::{Guide, GuideOptions};
+use rigcal_guide::{Announcer, Guide, GuideOptions};
 use rigcal_math::{Board, CameraModel};
 use rigcal_messages::PixelFormat;
 use rigcal_recording::{open_recording, ReplayItem};
@@ -68,18 +68,13 @@ pub struct GuideArgs {
     pub json: bool,
 }
 
-/// One camera's guide and the advice said last.
-struct Camera {
-    guide: Guide,
-    said: String,
-}
-
 struct Guides {
     /// Progress lines go to stderr, so stdout is only the JSON.
     json: bool,
     board: Board,
     options: GuideOptions,
-    cameras: BTreeMap<String, Camera>,
+    cameras: BTreeMap<String, Guide>,
+    announcer: Announcer,
 }
 
 impl Guides {
@@ -90,40 +85,31 @@ impl Guides {
         size: [u32; 2],
         corners: Vec<Option<Vector2<f64>>>,
     ) {
-        let cam = self
+        let guide = self
             .cameras
             .entry(camera.to_string())
-            .or_insert_with(|| Camera {
-                guide: Guide::new(self.board.clone(), size, self.options.clone()),
-                said: String::new(),
-            });
-        if cam.guide.image_size() != size {
+            .or_insert_with(|| Guide::new(self.board.clone(), size, self.options.clone()));
+        if guide.image_size() != size {
             eprintln!(
                 "warning: {name}: {}x{} pixels, but camera {camera} started at {}x{}; not used",
                 size[0],
                 size[1],
-                cam.guide.image_size()[0],
-                cam.guide.image_size()[1]
+                guide.image_size()[0],
+                guide.image_size()[1]
             );
             return;
         }
-        if !cam.guide.add(name, corners) {
+        // The running calibration only as often as it is worth (not after
+        // every view: that would be quadratic in the views).
+        if !guide.add(name, corners) || !guide.worth_solving() {
             return;
         }
-        let s = cam.guide.status();
-        let line = if s.good_enough {
-            "good enough".to_string()
-        } else {
-            format!("next: {}", s.next)
-        };
-        if line != cam.said {
-            let text = format!("{camera}: after {} views: {line}", s.views);
+        if let Some(line) = self.announcer.announce(camera, &guide.status()) {
             if self.json {
-                eprintln!("{text}");
+                eprintln!("{line}");
             } else {
-                println!("{text}");
+                println!("{line}");
             }
-            cam.said = line;
         }
     }
 }
@@ -144,6 +130,7 @@ pub fn run(args: GuideArgs) -> anyhow::Result<ExitCode> {
                 board: set.board.clone(),
                 options,
                 cameras: BTreeMap::new(),
+                announcer: Announcer::default(),
             };
             for v in set.views {
                 g.add("camera", &v.name, set.image_size, v.corners);
@@ -160,13 +147,13 @@ pub fn run(args: GuideArgs) -> anyhow::Result<ExitCode> {
         let all: BTreeMap<&String, rigcal_guide::GuideStatus> = guides
             .cameras
             .iter_mut()
-            .map(|(id, c)| (id, c.guide.status()))
+            .map(|(id, g)| (id, g.status()))
             .collect();
         println!("{}", serde_json::to_string_pretty(&all)?);
     } else {
-        for (id, c) in guides.cameras.iter_mut() {
+        for (id, g) in guides.cameras.iter_mut() {
             println!("\n== camera {id}");
-            print!("{}", c.guide.status().render());
+            print!("{}", g.status().render());
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -195,6 +182,7 @@ fn from_images(args: &GuideArgs, options: GuideOptions) -> anyhow::Result<Guides
         board,
         options,
         cameras: BTreeMap::new(),
+        announcer: Announcer::default(),
     };
     for f in files {
         let gray = match rigcal_imageio::read_gray(&f) {
@@ -262,6 +250,7 @@ fn from_recording(
         board,
         options,
         cameras: BTreeMap::new(),
+        announcer: Announcer::default(),
     };
     let wanted = |id: &str| {
         id != rigcal_pipeline::DEPTH_STREAM && args.camera.as_deref().is_none_or(|c| c == id)
