@@ -206,6 +206,7 @@ pub fn minimal_file(cam: &CameraResult, source: Option<InputFile>) -> Calibratio
             max_px: f64::NAN,
             mean_px: f64::NAN,
         },
+        model_fit: None,
         covariance: Covariance {
             parameters: c
                 .model

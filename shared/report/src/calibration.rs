@@ -48,7 +48,8 @@ pub struct RemovedEntry {
 pub struct WarningEntry {
     /// Stable machine-readable code, one of `nearly_parallel_views`,
     /// `ill_conditioned_focal_length`, `undetermined_parameter`,
-    /// `closed_form_fallback`, `not_converged`, `singular_covariance`.
+    /// `closed_form_fallback`, `not_converged`, `singular_covariance`,
+    /// `model_misfit`.
     pub code: String,
     /// The same warning as a sentence for people, with its figures and what
     /// to do about it; wording may change between versions, `code` does not.
@@ -304,6 +305,11 @@ pub struct CalibrationFile {
     pub warnings: Vec<WarningEntry>,
     /// Reprojection uncertainty from the intrinsics covariance.
     pub projection_uncertainty: ProjectionUncertainty,
+    /// Whether the lens model fits the data (residual structure,
+    /// cross-validation of two halves of the views); absent when not
+    /// assessed. See [`ModelFit`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_fit: Option<ModelFit>,
     /// The full parameter covariance.
     pub covariance: Covariance,
     /// Initializer, iterations, fixed parameters, loss and residual sigma.
@@ -324,6 +330,121 @@ pub struct CalibrationFile {
     /// The inputs the result was computed from; absent when unknown.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub provenance: Option<Provenance>,
+}
+
+/// calibration.json's `model_fit`: what
+/// `rigcal_math::calibrate::misfit::assess_fit` found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelFit {
+    /// The model does not fit (a `model_misfit` warning says so too).
+    pub misfit: bool,
+    /// Normal score of the residuals' spatial structure over 8x6 bins of
+    /// the image: about 0 when the model fits; above 3.5 calls a misfit.
+    pub structure_z: Option<f64>,
+    /// Normal score of the mean radial residual binned by distance from the
+    /// principal point; same scale.
+    pub radial_z: Option<f64>,
+    /// The largest mean residual of a bin, pixels.
+    pub max_bin_mean_px: Option<f64>,
+    /// Two halves of the used views (alternating) solved alone and their
+    /// projections compared where the views covered the image; absent with
+    /// fewer than 6 used views.
+    pub cross_validation: Option<CrossValidationEntry>,
+    /// When `misfit`: a model whose residuals show no structure on the same
+    /// views (`kb4`, `brown8`), if one does.
+    pub better_model: Option<String>,
+    /// With a `better_model`: the 90th percentile of its projections'
+    /// difference from this model's where the views covered the image,
+    /// pixels, after the best common rotation (halves of the views share a
+    /// misfit's bias, so `cross_validation` misses most of it; this does
+    /// not).
+    #[serde(default)]
+    pub model_difference_p90_px: Option<f64>,
+    /// The estimate of this fit's projection error beyond what
+    /// `projection_uncertainty` says, p90 over the covered image, pixels:
+    /// the larger of half `cross_validation.diff_p90_px` and
+    /// `model_difference_p90_px`.
+    #[serde(default)]
+    pub projection_error_p90_px: Option<f64>,
+}
+
+/// `model_fit.cross_validation`, pixels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CrossValidationEntry {
+    /// Views in each half.
+    pub views: [usize; 2],
+    /// Median difference of the halves' projections (after the best common
+    /// rotation of the rays).
+    pub diff_p50_px: f64,
+    /// 90th percentile of that difference.
+    pub diff_p90_px: f64,
+    /// Its largest value.
+    pub diff_max_px: f64,
+    /// 90th percentile of what corner noise alone predicts for it.
+    pub noise_p90_px: f64,
+}
+
+impl CalibrationFile {
+    /// Records `fit` as `model_fit`, with a `model_misfit` warning when it
+    /// calls a misfit.
+    pub fn set_model_fit(&mut self, fit: &rigcal_math::calibrate::misfit::FitAssessment) {
+        let cv = fit.cross_validation.as_ref().map(|c| CrossValidationEntry {
+            views: c.views,
+            diff_p50_px: c.diff_p50_px,
+            diff_p90_px: c.diff_p90_px,
+            diff_max_px: c.diff_max_px,
+            noise_p90_px: c.noise_p90_px,
+        });
+        if fit.misfit {
+            let scores = fit.structure.as_ref().map_or(String::new(), |s| {
+                format!(
+                    " (structure score {:.1}, radial {}; above {} is a pattern, not noise)",
+                    s.z,
+                    s.radial_z.map_or("-".to_string(), |z| format!("{z:.1}")),
+                    rigcal_math::calibrate::misfit::MISFIT_Z
+                )
+            });
+            let halves = cv.as_ref().map_or(String::new(), |c| {
+                let verdict = if c.diff_p90_px > c.noise_p90_px {
+                    "more than noise alone predicts"
+                } else {
+                    "within what noise alone predicts"
+                };
+                format!(
+                    "; two halves of the views disagree by {:.2} px (p90), {verdict} ({:.2} px)",
+                    c.diff_p90_px, c.noise_p90_px
+                )
+            });
+            let beyond_noise = fit.model_difference_p90_px.is_some()
+                || cv.as_ref().is_some_and(|c| c.diff_p90_px > c.noise_p90_px);
+            let effect = fit.projection_error_p90_px().filter(|_| beyond_noise).map_or(String::new(), |e| {
+                format!(
+                    "; the projection error this leaves is about {e:.2} px (p90), which the covariance does not include"
+                )
+            });
+            let better = fit.better_model.as_ref().map_or(
+                "; no other model fits these views better".to_string(),
+                |(m, _)| format!("; {m} fits them: calibrate with --model {m}"),
+            );
+            self.warnings.push(WarningEntry {
+                code: "model_misfit".into(),
+                message: format!(
+                    "the residuals have a pattern the {} model cannot follow{scores}{halves}{effect}{better}",
+                    self.model
+                ),
+            });
+        }
+        self.model_fit = Some(ModelFit {
+            misfit: fit.misfit,
+            structure_z: fit.structure.as_ref().map(|s| s.z),
+            radial_z: fit.structure.as_ref().and_then(|s| s.radial_z),
+            max_bin_mean_px: fit.structure.as_ref().map(|s| s.max_bin_mean_px),
+            cross_validation: cv,
+            better_model: fit.better_model.as_ref().map(|(m, _)| m.to_string()),
+            model_difference_p90_px: fit.model_difference_p90_px,
+            projection_error_p90_px: fit.projection_error_p90_px(),
+        });
+    }
 }
 
 fn finite_or_null(v: f64) -> Value {
@@ -457,6 +578,7 @@ impl CalibrationFile {
             removed,
             warnings,
             projection_uncertainty,
+            model_fit: None,
             covariance,
             solver,
             aggregation: None,

@@ -5,6 +5,7 @@
 
 use std::collections::BTreeMap;
 
+use rigcal_math::calibrate::misfit::assess_fit;
 use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
 use rigcal_math::extrinsics::{self, JointKind, Method};
 use rigcal_math::stereo::stereo_calibrate;
@@ -219,6 +220,7 @@ pub fn solve(
         match calibrate(board, cv.image_size, &views, options) {
             Ok(cal) => {
                 let mut f = CalibrationFile::new(&cal, &views, options);
+                f.set_model_fit(&assess_fit(board, &views, options, &cal, None));
                 f.camera = Some(id.clone());
                 cameras.insert(id.clone(), cal.camera);
                 files.insert(id.clone(), f);

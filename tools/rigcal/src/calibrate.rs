@@ -173,6 +173,9 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let cal = calibrate(&set.board, set.image_size, &set.views, &options)
         .with_context(|| format!("calibrating from {source}"))?;
     let mut file = CalibrationFile::new(&cal, &set.views, &options);
+    file.set_model_fit(&rigcal_math::calibrate::misfit::assess_fit(
+        &set.board, &set.views, &options, &cal, None,
+    ));
     file.camera = args.camera.clone();
     if let Some(n) = args.run_size {
         file.aggregation = Some(aggregate_runs(&set, &options, n, args.zscore)?);

@@ -56,6 +56,7 @@ use crate::Board;
 
 mod init;
 mod lm;
+pub mod misfit;
 mod outliers;
 mod uncertainty;
 
