@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 use crate::graph::GraphErrorKind;
 use crate::model::{Input, Mode, Output, PortType};
 
+pub mod capture;
 pub mod detector;
 pub mod lift;
 pub mod publisher;
@@ -299,6 +300,8 @@ kinds! {
     Lift = "lift" => lift::LiftParams,
     /// The simulated lift rig: the rig's HTTP contract on the run's clock.
     SimRig = "sim-rig" => sim_rig::SimRigParams,
+    /// Live V4L2 cameras (color, IR, depth of one RGB-D unit).
+    Capture = "capture" => capture::CaptureParams,
 }
 
 impl NodeKind {
