@@ -10,6 +10,18 @@
 //!
 //! End-of-stream markers are forwarded as `Corners` with the end flag so the
 //! solver knows when a camera's recording ended.
+//!
+//! Two loops, chosen by the pipeline's mode:
+//! * replay and sim: every frame is detected, batches of up to `threads`
+//!   frames in parallel, results in arrival order (lockstep replay is
+//!   deterministic and gives byte-identical results);
+//! * live ([`live`]): a worker pool of `threads` over bounded crossbeam
+//!   channels. When the cameras deliver faster than the pool detects, it
+//!   keeps the latest frame per camera and counts the dropped ones instead
+//!   of queueing ([`pool::LatestPerCamera`]); frames answering a capture
+//!   request (`commands` input) are never dropped. Results leave per camera
+//!   in sequence order. It logs the capture-to-corners latency and writes
+//!   `<out_dir>/detector-stats.json` every few seconds and at stop.
 
 use std::time::Duration;
 
@@ -17,6 +29,9 @@ use rigcal_detect::{detect_chessboard, rgb_to_gray, BoardSize, DetectorConfig, G
 use rigcal_messages::*;
 use rigcal_pipeline::PortType;
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
+
+pub mod live;
+pub mod pool;
 
 /// Why the detector node stopped.
 #[derive(Debug, thiserror::Error)]
@@ -173,10 +188,14 @@ fn rows_packed(pixels: &[u8], row_bytes: usize, h: usize, stride: usize) -> Vec<
 pub fn run(rt: Runtime) -> Result<(), DetectorNodeError> {
     let board = rt.config().board;
     let step = DetectorStep::new(board.cols, board.rows)?;
-    let threads = match &rt.config().params {
-        rigcal_pipeline::NodeParams::Detector(p) => p.threads.max(1),
-        _ => 1,
+    let params = match &rt.config().params {
+        rigcal_pipeline::NodeParams::Detector(p) => p.clone(),
+        _ => Default::default(),
     };
+    if rt.config().mode == rigcal_pipeline::Mode::Live {
+        return live::run(&rt, step, &params);
+    }
+    let threads = params.threads.max(1);
     let mut inputs = Vec::new();
     for p in rt.config().inputs.clone() {
         if p.ty == PortType::Frame {

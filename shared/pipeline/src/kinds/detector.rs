@@ -1,6 +1,11 @@
 //! `detector`: finds the board's corners in every camera's frames with a
 //! worker pool, and publishes one `Corners` message per frame (found or
 //! not) on its one output. A service.
+//!
+//! In live mode the pool keeps only the latest frame per camera when it
+//! falls behind (and counts what it dropped); frames answering the
+//! sequencer's capture requests (an optional `commands` input, Command)
+//! are never dropped. In replay and sim every frame is detected.
 
 use serde::{Deserialize, Serialize};
 
@@ -13,19 +18,29 @@ use crate::model::PortType;
 pub struct DetectorParams {
     /// Worker threads of the detector pool.
     pub threads: usize,
+    /// Live mode: besides the first frame of every camera at or after a
+    /// capture request, frames stamped up to this long after it are
+    /// protected from dropping too, ms (0: only that first frame).
+    pub capture_window_ms: u64,
 }
 
 impl Default for DetectorParams {
     fn default() -> Self {
-        Self { threads: 1 }
+        Self {
+            threads: 1,
+            capture_window_ms: 0,
+        }
     }
 }
 
 impl Kind for DetectorParams {
     const OUTPUTS: &'static [PortType] = &[PortType::Corners];
 
-    fn input_types(_port: &str) -> Result<&'static [PortType], &'static str> {
-        Ok(&[PortType::Frame])
+    fn input_types(port: &str) -> Result<&'static [PortType], &'static str> {
+        match port {
+            "commands" => Ok(&[PortType::Command]),
+            _ => Ok(&[PortType::Frame]),
+        }
     }
 
     fn check(&self, node: &NodeView<'_>, findings: &mut Findings) {
