@@ -147,3 +147,56 @@ impl Kind for CaptureParams {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::NodeKind;
+
+    const PIPELINE: &str = r#"
+[pipeline]
+name = "robot"
+mode = "live"
+[board]
+cols = 9
+rows = 6
+square_m = 0.03
+[[cameras]]
+id = "rgb"
+[nodes.capture]
+kind = "capture"
+params = { devices = [{ path = "/dev/video0", camera = "rgb", width = 1280, height = 720, fourcc = "YUYV" }] }
+outputs.rgb = { type = "Frame", max_bytes = 2764800, queue_depth = 2, subscribers = 1 }
+[nodes.detector]
+kind = "detector"
+inputs = { rgb = "capture/rgb" }
+outputs.corners = { type = "Corners", queue_depth = 8, subscribers = 1 }
+[nodes.recorder]
+kind = "recorder"
+inputs = { corners = "detector/corners" }
+"#;
+
+    fn errors(text: &str) -> Vec<String> {
+        match crate::parse(text, std::path::Path::new("robot.toml")) {
+            Ok(_) => Vec::new(),
+            Err(e) => vec![e.to_string()],
+        }
+    }
+
+    #[test]
+    fn a_capture_pipeline_checks_and_bad_devices_are_named() {
+        assert_eq!(errors(PIPELINE), Vec::<String>::new());
+        assert!(matches!(
+            NodeKind::Capture.build(),
+            super::Build::ExecOnly {
+                package: "rigcal-capture"
+            }
+        ));
+        let bad = PIPELINE.replace("\"YUYV\"", "\"NV12\"");
+        let e = errors(&bad).join("\n");
+        assert!(e.contains("fourcc \"NV12\""), "{e}");
+        let bad = PIPELINE.replace("camera = \"rgb\"", "camera = \"ir\"");
+        assert!(!errors(&bad).is_empty());
+        let replay = PIPELINE.replace("mode = \"live\"", "mode = \"replay\"");
+        assert!(!errors(&replay).is_empty(), "capture is live only");
+    }
+}
