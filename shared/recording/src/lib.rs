@@ -40,7 +40,7 @@ mod writer;
 
 pub use codec::cdr;
 pub use codec::schemas::*;
-pub use codec::{ros_distortion_model, CameraInfo, ReplayItem};
+pub use codec::{ros_distortion_model, CameraInfo, ReplayItem, TransformStamped};
 #[cfg(feature = "mcap")]
 pub use error::RecordingError;
 #[cfg(feature = "mcap")]

@@ -11,7 +11,7 @@
 use rigcal_messages::*;
 
 use super::cdr::{CdrError, CdrReader};
-use super::item::ReplayItem;
+use super::item::{ReplayItem, TransformStamped};
 use super::topic::{Topic, DEPTH_CAMERA};
 
 /// Why a message could not be decoded.
@@ -57,6 +57,35 @@ fn read_stamp(r: &mut CdrReader<'_>) -> Result<(u64, String), CdrError> {
 
 fn id(s: &str) -> CameraId {
     CameraId::new(s).unwrap_or_default()
+}
+
+/// The most transforms one `TFMessage` may hold: a corrupt count must not
+/// allocate (a robot's whole tree is some dozens).
+pub const MAX_TF_TRANSFORMS: usize = 4096;
+
+/// Decodes a `tf2_msgs/msg/TFMessage` (schema
+/// [`TF_MESSAGE`](super::schemas::TF_MESSAGE)) into its transforms, in
+/// message order. Stamps before the epoch read as 0.
+pub fn decode_tf_message(data: &[u8]) -> Result<Vec<TransformStamped>, DecodeError> {
+    let mut r = CdrReader::new(data)?;
+    let n = r.seq_len(MAX_TF_TRANSFORMS)?;
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        let (stamp_ns, parent) = read_stamp(&mut r)?;
+        let child = r.string()?;
+        let mut v = [0.0f64; 7];
+        for x in &mut v {
+            *x = r.f64()?;
+        }
+        out.push(TransformStamped {
+            stamp_ns,
+            parent,
+            child,
+            translation: [v[0], v[1], v[2]],
+            rotation_xyzw: [v[3], v[4], v[5], v[6]],
+        });
+    }
+    Ok(out)
 }
 
 /// Decodes one message of schema `schema` on `topic` (whose schema the
@@ -262,6 +291,32 @@ mod tests {
 
     fn topic(t: &str) -> Topic {
         Topic::parse(t).unwrap().unwrap()
+    }
+
+    #[test]
+    fn tf_messages_round_trip_and_match_hand_computed_bytes() {
+        let t = TransformStamped {
+            stamp_ns: 1_500_000_002,
+            parent: "odom".into(),
+            child: "base_link".into(),
+            translation: [1.0, -2.0, 0.5],
+            rotation_xyzw: [0.0, 0.0, 0.6, 0.8],
+        };
+        let cdr = encode_tf_message(std::slice::from_ref(&t));
+        // header | count 1 | sec 1 | nsec 500000002 | "odom\0" (len 5) pad 3
+        // | "base_link\0" (len 10) | pad to 8 | 7 x f64.
+        assert_eq!(&cdr[..8], &[0, 1, 0, 0, 1, 0, 0, 0]);
+        assert_eq!(&cdr[8..16], &[1, 0, 0, 0, 0x02, 0x65, 0xcd, 0x1d]);
+        assert_eq!(&cdr[16..25], b"\x05\0\0\0odom\0");
+        assert_eq!(&cdr[28..42], b"\x0a\0\0\0base_link\0");
+        assert_eq!(cdr.len(), 4 + 40 + 56);
+        assert_eq!(&cdr[44..52], &1.0f64.to_le_bytes());
+        assert_eq!(decode_tf_message(&cdr).unwrap(), vec![t.clone()]);
+        assert_eq!(decode_tf_message(&encode_tf_message(&[])).unwrap(), vec![]);
+        let two = encode_tf_message(&[t.clone(), t.clone()]);
+        assert_eq!(decode_tf_message(&two).unwrap().len(), 2);
+        let err = decode_tf_message(&two[..two.len() - 3]).unwrap_err();
+        assert!(matches!(err, DecodeError::Malformed(_)), "{err}");
     }
 
     #[test]

@@ -9,7 +9,7 @@
 use rigcal_messages::*;
 
 use super::cdr::CdrWriter;
-use super::item::{ros_distortion_model, CameraInfo, ReplayItem};
+use super::item::{ros_distortion_model, CameraInfo, ReplayItem, TransformStamped};
 use super::schemas::*;
 
 /// One encoded message.
@@ -250,6 +250,22 @@ pub fn encode_camera_info(info: &CameraInfo) -> Encoded {
     w.bool(false); // roi.do_rectify
     let topic = format!("/rigcal/{}/camera_info", info.camera);
     encoded(topic, &CAMERA_INFO, info.seq, info.stamp_ns, w)
+}
+
+/// Transforms as one `tf2_msgs/msg/TFMessage` (schema [`TF_MESSAGE`]): the
+/// CDR bytes alone, for `/tf` or `/tf_static` (the topic and a message's
+/// stamps are the publisher's to choose; each transform carries its own).
+pub fn encode_tf_message(transforms: &[TransformStamped]) -> Vec<u8> {
+    let mut w = CdrWriter::with_capacity(16 + transforms.len() * 128);
+    w.seq_len(transforms.len());
+    for t in transforms {
+        stamp(&mut w, t.stamp_ns, &t.parent);
+        w.string(&t.child);
+        for v in t.translation.iter().chain(&t.rotation_xyzw) {
+            w.f64(*v);
+        }
+    }
+    w.finish()
 }
 
 /// Any message read back from a recording, encoded as it was recorded

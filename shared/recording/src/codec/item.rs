@@ -92,6 +92,25 @@ impl ReplayItem {
     }
 }
 
+/// One `geometry_msgs/msg/TransformStamped`, as `tf2_msgs/msg/TFMessage`
+/// carries it on `/tf` and `/tf_static`: `parent_from_child`, the pose of
+/// frame `child` in frame `parent` (it maps points from `child` to
+/// `parent`, tf2's convention).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransformStamped {
+    /// `header.stamp`, ns since the Unix epoch (0 for a static transform
+    /// that has none).
+    pub stamp_ns: u64,
+    /// `header.frame_id`: the parent frame (`map`, `odom`, `base_link`).
+    pub parent: String,
+    /// `child_frame_id`: the child frame.
+    pub child: String,
+    /// `transform.translation`, metres: the child's origin in the parent.
+    pub translation: [f64; 3],
+    /// `transform.rotation` as x, y, z, w (unit quaternion).
+    pub rotation_xyzw: [f64; 4],
+}
+
 /// A camera's intrinsics as `sensor_msgs/msg/CameraInfo` carries them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraInfo {

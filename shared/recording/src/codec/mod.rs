@@ -29,5 +29,5 @@ mod item;
 pub mod schemas;
 mod topic;
 
-pub use item::{ros_distortion_model, CameraInfo, ReplayItem};
+pub use item::{ros_distortion_model, CameraInfo, ReplayItem, TransformStamped};
 pub use topic::{Topic, TopicError, DEPTH_CAMERA, POSE_STAMPED_SCHEMA_NAME};

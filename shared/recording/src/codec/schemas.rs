@@ -106,3 +106,17 @@ pub static CAMERA_INFO: RosSchema = RosSchema {
         deps!()
     ),
 };
+
+/// Transforms (`tf2_msgs/msg/TFMessage`), as `/tf` and `/tf_static` carry
+/// them.
+pub static TF_MESSAGE: RosSchema = RosSchema {
+    name: "tf2_msgs/msg/TFMessage",
+    text: concat!(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        "================================================================================\nMSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n",
+        "================================================================================\nMSG: geometry_msgs/Transform\ngeometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n",
+        "================================================================================\nMSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
+        "================================================================================\nMSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n",
+        deps!()
+    ),
+};
