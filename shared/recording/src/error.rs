@@ -55,6 +55,33 @@ pub enum RecordingError {
         /// The schema rigcal expects.
         expected: &'static str,
     },
+    /// A mapped topic of a bag carries a type its stream cannot take (an
+    /// odometry topic mapped to a camera, say).
+    #[error("{path}: topic {topic} is mapped to {target}, but carries {schema:?} ({encoding}); {target} takes {expected} (cdr)")]
+    MappedSchema {
+        /// The bag.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// What the map makes of it (`camera `rgb``, `the odom pose stream`).
+        target: String,
+        /// The schema found.
+        schema: String,
+        /// The schema's and the messages' encodings found.
+        encoding: String,
+        /// The schemas the stream takes.
+        expected: &'static str,
+    },
+    /// Not one message on a topic the topic map names.
+    #[error("{path} holds no message on the mapped topics ({mapped}); its topics: {found}")]
+    NoMappedTopics {
+        /// The bag.
+        path: PathBuf,
+        /// The topics the map reads.
+        mapped: String,
+        /// The topics found.
+        found: String,
+    },
     /// Not one message on a topic rigcal reads.
     #[error("{path} holds no rigcal topics (found: {found})")]
     NoRigcalTopics {

@@ -39,14 +39,16 @@ mod reader;
 mod writer;
 
 pub use codec::cdr;
+pub use codec::foreign::{MappedStream, TopicMap, TopicMapError};
 pub use codec::schemas::*;
 pub use codec::{ros_distortion_model, CameraInfo, ReplayItem, TransformStamped};
 #[cfg(feature = "mcap")]
 pub use error::RecordingError;
 #[cfg(feature = "mcap")]
 pub use reader::{
-    open_recording, read_recording, read_summary, session_recording, Recording, RecordingInfo,
-    RecordingStream, RecordingSummary, MAX_RECORD_BYTES, SESSION_RECORDING,
+    open_recording, open_recording_mapped, read_recording, read_recording_mapped, read_summary,
+    read_summary_mapped, session_recording, Recording, RecordingInfo, RecordingStream,
+    RecordingSummary, MAX_RECORD_BYTES, SESSION_RECORDING,
 };
 #[cfg(feature = "mcap")]
 pub use writer::{RecordingWriter, METADATA_NAME, METADATA_PIPELINE};

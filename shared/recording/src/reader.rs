@@ -15,19 +15,27 @@
 //! * ends at damage (a truncated or corrupt file) and says where, after
 //!   yielding every message before it.
 //!
+//! With a [`TopicMap`] ([`open_recording_mapped`], [`read_summary_mapped`])
+//! a bag recorded elsewhere is read instead: only the mapped topics (and
+//! `/tf` for a pose stream the map does not name), as
+//! [`codec::foreign`](crate::codec::foreign) describes; each stream is
+//! numbered in file order, since bags carry no sequence numbers.
+//!
 //! Key design decision: the reader fails loudly rather than guess. A file
 //! that breaks the contract gives an error item that names the file, the
 //! topic and the message; only damage, which a killed recorder leaves, is
 //! survived.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::hash::{DefaultHasher, Hash, Hasher};
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use mcap::records::{op, Metadata, MetadataIndex, Record};
 
-use crate::codec::decode::{decode, DecodeError};
+use crate::codec::decode::{decode, decode_tf_message, DecodeError};
+use crate::codec::foreign::{self, MappedStream, TfPoses, TopicMap, TF_TOPIC};
+use crate::codec::schemas::TF_MESSAGE;
 use crate::codec::{ReplayItem, Topic};
 use crate::writer::{METADATA_NAME, METADATA_PIPELINE};
 use crate::RecordingError;
@@ -162,6 +170,73 @@ fn check_topic(
     })
 }
 
+/// What a bag's topic is under `map`: `Ok(None)` for a topic it does not
+/// read; an error for a mapped topic of a schema its stream cannot take, or
+/// of another message encoding than CDR.
+fn check_mapped_topic(
+    path: &Path,
+    map: &TopicMap,
+    topic: &str,
+    schema: &str,
+    schema_encoding: &str,
+    message_encoding: &str,
+) -> Result<Option<Mapped>, RecordingError> {
+    let mapped = match map.get(topic) {
+        Some(stream) => Mapped::Stream(stream),
+        None if topic == TF_TOPIC && map.reads_tf() => Mapped::Tf,
+        None => return Ok(None),
+    };
+    let ok = match mapped {
+        Mapped::Stream(stream) => foreign::accepts(stream, schema),
+        Mapped::Tf => schema == TF_MESSAGE.name,
+    };
+    if ok && message_encoding == "cdr" {
+        return Ok(Some(mapped));
+    }
+    let target = match mapped {
+        Mapped::Stream(MappedStream::Camera(c)) => format!("camera `{c}`"),
+        Mapped::Stream(MappedStream::Poses(f)) => format!("the {f:?} pose stream").to_lowercase(),
+        Mapped::Tf => "the base pose (read from /tf)".to_string(),
+    };
+    let expected = match mapped {
+        Mapped::Stream(stream) => foreign::expected_schemas(stream),
+        Mapped::Tf => TF_MESSAGE.name,
+    };
+    Err(RecordingError::MappedSchema {
+        path: path.to_path_buf(),
+        topic: topic.to_string(),
+        target,
+        schema: schema.to_string(),
+        encoding: format!("{schema_encoding}, messages {message_encoding}"),
+        expected,
+    })
+}
+
+/// What a bag's topic is read as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mapped {
+    /// A mapped camera or pose stream.
+    Stream(MappedStream),
+    /// `/tf`, for the pose streams the map does not name.
+    Tf,
+}
+
+fn no_mapped_topics<'a>(
+    path: &Path,
+    map: &TopicMap,
+    found: impl Iterator<Item = &'a String>,
+) -> RecordingError {
+    let mut mapped: Vec<&str> = map.entries().map(|(t, _)| t).collect();
+    if map.reads_tf() {
+        mapped.push(TF_TOPIC);
+    }
+    RecordingError::NoMappedTopics {
+        path: path.to_path_buf(),
+        mapped: mapped.join(", "),
+        found: found.cloned().collect::<Vec<_>>().join(", "),
+    }
+}
+
 /// True for the topics whose messages the stream yields.
 fn is_read(topic: &Topic) -> bool {
     !matches!(topic, Topic::CameraInfo { .. })
@@ -174,6 +249,17 @@ fn is_read(topic: &Topic) -> bool {
 /// finished (a recorder killed mid-write) or whose end is damaged; only
 /// reading it says what it holds.
 pub fn read_summary(path: &Path) -> Result<Option<RecordingSummary>, RecordingError> {
+    read_summary_mapped(path, &TopicMap::default())
+}
+
+/// [`read_summary`] of a bag read through `map` (an empty map: exactly
+/// [`read_summary`]): `messages` counts the mapped topics' messages and,
+/// when `/tf` is read, its messages too (each gives zero or more poses, so
+/// then the count is only an estimate).
+pub fn read_summary_mapped(
+    path: &Path,
+    map: &TopicMap,
+) -> Result<Option<RecordingSummary>, RecordingError> {
     let (mut file, size) = open_mcap(path)?;
     let Some(summary) = load_summary(&mut file, size) else {
         return Ok(None);
@@ -196,14 +282,27 @@ pub fn read_summary(path: &Path) -> Result<Option<RecordingSummary>, RecordingEr
             .as_ref()
             .map(|s| (s.name.as_str(), s.encoding.as_str()))
             .unwrap_or_default();
-        let topic = check_topic(
-            path,
-            &channel.topic,
-            schema,
-            encoding,
-            &channel.message_encoding,
-        )?;
-        if topic.as_ref().is_some_and(is_read) {
+        let read = if map.is_empty() {
+            let topic = check_topic(
+                path,
+                &channel.topic,
+                schema,
+                encoding,
+                &channel.message_encoding,
+            )?;
+            topic.as_ref().is_some_and(is_read)
+        } else {
+            check_mapped_topic(
+                path,
+                map,
+                &channel.topic,
+                schema,
+                encoding,
+                &channel.message_encoding,
+            )?
+            .is_some()
+        };
+        if read {
             // Saturating: the counts are the file's word, and may be corrupt.
             out.messages = out.messages.saturating_add(count);
             rigcal_topic = true;
@@ -212,6 +311,9 @@ pub fn read_summary(path: &Path) -> Result<Option<RecordingSummary>, RecordingEr
         *n = n.saturating_add(count);
     }
     if !rigcal_topic && !out.topics.is_empty() {
+        if !map.is_empty() {
+            return Err(no_mapped_topics(path, map, out.topics.keys()));
+        }
         let found = summary
             .channels
             .values()
@@ -236,7 +338,13 @@ pub fn read_summary(path: &Path) -> Result<Option<RecordingSummary>, RecordingEr
 /// corruption ends the read with [`Recording::damage`] set; a file that is
 /// not MCAP at all, or breaks the contract, is an error.
 pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
-    let (info, mut stream) = open_recording(path)?;
+    read_recording_mapped(path, &TopicMap::default())
+}
+
+/// [`read_recording`] of a bag read through `map` (see
+/// [`open_recording_mapped`]).
+pub fn read_recording_mapped(path: &Path, map: &TopicMap) -> Result<Recording, RecordingError> {
+    let (info, mut stream) = open_recording_mapped(path, map)?;
     let mut rec = Recording {
         pipeline_toml: info.pipeline_toml,
         metadata: info.metadata,
@@ -254,6 +362,16 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
 /// a time, read from the file as they are needed (a recording of hours of
 /// images never has to fit in memory).
 pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), RecordingError> {
+    open_recording_mapped(path, &TopicMap::default())
+}
+
+/// [`open_recording`] of a bag recorded elsewhere, read through `map` (see
+/// [`codec::foreign`](crate::codec::foreign)); an empty map reads the
+/// `/rigcal/` topics exactly as [`open_recording`] does.
+pub fn open_recording_mapped(
+    path: &Path,
+    map: &TopicMap,
+) -> Result<(RecordingInfo, RecordingStream), RecordingError> {
     let (mut head, size) = open_mcap(path)?;
     // No record is longer than the file, or than the largest chunk
     // decompresses to: a corrupt length field then ends the read as damage
@@ -283,6 +401,10 @@ pub fn open_recording(path: &Path) -> Result<(RecordingInfo, RecordingStream), R
             items: 0,
             damage: None,
             done: false,
+            tf: map.reads_tf().then(|| TfPoses::new(map)),
+            map: map.clone(),
+            next_seq: BTreeMap::new(),
+            pending: VecDeque::new(),
         },
     ))
 }
@@ -441,6 +563,14 @@ pub struct RecordingStream {
     items: u64,
     damage: Option<String>,
     done: bool,
+    /// The topic map (empty: a rigcal recording).
+    map: TopicMap,
+    /// `/tf` poses, when the map reads `/tf`.
+    tf: Option<TfPoses>,
+    /// Mapped streams: the next sequence number of each topic.
+    next_seq: BTreeMap<String, u64>,
+    /// Poses of a `/tf` message not yet yielded.
+    pending: VecDeque<ReplayItem>,
 }
 
 impl RecordingStream {
@@ -497,10 +627,85 @@ impl RecordingStream {
     }
 }
 
+impl RecordingStream {
+    /// One message of a bag read through the map: `None` when it yields
+    /// nothing (an unmapped topic, a `/tf` message without base poses) or
+    /// the stream ended at damage.
+    fn next_mapped(
+        &mut self,
+        topic: &str,
+        schema: &str,
+        encoding: &str,
+        message: &mcap::Message<'_>,
+    ) -> Option<Result<ReplayItem, RecordingError>> {
+        let mapped = match check_mapped_topic(
+            &self.path,
+            &self.map,
+            topic,
+            schema,
+            encoding,
+            &message.channel.message_encoding,
+        ) {
+            Ok(Some(m)) => m,
+            Ok(None) => {
+                if !self.ignored_topics.iter().any(|t| t == topic) {
+                    self.ignored_topics.push(topic.to_string());
+                }
+                return None;
+            }
+            Err(e) => return self.fail(e),
+        };
+        self.last = Some((topic.to_string(), message.log_time));
+        let decoded = match mapped {
+            Mapped::Stream(stream) => {
+                let n = self.next_seq.entry(topic.to_string()).or_insert(0);
+                let seq = *n;
+                *n += 1;
+                foreign::decode_mapped(stream, schema, seq, &message.data).map(|i| vec![i])
+            }
+            Mapped::Tf => decode_tf_message(&message.data).map(|transforms| {
+                let tf = self.tf.as_mut().expect("the map reads /tf");
+                tf.poses(&transforms)
+                    .into_iter()
+                    .map(ReplayItem::Pose)
+                    .collect()
+            }),
+        };
+        match decoded {
+            Ok(items) => {
+                self.items += items.len() as u64;
+                self.pending.extend(items);
+                self.pending.pop_front().map(Ok)
+            }
+            Err(DecodeError::Malformed(e)) => {
+                self.done = true;
+                self.damage = Some(format!(
+                    "message {} on {topic} at log time {} ns is corrupt: {e}",
+                    self.count, message.log_time
+                ));
+                None
+            }
+            Err(source) => {
+                let path = self.path.clone();
+                self.fail(RecordingError::Contract {
+                    path,
+                    topic: topic.to_string(),
+                    message: self.count,
+                    log_time_ns: message.log_time,
+                    source,
+                })
+            }
+        }
+    }
+}
+
 impl Iterator for RecordingStream {
     type Item = Result<ReplayItem, RecordingError>;
 
     fn next(&mut self) -> Option<Self::Item> {
+        if let Some(item) = self.pending.pop_front() {
+            return Some(Ok(item));
+        }
         while !self.done {
             let message = match self.reader.next() {
                 Some(Ok(m)) => m,
@@ -521,6 +726,11 @@ impl Iterator for RecordingStream {
                 }
                 None => {
                     self.done = true;
+                    if self.items == 0 && !self.map.is_empty() {
+                        let path = self.path.clone();
+                        let e = no_mapped_topics(&path, &self.map, self.topics_seen.keys());
+                        return self.fail(e);
+                    }
                     if self.items == 0 && !self.topics_seen.is_empty() {
                         let found = self
                             .topics_seen
@@ -545,6 +755,12 @@ impl Iterator for RecordingStream {
                 .entry(topic_name.clone())
                 .or_insert_with(|| schema.clone());
             self.count += 1;
+            if !self.map.is_empty() {
+                match self.next_mapped(&topic_name, &schema, &encoding, &message) {
+                    Some(next) => return Some(next),
+                    None => continue,
+                }
+            }
             let topic = match check_topic(
                 &self.path,
                 &topic_name,

@@ -25,6 +25,7 @@
 pub mod cdr;
 pub mod decode;
 pub mod encode;
+pub mod foreign;
 mod item;
 pub mod schemas;
 mod topic;
