@@ -9,6 +9,12 @@
 //! apart, optionally with a poses file ([`read_poses_file`]) whose poses go
 //! out on the `Pose` output in stamp order among the images.
 //!
+//! A bag recorded elsewhere (a robot's `/camera/color/image_raw`, `/odom`,
+//! `/amcl_pose`, `/tf`) replays through the `topics` map: see
+//! `rigcal_recording::codec::foreign` for what is read and how. Its colour
+//! frames go out as the bag has them (rgb8, bgr8, YUYV: the detector turns
+//! them to gray); compressed ones are decoded to gray here.
+//!
 //! Pacing (`pace`, see [`Pacer`]): `recorded` sleeps to the recorded stamps
 //! divided by `speed`; `lockstep` sends one message, then waits for the
 //! consumer's [`Ack`](rigcal_messages::Ack) of that camera and sequence
@@ -42,7 +48,7 @@ mod send;
 mod sources;
 
 pub use pacing::{AckKey, Pacer};
-pub use plan::{plan, plan_folder, Plan, PlanItems, Planned};
+pub use plan::{plan, plan_folder, topic_map, Plan, PlanItems, Planned};
 pub use rigcal_recording::ReplayItem;
 pub use sources::{read_poses_file, wildcard_match};
 
@@ -89,6 +95,23 @@ pub enum ReplayError {
         path: PathBuf,
         /// What is wrong, with the line number where a line is.
         message: String,
+    },
+    /// The `topics` map is wrong (a target that is no camera id, two
+    /// topics for one stream).
+    #[error("{}: {source}", source_path.display())]
+    TopicMap {
+        /// The configured `source`.
+        source_path: PathBuf,
+        /// What is wrong.
+        source: rigcal_recording::TopicMapError,
+    },
+    /// `topics` is set, but the source is a folder of images.
+    #[error(
+        "`topics` maps the topics of an MCAP bag, but the source {folder} is a folder of images"
+    )]
+    TopicsOfAFolder {
+        /// The folder source.
+        folder: PathBuf,
     },
     /// The recording could not be opened, or is of the wrong schemas.
     #[error(transparent)]

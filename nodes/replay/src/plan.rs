@@ -25,6 +25,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use rigcal_pipeline::ReplayParams;
+use rigcal_recording::TopicMap;
 
 use crate::sources::{folder_images, read_poses_file, Source};
 use crate::{ReplayError, ReplayItem};
@@ -130,7 +131,13 @@ pub struct Plan {
 #[derive(Debug, Clone)]
 enum PlanSource {
     Items(Vec<Planned>),
-    Recording { path: PathBuf, cameras: Vec<String> },
+    Recording {
+        path: PathBuf,
+        cameras: Vec<String>,
+        /// The topic map of a bag recorded elsewhere (empty: a rigcal
+        /// recording).
+        map: TopicMap,
+    },
 }
 
 impl Plan {
@@ -144,8 +151,8 @@ impl Plan {
     pub fn items(&self) -> Result<PlanItems<'_>, ReplayError> {
         Ok(PlanItems(match &self.source {
             PlanSource::Items(v) => Items::Folder(v.iter()),
-            PlanSource::Recording { path, cameras } => {
-                let (_, stream) = rigcal_recording::open_recording(path)?;
+            PlanSource::Recording { path, cameras, map } => {
+                let (_, stream) = rigcal_recording::open_recording_mapped(path, map)?;
                 Items::Recording {
                     stream: Box::new(stream),
                     cameras,
@@ -254,7 +261,9 @@ fn end_markers(
 /// unfinished one is only opened (damage and schemas are found as it is
 /// replayed).
 pub fn plan(params: &ReplayParams, cameras: &[String]) -> Result<Plan, ReplayError> {
+    let map = topic_map(params)?;
     match Source::locate(&params.source)? {
+        Source::Folder(folder) if !map.is_empty() => Err(ReplayError::TopicsOfAFolder { folder }),
         Source::Folder(folder) => {
             let items = plan_folder(&folder, params)?;
             Ok(Plan {
@@ -264,7 +273,11 @@ pub fn plan(params: &ReplayParams, cameras: &[String]) -> Result<Plan, ReplayErr
         }
         Source::Recording(path) => {
             // A recording of no messages plans nothing, not just end markers.
-            let total = rigcal_recording::read_summary(&path)?.map(|s| match s.messages {
+            // With /tf read, a message gives zero or more poses: the
+            // length is not known up front.
+            let summary = rigcal_recording::read_summary_mapped(&path, &map)?
+                .filter(|s| !(map.reads_tf() && s.topics.contains_key("/tf")));
+            let total = summary.map(|s| match s.messages {
                 0 => 0,
                 n => n.saturating_add(cameras.len() as u64),
             });
@@ -273,10 +286,19 @@ pub fn plan(params: &ReplayParams, cameras: &[String]) -> Result<Plan, ReplayErr
                 source: PlanSource::Recording {
                     path,
                     cameras: cameras.to_vec(),
+                    map,
                 },
             })
         }
     }
+}
+
+/// The params' topic map, checked (empty without `topics`).
+pub fn topic_map(params: &ReplayParams) -> Result<TopicMap, ReplayError> {
+    TopicMap::new(&params.topics, &params.base_frame).map_err(|source| ReplayError::TopicMap {
+        source_path: params.source.clone(),
+        source,
+    })
 }
 
 #[cfg(test)]

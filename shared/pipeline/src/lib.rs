@@ -64,7 +64,7 @@ pub use graph::{GraphError, GraphErrorKind};
 pub use kinds::detector::DetectorParams;
 pub use kinds::publisher::PublisherParams;
 pub use kinds::recorder::RecorderParams;
-pub use kinds::replay::{Pace, ReplayParams, DEPTH_STREAM};
+pub use kinds::replay::{Pace, ReplayParams, DEFAULT_BASE_FRAME, DEPTH_STREAM, POSE_STREAMS};
 pub use kinds::sequencer::{FaultPolicy, PlanCamera, SequencerParams, TurnsConfig, WaypointConfig};
 pub use kinds::sim_camera::{SimCameraParams, SimCameraUnit};
 pub use kinds::sim_robot::{CreepFault, SimRobotParams};

@@ -2,6 +2,14 @@
 //! topics the live sources use, paced by the recorded stamps or in lockstep
 //! with the consumer's acknowledgements. Finishes on its own once the
 //! recording is sent; replay mode only.
+//!
+//! A bag recorded elsewhere (a robot's own topics) replays through
+//! `topics`, which maps each topic to a camera id or to a pose stream
+//! (`"odom"`: wheel odometry, `"map"`: localization), e.g. `topics = {
+//! "/camera/color/image_raw" = "rgb", "/odom" = "odom", "/amcl_pose" =
+//! "map" }`; a pose stream no topic feeds comes from `/tf` (the transform
+//! to `base_frame`). Without `topics` the recording's `/rigcal/` topics are
+//! read, as always.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -11,6 +19,17 @@ use serde::{Deserialize, Serialize};
 use super::{Findings, Kind, Lifecycle, NodeView};
 use crate::graph::GraphErrorKind;
 use crate::model::{Mode, PortType};
+
+/// The pose stream names a `topics` entry may map to: wheel odometry and
+/// localization (the `odom` and `map` frames of `rigcal_messages::PoseFrame`).
+pub const POSE_STREAMS: [&str; 2] = ["odom", "map"];
+
+/// The default `base_frame`: the robot base's tf frame.
+pub const DEFAULT_BASE_FRAME: &str = "base_link";
+
+fn default_base_frame(s: &str) -> bool {
+    s == DEFAULT_BASE_FRAME
+}
 
 /// The id of registered depth frames: a replay output of this name carries
 /// the recording's depth stream, not a camera's images.
@@ -53,6 +72,15 @@ pub struct ReplayParams {
     /// At least this much wall time between two messages, in either pace
     /// (emulates a camera's rate in lockstep runs; 0: as fast as allowed).
     pub min_interval_ms: u64,
+    /// MCAP bags recorded elsewhere: topic -> camera id, or -> `"odom"` /
+    /// `"map"` (a pose stream). Only these topics (and `/tf`, for a pose
+    /// stream none of them feeds) are read; empty: the `/rigcal/` topics.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub topics: BTreeMap<String, String>,
+    /// With `topics`: the tf frame of the robot base, whose transforms from
+    /// `odom` and `map` on `/tf` are the base poses.
+    #[serde(skip_serializing_if = "default_base_frame")]
+    pub base_frame: String,
 }
 
 impl Default for ReplayParams {
@@ -67,6 +95,8 @@ impl Default for ReplayParams {
             ack_timeout_ms: 3_000,
             connect_timeout_ms: 10_000,
             min_interval_ms: 0,
+            topics: BTreeMap::new(),
+            base_frame: DEFAULT_BASE_FRAME.to_string(),
         }
     }
 }
@@ -174,10 +204,41 @@ impl Kind for ReplayParams {
                 findings.unknown_camera(node, format!("{id}.params.cameras.{cam}"), line, cam);
             }
         }
+        self.check_topics(node, findings);
     }
 
     fn resolve_paths(&mut self, abs: &dyn Fn(&Path) -> PathBuf) {
         self.source = abs(&self.source);
         self.poses = self.poses.as_deref().map(abs);
+    }
+}
+
+impl ReplayParams {
+    /// `topics`: each target a pose stream or a configured camera, and no
+    /// stream fed by two topics. (A folder `source` with `topics` is the
+    /// replay node's error: whether a path is a bag is known only there.)
+    fn check_topics(&self, node: &NodeView<'_>, findings: &mut Findings) {
+        let (id, line) = (node.id, node.line);
+        let mut by_target: BTreeMap<&str, &str> = BTreeMap::new();
+        for (topic, target) in &self.topics {
+            let key = format!("{id}.params.topics.\"{topic}\"");
+            if !POSE_STREAMS.contains(&target.as_str()) && !node.cameras.contains(target) {
+                findings.unknown_camera(node, key.clone(), line, target);
+            }
+            if let Some(other) = by_target.insert(target, topic) {
+                findings.bad_param(
+                    key.clone(),
+                    line,
+                    format!("\"{other}\" already maps to {target:?}; each camera or pose stream takes one topic"),
+                );
+            }
+        }
+        if self.base_frame.is_empty() {
+            findings.bad_param(
+                format!("{id}.params.base_frame"),
+                line,
+                "`base_frame` (the tf frame of the robot base) is empty",
+            );
+        }
     }
 }
