@@ -36,7 +36,7 @@ struct Cli {
 enum Command {
     /// Calibrate one camera from images or a corners.json file.
     Calibrate(calibrate::CalibrateArgs),
-    /// Turn a folder of images (and poses) into an MCAP recording to replay.
+    /// Turn a folder of images (and poses), or a robot's MCAP bag, into an MCAP recording to replay.
     Convert(convert::ConvertArgs),
     /// Validate a pipeline.toml (syntax, types, graph) without running it.
     Check(check::CheckArgs),

@@ -1,0 +1,383 @@
+//! Bags recorded elsewhere (issue 12, "Bags"): a robot bag written by
+//! tools nobody here wrote (tests/python/bags.py: rosbags' Jazzy message
+//! definitions, mcap-ros2-support's CDR, the Python mcap writer's zstd and
+//! lz4 chunks, MCAP sequence numbers left at 0), with a robot's topic
+//! names and raw `sensor_msgs/msg/Image` frames of the bundled OpenCV
+//! stereo images, calibrates through the replay node's `topics` map to the
+//! same numbers as the bundled recording of the same images. The official
+//! Python mcap reader decodes our own recordings (the bundled one, and what
+//! `rigcal convert` makes of the bags) to the values written. Bad bags are
+//! errors that name the topic or the file.
+//!
+//! The frames: each JPEG decoded once here, by the decoder rigcal itself
+//! uses (the `image` crate), and handed to the Python writer as PGM, so
+//! both recordings carry the very same pixels.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use rigcal_tests::*;
+
+const T: Duration = Duration::from_secs(240);
+const TEST: &str = "foreign_bags";
+
+fn python(py: &Path, args: &[&str]) -> std::process::Output {
+    let script = repo().join("tests/python/bags.py");
+    Command::new(py)
+        .arg(&script)
+        .args(args)
+        .output()
+        .expect("the test venv's python runs")
+}
+
+fn python_ok(py: &Path, args: &[&str]) {
+    let o = python(py, args);
+    assert!(
+        o.status.success(),
+        "bags.py {args:?}: {}{}",
+        String::from_utf8_lossy(&o.stdout),
+        stderr(&o)
+    );
+    println!("{}", String::from_utf8_lossy(&o.stdout).trim());
+}
+
+/// The bundled images as 8-bit PGMs, decoded as rigcal decodes them.
+fn frames(sb: &Sandbox) -> PathBuf {
+    let dir = sb.path("frames");
+    std::fs::create_dir_all(&dir).unwrap();
+    let data = repo().join("data/opencv-stereo-640x480");
+    for e in std::fs::read_dir(&data).unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(stem) = name.strip_suffix(".jpg") else {
+            continue;
+        };
+        let img = image::load_from_memory(&read(&e.path())).unwrap();
+        // Grayscale JPEGs: rigcal-imageio takes them as luma, unconverted.
+        assert!(!img.color().has_color(), "{name} is not grayscale");
+        let g = img.to_luma8();
+        let mut pgm = format!("P5\n{} {}\n255\n", g.width(), g.height()).into_bytes();
+        pgm.extend_from_slice(g.as_raw());
+        std::fs::write(dir.join(format!("{stem}.pgm")), pgm).unwrap();
+    }
+    dir
+}
+
+fn write_bag(py: &Path, sb: &Sandbox, frames: &Path, name: &str, extra: &[&str]) -> PathBuf {
+    let bag = sb.path(&format!("{name}.mcap"));
+    let manifest = sb.path(&format!("{name}.json"));
+    let mut args = vec![
+        "write",
+        "--frames",
+        frames.to_str().unwrap(),
+        "--out",
+        bag.to_str().unwrap(),
+        "--manifest",
+        manifest.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    python_ok(py, &args);
+    bag
+}
+
+/// The default pipeline with the bag as source and its topic map.
+fn bag_pipeline(bag: &Path, topics: &str, left_bytes: u32) -> String {
+    default_pipeline_with(&[
+        (
+            "pace = \"lockstep\", ack_timeout_ms = 1500 }",
+            &format!("pace = \"lockstep\", ack_timeout_ms = 1500, topics = {topics} }}"),
+        ),
+        (
+            "outputs.left = { type = \"Frame\", max_bytes = 307200,",
+            &format!("outputs.left = {{ type = \"Frame\", max_bytes = {left_bytes},"),
+        ),
+    ])
+    .replace(
+        &repo().join(BUNDLED_RECORDING).display().to_string(),
+        &bag.display().to_string(),
+    )
+}
+
+const TOPICS: &str = r#"{ "/camera/color/image_raw" = "left", "/camera/infra1/image_raw" = "right", "/odom" = "odom", "/amcl_pose" = "map" }"#;
+
+fn without_provenance(bytes: Vec<u8>) -> Vec<u8> {
+    let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+    if let Some(o) = v.as_object_mut() {
+        o.shift_remove("provenance");
+    }
+    (serde_json::to_string_pretty(&v).unwrap() + "\n").into_bytes()
+}
+
+fn numbers(v: &serde_json::Value, key: &str) -> Vec<f64> {
+    fn flat(v: &serde_json::Value, out: &mut Vec<f64>) {
+        match v {
+            serde_json::Value::Array(a) => a.iter().for_each(|x| flat(x, out)),
+            x => out.push(x.as_f64().unwrap()),
+        }
+    }
+    let mut out = Vec::new();
+    flat(&v[key], &mut out);
+    out
+}
+
+/// The calibration of each camera in `out` equals `reference`'s: K and the
+/// distortion to 1e-9 relative, and the whole file but its provenance
+/// (which names the recording) byte for byte.
+fn same_calibration(what: &str, reference: &Path, out: &Path) {
+    for cam in ["left", "right"] {
+        let (a, b) = (
+            read(&reference.join(cam).join("calibration.json")),
+            read(&out.join(cam).join("calibration.json")),
+        );
+        let (va, vb): (serde_json::Value, serde_json::Value) = (
+            serde_json::from_slice(&a).unwrap(),
+            serde_json::from_slice(&b).unwrap(),
+        );
+        for key in ["camera_matrix", "distortion"] {
+            let (x, y) = (numbers(&va, key), numbers(&vb, key));
+            assert_eq!(x.len(), y.len(), "{what} {cam} {key}");
+            let worst = x
+                .iter()
+                .zip(&y)
+                .map(|(p, q)| {
+                    if *p == 0.0 {
+                        q.abs()
+                    } else {
+                        ((p - q) / p).abs()
+                    }
+                })
+                .fold(0.0, f64::max);
+            println!("{what} {cam} {key}: largest relative difference {worst:e}");
+            assert!(worst <= 1e-9, "{what} {cam} {key}: {x:?} vs {y:?}");
+        }
+        assert!(
+            without_provenance(a) == without_provenance(b),
+            "{what} {cam}: calibration.json differs from the bundled recording's beyond its provenance"
+        );
+    }
+}
+
+#[test]
+fn robot_bags_calibrate_like_our_recording_and_the_python_reader_reads_ours() {
+    let Some(py) = test_python(TEST) else { return };
+    let sb = Sandbox::new("bags");
+    let frames = frames(&sb);
+
+    // The official reader on the bundled recording.
+    python_ok(
+        &py,
+        &[
+            "check-stereo",
+            "--recording",
+            repo().join(BUNDLED_RECORDING).to_str().unwrap(),
+            "--images",
+            repo().join("data/opencv-stereo-640x480").to_str().unwrap(),
+        ],
+    );
+
+    let reference = sb.path("reference");
+    let o = sb.run(
+        &["run", "pipeline.toml", "--out", reference.to_str().unwrap()],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // (name, writer options, left frame bytes)
+    let variants: [(&str, &[&str], u32); 3] = [
+        (
+            "zstd-mono8-topics",
+            &[
+                "--compression",
+                "zstd",
+                "--encoding",
+                "mono8",
+                "--poses",
+                "topics",
+            ],
+            307200,
+        ),
+        (
+            "lz4-rgb8-tf",
+            &[
+                "--compression",
+                "lz4",
+                "--encoding",
+                "rgb8",
+                "--poses",
+                "tf",
+            ],
+            921600,
+        ),
+        (
+            "zstd-yuv422-tf",
+            &[
+                "--compression",
+                "zstd",
+                "--encoding",
+                "yuv422",
+                "--poses",
+                "tf",
+            ],
+            614400,
+        ),
+    ];
+    for (i, (name, extra, left_bytes)) in variants.iter().enumerate() {
+        let bag = write_bag(&py, &sb, &frames, name, extra);
+        // The topic map in the pipeline: rigcal run PIPELINE --recording BAG.
+        // (yuv422 only converts here: two pipeline runs show the rest.)
+        if i < 2 {
+            let pipeline = sb.pipeline(
+                &format!("{name}.toml"),
+                &bag_pipeline(&bag, TOPICS, *left_bytes),
+            );
+            let out = sb.path(&format!("out-{name}"));
+            let o = sb.run(
+                &[
+                    "run",
+                    pipeline.to_str().unwrap(),
+                    "--recording",
+                    bag.to_str().unwrap(),
+                    "--out",
+                    out.to_str().unwrap(),
+                ],
+                T,
+            );
+            assert!(o.status.success(), "{name}: {}", stderr(&o));
+            same_calibration(name, &reference, &out);
+        }
+        // The same map for rigcal convert; the official reader decodes the
+        // recording it makes to the values the bag held.
+        // With poses on /tf no topic names a pose stream, so both come
+        // from /tf.
+        let converted = sb.path(&format!("{name}-converted.mcap"));
+        let mut args = vec![
+            "convert",
+            bag.to_str().unwrap(),
+            "--topic",
+            "/camera/color/image_raw=left",
+            "--topic",
+            "/camera/infra1/image_raw=right",
+        ];
+        if name.ends_with("-topics") {
+            args.extend(["--topic", "/odom=odom", "--topic", "/amcl_pose=map"]);
+        }
+        args.extend(["--out", converted.to_str().unwrap()]);
+        let o = sb.run(&args, T);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        println!("{}", String::from_utf8_lossy(&o.stdout).trim());
+        python_ok(
+            &py,
+            &[
+                "check-converted",
+                "--recording",
+                converted.to_str().unwrap(),
+                "--manifest",
+                sb.path(&format!("{name}.json")).to_str().unwrap(),
+            ],
+        );
+    }
+}
+
+#[test]
+fn bad_bags_are_clear_errors_naming_the_topic_or_the_file() {
+    let Some(py) = test_python(TEST) else { return };
+    let sb = Sandbox::new("badbags");
+    let frames = frames(&sb);
+    let bag = write_bag(&py, &sb, &frames, "good", &["--compression", "zstd"]);
+
+    // A camera mapped to a topic of odometry: refused before anything runs.
+    let topics = r#"{ "/odom" = "left", "/camera/infra1/image_raw" = "right" }"#;
+    let pipeline = sb.pipeline("odom-as-camera.toml", &bag_pipeline(&bag, topics, 307200));
+    let o = sb.run(
+        &[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            sb.path("o1").to_str().unwrap(),
+        ],
+        T,
+    );
+    let e = stderr(&o);
+    println!("odom as a camera: {e}");
+    assert!(!o.status.success());
+    assert!(
+        e.contains("/odom")
+            && e.contains("camera `left`")
+            && e.contains("nav_msgs/msg/Odometry")
+            && e.contains("good.mcap"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+
+    // A topic mapped to no camera of the pipeline: rigcal check names the key.
+    let pipeline = sb.pipeline(
+        "unknown-camera.toml",
+        &bag_pipeline(&bag, r#"{ "/camera/color/image_raw" = "rgb" }"#, 307200),
+    );
+    let o = sb.run(&["check", pipeline.to_str().unwrap()], T);
+    let e = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    println!("unknown camera: {e}");
+    assert!(!o.status.success());
+    assert!(
+        e.contains("replay.params.topics.\"/camera/color/image_raw\"") && e.contains("rgb"),
+        "{e}"
+    );
+
+    let convert = |bag: &Path, out: &str| {
+        sb.run(
+            &[
+                "convert",
+                bag.to_str().unwrap(),
+                "--topic",
+                "/camera/color/image_raw=left",
+                "--out",
+                sb.path(out).to_str().unwrap(),
+            ],
+            T,
+        )
+    };
+
+    // An encoding rigcal does not read.
+    let bayer = write_bag(&py, &sb, &frames, "bayer", &["--encoding", "bayer_rggb8"]);
+    let o = convert(&bayer, "bayer-converted.mcap");
+    let e = stderr(&o);
+    println!("bayer: {e}");
+    assert!(!o.status.success());
+    assert!(
+        e.contains("bayer.mcap")
+            && e.contains("/camera/color/image_raw")
+            && e.contains("bayer_rggb8"),
+        "{e}"
+    );
+    assert!(!sb.path("bayer-converted.mcap").exists());
+
+    // A truncated bag: convert refuses it, naming where it stopped; replay
+    // replays up to the cut and says so.
+    let bytes = read(&bag);
+    let cut = sb.path("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let o = convert(&cut, "cut-converted.mcap");
+    let e = stderr(&o);
+    println!("truncated: {e}");
+    assert!(!o.status.success());
+    assert!(e.contains("cut.mcap") && e.contains("damaged"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    let pipeline = sb.pipeline("cut.toml", &bag_pipeline(&cut, TOPICS, 307200));
+    let out = sb.path("out-cut");
+    let o = sb.run(
+        &[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        T,
+    );
+    let e = stderr(&o);
+    println!(
+        "truncated, replayed: status {:?}, damage reported: {}",
+        o.status.code(),
+        e.contains("replayed up to the damage")
+    );
+    assert!(!e.contains("panicked"), "{e}");
+}
