@@ -22,6 +22,28 @@ use rigcal_tests::*;
 const T: Duration = Duration::from_secs(240);
 const TEST: &str = "foreign_bags";
 
+/// The test venv's Python, checked to have the bag packages: under CI a
+/// venv without them fails the test (as a missing venv does), elsewhere
+/// the test is skipped, saying so.
+fn bag_python() -> Option<PathBuf> {
+    let py = test_python(TEST)?;
+    let o = Command::new(&py)
+        .args(["-c", "import mcap, mcap_ros2, rosbags, zstandard, lz4"])
+        .output()
+        .expect("the test venv's python runs");
+    if o.status.success() {
+        return Some(py);
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{TEST}: {} lacks the bag packages ({}); .ci/python-venv installs them",
+        py.display(),
+        stderr(&o).trim()
+    );
+    eprintln!("{TEST}: skipped: {} lacks mcap, mcap-ros2-support or rosbags; run .ci/python-venv", py.display());
+    None
+}
+
 fn python(py: &Path, args: &[&str]) -> std::process::Output {
     let script = repo().join("tests/python/bags.py");
     Command::new(py)
@@ -159,7 +181,7 @@ fn same_calibration(what: &str, reference: &Path, out: &Path) {
 
 #[test]
 fn robot_bags_calibrate_like_our_recording_and_the_python_reader_reads_ours() {
-    let Some(py) = test_python(TEST) else { return };
+    let Some(py) = bag_python() else { return };
     let sb = Sandbox::new("bags");
     let frames = frames(&sb);
 
@@ -280,7 +302,7 @@ fn robot_bags_calibrate_like_our_recording_and_the_python_reader_reads_ours() {
 
 #[test]
 fn bad_bags_are_clear_errors_naming_the_topic_or_the_file() {
-    let Some(py) = test_python(TEST) else { return };
+    let Some(py) = bag_python() else { return };
     let sb = Sandbox::new("badbags");
     let frames = frames(&sb);
     let bag = write_bag(&py, &sb, &frames, "good", &["--compression", "zstd"]);
@@ -309,19 +331,47 @@ fn bad_bags_are_clear_errors_naming_the_topic_or_the_file() {
     );
     assert!(!e.contains("panicked"), "{e}");
 
-    // A topic mapped to no camera of the pipeline: rigcal check names the key.
+    // A topic the bag does not have (the robot has no second infrared
+    // camera): refused before anything runs, naming it.
+    let topics = TOPICS.replace("infra1", "infra2");
+    let pipeline = sb.pipeline("missing-topic.toml", &bag_pipeline(&bag, &topics, 307200));
+    let o = sb.run(
+        &[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            sb.path("o2").to_str().unwrap(),
+        ],
+        T,
+    );
+    let e = stderr(&o);
+    println!("missing topic: {e}");
+    assert!(!o.status.success());
+    assert!(
+        e.contains("good.mcap")
+            && e.contains("names /camera/infra2/image_raw (as camera `right`)")
+            && e.contains("no message on it"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+
+    // A topic mapped to no camera of the pipeline: rigcal check and rigcal
+    // run name the key.
     let pipeline = sb.pipeline(
         "unknown-camera.toml",
         &bag_pipeline(&bag, r#"{ "/camera/color/image_raw" = "rgb" }"#, 307200),
     );
-    let o = sb.run(&["check", pipeline.to_str().unwrap()], T);
-    let e = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
-    println!("unknown camera: {e}");
-    assert!(!o.status.success());
-    assert!(
-        e.contains("replay.params.topics.\"/camera/color/image_raw\"") && e.contains("rgb"),
-        "{e}"
-    );
+    for command in ["check", "run"] {
+        let o = sb.run(&[command, pipeline.to_str().unwrap()], T);
+        let e = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+        println!("unknown camera, rigcal {command}: {e}");
+        assert!(!o.status.success());
+        assert!(
+            e.contains("replay.params.topics.\"/camera/color/image_raw\"")
+                && e.contains("camera `rgb` is not in"),
+            "{e}"
+        );
+    }
 
     let convert = |bag: &Path, out: &str| {
         sb.run(
@@ -350,6 +400,26 @@ fn bad_bags_are_clear_errors_naming_the_topic_or_the_file() {
         "{e}"
     );
     assert!(!sb.path("bayer-converted.mcap").exists());
+    let pipeline = sb.pipeline("bayer.toml", &bag_pipeline(&bayer, TOPICS, 307200));
+    let o = sb.run(
+        &[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            sb.path("o3").to_str().unwrap(),
+        ],
+        T,
+    );
+    let e = stderr(&o);
+    println!("bayer, replayed: {e}");
+    assert!(!o.status.success());
+    assert!(
+        e.contains("bayer.mcap")
+            && e.contains("/camera/color/image_raw")
+            && e.contains("bayer_rggb8"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
 
     // A truncated bag: convert refuses it, naming where it stopped; replay
     // replays up to the cut and says so.
@@ -374,10 +444,10 @@ fn bad_bags_are_clear_errors_naming_the_topic_or_the_file() {
         T,
     );
     let e = stderr(&o);
-    println!(
-        "truncated, replayed: status {:?}, damage reported: {}",
-        o.status.code(),
-        e.contains("replayed up to the damage")
+    println!("truncated, replayed: status {:?}: {e}", o.status.code());
+    assert!(
+        e.contains("cut.mcap") && e.contains("replayed up to the damage"),
+        "{e}"
     );
     assert!(!e.contains("panicked"), "{e}");
 }

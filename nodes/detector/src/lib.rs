@@ -74,13 +74,15 @@ impl DetectorStep {
             Ok(PixelFormat::Gray8) => GrayImage::new(pixels, w, h, stride),
             Ok(PixelFormat::Rgb8) | Ok(PixelFormat::Bgr8) => {
                 // Luma weights differ only in R/B order; swap for BGR.
+                // Rows packed first: a bag's image rows may be padded.
+                let packed = rows_packed(pixels, w * 3, h, stride);
                 let rgb: Vec<u8> = if header.pixel_format() == Ok(PixelFormat::Bgr8) {
-                    pixels
+                    packed
                         .chunks_exact(3)
                         .flat_map(|p| [p[2], p[1], p[0]])
                         .collect()
                 } else {
-                    rows_packed(pixels, w * 3, h, stride)
+                    packed
                 };
                 match rgb_to_gray(&rgb, w, h) {
                     Ok(g) => {
@@ -272,5 +274,24 @@ mod tests {
         assert_eq!((c.found, c.count), (1, 54));
         let t = view.corners[0].unwrap();
         assert!((c.corners[0].x - t[0]).hypot(c.corners[0].y - t[1]) < 0.1);
+        // The same board as padded colour rows (a bag's step may exceed
+        // width x 3): the same corners.
+        for format in [PixelFormat::Rgb8, PixelFormat::Bgr8] {
+            let stride = img.width * 3 + 5;
+            let mut px = vec![0u8; stride * img.height];
+            for (y, row) in img.data.chunks(img.width).enumerate() {
+                for (x, &v) in row.iter().enumerate() {
+                    px[y * stride + 3 * x..][..3].fill(v);
+                }
+            }
+            let mut hc = FrameHeader::new(0, 0, h.camera_id, h.width, h.height, format);
+            hc.stride = stride as u32;
+            let cc = step.process(&hc, &px);
+            assert_eq!((cc.found, cc.count), (1, 54), "{format:?}");
+            assert!(
+                cc.corners.iter().zip(&c.corners).all(|(a, b)| a == b),
+                "{format:?}"
+            );
+        }
     }
 }

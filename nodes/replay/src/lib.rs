@@ -230,5 +230,8 @@ pub fn run(rt: Runtime) -> Result<(), ReplayError> {
             params.source.display()
         );
     }
+    if let Some(e) = items.missing_mapped_topic() {
+        eprintln!("warning: {e}");
+    }
     Ok(())
 }

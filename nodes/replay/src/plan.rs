@@ -191,6 +191,16 @@ impl PlanItems<'_> {
             Items::Folder(_) => None,
         }
     }
+
+    /// For a bag read through a topic map, once the items are exhausted:
+    /// the first mapped topic it carried no message on (a bag without a
+    /// summary; a finished one fails [`plan`] instead).
+    pub fn missing_mapped_topic(&self) -> Option<rigcal_recording::RecordingError> {
+        match &self.0 {
+            Items::Recording { stream, .. } => stream.missing_mapped_topic(),
+            Items::Folder(_) => None,
+        }
+    }
 }
 
 impl Iterator for PlanItems<'_> {

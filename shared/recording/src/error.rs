@@ -82,6 +82,19 @@ pub enum RecordingError {
         /// The topics found.
         found: String,
     },
+    /// A topic the topic map names has no message in the bag (a typo in
+    /// the map, or a topic the robot did not record).
+    #[error("{path}: the topic map names {topic} (as {target}), but the bag has no message on it; its topics: {found}")]
+    MappedTopicMissing {
+        /// The bag.
+        path: PathBuf,
+        /// The mapped topic.
+        topic: String,
+        /// What the map makes of it.
+        target: String,
+        /// The topics with messages.
+        found: String,
+    },
     /// Not one message on a topic rigcal reads.
     #[error("{path} holds no rigcal topics (found: {found})")]
     NoRigcalTopics {

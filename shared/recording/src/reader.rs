@@ -193,11 +193,7 @@ fn check_mapped_topic(
     if ok && message_encoding == "cdr" {
         return Ok(Some(mapped));
     }
-    let target = match mapped {
-        Mapped::Stream(MappedStream::Camera(c)) => format!("camera `{c}`"),
-        Mapped::Stream(MappedStream::Poses(f)) => format!("the {f:?} pose stream").to_lowercase(),
-        Mapped::Tf => "the base pose (read from /tf)".to_string(),
-    };
+    let target = target_name(mapped);
     let expected = match mapped {
         Mapped::Stream(stream) => foreign::expected_schemas(stream),
         Mapped::Tf => TF_MESSAGE.name,
@@ -209,6 +205,34 @@ fn check_mapped_topic(
         schema: schema.to_string(),
         encoding: format!("{schema_encoding}, messages {message_encoding}"),
         expected,
+    })
+}
+
+/// What the map makes of a topic, for error messages (`camera `rgb``,
+/// `the odom pose stream`).
+fn target_name(mapped: Mapped) -> String {
+    match mapped {
+        Mapped::Stream(MappedStream::Camera(c)) => format!("camera `{c}`"),
+        Mapped::Stream(MappedStream::Poses(f)) => format!("the {f:?} pose stream").to_lowercase(),
+        Mapped::Tf => "the base pose (read from /tf)".to_string(),
+    }
+}
+
+/// The first topic `map` names that has no message in the bag (`seen`: the
+/// topics with messages), as the error naming it.
+fn missing_mapped_topic<'a>(
+    path: &Path,
+    map: &TopicMap,
+    seen: impl Iterator<Item = &'a String> + Clone,
+) -> Option<RecordingError> {
+    let (topic, stream) = map
+        .entries()
+        .find(|(t, _)| !seen.clone().any(|s| s == t))?;
+    Some(RecordingError::MappedTopicMissing {
+        path: path.to_path_buf(),
+        topic: topic.to_string(),
+        target: target_name(Mapped::Stream(stream)),
+        found: seen.cloned().collect::<Vec<_>>().join(", "),
     })
 }
 
@@ -329,6 +353,9 @@ pub fn read_summary_mapped(
             path: path.to_path_buf(),
             found,
         });
+    }
+    if let Some(e) = missing_mapped_topic(path, map, out.topics.keys()) {
+        return Err(e);
     }
     Ok(Some(out))
 }
@@ -583,6 +610,18 @@ impl RecordingStream {
     /// Topics skipped because rigcal does not use them.
     pub fn ignored_topics(&self) -> &[String] {
         &self.ignored_topics
+    }
+
+    /// For a bag read through a topic map, once the stream has ended
+    /// without damage: the error naming the first mapped topic the bag
+    /// carried no message on. (A finished bag's summary already says so up
+    /// front, in [`read_summary_mapped`]; this is for one without a
+    /// summary.)
+    pub fn missing_mapped_topic(&self) -> Option<RecordingError> {
+        if !self.done || self.damage.is_some() {
+            return None;
+        }
+        missing_mapped_topic(&self.path, &self.map, self.topics_seen.keys())
     }
 
     /// Messages dropped so far as resends: identical to the message before

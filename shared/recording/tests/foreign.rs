@@ -232,3 +232,35 @@ fn bad_bags_are_errors_that_name_the_topic() {
     let rec = read_recording_mapped(&cut, &m).unwrap();
     assert!(rec.damage.is_some(), "{:?}", rec.items.len());
 }
+
+#[test]
+fn a_mapped_topic_the_bag_lacks_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bag.mcap");
+    write_bag(&path, Some(mcap::Compression::Zstd), &robot_bag());
+    // A typo in the map: /odm for /odom.
+    let m = map(&[("/camera/color/image_raw", "rgb"), ("/odm", "odom")]);
+    let e = read_summary_mapped(&path, &m).unwrap_err().to_string();
+    assert!(
+        e.contains("bag.mcap")
+            && e.contains("names /odm (as the odom pose stream)")
+            && e.contains("/odom"),
+        "{e}"
+    );
+    // The stream (for a bag without a summary) says the same once it has
+    // ended; what it read is kept.
+    let (_, mut stream) = open_recording_mapped(&path, &m).unwrap();
+    assert!(stream.missing_mapped_topic().is_none(), "not ended yet");
+    let items = stream.by_ref().collect::<Result<Vec<_>, _>>().unwrap();
+    // 3 frames and 3 map poses from /tf (the map names an odometry topic,
+    // so /tf gives no odometry poses).
+    assert_eq!(items.len(), 6);
+    let e = stream.missing_mapped_topic().unwrap().to_string();
+    assert!(e.contains("bag.mcap") && e.contains("/odm"), "{e}");
+    // Every mapped topic present: no error.
+    let m = map(&[("/camera/color/image_raw", "rgb"), ("/odom", "odom")]);
+    assert!(read_summary_mapped(&path, &m).is_ok());
+    let (_, mut stream) = open_recording_mapped(&path, &m).unwrap();
+    stream.by_ref().for_each(|i| drop(i.unwrap()));
+    assert!(stream.missing_mapped_topic().is_none());
+}

@@ -172,6 +172,9 @@ fn convert_bag(args: &ConvertArgs) -> anyhow::Result<ExitCode> {
     let (pipeline_text, pipeline_name) = pipeline_metadata(args)?;
     let tmp = temporary_path(&args.out)?;
     let written = (|| -> anyhow::Result<(usize, usize)> {
+        // A finished bag's summary names a wrong or missing topic before
+        // anything is read.
+        rigcal_recording::read_summary_mapped(&args.folder, &map)?;
         let (_, mut stream) = rigcal_recording::open_recording_mapped(&args.folder, &map)?;
         let mut w = RecordingWriter::create(&tmp, &pipeline_text, &pipeline_name)?;
         let (mut frames, mut poses) = (0, 0);
@@ -185,6 +188,9 @@ fn convert_bag(args: &ConvertArgs) -> anyhow::Result<ExitCode> {
         }
         if let Some(d) = stream.damage() {
             bail!("{} is damaged: {d}", args.folder.display());
+        }
+        if let Some(e) = stream.missing_mapped_topic() {
+            return Err(e.into());
         }
         w.finish()?;
         std::fs::rename(&tmp, &args.out).with_context(|| {

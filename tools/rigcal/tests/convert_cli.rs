@@ -4,6 +4,7 @@
 mod common;
 use common::*;
 
+use std::path::Path;
 use std::process::Output;
 
 fn convert(args: &[&str]) -> Output {
@@ -127,4 +128,80 @@ fn a_truncated_image_is_named_and_an_earlier_recording_is_kept() {
     ]);
     assert!(!o.status.success());
     assert!(text(&o).contains("CAMERA=PATTERN"), "{}", text(&o));
+}
+
+/// A bag through `--topic`: the bundled recording read as if recorded
+/// elsewhere (its compressed image topics mapped to the cameras) converts
+/// back to the same frames; wrong maps are errors naming the input.
+#[test]
+fn a_bag_converts_through_its_topic_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("mapped.mcap");
+    let bundled = repo().join("data/opencv-stereo-640x480/stereo.mcap");
+    let o = convert(&[
+        bundled.to_str().unwrap(),
+        "--topic",
+        "/rigcal/left/image_raw/compressed=left",
+        "--topic",
+        "/rigcal/right/image_raw/compressed=right",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("26 frames and 0 poses from 2 mapped topic(s)"),
+        "{}",
+        text(&o)
+    );
+    let (a, b) = (
+        rigcal_recording::read_recording(&bundled).unwrap(),
+        rigcal_recording::read_recording(&out).unwrap(),
+    );
+    assert_eq!(a.items, b.items);
+
+    let fails = |args: &[&str], wants: &[&str]| {
+        let o = convert(args);
+        let t = text(&o);
+        assert!(!o.status.success(), "{args:?}: {t}");
+        assert!(!t.contains("panicked"), "{t}");
+        for w in wants {
+            assert!(t.contains(w), "{args:?}: wanted {w:?} in {t}");
+        }
+    };
+    let x = dir.path().join("x.mcap");
+    let x = x.to_str().unwrap();
+    let bag = bundled.to_str().unwrap();
+    // A topic the bag does not have.
+    fails(
+        &[
+            bag,
+            "--topic",
+            "/rigcal/left/image_raw/compressed=left",
+            "--topic",
+            "/camera/color/image_raw=rgb",
+            "--out",
+            x,
+        ],
+        &["stereo.mcap", "/camera/color/image_raw", "no message on it"],
+    );
+    // No camera id.
+    fails(
+        &[bag, "--topic", "/rigcal/left/image_raw/compressed=Left", "--out", x],
+        &["\"Left\"", "neither a pose stream"],
+    );
+    // Images as a pose stream.
+    fails(
+        &[bag, "--topic", "/rigcal/left/image_raw/compressed=odom", "--out", x],
+        &["stereo.mcap", "the odom pose stream", "CompressedImage"],
+    );
+    // --topic on a folder, --camera on a bag.
+    fails(
+        &["data/opencv-stereo-640x480", "--topic", "/a=left", "--out", x],
+        &["--topic maps the topics of an MCAP bag"],
+    );
+    fails(
+        &[bag, "--camera", "left=left*.jpg", "--out", x],
+        &["is a file"],
+    );
+    assert!(!Path::new(x).exists());
 }
