@@ -40,7 +40,10 @@ fn bag_python() -> Option<PathBuf> {
         py.display(),
         stderr(&o).trim()
     );
-    eprintln!("{TEST}: skipped: {} lacks mcap, mcap-ros2-support or rosbags; run .ci/python-venv", py.display());
+    eprintln!(
+        "{TEST}: skipped: {} lacks mcap, mcap-ros2-support or rosbags; run .ci/python-venv",
+        py.display()
+    );
     None
 }
 
@@ -121,6 +124,10 @@ fn bag_pipeline(bag: &Path, topics: &str, left_bytes: u32) -> String {
 }
 
 const TOPICS: &str = r#"{ "/camera/color/image_raw" = "left", "/camera/infra1/image_raw" = "right", "/odom" = "odom", "/amcl_pose" = "map" }"#;
+/// For a bag whose poses are on /tf: no topic names a pose stream, so both
+/// come from /tf.
+const CAMERA_TOPICS: &str =
+    r#"{ "/camera/color/image_raw" = "left", "/camera/infra1/image_raw" = "right" }"#;
 
 fn without_provenance(bytes: Vec<u8>) -> Vec<u8> {
     let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
@@ -245,12 +252,17 @@ fn robot_bags_calibrate_like_our_recording_and_the_python_reader_reads_ours() {
     ];
     for (i, (name, extra, left_bytes)) in variants.iter().enumerate() {
         let bag = write_bag(&py, &sb, &frames, name, extra);
+        let topics = if name.ends_with("-topics") {
+            TOPICS
+        } else {
+            CAMERA_TOPICS
+        };
         // The topic map in the pipeline: rigcal run PIPELINE --recording BAG.
         // (yuv422 only converts here: two pipeline runs show the rest.)
         if i < 2 {
             let pipeline = sb.pipeline(
                 &format!("{name}.toml"),
-                &bag_pipeline(&bag, TOPICS, *left_bytes),
+                &bag_pipeline(&bag, topics, *left_bytes),
             );
             let out = sb.path(&format!("out-{name}"));
             let o = sb.run(

@@ -225,9 +225,7 @@ fn missing_mapped_topic<'a>(
     map: &TopicMap,
     seen: impl Iterator<Item = &'a String> + Clone,
 ) -> Option<RecordingError> {
-    let (topic, stream) = map
-        .entries()
-        .find(|(t, _)| !seen.clone().any(|s| s == t))?;
+    let (topic, stream) = map.entries().find(|(t, _)| !seen.clone().any(|s| s == t))?;
     Some(RecordingError::MappedTopicMissing {
         path: path.to_path_buf(),
         topic: topic.to_string(),

@@ -186,17 +186,35 @@ fn a_bag_converts_through_its_topic_map() {
     );
     // No camera id.
     fails(
-        &[bag, "--topic", "/rigcal/left/image_raw/compressed=Left", "--out", x],
+        &[
+            bag,
+            "--topic",
+            "/rigcal/left/image_raw/compressed=Left",
+            "--out",
+            x,
+        ],
         &["\"Left\"", "neither a pose stream"],
     );
     // Images as a pose stream.
     fails(
-        &[bag, "--topic", "/rigcal/left/image_raw/compressed=odom", "--out", x],
+        &[
+            bag,
+            "--topic",
+            "/rigcal/left/image_raw/compressed=odom",
+            "--out",
+            x,
+        ],
         &["stereo.mcap", "the odom pose stream", "CompressedImage"],
     );
     // --topic on a folder, --camera on a bag.
     fails(
-        &["data/opencv-stereo-640x480", "--topic", "/a=left", "--out", x],
+        &[
+            "data/opencv-stereo-640x480",
+            "--topic",
+            "/a=left",
+            "--out",
+            x,
+        ],
         &["--topic maps the topics of an MCAP bag"],
     );
     fails(
