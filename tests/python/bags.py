@@ -26,6 +26,13 @@
       the poses on /rigcal/odom with the values the bag held (from /tf:
       odom -> base_link, and map -> odom composed with it).
 
+  bags.py dump --recording REC.mcap
+      The same reader decodes every message of a rigcal recording (its
+      rigcal_msgs/msg/* types included, from the schema texts the recording
+      carries) and prints one JSON line per message: topic, schema,
+      sequence, log time and the message's fields (uint8[] fields as
+      {"len", "crc32", "text": the UTF-8 text or null}).
+
 Prints one line per check; exits 1 naming the first mismatch.
 """
 
@@ -34,6 +41,7 @@ import hashlib
 import json
 import math
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -329,6 +337,33 @@ def check_converted(args):
     print(f"check-converted: {args.recording}: {n} frames per camera ({manifest['encoding']}), {n} odom and {n} map poses as the bag held them")
 
 
+def plain(v):
+    """A decoded message as JSON values."""
+    if isinstance(v, (bytes, bytearray, memoryview)):
+        b = bytes(v)
+        try:
+            text = b.decode("utf-8")
+        except UnicodeDecodeError:
+            text = None
+        return {"len": len(b), "crc32": zlib.crc32(b), "text": text}
+    if isinstance(v, (list, tuple)):
+        return [plain(x) for x in v]
+    if hasattr(v, "__slots__"):
+        return {k: plain(getattr(v, k)) for k in v.__slots__}
+    return v
+
+
+def dump(args):
+    n = 0
+    for topic, schema, message, msg in decoded(args.recording):
+        line = {"topic": topic, "schema": schema, "sequence": message.sequence, "log_time": message.log_time,
+                "msg": plain(msg)}
+        print(json.dumps(line))
+        n += 1
+    if n == 0:
+        fail(f"{args.recording}: no messages")
+
+
 def main():
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -346,8 +381,10 @@ def main():
     c = sub.add_parser("check-converted")
     c.add_argument("--recording", required=True)
     c.add_argument("--manifest", required=True)
+    d = sub.add_parser("dump")
+    d.add_argument("--recording", required=True)
     args = ap.parse_args()
-    {"write": write, "check-stereo": check_stereo, "check-converted": check_converted}[args.cmd](args)
+    {"write": write, "check-stereo": check_stereo, "check-converted": check_converted, "dump": dump}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -463,3 +463,181 @@ fn bad_bags_are_clear_errors_naming_the_topic_or_the_file() {
     );
     assert!(!e.contains("panicked"), "{e}");
 }
+
+/// The official reader decodes what our recorder writes of a run, its own
+/// `rigcal_msgs/msg/*` types included (from the schema texts the recording
+/// carries), to the values our reader reads back: every corner of every
+/// frame, every result document byte for byte, and the CameraInfo K of
+/// each camera's calibration.json.
+#[test]
+fn the_python_reader_decodes_our_recorded_corners_results_and_camera_info() {
+    let Some(py) = bag_python() else { return };
+    let sb = Sandbox::new("pydump");
+    let rec = sb.path("run.mcap");
+    let mut text = default_pipeline_with(&[]);
+    text += &format!(
+        "\n[nodes.recorder]\nkind = \"recorder\"\nparams = {{ path = {:?} }}\ninputs = {{ corners = \"detector/corners\", result = \"solver/result\", left = \"replay/left\", right = \"replay/right\" }}\n",
+        rec.display().to_string()
+    );
+    let p = sb.pipeline("p.toml", &text);
+    let out = sb.path("out");
+    let o = sb.run_pipeline(&p, &out, T);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let o = python(&py, &["dump", "--recording", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "bags.py dump: {}", stderr(&o));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // By topic and sequence: our reader drops a resend the recorder caught.
+    let by_key: std::collections::BTreeMap<(String, u64), &serde_json::Value> = lines
+        .iter()
+        .map(|l| {
+            let key = (
+                l["topic"].as_str().unwrap().to_string(),
+                l["sequence"].as_u64().unwrap(),
+            );
+            (key, l)
+        })
+        .collect();
+    let stamp = |m: &serde_json::Value| {
+        m["header"]["stamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+            + m["header"]["stamp"]["nanosec"].as_u64().unwrap()
+    };
+    let ours = rigcal_recording::read_recording(&rec).unwrap();
+    assert_eq!(ours.damage, None);
+    let (mut frames, mut corners, mut results) = (0, 0, 0);
+    for item in &ours.items {
+        match item {
+            rigcal_recording::ReplayItem::Frame { header, pixels } => {
+                let topic = format!("/rigcal/{}/image_raw", header.camera_id);
+                let l = by_key[&(topic.clone(), header.seq)];
+                let m = &l["msg"];
+                assert_eq!(l["schema"], "sensor_msgs/msg/Image");
+                assert_eq!(stamp(m), header.stamp_ns, "{topic} #{}", header.seq);
+                assert_eq!(
+                    (&m["width"], &m["height"], &m["step"], &m["encoding"]),
+                    (
+                        &header.width.into(),
+                        &header.height.into(),
+                        &header.stride.into(),
+                        &"mono8".into()
+                    )
+                );
+                assert_eq!(m["data"]["len"], pixels.len());
+                assert_eq!(m["data"]["crc32"], crc32(pixels), "{topic} #{}", header.seq);
+                frames += 1;
+            }
+            rigcal_recording::ReplayItem::Corners(c) => {
+                let topic = format!("/rigcal/{}/corners", c.camera_id);
+                let l = by_key[&(topic.clone(), c.frame_seq)];
+                let m = &l["msg"];
+                assert_eq!(l["schema"], "rigcal_msgs/msg/Corners");
+                assert_eq!(stamp(m), c.stamp_ns, "{topic} #{}", c.frame_seq);
+                assert_eq!(m["frame_seq"], c.frame_seq);
+                assert_eq!(
+                    (&m["image_width"], &m["image_height"]),
+                    (&c.image_width.into(), &c.image_height.into())
+                );
+                assert_eq!(
+                    (&m["board_cols"], &m["board_rows"]),
+                    (&c.board_cols.into(), &c.board_rows.into())
+                );
+                assert_eq!(m["found"], c.found != 0);
+                assert_eq!(m["partial"], c.partial != 0);
+                assert_eq!(m["count"], c.count);
+                assert_eq!(m["sharpness"].as_f64().unwrap(), c.sharpness as f64);
+                let n = (c.board_cols * c.board_rows) as usize;
+                let got = m["corners"].as_array().unwrap();
+                assert_eq!(got.len(), n, "{topic} #{}", c.frame_seq);
+                for (g, k) in got.iter().zip(&c.corners[..n]) {
+                    assert_eq!(
+                        (
+                            g["x"].as_f64().unwrap(),
+                            g["y"].as_f64().unwrap(),
+                            g["quality"].as_f64().unwrap(),
+                            g["valid"].as_bool().unwrap()
+                        ),
+                        (k.x, k.y, k.quality as f64, k.valid != 0),
+                        "{topic} #{}",
+                        c.frame_seq
+                    );
+                }
+                corners += 1;
+            }
+            rigcal_recording::ReplayItem::Result { header, document } => {
+                let l = lines
+                    .iter()
+                    .find(|l| {
+                        l["schema"] == "rigcal_msgs/msg/CalibrationResult"
+                            && l["msg"]["seq"] == header.seq
+                            && l["msg"]["flags"] == header.flags
+                            && l["topic"]
+                                .as_str()
+                                .unwrap()
+                                .contains(header.camera_id.as_str())
+                    })
+                    .unwrap_or_else(|| panic!("no result {header:?} in the dump"));
+                let m = &l["msg"];
+                assert_eq!(stamp(m), header.stamp_ns);
+                assert_eq!(m["ok"], header.ok != 0);
+                let text = m["document"]["text"].as_str().unwrap();
+                assert_eq!(text.as_bytes(), &document[..]);
+                results += 1;
+            }
+            other => panic!("the recorder recorded only frames, corners and results: {other:?}"),
+        }
+    }
+    let mut per_topic = std::collections::BTreeMap::<&str, usize>::new();
+    for l in &lines {
+        *per_topic.entry(l["topic"].as_str().unwrap()).or_default() += 1;
+    }
+    println!("dumped: {per_topic:?}");
+    // 13 views of each camera (the recorder also takes the frames, so
+    // replay waits for it, and it misses none of the corners either); a
+    // result per camera and the summary.
+    assert_eq!((frames, corners), (26, 26));
+    assert!(results >= 3, "{results} results");
+    // CameraInfo, beside each result: K as in calibration.json.
+    for cam in ["left", "right"] {
+        let cal: serde_json::Value =
+            serde_json::from_slice(&read(&out.join(cam).join("calibration.json"))).unwrap();
+        let info = lines
+            .iter()
+            .rev()
+            .find(|l| l["topic"] == format!("/rigcal/{cam}/camera_info"))
+            .unwrap_or_else(|| panic!("no camera_info of {cam}"));
+        assert_eq!(info["schema"], "sensor_msgs/msg/CameraInfo");
+        assert_eq!(
+            numbers(&info["msg"], "k"),
+            numbers(&cal, "camera_matrix"),
+            "{cam}"
+        );
+        assert_eq!(
+            numbers(&info["msg"], "d"),
+            numbers(&cal, "distortion"),
+            "{cam}"
+        );
+    }
+    println!(
+        "python mcap reader: {} messages decoded, {frames} frames, {corners} corners and {results} results as our reader reads them",
+        lines.len()
+    );
+}
+
+/// CRC-32 (IEEE, as Python's `zlib.crc32`).
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0xEDB8_8320
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
