@@ -5,9 +5,12 @@
 //! names and raw `sensor_msgs/msg/Image` frames of the bundled OpenCV
 //! stereo images, calibrates through the replay node's `topics` map to the
 //! same numbers as the bundled recording of the same images. The official
-//! Python mcap reader decodes our own recordings (the bundled one, and what
-//! `rigcal convert` makes of the bags) to the values written. Bad bags are
-//! errors that name the topic or the file.
+//! Python mcap reader decodes our own recordings (the bundled one, what
+//! `rigcal convert` makes of the bags, and a recorder's recording of a run
+//! with its `rigcal_msgs` types) to the values written. Bad bags (a
+//! truncated one, a map naming a topic the bag lacks, a camera not in
+//! `[[cameras]]` or of the wrong type, an encoding rigcal does not read)
+//! are errors that name the topic or the file; nothing panics.
 //!
 //! The frames: each JPEG decoded once here, by the decoder rigcal itself
 //! uses (the `image` crate), and handed to the Python writer as PGM, so
