@@ -8,7 +8,7 @@ use std::path::Path;
 
 use toml::Spanned;
 
-use crate::kinds::{outputs_phrase, Findings, NodeKind, NodeView};
+use crate::kinds::{outputs_phrase, Findings, NodeKind, NodeParams, NodeView};
 use crate::line_col;
 use crate::model::*;
 
@@ -207,6 +207,29 @@ impl Ctx<'_> {
             line,
             kind,
         });
+    }
+}
+
+/// The zenoh side of an input, checked: `endpoint` is required with
+/// `transport = "zenoh"` and meaningless without it.
+fn zenoh_edge(raw: &crate::model::RawInput) -> Result<Option<ZenohEdge>, String> {
+    match raw.transport {
+        Transport::Iceoryx2 => {
+            if raw.endpoint.is_some() || raw.zenoh.is_some() {
+                return Err("`endpoint` and `zenoh` belong to an input with transport = \"zenoh\"".into());
+            }
+            Ok(None)
+        }
+        Transport::Zenoh => {
+            let Some(endpoint) = raw.endpoint.clone() else {
+                return Err("transport = \"zenoh\" needs `endpoint = \"tcp/HOST:PORT\"` (the producer's side listens on it, the consumer's side connects)".into());
+            };
+            let session = raw.zenoh.clone().unwrap_or_default();
+            let mut probe = session.clone();
+            probe.listen.push(endpoint.clone());
+            probe.validate()?;
+            Ok(Some(ZenohEdge { endpoint, session }))
+        }
     }
 }
 
@@ -477,15 +500,23 @@ pub(crate) fn validate(
     let mut all_inputs = Vec::new();
     for (id, rn, kind, _, active, _, _, _) in &nodes {
         let mut inputs = Vec::new();
-        for (port, from) in &rn.inputs {
-            let iline = cx.line(from);
+        for (port, raw) in &rn.inputs {
+            let iline = cx.line(raw);
             let subject = format!("{id}.{port}");
-            let Some((pn, po)) = from.get_ref().split_once('/') else {
+            let from = &raw.get_ref().from;
+            let zenoh = match zenoh_edge(raw.get_ref()) {
+                Ok(z) => z,
+                Err(message) => {
+                    cx.push(subject, iline, GraphErrorKind::BadParams { message });
+                    continue;
+                }
+            };
+            let Some((pn, po)) = from.split_once('/') else {
                 cx.push(
                     subject,
                     iline,
                     GraphErrorKind::BadInputRef {
-                        value: from.get_ref().clone(),
+                        value: from.clone(),
                     },
                 );
                 continue;
@@ -529,7 +560,7 @@ pub(crate) fn validate(
                     GraphErrorKind::TypeMismatch {
                         expected: acc.to_vec(),
                         got: out.spec.ty,
-                        producer: from.get_ref().clone(),
+                        producer: from.clone(),
                     },
                 ),
                 _ => {}
@@ -555,6 +586,7 @@ pub(crate) fn validate(
                 from_output: po.into(),
                 ty: out.spec.ty,
                 line: iline,
+                zenoh,
             });
         }
         all_inputs.push(inputs);
@@ -679,6 +711,110 @@ pub(crate) fn validate(
         nodes: out_nodes,
         order,
     })
+    .map(bridge_zenoh_edges)
+}
+
+/// Every active input with `transport = "zenoh"` becomes a bridged edge:
+/// the producer's output feeds a `zenoh-tx-<consumer>-<port>` node that
+/// listens on the input's endpoint, and the input reads the `out` output
+/// of a `zenoh-rx-<consumer>-<port>` node that connects to it (the
+/// producer's QoS), so the launcher runs the bridges as ordinary nodes.
+fn bridge_zenoh_edges(mut p: Pipeline) -> Pipeline {
+    use crate::kinds::zenoh_bridge::{ZenohRxParams, ZenohTxParams};
+    let mut tx_after: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    let mut rx_before: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    let mut added = Vec::new();
+    let base = p.nodes.len();
+    for ni in 0..p.nodes.len() {
+        if !p.nodes[ni].active {
+            continue;
+        }
+        for ii in 0..p.nodes[ni].inputs.len() {
+            let inp = p.nodes[ni].inputs[ii].clone();
+            let Some(edge) = inp.zenoh.clone() else {
+                continue;
+            };
+            let consumer = p.nodes[ni].id.clone();
+            let Some(pi) = p.nodes.iter().position(|n| n.id == inp.from_node) else {
+                continue;
+            };
+            let producer = &p.nodes[pi];
+            let Some(out) = producer.outputs.iter().find(|o| o.name == inp.from_output) else {
+                continue;
+            };
+            let key = format!(
+                "rigcal/{}/{}/{}/{consumer}/{}",
+                p.name, inp.from_node, inp.from_output, inp.port
+            );
+            let mut tx_session = edge.session.clone();
+            tx_session.listen.push(edge.endpoint.clone());
+            let mut rx_session = edge.session.clone();
+            rx_session.connect.push(edge.endpoint.clone());
+            let bridge = |kind: NodeKind, id: String, params: NodeParams| Node {
+                exec: kind.default_exec(),
+                id,
+                kind,
+                exec_from_file: false,
+                modes: producer.modes.clone(),
+                active: true,
+                restart: RestartPolicy::OnFailure,
+                max_restarts: 5,
+                required: true,
+                cpus: None,
+                rt_priority: None,
+                params,
+                inputs: Vec::new(),
+                outputs: Vec::new(),
+                line: inp.line,
+            };
+            let mut tx = bridge(
+                NodeKind::ZenohTx,
+                format!("zenoh-tx-{consumer}-{}", inp.port),
+                NodeParams::ZenohTx(ZenohTxParams {
+                    key: key.clone(),
+                    zenoh: tx_session,
+                }),
+            );
+            tx.inputs.push(Input {
+                port: "in".into(),
+                zenoh: None,
+                ..inp.clone()
+            });
+            let mut rx = bridge(
+                NodeKind::ZenohRx,
+                format!("zenoh-rx-{consumer}-{}", inp.port),
+                NodeParams::ZenohRx(ZenohRxParams {
+                    key,
+                    zenoh: rx_session,
+                }),
+            );
+            rx.outputs.push(Output {
+                name: "out".into(),
+                spec: out.spec.clone(),
+                line: out.line,
+            });
+            let rx_id = rx.id.clone();
+            tx_after.entry(pi).or_default().push(base + added.len());
+            added.push(tx);
+            rx_before.entry(ni).or_default().push(base + added.len());
+            added.push(rx);
+            let input = &mut p.nodes[ni].inputs[ii];
+            input.from_node = rx_id;
+            input.from_output = "out".into();
+        }
+    }
+    if added.is_empty() {
+        return p;
+    }
+    p.nodes.extend(added);
+    let mut order = Vec::new();
+    for &i in &p.order {
+        order.extend(rx_before.get(&i).into_iter().flatten());
+        order.push(i);
+        order.extend(tx_after.get(&i).into_iter().flatten());
+    }
+    p.order = order;
+    p
 }
 
 fn topo_order(

@@ -243,9 +243,76 @@ pub(crate) struct RawNode {
     /// `params`, parsed by the kind.
     pub params: Option<Spanned<toml::Table>>,
     #[serde(default)]
-    pub inputs: BTreeMap<String, Spanned<String>>,
+    pub inputs: BTreeMap<String, Spanned<RawInput>>,
     #[serde(default)]
     pub outputs: BTreeMap<String, Spanned<OutputSpec>>,
+}
+
+/// How an edge travels: `transport` on an input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Transport {
+    /// Shared memory on this host (the default).
+    #[default]
+    Iceoryx2,
+    /// Over zenoh: the launcher bridges the edge (iceoryx2 -> zenoh on the
+    /// producer's side, zenoh -> iceoryx2 on the consumer's), so the two
+    /// ends may run on different hosts.
+    Zenoh,
+}
+
+/// An input as written: `port = "node/output"`, or
+/// `port = { from = "node/output", transport = "zenoh", endpoint = "tcp/HOST:PORT", zenoh = { ... } }`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub(crate) struct RawInput {
+    /// `node/output`.
+    pub from: String,
+    /// How the edge travels.
+    pub transport: Transport,
+    /// The bridged edge's zenoh endpoint (the producer's side listens on
+    /// it, the consumer's side connects to it).
+    pub endpoint: Option<String>,
+    /// Further zenoh session settings of both sides (TLS, access control).
+    pub zenoh: Option<crate::kinds::zenoh_session::ZenohSessionParams>,
+}
+
+impl<'de> Deserialize<'de> for RawInput {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Table {
+            from: String,
+            #[serde(default)]
+            transport: Transport,
+            endpoint: Option<String>,
+            zenoh: Option<crate::kinds::zenoh_session::ZenohSessionParams>,
+        }
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = RawInput;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("\"node/output\" or a table { from = \"node/output\", transport = \"zenoh\", endpoint = \"tcp/HOST:PORT\" }")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<RawInput, E> {
+                Ok(RawInput {
+                    from: v.to_string(),
+                    transport: Transport::Iceoryx2,
+                    endpoint: None,
+                    zenoh: None,
+                })
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<RawInput, A::Error> {
+                let t = Table::deserialize(serde::de::value::MapAccessDeserializer::new(map))?;
+                Ok(RawInput {
+                    from: t.from,
+                    transport: t.transport,
+                    endpoint: t.endpoint,
+                    zenoh: t.zenoh,
+                })
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 /// One output port and its iceoryx2 QoS, all explicit.
@@ -377,6 +444,18 @@ pub struct Input {
     pub ty: PortType,
     /// Line of the port in the file.
     pub line: usize,
+    /// `Some` when the edge goes over zenoh (`transport = "zenoh"`).
+    pub zenoh: Option<ZenohEdge>,
+}
+
+/// A bridged edge's zenoh side.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZenohEdge {
+    /// The endpoint the producer's bridge listens on and the consumer's
+    /// bridge connects to (`tcp/127.0.0.1:7450`).
+    pub endpoint: String,
+    /// Further session settings of both bridges (TLS, access control).
+    pub session: crate::kinds::zenoh_session::ZenohSessionParams,
 }
 
 /// A validated output port of a node.

@@ -14,6 +14,7 @@ mod convert;
 mod detect;
 mod export;
 mod guide;
+mod publish;
 mod report;
 mod run;
 mod sim_rig;
@@ -58,6 +59,8 @@ enum Command {
     Undistort(undistort::UndistortArgs),
     /// Write report.html (plots embedded, and as PNGs) for a result directory.
     Report(report::ReportArgs),
+    /// Publish a finished result to ROS 2 over zenoh (latched CameraInfo, /tf_static) until Ctrl-C.
+    Publish(publish::PublishArgs),
 }
 
 fn main() -> ExitCode {
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
         Command::Undistort(args) => undistort::run(args),
         Command::Guide(args) => guide::run(args),
         Command::Report(args) => report::run(args),
+        Command::Publish(args) => publish::run(args),
     };
     match result {
         Ok(code) => code,

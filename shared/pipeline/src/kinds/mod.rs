@@ -27,14 +27,18 @@ use crate::model::{Input, Mode, Output, PortType};
 
 pub mod detector;
 pub mod lift;
+pub mod odometry;
 pub mod publisher;
 pub mod recorder;
 pub mod replay;
+pub mod ros2_publisher;
 pub mod sequencer;
 pub mod sim_camera;
 pub mod sim_rig;
 pub mod sim_robot;
 pub mod solver;
+pub mod zenoh_bridge;
+pub mod zenoh_session;
 
 /// Whether a node ends by itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -299,6 +303,14 @@ kinds! {
     Lift = "lift" => lift::LiftParams,
     /// The simulated lift rig: the rig's HTTP contract on the run's clock.
     SimRig = "sim-rig" => sim_rig::SimRigParams,
+    /// The robot's ROS 2 odometry and localization in, goals out (zenoh).
+    Odometry = "odometry" => odometry::OdometryParams,
+    /// Each camera's result to ROS 2: latched CameraInfo and `/tf_static` (zenoh).
+    Ros2Publisher = "ros2-publisher" => ros2_publisher::Ros2PublisherParams,
+    /// The producer's half of an edge over zenoh (iceoryx2 to zenoh).
+    ZenohTx = "zenoh-tx" => zenoh_bridge::ZenohTxParams,
+    /// The consumer's half of an edge over zenoh (zenoh to iceoryx2).
+    ZenohRx = "zenoh-rx" => zenoh_bridge::ZenohRxParams,
 }
 
 impl NodeKind {

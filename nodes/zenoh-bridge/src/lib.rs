@@ -1,0 +1,397 @@
+//! A pipeline edge over zenoh: `zenoh-tx` (iceoryx2 to zenoh) and
+//! `zenoh-rx` (zenoh to iceoryx2), the halves the launcher inserts for an
+//! input with `transport = "zenoh"`.
+//!
+//! Contract: every message of the edge crosses exactly once and unchanged,
+//! in order: zenoh over TCP is reliable and the publisher blocks instead
+//! of dropping (`CongestionControl::Block`); the tx side reads nothing from
+//! iceoryx2 until the rx side's subscriber matches, so nothing is put
+//! before anyone hears it; the rx side waits for its consumers before its
+//! first send. A message goes on `<key>/<iceoryx2 type name>` (so two
+//! builds with other layouts never match) as the wire value's bytes (slice
+//! types: the header's bytes, then the payload), with the tx side's
+//! receive time (i64 LE ns since the Unix epoch) as its attachment; the rx
+//! side prints the median and p90 of the latency the bridge adds when it
+//! stops. A message of another type or size, or without that attachment,
+//! is reported and dropped, and the node keeps running; a vanished peer is
+//! zenoh's to reconnect.
+//!
+//! Key design decision: bytes, not CDR. The codec of the recording crate
+//! has no end-of-stream markers (the end of a file ends a stream), but an
+//! edge must carry them; the wire types are `repr(C)` plain data without
+//! pointers, so their bytes are the value on any host of the same build.
+
+use std::time::Duration;
+
+use rigcal_messages::{Ack, Command, Corners, FrameHeader, LiftState, Pose, ResultHeader, WireType};
+use rigcal_pipeline::{NodeParams, PortType};
+use rigcal_ros2::session::open_session;
+use rigcal_runtime::{Runtime, RuntimeError, Wake};
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+/// Why a bridge stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    /// The runtime.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    /// The zenoh session.
+    #[error(transparent)]
+    Session(#[from] rigcal_ros2::session::SessionError),
+    /// zenoh refused a declaration.
+    #[error("zenoh: {what} on {key}: {why}")]
+    Zenoh {
+        /// What was asked.
+        what: &'static str,
+        /// The key.
+        key: String,
+        /// zenoh's words.
+        why: String,
+    },
+    /// The config is not a bridge's, or has no port to bridge.
+    #[error("node `{node}`: {what}")]
+    Config {
+        /// The node.
+        node: String,
+        /// What is wrong.
+        what: String,
+    },
+}
+
+impl rigcal_runtime::NodeError for BridgeError {}
+
+fn zerr<'k>(what: &'static str, key: &'k str) -> impl FnOnce(zenoh::Error) -> BridgeError + 'k {
+    move |e| BridgeError::Zenoh {
+        what,
+        key: key.to_string(),
+        why: e.to_string(),
+    }
+}
+
+fn now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
+/// The bytes of a plain wire value.
+fn bytes_of<T: Copy + WireType>(v: &T) -> &[u8] {
+    // SAFETY: wire types are `repr(C)` plain data (ZeroCopySend: no
+    // pointers, every field an integer, float or array of them, padding
+    // spelled out as `_reserved` fields), so all size_of::<T>() bytes are
+    // initialized and reading them is sound.
+    unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
+}
+
+/// A wire value from exactly `size_of::<T>()` bytes.
+fn value_of<T: Copy + WireType>(b: &[u8]) -> Option<T> {
+    (b.len() == std::mem::size_of::<T>()).then(|| {
+        // SAFETY: the length matches and every bit pattern is a valid
+        // value of these plain-data types (codes are raw u32s, checked by
+        // their readers); read_unaligned needs no alignment.
+        unsafe { std::ptr::read_unaligned(b.as_ptr().cast::<T>()) }
+    })
+}
+
+
+/// Declares the tx side's publisher and waits (until stopped) for the rx
+/// side to match; `None` when asked to stop first.
+fn tx_publisher(
+    rt: &Runtime,
+    session: &zenoh::Session,
+    key: String,
+) -> Result<Option<zenoh::pubsub::Publisher<'static>>, BridgeError> {
+    let publisher = session
+        .declare_publisher(key.clone())
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(zerr("publisher", &key))?;
+    rt.report_ready();
+    eprintln!("zenoh-tx: {key}: waiting for the rx side");
+    loop {
+        let matched = publisher
+            .matching_status()
+            .wait()
+            .map_err(zerr("matching status", &key))?
+            .matching();
+        if matched {
+            eprintln!("zenoh-tx: {key}: the rx side is there; bridging");
+            return Ok(Some(publisher));
+        }
+        rt.report_status("waiting for the rx side", false);
+        if rt.wait(&[], Duration::from_millis(20))? == Wake::Stop {
+            return Ok(None);
+        }
+    }
+}
+
+macro_rules! tx_typed {
+    ($t:ty, $rt:expr, $session:expr, $key:expr, $port:expr) => {{
+        let (rt, session, key, port): (&Runtime, &zenoh::Session, &str, &str) = ($rt, $session, $key, $port);
+
+    let input = rt.input::<$t>(port)?;
+    let key = format!("{key}/{}", <$t>::TYPE_NAME);
+    let Some(publisher) = tx_publisher(rt, session, key.clone())? else {
+        return Ok::<(), BridgeError>(());
+    };
+    let mut sent = 0u64;
+    loop {
+        while let Some(v) = input.receive()? {
+            let t = now_ns().to_le_bytes().to_vec();
+            publisher
+                .put(bytes_of(&v).to_vec())
+                .attachment(t)
+                .wait()
+                .map_err(zerr("put", &key))?;
+            sent += 1;
+        }
+        rt.report_status(&format!("{sent} bridged"), false);
+        if rt.wait(&[input.listener()], Duration::from_millis(100))? == Wake::Stop {
+            break;
+        }
+    }
+    eprintln!("zenoh-tx: {key}: {sent} messages bridged");
+    Ok(())
+    }}};
+}
+
+macro_rules! tx_slice {
+    ($t:ty, $rt:expr, $session:expr, $key:expr, $port:expr) => {{
+        let (rt, session, key, port): (&Runtime, &zenoh::Session, &str, &str) = ($rt, $session, $key, $port);
+
+    let input = rt.slice_input::<$t>(port)?;
+    let key = format!("{key}/{}", <$t>::TYPE_NAME);
+    let Some(publisher) = tx_publisher(rt, session, key.clone())? else {
+        return Ok::<(), BridgeError>(());
+    };
+    let mut sent = 0u64;
+    loop {
+        while let Some(sample) = input.receive()? {
+            let t = now_ns().to_le_bytes().to_vec();
+            let mut b = bytes_of(sample.user_header()).to_vec();
+            b.extend_from_slice(sample.payload());
+            publisher
+                .put(b)
+                .attachment(t)
+                .wait()
+                .map_err(zerr("put", &key))?;
+            sent += 1;
+        }
+        rt.report_status(&format!("{sent} bridged"), false);
+        if rt.wait(&[input.listener()], Duration::from_millis(100))? == Wake::Stop {
+            break;
+        }
+    }
+    eprintln!("zenoh-tx: {key}: {sent} messages bridged");
+    Ok(())
+    }}};
+}
+
+
+/// Latencies the bridge added, ns.
+#[derive(Default)]
+struct Latency(Vec<i64>);
+
+impl Latency {
+    fn report(&mut self, key: &str) {
+        if self.0.is_empty() {
+            eprintln!("zenoh-rx: {key}: 0 messages bridged");
+            return;
+        }
+        self.0.sort_unstable();
+        let q = |f: f64| self.0[((self.0.len() - 1) as f64 * f).round() as usize] as f64 / 1e3;
+        eprintln!(
+            "zenoh-rx: {key}: {} messages bridged; added latency (tx receive to rx send) median {:.1} us, p90 {:.1} us, max {:.1} us",
+            self.0.len(),
+            q(0.5),
+            q(0.9),
+            q(1.0)
+        );
+    }
+}
+
+/// One received sample: its bytes and the tx side's time, or why it is dropped.
+fn sample_bytes(sample: &zenoh::sample::Sample, want_key: &str) -> Result<(Vec<u8>, i64), String> {
+    let key = sample.key_expr().as_str();
+    if key != want_key {
+        return Err(format!(
+            "a message on {key}, not {want_key} (another message type or rigcal build on the other side): dropped"
+        ));
+    }
+    let t = sample
+        .attachment()
+        .map(|a| a.to_bytes().into_owned())
+        .and_then(|a| a.try_into().ok())
+        .map(i64::from_le_bytes)
+        .ok_or_else(|| format!("a message on {key} without the bridge's 8-byte time attachment: dropped"))?;
+    Ok((sample.payload().to_bytes().into_owned(), t))
+}
+
+fn rx_loop(
+    rt: &Runtime,
+    session: &zenoh::Session,
+    key: String,
+    mut send: impl FnMut(&[u8]) -> Result<Result<(), String>, RuntimeError>,
+) -> Result<(), BridgeError> {
+    let sub = session
+        .declare_subscriber(format!("{}/**", key.rsplitn(3, '/').nth(2).unwrap_or(&key)))
+        .wait()
+        .map_err(zerr("subscriber", &key))?;
+    rt.report_ready();
+    let mut latency = Latency::default();
+    let mut dropped = 0u64;
+    loop {
+        if rt.wait(&[], Duration::ZERO)? == Wake::Stop {
+            break;
+        }
+        let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(20)) else {
+            continue;
+        };
+        match sample_bytes(&sample, &key) {
+            Err(why) => {
+                dropped += 1;
+                eprintln!("zenoh-rx: {why}");
+            }
+            Ok((bytes, t0)) => match send(&bytes)? {
+                Ok(()) => latency.0.push(now_ns() - t0),
+                Err(why) => {
+                    dropped += 1;
+                    eprintln!("zenoh-rx: {key}: {why}: dropped");
+                }
+            },
+        }
+        rt.report_status(&format!("{} bridged, {dropped} dropped", latency.0.len()), false);
+    }
+    latency.report(&key);
+    Ok(())
+}
+
+macro_rules! rx_typed {
+    ($t:ty, $rt:expr, $session:expr, $key:expr, $port:expr) => {{
+        let (rt, session, key, port): (&Runtime, &zenoh::Session, &str, &str) = ($rt, $session, $key, $port);
+
+    let out = rt.output::<$t>(port)?;
+    let key = format!("{key}/{}", <$t>::TYPE_NAME);
+    let mut waited = false;
+    rx_loop(rt, session, key, |b| {
+        if !waited {
+            waited = true;
+            if !out.await_consumers(Duration::from_secs(10)) {
+                eprintln!("zenoh-rx: not every consumer connected within 10 s; sending anyway");
+            }
+        }
+        match value_of::<$t>(b) {
+            Some(v) => out.send(v).map(Ok),
+            None => Ok(Err(format!(
+                "{} bytes, not the {} of {}",
+                b.len(),
+                std::mem::size_of::<$t>(),
+                <$t>::TYPE_NAME
+            ))),
+        }
+    })
+    }}};
+}
+
+macro_rules! rx_slice {
+    ($t:ty, $rt:expr, $session:expr, $key:expr, $port:expr) => {{
+        let (rt, session, key, port): (&Runtime, &zenoh::Session, &str, &str) = ($rt, $session, $key, $port);
+
+    let out = rt.slice_output::<$t>(port)?;
+    let key = format!("{key}/{}", <$t>::TYPE_NAME);
+    let mut waited = false;
+    let n = std::mem::size_of::<$t>();
+    rx_loop(rt, session, key, |b| {
+        if !waited {
+            waited = true;
+            if !out.await_consumers(Duration::from_secs(10)) {
+                eprintln!("zenoh-rx: not every consumer connected within 10 s; sending anyway");
+            }
+        }
+        match b.get(..n).and_then(value_of::<$t>) {
+            Some(h) => out.send_copy(h, &b[n..]).map(Ok),
+            None => Ok(Err(format!("{} bytes: shorter than the {n}-byte header", b.len()))),
+        }
+    })
+    }}};
+}
+
+/// Runs a `zenoh-tx` node.
+pub fn run_tx(rt: Runtime) -> Result<(), BridgeError> {
+    let NodeParams::ZenohTx(p) = &rt.config().params else {
+        return Err(BridgeError::Config {
+            node: rt.node_id().into(),
+            what: "is not a zenoh-tx node".into(),
+        });
+    };
+    let p = p.clone();
+    let Some(port) = rt.config().inputs.first().cloned() else {
+        return Err(BridgeError::Config {
+            node: rt.node_id().into(),
+            what: "has no input to bridge".into(),
+        });
+    };
+    let session = open_session(&p.zenoh)?;
+    let ty = port.ty;
+    let (rt, session, key, port) = (&rt, &session, p.key.as_str(), port.port.as_str());
+    match ty {
+        PortType::Frame => tx_slice!(FrameHeader, rt, session, key, port),
+        PortType::CalibrationResult => tx_slice!(ResultHeader, rt, session, key, port),
+        PortType::Corners => tx_typed!(Corners, rt, session, key, port),
+        PortType::Pose => tx_typed!(Pose, rt, session, key, port),
+        PortType::LiftState => tx_typed!(LiftState, rt, session, key, port),
+        PortType::Command => tx_typed!(Command, rt, session, key, port),
+        PortType::Ack => tx_typed!(Ack, rt, session, key, port),
+    }
+}
+
+/// Runs a `zenoh-rx` node.
+pub fn run_rx(rt: Runtime) -> Result<(), BridgeError> {
+    let NodeParams::ZenohRx(p) = &rt.config().params else {
+        return Err(BridgeError::Config {
+            node: rt.node_id().into(),
+            what: "is not a zenoh-rx node".into(),
+        });
+    };
+    let p = p.clone();
+    let Some(port) = rt.config().outputs.first().cloned() else {
+        return Err(BridgeError::Config {
+            node: rt.node_id().into(),
+            what: "has no output to bridge to".into(),
+        });
+    };
+    let session = open_session(&p.zenoh)?;
+    let ty = port.ty;
+    let (rt, session, key, port) = (&rt, &session, p.key.as_str(), port.port.as_str());
+    match ty {
+        PortType::Frame => rx_slice!(FrameHeader, rt, session, key, port),
+        PortType::CalibrationResult => rx_slice!(ResultHeader, rt, session, key, port),
+        PortType::Corners => rx_typed!(Corners, rt, session, key, port),
+        PortType::Pose => rx_typed!(Pose, rt, session, key, port),
+        PortType::LiftState => rx_typed!(LiftState, rt, session, key, port),
+        PortType::Command => rx_typed!(Command, rt, session, key, port),
+        PortType::Ack => rx_typed!(Ack, rt, session, key, port),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wire_values_cross_as_their_bytes() {
+        let p = Pose {
+            version: 1,
+            frame: 2,
+            seq: 3,
+            stamp_ns: 4,
+            position: [1.0, 2.0, 3.0],
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            covariance: [0.5; 36],
+        };
+        let b = bytes_of(&p).to_vec();
+        assert_eq!(value_of::<Pose>(&b), Some(p));
+        assert_eq!(value_of::<Pose>(&b[1..]), None);
+    }
+}

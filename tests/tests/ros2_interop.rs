@@ -1,0 +1,364 @@
+//! ROS 2 over zenoh against clients nobody here wrote: the Python
+//! `eclipse-zenoh` package as a stand-in ROS 2 peer, speaking rmw_zenoh's
+//! wire format (key expressions, the 33-byte attachment, liveliness
+//! tokens), and `rosbags`' CDR (de)serializer, both from the test venv
+//! (`.ci/python-venv`). Everything on 127.0.0.1, free ports, scouting off.
+//!
+//! * `odometry_ingest_*`: the peer publishes `/odom` (Odometry) and
+//!   `/amcl_pose` (PoseWithCovarianceStamped); the `odometry` node's `Pose`
+//!   outputs, recorded by a `recorder`, hold exactly those poses. Bad input
+//!   in the middle (malformed CDR, a wrong type hash, a NaN pose, a jump)
+//!   and the peer vanishing each get a report naming the topic, and the
+//!   node keeps going.
+//! * `results_*`: the default pipeline with a `ros2-publisher` node; the
+//!   peer subscribes to our CameraInfo and `/tf_static` like rmw_zenoh's
+//!   transient-local subscriptions, decodes them with rosbags and gets the
+//!   values of calibration.json. Then `rigcal publish OUT` serves the same
+//!   result and a subscriber that joins late still gets it (latched).
+
+use std::io::{BufRead, BufReader};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use rigcal_tests::*;
+
+const T: Duration = Duration::from_secs(300);
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn peer(py: &Path, script: &str, args: &[&str]) -> Child {
+    Command::new(py)
+        .arg(repo().join("tests/python").join(script))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits (bounded) for a peer to print its first line (`peer: ready`, or
+/// whatever it says first) so it listens before we connect.
+fn first_line(child: &mut Child) -> String {
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut r = BufReader::new(out);
+        let mut line = String::new();
+        let _ = r.read_line(&mut line);
+        let _ = tx.send(line);
+        let mut rest = String::new();
+        while r.read_line(&mut rest).map(|n| n > 0).unwrap_or(false) {
+            print!("{rest}");
+            rest.clear();
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(60))
+        .expect("the Python peer said nothing within 60 s")
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_slice(&read(p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn odometry_pipeline(port: u16, recording: &Path) -> String {
+    format!(
+        r#"
+[pipeline]
+name = "ros2-ingest"
+mode = "live"
+
+[board]
+cols = 9
+rows = 6
+square_m = 0.03
+
+[[cameras]]
+id = "left"
+
+[nodes.robot]
+kind = "odometry"
+params = {{ max_age_ms = 5000, silence_ms = 1500, max_jump_m = 2.0, zenoh = {{ connect = ["tcp/127.0.0.1:{port}"] }} }}
+outputs.odom = {{ type = "Pose", queue_depth = 64, subscribers = 1 }}
+outputs.map = {{ type = "Pose", queue_depth = 64, subscribers = 1 }}
+
+[nodes.recorder]
+kind = "recorder"
+params = {{ path = {recording:?} }}
+inputs = {{ odom = "robot/odom", map = "robot/map" }}
+"#
+    )
+}
+
+#[test]
+fn odometry_ingest_receives_rmw_zenoh_poses_and_reports_bad_input() {
+    let Some(py) = test_python("odometry_ingest") else {
+        return;
+    };
+    let sb = Sandbox::new("ros2odom");
+    let port = free_port();
+    let recording = sb.path("poses.mcap");
+    let sent = sb.path("sent.json");
+    let mut robot = peer(
+        &py,
+        "ros2_odometry_peer.py",
+        &[&format!("tcp/127.0.0.1:{port}"), sent.to_str().unwrap()],
+    );
+    let pipeline = sb.pipeline("pipeline.toml", &odometry_pipeline(port, &recording));
+    let run = sb.spawn_pipeline(&pipeline, &sb.path("out"));
+    let launcher = run.id();
+    // The peer waits for our subscriber tokens, publishes, then vanishes.
+    let said = first_line(&mut robot);
+    assert!(said.contains("found subscriber tokens"), "{said}");
+    let status = wait_bounded(robot, T).status;
+    assert!(status.success(), "the Python peer failed");
+    // Long enough for the silence report (silence_ms = 1500).
+    std::thread::sleep(Duration::from_millis(2500));
+    kill(launcher, libc::SIGINT);
+    let out = wait_bounded(run, T);
+    let err = stderr(&out);
+    println!("{err}");
+    for report in [
+        "malformed nav_msgs/msg/Odometry",
+        "type hash RIHS01_0000",
+        "is not finite",
+        "pose jumped",
+        "nothing on /odom for 1500 ms",
+    ] {
+        assert!(err.contains(report), "no report {report:?} in:\n{err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+
+    let rec = rigcal_recording::read_recording(&recording).unwrap();
+    assert_eq!(rec.damage, None);
+    let sent = json(&sent);
+    let mut got = std::collections::BTreeMap::<&str, Vec<rigcal_messages_pose::PoseRow>>::new();
+    for item in &rec.items {
+        if let rigcal_recording::ReplayItem::Pose(p) = item {
+            let frame = match p.frame {
+                1 => "map",
+                2 => "odom",
+                f => panic!("pose of frame {f}"),
+            };
+            got.entry(frame).or_default().push(rigcal_messages_pose::PoseRow::of(p));
+        }
+    }
+    for frame in ["odom", "map"] {
+        let want = sent[frame].as_array().unwrap();
+        let have = got.get(frame).cloned().unwrap_or_default();
+        assert_eq!(have.len(), want.len(), "{frame}: {have:?} vs {want:?}");
+        for (i, (h, w)) in have.iter().zip(want).enumerate() {
+            assert_eq!(h.seq, i as u64 + 1, "{frame} numbered per stream");
+            assert_eq!(h.stamp_ns, w["stamp_ns"].as_u64().unwrap(), "{frame} #{i}");
+            assert_eq!(h.x, w["x"].as_f64().unwrap(), "{frame} #{i}");
+            assert_eq!(h.y, w["y"].as_f64().unwrap(), "{frame} #{i}");
+            let yaw = w["yaw"].as_f64().unwrap();
+            assert!((h.qz - (yaw / 2.0).sin()).abs() < 1e-15, "{frame} #{i}");
+            assert!((h.qw - (yaw / 2.0).cos()).abs() < 1e-15, "{frame} #{i}");
+            let scale = if frame == "odom" { 1e-3 } else { 1e-2 };
+            assert_eq!(h.cov_last, scale * 36.0, "{frame} #{i} covariance");
+        }
+    }
+    println!(
+        "odometry ingest: {} odom and {} map poses received as sent",
+        got["odom"].len(),
+        got["map"].len()
+    );
+}
+
+/// The few fields of a recorded pose the test compares.
+mod rigcal_messages_pose {
+    #[derive(Debug, Clone)]
+    pub struct PoseRow {
+        pub seq: u64,
+        pub stamp_ns: u64,
+        pub x: f64,
+        pub y: f64,
+        pub qz: f64,
+        pub qw: f64,
+        pub cov_last: f64,
+    }
+    impl PoseRow {
+        pub fn of(p: &rigcal_messages::Pose) -> Self {
+            Self {
+                seq: p.seq,
+                stamp_ns: p.stamp_ns,
+                x: p.position[0],
+                y: p.position[1],
+                qz: p.orientation_xyzw[2],
+                qw: p.orientation_xyzw[3],
+                cov_last: p.covariance[35],
+            }
+        }
+    }
+}
+
+/// The CameraInfo the peer decoded matches a camera's calibration.json;
+/// `/tf_static` holds the left-from-right transform of summary.json.
+fn check_results(got: &serde_json::Value, out: &Path, what: &str) {
+    for cam in ["left", "right"] {
+        let file = json(&out.join(cam).join("calibration.json"));
+        let info = &got["camera_info"][cam];
+        assert_eq!(info["frame_id"], format!("camera_{cam}"), "{what}");
+        assert_eq!(info["width"], file["image_size"][0], "{what}");
+        assert_eq!(info["height"], file["image_size"][1], "{what}");
+        assert_eq!(info["distortion_model"], "plumb_bob", "{what}");
+        assert_eq!(info["d"], file["distortion"], "{what} {cam} d");
+        let k: Vec<f64> = file["camera_matrix"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|r| r.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()))
+            .collect();
+        let got_k: Vec<f64> = info["k"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(got_k, k, "{what} {cam} k");
+        assert_eq!(info["attachment_len"], 33, "{what}: rmw_zenoh's attachment");
+    }
+    let summary = json(&out.join("summary.json"));
+    let pair = summary["extrinsics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["parent"] == "camera_left" && e["child"] == "camera_right")
+        .expect("summary.json has the stereo pair");
+    let tf = got["tf_static"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["parent"] == "camera_left" && t["child"] == "camera_right")
+        .unwrap_or_else(|| panic!("{what}: no camera_left -> camera_right on /tf_static: {got}"));
+    let m = &pair["matrix"];
+    for i in 0..3 {
+        let want = m[i][3].as_f64().unwrap();
+        let have = tf["t"][i].as_f64().unwrap();
+        assert!((want - have).abs() < 1e-15, "{what}: translation {i}: {have} vs {want}");
+    }
+    // The quaternion rotates the x axis onto the matrix's first column.
+    let q: Vec<f64> = (0..4).map(|i| tf["q"][i].as_f64().unwrap()).collect();
+    let (x, y, z, w) = (q[0], q[1], q[2], q[3]);
+    let col0 = [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w), 2.0 * (x * z - y * w)];
+    for (i, c) in col0.iter().enumerate() {
+        let want = m[i][0].as_f64().unwrap();
+        assert!((c - want).abs() < 1e-12, "{what}: rotation: {c} vs {want}");
+    }
+}
+
+#[test]
+fn results_reach_a_ros2_subscriber_and_rigcal_publish_latches_them() {
+    let Some(py) = test_python("results") else {
+        return;
+    };
+    let sb = Sandbox::new("ros2res");
+    let port = free_port();
+    let got_live = sb.path("live.json");
+    let mut tool = peer(
+        &py,
+        "ros2_results_peer.py",
+        &["--listen", &format!("tcp/127.0.0.1:{port}"), got_live.to_str().unwrap(), "left", "right"],
+    );
+    assert!(first_line(&mut tool).contains("ready"));
+    let text = default_pipeline_with(&[(
+        "outputs.result = { type = \"CalibrationResult\", max_bytes = 1048576, queue_depth = 4, subscribers = 2, history = 2 }",
+        "outputs.result = { type = \"CalibrationResult\", max_bytes = 1048576, queue_depth = 4, subscribers = 3, history = 2 }",
+    )]) + &format!(
+        r#"
+[nodes.ros2]
+kind = "ros2-publisher"
+params = {{ zenoh = {{ connect = ["tcp/127.0.0.1:{port}"] }} }}
+inputs = {{ result = "solver/result" }}
+"#
+    );
+    let pipeline = sb.pipeline("pipeline.toml", &text);
+    let out_dir = sb.path("out");
+    let run = sb.run_pipeline(&pipeline, &out_dir, T);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let status = wait_bounded(tool, T).status;
+    assert!(status.success(), "the Python subscriber got nothing: {}", stderr(&run));
+    check_results(&json(&got_live), &out_dir, "ros2-publisher node");
+
+    // `rigcal publish` on the finished result; the subscriber joins late.
+    let port2 = free_port();
+    let mut publish = sb
+        .rigcal(&["publish", out_dir.to_str().unwrap(), "--listen", &format!("tcp/127.0.0.1:{port2}")])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let said = first_line(&mut publish);
+    assert!(said.contains("Ctrl-C to stop"), "{said}");
+    std::thread::sleep(Duration::from_millis(500));
+    let got_late = sb.path("late.json");
+    let late = peer(
+        &py,
+        "ros2_results_peer.py",
+        &["--connect", &format!("tcp/127.0.0.1:{port2}"), got_late.to_str().unwrap(), "left", "right"],
+    );
+    let status = wait_bounded(late, T).status;
+    assert!(status.success(), "the late subscriber got nothing");
+    check_results(&json(&got_late), &out_dir, "rigcal publish, late subscriber");
+    kill(publish.id(), libc::SIGINT);
+    let o = wait_bounded(publish, T);
+    assert!(o.status.success(), "{}", stderr(&o));
+    println!("results: CameraInfo and /tf_static decoded by rosbags, live and latched");
+}
+
+/// calibration.json without `provenance` (which hashes the pipeline file,
+/// and the two pipeline files differ by the one edge).
+fn result_without_provenance(dir: &Path, cam: &str) -> serde_json::Value {
+    let mut v = json(&dir.join(cam).join("calibration.json"));
+    v.as_object_mut().unwrap().remove("provenance");
+    v
+}
+
+#[test]
+fn detector_to_solver_over_zenoh_gives_the_same_result() {
+    let sb = Sandbox::new("zedge");
+    let port = free_port();
+    let base = sb.pipeline("base.toml", &default_pipeline_with(&[]));
+    let bridged = sb.pipeline(
+        "bridged.toml",
+        &default_pipeline_with(&[(
+            r#"inputs = { corners = "detector/corners" }"#,
+            &format!(
+                r#"inputs = {{ corners = {{ from = "detector/corners", transport = "zenoh", endpoint = "tcp/127.0.0.1:{port}" }} }}"#
+            ),
+        )]),
+    );
+    let check = sb.run(&["check", bridged.to_str().unwrap()], T);
+    assert!(check.status.success(), "{}", stderr(&check));
+    let (out_a, out_b) = (sb.path("iceoryx2"), sb.path("zenoh"));
+    let a = sb.run_pipeline(&base, &out_a, T);
+    assert!(a.status.success(), "{}", stderr(&a));
+    let b = sb.run_pipeline(&bridged, &out_b, T);
+    let err = stderr(&b);
+    assert!(b.status.success(), "{err}");
+    for cam in ["left", "right"] {
+        assert_eq!(
+            result_without_provenance(&out_a, cam),
+            result_without_provenance(&out_b, cam),
+            "camera {cam}: the bridged edge changed the result"
+        );
+    }
+    let mut sa = json(&out_a.join("summary.json"));
+    let mut sb_ = json(&out_b.join("summary.json"));
+    sa.as_object_mut().unwrap().remove("provenance");
+    sb_.as_object_mut().unwrap().remove("provenance");
+    assert_eq!(sa, sb_, "summary.json");
+    let latency: Vec<&str> = err.lines().filter(|l| l.contains("added latency")).collect();
+    assert!(!latency.is_empty(), "the rx half printed no latency:\n{err}");
+    for l in latency {
+        println!("cross-host edge over loopback: {l}");
+    }
+}
