@@ -1,9 +1,13 @@
 """Stand-in robot: publishes /odom (nav_msgs/msg/Odometry) and /amcl_pose
-(geometry_msgs/msg/PoseWithCovarianceStamped) as rmw_zenoh would, with bad
-input mixed in (malformed CDR, a wrong type hash, a NaN pose, a jump), then
-vanishes. Writes what it sent to OUT.json.
+(geometry_msgs/msg/PoseWithCovarianceStamped) as rmw_zenoh would (keys,
+attachment, liveliness tokens), then vanishes. Writes what it sent that the
+ingest node must pass on to OUT.json.
 
-usage: ros2_odometry_peer.py LISTEN_ENDPOINT OUT.json
+usage: ros2_odometry_peer.py LISTEN_ENDPOINT OUT.json first|again
+
+`first` mixes bad input in (malformed CDR, a wrong type hash, a NaN pose, a
+jump); `again` is the robot coming back: good poses that continue where
+`first` ended.
 """
 
 import json
@@ -11,9 +15,11 @@ import math
 import sys
 import time
 
+import numpy as np
+
 from ros2_peer_common import TYPESTORE, attachment, key, session, wait_for_token
 
-listen, out_path = sys.argv[1], sys.argv[2]
+listen, out_path, phase = sys.argv[1], sys.argv[2], sys.argv[3]
 T = TYPESTORE.types
 Odometry = T["nav_msgs/msg/Odometry"]
 PwcS = T["geometry_msgs/msg/PoseWithCovarianceStamped"]
@@ -26,8 +32,6 @@ Point = T["geometry_msgs/msg/Point"]
 Quat = T["geometry_msgs/msg/Quaternion"]
 Twist = T["geometry_msgs/msg/Twist"]
 Vec3 = T["geometry_msgs/msg/Vector3"]
-
-import numpy as np
 
 
 def header(frame):
@@ -57,17 +61,19 @@ def amcl(x, y, yaw):
 
 sess = session(listen=listen)
 zid = str(sess.zid())
-node_token = sess.liveliness().declare_token(f"@ros2_lv/0/{zid}/0/0/NN/%/%/fake_robot")
+live = sess.liveliness()
+node_token = live.declare_token(f"@ros2_lv/0/{zid}/0/0/NN/%/%/fake_robot")
 odom_key = key(0, "/odom", "nav_msgs/msg/Odometry")
 amcl_key = key(0, "/amcl_pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
-odom_hash = odom_key.rsplit("/", 1)[1]
 tokens = [
-    sess.liveliness().declare_token(
-        f"@ros2_lv/0/{zid}/0/1/MP/%/%/fake_robot/%odom/nav_msgs::msg::dds_::Odometry_/{odom_hash}/::,10:,:,:,,"),
+    live.declare_token(f"@ros2_lv/0/{zid}/0/1/MP/%/%/fake_robot/%odom/"
+                       f"nav_msgs::msg::dds_::Odometry_/{odom_key.rsplit('/', 1)[1]}/::,10:,:,:,,"),
+    live.declare_token(f"@ros2_lv/0/{zid}/0/2/MP/%/%/fake_robot/%amcl_pose/"
+                       f"geometry_msgs::msg::dds_::PoseWithCovarianceStamped_/{amcl_key.rsplit('/', 1)[1]}/:1:,1:,:,:,,"),
 ]
-# Our ingest node announces its subscriptions; wait until both are there
-# (that is also what `ros2 topic list` reads).
-found = [wait_for_token(sess, f"@ros2_lv/0/*/0/*/MS/%/%/*/%{t}/**", 60) for t in ("odom", "amcl_pose")]
+# Our ingest node announces its subscriptions (what `ros2 topic list` reads);
+# wait until both are there, as a publisher's matching would.
+found = [wait_for_token(sess, f"@ros2_lv/0/*/*/*/MS/%/%/*/%{t}/**", 60) for t in ("odom", "amcl_pose")]
 print("peer: found subscriber tokens", found, flush=True)
 time.sleep(0.5)
 
@@ -83,30 +89,30 @@ def put(stream, k, cdr, ns, x, y, yaw, record=True):
     time.sleep(0.05)
 
 
+x0 = 0.0 if phase == "first" else 25.2
 for i in range(5):
-    x, y, yaw = 0.1 * i, 0.05 * i, 0.02 * i
+    x, y, yaw = x0 + 0.1 * i, 0.05 * i, 0.02 * i
     cdr, ns = odometry(x, y, yaw)
     put("odom", odom_key, cdr, ns, x, y, yaw)
     cdr, ns = amcl(x + 1.0, y + 2.0, yaw)
     put("map", amcl_key, cdr, ns, x + 1.0, y + 2.0, yaw)
 
-# Bad input: each must be reported by name, and the node must keep going.
-cdr, ns = odometry(0.5, 0.25, 0.1)
-put("odom", odom_key, cdr[:40], ns, 0, 0, 0, record=False)  # malformed CDR (truncated)
-wrong = key(0, "/odom", "nav_msgs/msg/Odometry", "RIHS01_" + "0" * 64)
-put("odom", wrong, cdr, ns, 0, 0, 0, record=False)  # wrong type hash
-cdr, ns = odometry(float("nan"), 0.25, 0.1)
-put("odom", odom_key, cdr, ns, 0, 0, 0, record=False)  # NaN: dropped
-cdr, ns = odometry(25.0, 0.25, 0.1)
-put("odom", odom_key, cdr, ns, 25.0, 0.25, 0.1)  # a jump: passed on, flagged
-cdr, ns = odometry(25.1, 0.3, 0.1)
-put("odom", odom_key, cdr, ns, 25.1, 0.3, 0.1)  # still running afterwards
+if phase == "first":
+    # Bad input: each must be reported by name, and the node must keep going.
+    cdr, ns = odometry(0.5, 0.25, 0.1)
+    put("odom", odom_key, cdr[:40], ns, 0, 0, 0, record=False)  # malformed CDR (truncated)
+    wrong = key(0, "/odom", "nav_msgs/msg/Odometry", "RIHS01_" + "0" * 64)
+    put("odom", wrong, cdr, ns, 0, 0, 0, record=False)  # another type hash
+    cdr, ns = odometry(float("nan"), 0.25, 0.1)
+    put("odom", odom_key, cdr, ns, 0, 0, 0, record=False)  # NaN: dropped
+    cdr, ns = odometry(25.0, 0.25, 0.1)
+    put("odom", odom_key, cdr, ns, 25.0, 0.25, 0.1)  # a jump: passed on, flagged
+    cdr, ns = odometry(25.1, 0.3, 0.1)
+    put("odom", odom_key, cdr, ns, 25.1, 0.3, 0.1)  # still running afterwards
 
 time.sleep(1.0)
 with open(out_path, "w") as f:
     json.dump(sent, f)
 print("peer: sent", {k: len(v) for k, v in sent.items()}, "then vanishing", flush=True)
-for t in tokens:
-    t.undeclare()
-node_token.undeclare()
+# Vanish as a crashed robot would: the session goes, its tokens with it.
 sess.close()

@@ -8,10 +8,10 @@ eclipse-zenoh package and rosbags' CDR (de)serializer: key expressions
 """
 
 import json
-import struct
 import time
 
 import zenoh
+import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -39,7 +39,20 @@ def key(domain, topic, ros_type, hash_=None):
 
 
 def attachment(seq, gid=b"\x42" * 16):
-    return struct.pack("<qq", seq, time.time_ns()) + b"\x10" + gid
+    """rmw_zenoh's attachment, written by zenoh-ext's serializer as rmw_zenoh
+    writes it: (int64 sequence number, int64 source timestamp, the GID as a
+    byte sequence)."""
+    return zenoh.ext.z_serialize((zenoh.ext.Int64(seq), zenoh.ext.Int64(time.time_ns()), bytes(gid)))
+
+
+def parse_attachment(sample):
+    """(sequence number, source timestamp, GID) of a sample's attachment, read
+    with zenoh-ext's deserializer; raises when it is not rmw_zenoh's."""
+    if sample.attachment is None:
+        raise ValueError("a sample without rmw_zenoh's attachment")
+    seq, stamp, gid = zenoh.ext.z_deserialize(
+        tuple[zenoh.ext.Int64, zenoh.ext.Int64, bytes], sample.attachment)
+    return int(seq), int(stamp), bytes(gid)
 
 
 def wait_for_token(sess, pattern, timeout_s):
@@ -51,3 +64,25 @@ def wait_for_token(sess, pattern, timeout_s):
                 return str(reply.ok.key_expr)
         time.sleep(0.2)
     raise SystemExit(f"no liveliness token matching {pattern} within {timeout_s} s")
+
+
+def graph(sess, domain=0):
+    """The ROS 2 graph as `ros2 topic list` / `ros2 node list` build it over
+    rmw_zenoh: every liveliness token under `@ros2_lv/<domain>/`, split as
+    rmw_zenoh's `Entity::make` splits it (design.md, "Graph Cache")."""
+    out = []
+    for reply in sess.liveliness().get(f"@ros2_lv/{domain}/**", timeout=2.0):
+        if reply.ok is None:
+            continue
+        parts = str(reply.ok.key_expr).split("/")
+        entity = {"kind": parts[5], "node": parts[8].replace("%", "/"), "key": str(reply.ok.key_expr)}
+        if parts[5] != "NN":
+            if len(parts) != 13:
+                raise ValueError(f"{reply.ok.key_expr}: an entity token has 13 chunks, not {len(parts)}")
+            qos = parts[12].split(":")
+            if len(qos) != 6:
+                raise ValueError(f"{reply.ok.key_expr}: the QoS chunk has 6 fields, not {len(qos)}")
+            entity.update(topic=parts[9].replace("%", "/"), type=parts[10], hash=parts[11],
+                          durability=qos[1] or "2", depth=qos[2].split(",")[1] or "42")
+        out.append(entity)
+    return out

@@ -14,7 +14,7 @@ import time
 import zenoh
 import zenoh.ext
 
-from ros2_peer_common import TYPESTORE, key, session
+from ros2_peer_common import TYPESTORE, graph, key, parse_attachment, session
 
 mode, endpoint, out_path, cameras = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
 sess = session(listen=endpoint) if mode == "--listen" else session(connect=endpoint)
@@ -30,6 +30,16 @@ def check_done():
         done.set()
 
 
+def attachment_of(sample):
+    """What rmw_zenoh's subscriber reads of the attachment (it drops samples
+    whose attachment does not parse), or the parse error."""
+    try:
+        seq, stamp, gid = parse_attachment(sample)
+        return {"seq": seq, "age_s": (time.time_ns() - stamp) / 1e9, "gid_len": len(gid)}
+    except Exception as e:  # noqa: BLE001 - reported to the test, which fails on it
+        return {"error": str(e)}
+
+
 def on_info(camera):
     def cb(sample):
         msg = TYPESTORE.deserialize_cdr(bytes(sample.payload.to_bytes()), "sensor_msgs/msg/CameraInfo")
@@ -42,7 +52,7 @@ def on_info(camera):
                 "d": [float(v) for v in msg.d],
                 "k": [float(v) for v in msg.k],
                 "p": [float(v) for v in msg.p],
-                "attachment_len": len(bytes(sample.attachment.to_bytes())) if sample.attachment else 0,
+                "attachment": attachment_of(sample),
             }
             check_done()
     return cb
@@ -51,6 +61,7 @@ def on_info(camera):
 def on_tf(sample):
     msg = TYPESTORE.deserialize_cdr(bytes(sample.payload.to_bytes()), "tf2_msgs/msg/TFMessage")
     with lock:
+        got["tf_static_attachment"] = attachment_of(sample)
         got["tf_static"] = [
             {
                 "parent": t.header.frame_id,
@@ -76,6 +87,10 @@ if not done.wait(180):
     print("peer: timed out; got", got, flush=True)
     sys.exit(1)
 time.sleep(0.5)  # a later, complete /tf_static replaces an early one
+# What `ros2 topic list -v` would show, and the hashes rosbags computes for
+# the types (Jazzy's definitions), to compare with our tokens' hashes.
+got["graph"] = graph(sess)
+got["hashes"] = {t: TYPESTORE.hash_rihs01(t) for t in ("sensor_msgs/msg/CameraInfo", "tf2_msgs/msg/TFMessage")}
 with lock, open(out_path, "w") as f:
     json.dump(got, f)
 print("peer: got", len(got["camera_info"]), "CameraInfo and", len(got["tf_static"]), "transforms", flush=True)

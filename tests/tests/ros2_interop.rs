@@ -104,33 +104,55 @@ fn odometry_ingest_receives_rmw_zenoh_poses_and_reports_bad_input() {
     };
     let sb = Sandbox::new("ros2odom");
     let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
     let recording = sb.path("poses.mcap");
-    let sent = sb.path("sent.json");
+    let (sent_first, sent_again) = (sb.path("first.json"), sb.path("again.json"));
     let mut robot = peer(
         &py,
         "ros2_odometry_peer.py",
-        &[&format!("tcp/127.0.0.1:{port}"), sent.to_str().unwrap()],
+        &[&endpoint, sent_first.to_str().unwrap(), "first"],
     );
     let pipeline = sb.pipeline("pipeline.toml", &odometry_pipeline(port, &recording));
     let run = sb.spawn_pipeline(&pipeline, &sb.path("out"));
     let launcher = run.id();
-    // The peer waits for our subscriber tokens, publishes, then vanishes.
+    // The peer waits for our subscriber tokens, publishes good and bad
+    // poses, then vanishes.
     let said = first_line(&mut robot);
     assert!(said.contains("found subscriber tokens"), "{said}");
-    let status = wait_bounded(robot, T).status;
-    assert!(status.success(), "the Python peer failed");
+    assert!(
+        wait_bounded(robot, T).status.success(),
+        "the Python peer failed"
+    );
     // Long enough for the silence report (silence_ms = 1500).
     std::thread::sleep(Duration::from_millis(2500));
+    // The robot comes back on the same endpoint: our session reconnects
+    // by itself and the node, still running, passes the new poses on.
+    let mut robot = peer(
+        &py,
+        "ros2_odometry_peer.py",
+        &[&endpoint, sent_again.to_str().unwrap(), "again"],
+    );
+    let said = first_line(&mut robot);
+    assert!(said.contains("found subscriber tokens"), "{said}");
+    assert!(
+        wait_bounded(robot, T).status.success(),
+        "the Python peer failed the second time"
+    );
     kill(launcher, libc::SIGINT);
     let out = wait_bounded(run, T);
     let err = stderr(&out);
     println!("{err}");
     for report in [
-        "malformed nav_msgs/msg/Odometry",
-        "type hash RIHS01_0000",
+        "/odom: malformed nav_msgs/msg/Odometry",
+        "/odom: type hash RIHS01_0000",
+        "/odom: pose stamped",
         "is not finite",
-        "pose jumped",
-        "nothing on /odom for 1500 ms",
+        "/odom: pose jumped",
+        "/odom: ROS 2 publisher `fake_robot`",
+        "is gone",
+        "/odom: nothing for 1500 ms since the last pose",
+        "/amcl_pose: nothing for 1500 ms since the last pose",
+        "/odom: poses again",
     ] {
         assert!(err.contains(report), "no report {report:?} in:\n{err}");
     }
@@ -138,7 +160,7 @@ fn odometry_ingest_receives_rmw_zenoh_poses_and_reports_bad_input() {
 
     let rec = rigcal_recording::read_recording(&recording).unwrap();
     assert_eq!(rec.damage, None);
-    let sent = json(&sent);
+    let (first, again) = (json(&sent_first), json(&sent_again));
     let mut got = std::collections::BTreeMap::<&str, Vec<rigcal_messages_pose::PoseRow>>::new();
     for item in &rec.items {
         if let rigcal_recording::ReplayItem::Pose(p) = item {
@@ -147,11 +169,18 @@ fn odometry_ingest_receives_rmw_zenoh_poses_and_reports_bad_input() {
                 2 => "odom",
                 f => panic!("pose of frame {f}"),
             };
-            got.entry(frame).or_default().push(rigcal_messages_pose::PoseRow::of(p));
+            got.entry(frame)
+                .or_default()
+                .push(rigcal_messages_pose::PoseRow::of(p));
         }
     }
     for frame in ["odom", "map"] {
-        let want = sent[frame].as_array().unwrap();
+        let want: Vec<&serde_json::Value> = first[frame]
+            .as_array()
+            .unwrap()
+            .iter()
+            .chain(again[frame].as_array().unwrap())
+            .collect();
         let have = got.get(frame).cloned().unwrap_or_default();
         assert_eq!(have.len(), want.len(), "{frame}: {have:?} vs {want:?}");
         for (i, (h, w)) in have.iter().zip(want).enumerate() {
@@ -163,11 +192,12 @@ fn odometry_ingest_receives_rmw_zenoh_poses_and_reports_bad_input() {
             assert!((h.qz - (yaw / 2.0).sin()).abs() < 1e-15, "{frame} #{i}");
             assert!((h.qw - (yaw / 2.0).cos()).abs() < 1e-15, "{frame} #{i}");
             let scale = if frame == "odom" { 1e-3 } else { 1e-2 };
-            assert_eq!(h.cov_last, scale * 36.0, "{frame} #{i} covariance");
+            assert_eq!(h.cov_first, scale, "{frame} #{i} covariance[0]");
+            assert_eq!(h.cov_last, scale * 36.0, "{frame} #{i} covariance[35]");
         }
     }
     println!(
-        "odometry ingest: {} odom and {} map poses received as sent",
+        "odometry ingest: {} odom and {} map poses received as sent (across the peer vanishing and coming back); bad input reported",
         got["odom"].len(),
         got["map"].len()
     );
@@ -183,6 +213,7 @@ mod rigcal_messages_pose {
         pub y: f64,
         pub qz: f64,
         pub qw: f64,
+        pub cov_first: f64,
         pub cov_last: f64,
     }
     impl PoseRow {
@@ -194,9 +225,62 @@ mod rigcal_messages_pose {
                 y: p.position[1],
                 qz: p.orientation_xyzw[2],
                 qw: p.orientation_xyzw[3],
+                cov_first: p.covariance[0],
                 cov_last: p.covariance[35],
             }
         }
+    }
+}
+
+/// rmw_zenoh's attachment as zenoh-ext's deserializer read it: a sequence
+/// number from 1, a recent source timestamp, a 16-byte GID.
+fn check_attachment(a: &serde_json::Value, what: &str) {
+    assert!(a.get("error").is_none(), "{what}: attachment: {a}");
+    assert!(a["seq"].as_i64().unwrap() >= 1, "{what}: {a}");
+    assert_eq!(a["gid_len"], 16, "{what}: {a}");
+    let age = a["age_s"].as_f64().unwrap();
+    assert!(
+        (-5.0..600.0).contains(&age),
+        "{what}: source timestamp {age} s old"
+    );
+}
+
+/// What `ros2 topic list -v` shows of our topics, read from the liveliness
+/// tokens as rmw_zenoh reads them: a publisher (`MP`) of each topic, of its
+/// DDS type, with the hash rosbags computes from Jazzy's definitions, and
+/// latched (durability 1 = transient local, depth 1).
+fn check_graph(got: &serde_json::Value, cameras: &[&str]) {
+    let graph = got["graph"].as_array().unwrap();
+    assert!(
+        graph
+            .iter()
+            .any(|e| e["kind"] == "NN" && e["node"] == "rigcal_results"),
+        "no node token: {graph:?}"
+    );
+    let mut topics: Vec<(String, &str)> = cameras
+        .iter()
+        .map(|c| {
+            (
+                format!("/rigcal/{c}/camera_info"),
+                "sensor_msgs/msg/CameraInfo",
+            )
+        })
+        .collect();
+    topics.push(("/tf_static".into(), "tf2_msgs/msg/TFMessage"));
+    for (topic, ty) in &topics {
+        let (pkg, name) = (
+            ty.split('/').next().unwrap(),
+            ty.rsplit('/').next().unwrap(),
+        );
+        let e = graph
+            .iter()
+            .find(|e| e["kind"] == "MP" && e["topic"] == *topic)
+            .unwrap_or_else(|| panic!("no publisher token for {topic}: {graph:?}"));
+        assert_eq!(e["type"], format!("{pkg}::msg::dds_::{name}_"), "{topic}");
+        assert_eq!(e["hash"], got["hashes"][ty], "{topic}: type hash");
+        assert_eq!(e["durability"], "1", "{topic}: latched");
+        assert_eq!(e["depth"], "1", "{topic}");
+        assert_eq!(e["node"], "rigcal_results", "{topic}");
     }
 }
 
@@ -224,7 +308,7 @@ fn check_results(got: &serde_json::Value, out: &Path, what: &str) {
             .map(|v| v.as_f64().unwrap())
             .collect();
         assert_eq!(got_k, k, "{what} {cam} k");
-        assert_eq!(info["attachment_len"], 33, "{what}: rmw_zenoh's attachment");
+        check_attachment(&info["attachment"], &format!("{what}: {cam} CameraInfo"));
     }
     let summary = json(&out.join("summary.json"));
     let pair = summary["extrinsics"]
@@ -239,16 +323,24 @@ fn check_results(got: &serde_json::Value, out: &Path, what: &str) {
         .iter()
         .find(|t| t["parent"] == "camera_left" && t["child"] == "camera_right")
         .unwrap_or_else(|| panic!("{what}: no camera_left -> camera_right on /tf_static: {got}"));
+    check_attachment(&got["tf_static_attachment"], &format!("{what}: /tf_static"));
     let m = &pair["matrix"];
     for i in 0..3 {
         let want = m[i][3].as_f64().unwrap();
         let have = tf["t"][i].as_f64().unwrap();
-        assert!((want - have).abs() < 1e-15, "{what}: translation {i}: {have} vs {want}");
+        assert!(
+            (want - have).abs() < 1e-15,
+            "{what}: translation {i}: {have} vs {want}"
+        );
     }
     // The quaternion rotates the x axis onto the matrix's first column.
     let q: Vec<f64> = (0..4).map(|i| tf["q"][i].as_f64().unwrap()).collect();
     let (x, y, z, w) = (q[0], q[1], q[2], q[3]);
-    let col0 = [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w), 2.0 * (x * z - y * w)];
+    let col0 = [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y + z * w),
+        2.0 * (x * z - y * w),
+    ];
     for (i, c) in col0.iter().enumerate() {
         let want = m[i][0].as_f64().unwrap();
         assert!((c - want).abs() < 1e-12, "{what}: rotation: {c} vs {want}");
@@ -266,7 +358,13 @@ fn results_reach_a_ros2_subscriber_and_rigcal_publish_latches_them() {
     let mut tool = peer(
         &py,
         "ros2_results_peer.py",
-        &["--listen", &format!("tcp/127.0.0.1:{port}"), got_live.to_str().unwrap(), "left", "right"],
+        &[
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+            got_live.to_str().unwrap(),
+            "left",
+            "right",
+        ],
     );
     assert!(first_line(&mut tool).contains("ready"));
     let text = default_pipeline_with(&[(
@@ -285,13 +383,22 @@ inputs = {{ result = "solver/result" }}
     let run = sb.run_pipeline(&pipeline, &out_dir, T);
     assert!(run.status.success(), "{}", stderr(&run));
     let status = wait_bounded(tool, T).status;
-    assert!(status.success(), "the Python subscriber got nothing: {}", stderr(&run));
+    assert!(
+        status.success(),
+        "the Python subscriber got nothing: {}",
+        stderr(&run)
+    );
     check_results(&json(&got_live), &out_dir, "ros2-publisher node");
 
     // `rigcal publish` on the finished result; the subscriber joins late.
     let port2 = free_port();
     let mut publish = sb
-        .rigcal(&["publish", out_dir.to_str().unwrap(), "--listen", &format!("tcp/127.0.0.1:{port2}")])
+        .rigcal(&[
+            "publish",
+            out_dir.to_str().unwrap(),
+            "--listen",
+            &format!("tcp/127.0.0.1:{port2}"),
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -303,11 +410,19 @@ inputs = {{ result = "solver/result" }}
     let late = peer(
         &py,
         "ros2_results_peer.py",
-        &["--connect", &format!("tcp/127.0.0.1:{port2}"), got_late.to_str().unwrap(), "left", "right"],
+        &[
+            "--connect",
+            &format!("tcp/127.0.0.1:{port2}"),
+            got_late.to_str().unwrap(),
+            "left",
+            "right",
+        ],
     );
     let status = wait_bounded(late, T).status;
     assert!(status.success(), "the late subscriber got nothing");
-    check_results(&json(&got_late), &out_dir, "rigcal publish, late subscriber");
+    let late = json(&got_late);
+    check_results(&late, &out_dir, "rigcal publish, late subscriber");
+    check_graph(&late, &["left", "right"]);
     kill(publish.id(), libc::SIGINT);
     let o = wait_bounded(publish, T);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -356,8 +471,14 @@ fn detector_to_solver_over_zenoh_gives_the_same_result() {
     sa.as_object_mut().unwrap().remove("provenance");
     sb_.as_object_mut().unwrap().remove("provenance");
     assert_eq!(sa, sb_, "summary.json");
-    let latency: Vec<&str> = err.lines().filter(|l| l.contains("added latency")).collect();
-    assert!(!latency.is_empty(), "the rx half printed no latency:\n{err}");
+    let latency: Vec<&str> = err
+        .lines()
+        .filter(|l| l.contains("added latency"))
+        .collect();
+    assert!(
+        !latency.is_empty(),
+        "the rx half printed no latency:\n{err}"
+    );
     for l in latency {
         println!("cross-host edge over loopback: {l}");
     }

@@ -25,6 +25,7 @@ use rigcal_pipeline::kinds::odometry::{OdometryParams, PoseTopic};
 use rigcal_pipeline::NodeParams;
 use rigcal_ros2::messages::{self, RobotPose};
 use rigcal_ros2::names::Qos;
+use rigcal_ros2::node::{GraphEvent, PublisherWatch};
 use rigcal_ros2::{Received, Ros2Error, Ros2Node, Ros2Subscriber, TypeHashes};
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
 
@@ -111,28 +112,56 @@ fn unit(q: [f64; 4]) -> [f64; 4] {
 #[derive(Debug, Default, Clone, Copy)]
 struct Counts {
     sent: u64,
-    bad: u64,
+    flagged: u64,
+    dropped: u64,
+}
+
+/// How many reports of one kind a stream prints before it only counts
+/// them (a robot sending garbage at 50 Hz must not flood the log).
+const REPORTS_PER_KIND: u32 = 5;
+
+/// Prints a stream's reports, the first [`REPORTS_PER_KIND`] of each kind.
+#[derive(Default)]
+struct Reports(std::collections::BTreeMap<&'static str, u32>);
+
+impl Reports {
+    fn say(&mut self, kind: &'static str, topic: &str, line: impl FnOnce() -> String) {
+        let n = self.0.entry(kind).or_default();
+        *n += 1;
+        if *n <= REPORTS_PER_KIND {
+            eprintln!("odometry: {topic}: {}", line());
+        }
+        if *n == REPORTS_PER_KIND {
+            eprintln!("odometry: {topic}: further `{kind}` reports are only counted (status line)");
+        }
+    }
 }
 
 struct Stream<'a> {
     topic: PoseTopic,
     frame: PoseFrame,
     sub: Ros2Subscriber,
+    publishers: PublisherWatch,
     out: rigcal_runtime::Output<'a, Pose>,
     previous: Option<RobotPose>,
-    last_rx: Instant,
+    /// When the last sample came; `None` before the first.
+    last_rx: Option<Instant>,
     silent: bool,
     seq: u64,
     counts: Counts,
+    reports: Reports,
 }
 
 /// Decodes one sample of `stream`, or says why not.
-fn decode(stream: &Stream<'_>, r: &Received) -> Result<RobotPose, String> {
+fn decode(stream: &Stream<'_>, r: &Received) -> Result<RobotPose, (&'static str, String)> {
     if let Some(hash) = &r.foreign_hash {
-        return Err(format!(
-            "type hash {hash} is not {} of {} (another definition of the type): dropped",
-            stream.sub.type_hash(),
-            stream.topic.ty
+        return Err((
+            "type hash",
+            format!(
+                "type hash {hash} is not {} of {} (another definition of the type): dropped",
+                stream.sub.type_hash(),
+                stream.topic.ty
+            ),
         ));
     }
     let decoded = if stream.topic.ty == "nav_msgs/msg/Odometry" {
@@ -140,7 +169,117 @@ fn decode(stream: &Stream<'_>, r: &Received) -> Result<RobotPose, String> {
     } else {
         messages::decode_pose_with_covariance(&r.payload)
     };
-    decoded.map_err(|e| format!("malformed {} ({} bytes): {e}: dropped", stream.topic.ty, r.payload.len()))
+    decoded.map_err(|e| {
+        (
+            "malformed",
+            format!(
+                "malformed {} ({} bytes): {e}: dropped",
+                stream.topic.ty,
+                r.payload.len()
+            ),
+        )
+    })
+}
+
+impl Stream<'_> {
+    /// Takes one received sample: decoded, checked, sent or dropped, and
+    /// reported when something is wrong with it.
+    fn take(&mut self, r: Received, now_ns: u64, p: &OdometryParams) -> Result<(), RuntimeError> {
+        let topic = self.topic.topic.clone();
+        self.last_rx = Some(Instant::now());
+        if self.silent {
+            self.silent = false;
+            eprintln!("odometry: {topic}: poses again");
+        }
+        match &r.attachment {
+            Ok(Some(_)) => {}
+            Ok(None) => self.reports.say("attachment", &topic, || {
+                "a sample without rmw_zenoh's attachment (not an rmw_zenoh publisher?); decoding it anyway".into()
+            }),
+            Err(e) => self
+                .reports
+                .say("attachment", &topic, || format!("{e}; decoding it anyway")),
+        }
+        let pose = match decode(self, &r) {
+            Ok(pose) => pose,
+            Err((kind, why)) => {
+                self.counts.dropped += 1;
+                self.reports.say(kind, &topic, || why);
+                return Ok(());
+            }
+        };
+        match check_pose(&pose, self.previous.as_ref(), now_ns, p) {
+            PoseCheck::NotFinite => {
+                self.counts.dropped += 1;
+                self.reports.say("not finite", &topic, || {
+                    format!(
+                        "pose stamped {} ns is not finite (NaN or infinity, or a zero quaternion): dropped",
+                        pose.header.stamp_ns
+                    )
+                });
+                return Ok(());
+            }
+            PoseCheck::Stale { age_ms } => {
+                self.counts.flagged += 1;
+                self.reports.say("stale", &topic, || {
+                    format!(
+                        "stale pose, {age_ms:.0} ms old (limit {} ms): passed on, flagged",
+                        p.max_age_ms
+                    )
+                });
+            }
+            PoseCheck::Jump { metres, radians } => {
+                self.counts.flagged += 1;
+                self.reports.say("jump", &topic, || {
+                    format!(
+                        "pose jumped {metres:.3} m / {radians:.3} rad from the previous one (limits {} m, {} rad): passed on, flagged",
+                        p.max_jump_m, p.max_jump_rad
+                    )
+                });
+            }
+            PoseCheck::Good => {}
+        }
+        self.seq += 1;
+        self.out.send(pose.to_pose(self.frame, self.seq))?;
+        self.counts.sent += 1;
+        self.previous = Some(pose);
+        Ok(())
+    }
+
+    /// Reports publishers that came or went, and a topic gone silent.
+    fn watch(&mut self, started: Instant, silence: Duration) {
+        let topic = &self.topic.topic;
+        while let Some(ev) = self.publishers.try_recv() {
+            match ev {
+                GraphEvent::Appeared { node, zid } => eprintln!(
+                    "odometry: {topic}: ROS 2 publisher `{node}` (zenoh id {zid}) is there"
+                ),
+                GraphEvent::Gone { node, zid } => eprintln!(
+                    "odometry: {topic}: ROS 2 publisher `{node}` (zenoh id {zid}) is gone (its liveliness token was withdrawn or its session lost)"
+                ),
+            }
+        }
+        if self.silent {
+            return;
+        }
+        match self.last_rx {
+            Some(t) if t.elapsed() > silence => {
+                self.silent = true;
+                eprintln!(
+                    "odometry: {topic}: nothing for {} ms since the last pose (the robot's zenoh peer may be gone); waiting for it",
+                    silence.as_millis()
+                );
+            }
+            None if started.elapsed() > silence => {
+                self.silent = true;
+                eprintln!(
+                    "odometry: {topic}: no pose yet after {} ms (is the robot's zenoh router or peer reachable, and the topic name right?); waiting for it",
+                    silence.as_millis()
+                );
+            }
+            _ => {}
+        }
+    }
 }
 
 /// Runs the node until it is asked to stop.
@@ -162,12 +301,14 @@ pub fn run(rt: Runtime) -> Result<(), OdometryError> {
             topic: t.clone(),
             frame,
             sub: node.subscriber(&t.topic, &t.ty, 10)?,
+            publishers: node.watch_publishers(&t.topic, &t.ty)?,
             out: rt.output::<Pose>(&t.output)?,
             previous: None,
-            last_rx: Instant::now(),
+            last_rx: None,
             silent: false,
             seq: 0,
             counts: Counts::default(),
+            reports: Reports::default(),
         });
     }
     let goal_in = match rt.config().input("goal") {
@@ -197,6 +338,7 @@ pub fn run(rt: Runtime) -> Result<(), OdometryError> {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    let started = Instant::now();
     let silence = Duration::from_millis(p.silence_ms);
     let listeners: Vec<_> = goal_in.iter().map(|g| g.listener()).collect();
     loop {
@@ -209,14 +351,17 @@ pub fn run(rt: Runtime) -> Result<(), OdometryError> {
                     continue;
                 }
                 if !(c.x.is_finite() && c.y.is_finite() && c.yaw.is_finite()) {
-                    eprintln!("odometry: goal {} is not finite: not sent to {}", c.seq, p.goal_topic);
+                    eprintln!(
+                        "odometry: goal {} is not finite: not sent to {}",
+                        c.seq, p.goal_topic
+                    );
                     continue;
                 }
-                let cdr = messages::encode_pose_stamped(rt.now_ns(), &p.goal_frame, c.x, c.y, c.yaw);
+                let cdr = messages::encode_pose_stamped(c.stamp_ns, &p.goal_frame, c.x, c.y, c.yaw);
                 match gout.put(cdr) {
                     Ok(()) => eprintln!(
-                        "odometry: goal {} (waypoint {}) -> {}: x {:.3} y {:.3} yaw {:.3}",
-                        c.seq, c.waypoint, p.goal_topic, c.x, c.y, c.yaw
+                        "odometry: goal {} (waypoint {}) -> {}: x {:.3} y {:.3} yaw {:.3} in {}",
+                        c.seq, c.waypoint, p.goal_topic, c.x, c.y, c.yaw, p.goal_frame
                     ),
                     Err(e) => eprintln!("odometry: goal {}: {e}", c.seq),
                 }
@@ -224,78 +369,30 @@ pub fn run(rt: Runtime) -> Result<(), OdometryError> {
         }
         for s in &mut streams {
             while let Some(r) = s.sub.try_recv() {
-                s.last_rx = Instant::now();
-                if s.silent {
-                    s.silent = false;
-                    eprintln!("odometry: {} is back", s.topic.topic);
-                }
-                match &r.attachment {
-                    Ok(Some(_)) => {}
-                    Ok(None) => eprintln!(
-                        "odometry: {}: sample without rmw_zenoh's attachment (not an rmw_zenoh publisher?); decoding it anyway",
-                        s.topic.topic
-                    ),
-                    Err(e) => eprintln!("odometry: {}: {e}; decoding it anyway", s.topic.topic),
-                }
-                let pose = match decode(s, &r) {
-                    Ok(pose) => pose,
-                    Err(why) => {
-                        s.counts.bad += 1;
-                        eprintln!("odometry: {}: {why}", s.topic.topic);
-                        continue;
-                    }
-                };
-                match check_pose(&pose, s.previous.as_ref(), rt.now_ns(), &p) {
-                    PoseCheck::NotFinite => {
-                        s.counts.bad += 1;
-                        eprintln!(
-                            "odometry: {}: pose stamped {} ns is not finite (NaN or infinity): dropped",
-                            s.topic.topic, pose.header.stamp_ns
-                        );
-                        continue;
-                    }
-                    PoseCheck::Stale { age_ms } => {
-                        s.counts.bad += 1;
-                        eprintln!(
-                            "odometry: {}: stale pose, {age_ms:.0} ms old (limit {} ms): passed on, flagged",
-                            s.topic.topic, p.max_age_ms
-                        );
-                    }
-                    PoseCheck::Jump { metres, radians } => {
-                        s.counts.bad += 1;
-                        eprintln!(
-                            "odometry: {}: pose jumped {metres:.3} m / {radians:.3} rad from the previous one (limits {} m, {} rad): passed on, flagged",
-                            s.topic.topic, p.max_jump_m, p.max_jump_rad
-                        );
-                    }
-                    PoseCheck::Good => {}
-                }
-                s.seq += 1;
-                s.out.send(pose.to_pose(s.frame, s.seq))?;
-                s.counts.sent += 1;
-                s.previous = Some(pose);
+                s.take(r, rt.now_ns(), &p)?;
             }
-            if !s.silent && s.last_rx.elapsed() > silence {
-                s.silent = true;
-                eprintln!(
-                    "odometry: nothing on {} for {} ms (the robot's zenoh peer may be gone); waiting for it",
-                    s.topic.topic, p.silence_ms
-                );
-            }
+            s.watch(started, silence);
         }
         let status: Vec<String> = streams
             .iter()
             .map(|s| {
                 format!(
-                    "{} {} sent {} flagged{}",
+                    "{} {} sent {} flagged {} dropped{}",
                     s.topic.output,
                     s.counts.sent,
-                    s.counts.bad,
+                    s.counts.flagged,
+                    s.counts.dropped,
                     if s.silent { " (silent)" } else { "" }
                 )
             })
             .collect();
         rt.report_status(&status.join(", "), false);
+    }
+    for s in &streams {
+        eprintln!(
+            "odometry: {}: {} poses sent, {} flagged, {} dropped",
+            s.topic.topic, s.counts.sent, s.counts.flagged, s.counts.dropped
+        );
     }
     rt.report_status("stopped", true);
     Ok(())
@@ -339,7 +436,10 @@ mod tests {
             check_pose(&pose(2.0, now), Some(&prev), now, &p),
             PoseCheck::Jump { .. }
         ));
-        assert_eq!(check_pose(&pose(0.1, now), Some(&prev), now, &p), PoseCheck::Good);
+        assert_eq!(
+            check_pose(&pose(0.1, now), Some(&prev), now, &p),
+            PoseCheck::Good
+        );
         let mut turned = pose(0.0, now);
         turned.orientation_xyzw = [0.0, 0.0, 1.0, 0.0];
         assert!(matches!(

@@ -42,7 +42,9 @@ impl rigcal_runtime::NodeError for Ros2PublisherError {}
 /// Runs the node until it is asked to stop.
 pub fn run(rt: Runtime) -> Result<(), Ros2PublisherError> {
     let NodeParams::Ros2Publisher(p) = &rt.config().params else {
-        return Err(Ros2PublisherError::NotRos2Publisher(rt.node_id().to_string()));
+        return Err(Ros2PublisherError::NotRos2Publisher(
+            rt.node_id().to_string(),
+        ));
     };
     let p = p.clone();
     let node = Ros2Node::open(
@@ -68,13 +70,22 @@ pub fn run(rt: Runtime) -> Result<(), Ros2PublisherError> {
     let mut messages = ResultMessages::default();
     let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
     loop {
+        // Asked to stop: what already arrived is still published (the
+        // results come at the very end of a run, just before the stop).
+        let stopping = rt.wait(&listeners, Duration::from_millis(100))? == Wake::Stop;
         let mut changed = false;
         for input in &inputs {
             while let Some(sample) = input.receive()? {
                 let h: ResultHeader = *sample.user_header();
+                if h.is_end_of_stream() {
+                    continue;
+                }
                 let camera = h.camera_id.as_str().to_string();
                 if h.ok == 0 {
-                    eprintln!("ros2-publisher: camera `{camera}` has no result: nothing published");
+                    eprintln!(
+                        "ros2-publisher: camera `{camera}` has no result ({}): nothing published for it",
+                        String::from_utf8_lossy(sample.payload()).trim()
+                    );
                     continue;
                 }
                 let r = if h.flags & FLAG_SUMMARY != 0 {
@@ -98,8 +109,14 @@ pub fn run(rt: Runtime) -> Result<(), Ros2PublisherError> {
         if changed {
             match publisher.publish(&messages, rt.now_ns()) {
                 Ok(()) => eprintln!(
-                    "ros2-publisher: published {} CameraInfo and {} transforms on /tf_static (latched)",
+                    "ros2-publisher: published {} CameraInfo ({}) and {} transforms on /tf_static, latched",
                     messages.cameras.len(),
+                    messages
+                        .cameras
+                        .iter()
+                        .map(|(c, _)| results::camera_info_topic(c))
+                        .collect::<Vec<_>>()
+                        .join(", "),
                     messages.transforms.len()
                 ),
                 Err(e) => eprintln!("ros2-publisher: {e}"),
@@ -109,10 +126,13 @@ pub fn run(rt: Runtime) -> Result<(), Ros2PublisherError> {
             &format!("{} cameras published", messages.cameras.len()),
             false,
         );
-        if rt.wait(&listeners, Duration::from_millis(100))? == Wake::Stop {
+        if stopping {
             break;
         }
     }
+    drop(publisher);
+    // Closing flushes what is still queued for the subscribers.
+    node.close();
     rt.report_status("stopped", true);
     Ok(())
 }

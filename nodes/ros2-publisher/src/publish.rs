@@ -34,13 +34,18 @@ fn run() -> anyhow::Result<()> {
     let mut node_name = "rigcal_results".to_string();
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
-        let mut value = |flag: &str| args.next().with_context(|| format!("{flag} needs a value ({USAGE})"));
+        let mut value = |flag: &str| {
+            args.next()
+                .with_context(|| format!("{flag} needs a value ({USAGE})"))
+        };
         match a.as_str() {
             "--connect" => zenoh.connect.push(value("--connect")?),
             "--listen" => zenoh.listen.push(value("--listen")?),
             "--domain" => {
                 let v = value("--domain")?;
-                domain = v.parse().with_context(|| format!("--domain {v:?} is not a domain id"))?;
+                domain = v
+                    .parse()
+                    .with_context(|| format!("--domain {v:?} is not a domain id"))?;
             }
             "--base-frame" => base_frame = value("--base-frame")?,
             "--node-name" => node_name = value("--node-name")?,
@@ -53,7 +58,9 @@ fn run() -> anyhow::Result<()> {
             s => bail!("unexpected argument {s:?} ({USAGE})"),
         }
     }
-    let Some(dir) = dir else { bail!("no OUT_DIR ({USAGE})") };
+    let Some(dir) = dir else {
+        bail!("no OUT_DIR ({USAGE})")
+    };
     if zenoh.connect.is_empty() && zenoh.listen.is_empty() {
         bail!("say where to publish: --connect tcp/HOST:PORT or --listen ENDPOINT ({USAGE})");
     }
@@ -80,7 +87,8 @@ fn run() -> anyhow::Result<()> {
     );
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing the Ctrl-C handler")?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing the Ctrl-C handler")?;
     }
     while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(50));

@@ -9,7 +9,10 @@ fn node_cli_contract() {
 #[test]
 fn publish_refuses_what_it_cannot_do_in_words() {
     let exe = env!("CARGO_BIN_EXE_rigcal-ros2-publish");
-    let out = Command::new(exe).arg("/nonexistent-result").output().unwrap();
+    let out = Command::new(exe)
+        .arg("/nonexistent-result")
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("--connect"), "{err}");
@@ -19,5 +22,8 @@ fn publish_refuses_what_it_cannot_do_in_words() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(err.contains("/nonexistent-result") && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("/nonexistent-result") && !err.contains("panicked"),
+        "{err}"
+    );
 }

@@ -23,10 +23,12 @@
 
 use std::time::Duration;
 
-use rigcal_messages::{Ack, Command, Corners, FrameHeader, LiftState, Pose, ResultHeader, WireType};
+use rigcal_messages::{
+    Ack, Command, Corners, FrameHeader, LiftState, Pose, ResultHeader, WireType,
+};
 use rigcal_pipeline::{NodeParams, PortType};
 use rigcal_ros2::session::open_session;
-use rigcal_runtime::{Runtime, RuntimeError, Wake};
+use rigcal_runtime::{PortMessage, Runtime, RuntimeError, Wake};
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
@@ -94,21 +96,30 @@ fn value_of<T: Copy + WireType>(b: &[u8]) -> Option<T> {
     })
 }
 
-
 /// Declares the tx side's publisher and waits (until stopped) for the rx
 /// side to match; `None` when asked to stop first.
 fn tx_publisher(
     rt: &Runtime,
     session: &zenoh::Session,
+    base: &str,
     key: String,
-) -> Result<Option<zenoh::pubsub::Publisher<'static>>, BridgeError> {
+) -> Result<Option<TxSide>, BridgeError> {
+    let alive = format!("{base}/tx");
+    let token = session
+        .liveliness()
+        .declare_token(alive.clone())
+        .wait()
+        .map_err(zerr("liveliness token", &alive))?;
     let publisher = session
         .declare_publisher(key.clone())
         .congestion_control(CongestionControl::Block)
         .wait()
         .map_err(zerr("publisher", &key))?;
     rt.report_ready();
-    eprintln!("zenoh-tx: {key}: waiting for the rx side");
+    eprintln!(
+        "zenoh-tx: {key}: zenoh id {}, waiting for the rx side",
+        session.zid()
+    );
     loop {
         let matched = publisher
             .matching_status()
@@ -117,7 +128,10 @@ fn tx_publisher(
             .matching();
         if matched {
             eprintln!("zenoh-tx: {key}: the rx side is there; bridging");
-            return Ok(Some(publisher));
+            return Ok(Some(TxSide {
+                publisher,
+                _token: token,
+            }));
         }
         rt.report_status("waiting for the rx side", false);
         if rt.wait(&[], Duration::from_millis(20))? == Wake::Stop {
@@ -126,68 +140,91 @@ fn tx_publisher(
     }
 }
 
-macro_rules! tx_typed {
-    ($t:ty, $rt:expr, $session:expr, $key:expr, $port:expr) => {{
-        let (rt, session, key, port): (&Runtime, &zenoh::Session, &str, &str) = ($rt, $session, $key, $port);
+/// The tx side's publisher and the liveliness token that tells the rx side
+/// it is there (`<key>/tx`).
+struct TxSide {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    _token: zenoh::liveliness::LivelinessToken,
+}
 
-    let input = rt.input::<$t>(port)?;
-    let key = format!("{key}/{}", <$t>::TYPE_NAME);
-    let Some(publisher) = tx_publisher(rt, session, key.clone())? else {
-        return Ok::<(), BridgeError>(());
+/// Bridges one input: every message read from iceoryx2 goes out on `key`
+/// (`bytes` turns it into the bytes that cross), until the node is stopped.
+fn tx_loop<M>(
+    rt: &Runtime,
+    session: &zenoh::Session,
+    base: &str,
+    key: String,
+    listener: &iceoryx2::port::listener::Listener<rigcal_runtime::Ipc>,
+    mut next: impl FnMut() -> Result<Option<M>, RuntimeError>,
+    bytes: impl Fn(&M) -> Vec<u8>,
+) -> Result<(), BridgeError> {
+    let Some(side) = tx_publisher(rt, session, base, key.clone())? else {
+        return Ok(());
     };
     let mut sent = 0u64;
     loop {
-        while let Some(v) = input.receive()? {
+        while let Some(m) = next()? {
             let t = now_ns().to_le_bytes().to_vec();
-            publisher
-                .put(bytes_of(&v).to_vec())
+            side.publisher
+                .put(bytes(&m))
                 .attachment(t)
                 .wait()
                 .map_err(zerr("put", &key))?;
             sent += 1;
         }
         rt.report_status(&format!("{sent} bridged"), false);
-        if rt.wait(&[input.listener()], Duration::from_millis(100))? == Wake::Stop {
+        if rt.wait(&[listener], Duration::from_millis(100))? == Wake::Stop {
             break;
         }
     }
     eprintln!("zenoh-tx: {key}: {sent} messages bridged");
     Ok(())
-    }}};
 }
 
-macro_rules! tx_slice {
-    ($t:ty, $rt:expr, $session:expr, $key:expr, $port:expr) => {{
-        let (rt, session, key, port): (&Runtime, &zenoh::Session, &str, &str) = ($rt, $session, $key, $port);
+/// The tx half of a fixed-size message type.
+fn tx_typed<T: PortMessage>(
+    rt: &Runtime,
+    session: &zenoh::Session,
+    base: &str,
+    port: &str,
+) -> Result<(), BridgeError> {
+    let input = rt.input::<T>(port)?;
+    let key = format!("{base}/{}", T::TYPE_NAME);
+    tx_loop(
+        rt,
+        session,
+        base,
+        key,
+        input.listener(),
+        || input.receive(),
+        |v| bytes_of(v).to_vec(),
+    )
+}
 
-    let input = rt.slice_input::<$t>(port)?;
-    let key = format!("{key}/{}", <$t>::TYPE_NAME);
-    let Some(publisher) = tx_publisher(rt, session, key.clone())? else {
-        return Ok::<(), BridgeError>(());
-    };
-    let mut sent = 0u64;
-    loop {
-        while let Some(sample) = input.receive()? {
-            let t = now_ns().to_le_bytes().to_vec();
+/// The tx half of a header-plus-payload type: the header's bytes, then the
+/// payload.
+fn tx_slice<H: PortMessage + Default>(
+    rt: &Runtime,
+    session: &zenoh::Session,
+    base: &str,
+    port: &str,
+) -> Result<(), BridgeError> {
+    let input = rt.slice_input::<H>(port)?;
+    let key = format!("{base}/{}", H::TYPE_NAME);
+    tx_loop(
+        rt,
+        session,
+        base,
+        key,
+        input.listener(),
+        || input.receive(),
+        |sample| {
             let mut b = bytes_of(sample.user_header()).to_vec();
             b.extend_from_slice(sample.payload());
-            publisher
-                .put(b)
-                .attachment(t)
-                .wait()
-                .map_err(zerr("put", &key))?;
-            sent += 1;
-        }
-        rt.report_status(&format!("{sent} bridged"), false);
-        if rt.wait(&[input.listener()], Duration::from_millis(100))? == Wake::Stop {
-            break;
-        }
-    }
-    eprintln!("zenoh-tx: {key}: {sent} messages bridged");
-    Ok(())
-    }}};
+            b
+        },
+    )
 }
-
 
 /// Latencies the bridge added, ns.
 #[derive(Default)]
@@ -224,26 +261,53 @@ fn sample_bytes(sample: &zenoh::sample::Sample, want_key: &str) -> Result<(Vec<u
         .map(|a| a.to_bytes().into_owned())
         .and_then(|a| a.try_into().ok())
         .map(i64::from_le_bytes)
-        .ok_or_else(|| format!("a message on {key} without the bridge's 8-byte time attachment: dropped"))?;
+        .ok_or_else(|| {
+            format!("a message on {key} without the bridge's 8-byte time attachment: dropped")
+        })?;
     Ok((sample.payload().to_bytes().into_owned(), t))
 }
 
 fn rx_loop(
     rt: &Runtime,
     session: &zenoh::Session,
+    base: &str,
     key: String,
     mut send: impl FnMut(&[u8]) -> Result<Result<(), String>, RuntimeError>,
 ) -> Result<(), BridgeError> {
+    // Everything under the edge's key, so a message of another type (the
+    // other side a different build) is heard and reported, not missed.
+    let all = format!("{base}/**");
     let sub = session
-        .declare_subscriber(format!("{}/**", key.rsplitn(3, '/').nth(2).unwrap_or(&key)))
+        .declare_subscriber(all.clone())
         .wait()
-        .map_err(zerr("subscriber", &key))?;
+        .map_err(zerr("subscriber", &all))?;
+    let alive = format!("{base}/tx");
+    let tx_side = session
+        .liveliness()
+        .declare_subscriber(alive.clone())
+        .history(true)
+        .wait()
+        .map_err(zerr("liveliness subscriber", &alive))?;
     rt.report_ready();
+    eprintln!(
+        "zenoh-rx: {key}: zenoh id {}, waiting for the tx side",
+        session.zid()
+    );
     let mut latency = Latency::default();
     let mut dropped = 0u64;
     loop {
         if rt.wait(&[], Duration::ZERO)? == Wake::Stop {
             break;
+        }
+        while let Ok(Some(token)) = tx_side.try_recv() {
+            match token.kind() {
+                zenoh::sample::SampleKind::Put => {
+                    eprintln!("zenoh-rx: {key}: the tx side is there")
+                }
+                zenoh::sample::SampleKind::Delete => eprintln!(
+                    "zenoh-rx: {key}: the tx side is gone (its process or the link to its host); waiting for it to come back"
+                ),
+            }
         }
         let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(20)) else {
             continue;
@@ -261,60 +325,80 @@ fn rx_loop(
                 }
             },
         }
-        rt.report_status(&format!("{} bridged, {dropped} dropped", latency.0.len()), false);
+        rt.report_status(
+            &format!("{} bridged, {dropped} dropped", latency.0.len()),
+            false,
+        );
     }
     latency.report(&key);
     Ok(())
 }
 
-macro_rules! rx_typed {
-    ($t:ty, $rt:expr, $session:expr, $key:expr, $port:expr) => {{
-        let (rt, session, key, port): (&Runtime, &zenoh::Session, &str, &str) = ($rt, $session, $key, $port);
-
-    let out = rt.output::<$t>(port)?;
-    let key = format!("{key}/{}", <$t>::TYPE_NAME);
-    let mut waited = false;
-    rx_loop(rt, session, key, |b| {
-        if !waited {
-            waited = true;
-            if !out.await_consumers(Duration::from_secs(10)) {
-                eprintln!("zenoh-rx: not every consumer connected within 10 s; sending anyway");
-            }
+/// Waits (once, before the first send) for the output's consumers, so the
+/// first messages are not sent before anyone reads them.
+fn await_consumers_once(waited: &mut bool, ready: impl FnOnce(Duration) -> bool) {
+    if !*waited {
+        *waited = true;
+        if !ready(Duration::from_secs(10)) {
+            eprintln!("zenoh-rx: not every consumer connected within 10 s; sending anyway");
         }
-        match value_of::<$t>(b) {
+    }
+}
+
+/// The rx half of a fixed-size message type.
+fn rx_typed<T: PortMessage>(
+    rt: &Runtime,
+    session: &zenoh::Session,
+    base: &str,
+    port: &str,
+) -> Result<(), BridgeError> {
+    let out = rt.output::<T>(port)?;
+    let key = format!("{base}/{}", T::TYPE_NAME);
+    let mut waited = false;
+    rx_loop(rt, session, base, key, |b| {
+        await_consumers_once(&mut waited, |t| out.await_consumers(t));
+        match value_of::<T>(b) {
             Some(v) => out.send(v).map(Ok),
             None => Ok(Err(format!(
                 "{} bytes, not the {} of {}",
                 b.len(),
-                std::mem::size_of::<$t>(),
-                <$t>::TYPE_NAME
+                std::mem::size_of::<T>(),
+                T::TYPE_NAME
             ))),
         }
     })
-    }}};
 }
 
-macro_rules! rx_slice {
-    ($t:ty, $rt:expr, $session:expr, $key:expr, $port:expr) => {{
-        let (rt, session, key, port): (&Runtime, &zenoh::Session, &str, &str) = ($rt, $session, $key, $port);
-
-    let out = rt.slice_output::<$t>(port)?;
-    let key = format!("{key}/{}", <$t>::TYPE_NAME);
+/// The rx half of a header-plus-payload type.
+fn rx_slice<H: PortMessage + Default>(
+    rt: &Runtime,
+    session: &zenoh::Session,
+    base: &str,
+    port: &str,
+) -> Result<(), BridgeError> {
+    let out = rt.slice_output::<H>(port)?;
+    let key = format!("{base}/{}", H::TYPE_NAME);
+    let n = std::mem::size_of::<H>();
     let mut waited = false;
-    let n = std::mem::size_of::<$t>();
-    rx_loop(rt, session, key, |b| {
-        if !waited {
-            waited = true;
-            if !out.await_consumers(Duration::from_secs(10)) {
-                eprintln!("zenoh-rx: not every consumer connected within 10 s; sending anyway");
+    rx_loop(rt, session, base, key, |b| {
+        await_consumers_once(&mut waited, |t| {
+            let t0 = std::time::Instant::now();
+            while out.subscriber_count() < out.port().consumers {
+                if t0.elapsed() > t {
+                    return false;
+                }
+                std::thread::sleep(Duration::from_millis(5));
             }
-        }
-        match b.get(..n).and_then(value_of::<$t>) {
+            true
+        });
+        match b.get(..n).and_then(value_of::<H>) {
             Some(h) => out.send_copy(h, &b[n..]).map(Ok),
-            None => Ok(Err(format!("{} bytes: shorter than the {n}-byte header", b.len()))),
+            None => Ok(Err(format!(
+                "{} bytes: shorter than the {n}-byte header",
+                b.len()
+            ))),
         }
     })
-    }}};
 }
 
 /// Runs a `zenoh-tx` node.
@@ -333,17 +417,19 @@ pub fn run_tx(rt: Runtime) -> Result<(), BridgeError> {
         });
     };
     let session = open_session(&p.zenoh)?;
-    let ty = port.ty;
-    let (rt, session, key, port) = (&rt, &session, p.key.as_str(), port.port.as_str());
-    match ty {
-        PortType::Frame => tx_slice!(FrameHeader, rt, session, key, port),
-        PortType::CalibrationResult => tx_slice!(ResultHeader, rt, session, key, port),
-        PortType::Corners => tx_typed!(Corners, rt, session, key, port),
-        PortType::Pose => tx_typed!(Pose, rt, session, key, port),
-        PortType::LiftState => tx_typed!(LiftState, rt, session, key, port),
-        PortType::Command => tx_typed!(Command, rt, session, key, port),
-        PortType::Ack => tx_typed!(Ack, rt, session, key, port),
-    }
+    let (rt, s, key, port) = (&rt, &session, p.key.as_str(), port.port.as_str());
+    let r = match rt.config().inputs[0].ty {
+        PortType::Frame => tx_slice::<FrameHeader>(rt, s, key, port),
+        PortType::CalibrationResult => tx_slice::<ResultHeader>(rt, s, key, port),
+        PortType::Corners => tx_typed::<Corners>(rt, s, key, port),
+        PortType::Pose => tx_typed::<Pose>(rt, s, key, port),
+        PortType::LiftState => tx_typed::<LiftState>(rt, s, key, port),
+        PortType::Command => tx_typed::<Command>(rt, s, key, port),
+        PortType::Ack => tx_typed::<Ack>(rt, s, key, port),
+    };
+    // Closing flushes what is still queued for the rx side.
+    let _ = session.close().wait();
+    r
 }
 
 /// Runs a `zenoh-rx` node.
@@ -362,16 +448,15 @@ pub fn run_rx(rt: Runtime) -> Result<(), BridgeError> {
         });
     };
     let session = open_session(&p.zenoh)?;
-    let ty = port.ty;
-    let (rt, session, key, port) = (&rt, &session, p.key.as_str(), port.port.as_str());
-    match ty {
-        PortType::Frame => rx_slice!(FrameHeader, rt, session, key, port),
-        PortType::CalibrationResult => rx_slice!(ResultHeader, rt, session, key, port),
-        PortType::Corners => rx_typed!(Corners, rt, session, key, port),
-        PortType::Pose => rx_typed!(Pose, rt, session, key, port),
-        PortType::LiftState => rx_typed!(LiftState, rt, session, key, port),
-        PortType::Command => rx_typed!(Command, rt, session, key, port),
-        PortType::Ack => rx_typed!(Ack, rt, session, key, port),
+    let (rt, s, key, port) = (&rt, &session, p.key.as_str(), port.port.as_str());
+    match rt.config().outputs[0].ty {
+        PortType::Frame => rx_slice::<FrameHeader>(rt, s, key, port),
+        PortType::CalibrationResult => rx_slice::<ResultHeader>(rt, s, key, port),
+        PortType::Corners => rx_typed::<Corners>(rt, s, key, port),
+        PortType::Pose => rx_typed::<Pose>(rt, s, key, port),
+        PortType::LiftState => rx_typed::<LiftState>(rt, s, key, port),
+        PortType::Command => rx_typed::<Command>(rt, s, key, port),
+        PortType::Ack => rx_typed::<Ack>(rt, s, key, port),
     }
 }
 

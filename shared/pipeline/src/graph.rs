@@ -216,7 +216,9 @@ fn zenoh_edge(raw: &crate::model::RawInput) -> Result<Option<ZenohEdge>, String>
     match raw.transport {
         Transport::Iceoryx2 => {
             if raw.endpoint.is_some() || raw.zenoh.is_some() {
-                return Err("`endpoint` and `zenoh` belong to an input with transport = \"zenoh\"".into());
+                return Err(
+                    "`endpoint` and `zenoh` belong to an input with transport = \"zenoh\"".into(),
+                );
             }
             Ok(None)
         }
@@ -742,9 +744,25 @@ fn bridge_zenoh_edges(mut p: Pipeline) -> Pipeline {
             let Some(out) = producer.outputs.iter().find(|o| o.name == inp.from_output) else {
                 continue;
             };
+            // The pipeline's name is free text; node and port ids are
+            // already plain, so only the name is made a plain key chunk.
+            let mut name: String = p
+                .name
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                        c
+                    } else {
+                        '_'
+                    }
+                })
+                .collect();
+            if name.is_empty() {
+                name = "pipeline".into();
+            }
             let key = format!(
-                "rigcal/{}/{}/{}/{consumer}/{}",
-                p.name, inp.from_node, inp.from_output, inp.port
+                "rigcal/{name}/{}/{}/{consumer}/{}",
+                inp.from_node, inp.from_output, inp.port
             );
             let mut tx_session = edge.session.clone();
             tx_session.listen.push(edge.endpoint.clone());

@@ -127,3 +127,47 @@ fn resolution_gives_both_ends_the_same_service_and_qos() {
         ["replay", "detector", "solver", "publisher"]
     );
 }
+
+/// `transport = "zenoh"` on an input: the launcher's pipeline gets a tx half
+/// after the producer (listening on the endpoint) and an rx half before the
+/// consumer (connecting to it), and the consumer reads the rx half.
+#[test]
+fn a_zenoh_edge_becomes_two_bridge_nodes() {
+    use rigcal_pipeline::NodeParams;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cases/valid-zenoh-edge.toml");
+    let p = rigcal_pipeline::load(&path).unwrap();
+    let order = p.start_order();
+    let at = |id: &str| {
+        order
+            .iter()
+            .position(|n| *n == id)
+            .unwrap_or_else(|| panic!("{id} not in {order:?}"))
+    };
+    assert!(at("detector") < at("zenoh-tx-solver-corners"), "{order:?}");
+    assert!(at("zenoh-rx-solver-corners") < at("solver"), "{order:?}");
+    let solver = p.node("solver").unwrap();
+    assert_eq!(solver.inputs[0].from_node, "zenoh-rx-solver-corners");
+    assert_eq!(solver.inputs[0].from_output, "out");
+    let tx = p.node("zenoh-tx-solver-corners").unwrap();
+    assert_eq!(tx.inputs[0].from_node, "detector");
+    assert_eq!(tx.inputs[0].from_output, "corners");
+    let (NodeParams::ZenohTx(txp), NodeParams::ZenohRx(rxp)) = (
+        &tx.params,
+        &p.node("zenoh-rx-solver-corners").unwrap().params,
+    ) else {
+        panic!("the bridges have the wrong params");
+    };
+    assert_eq!(txp.key, rxp.key);
+    assert_eq!(txp.key, "rigcal/stereo/detector/corners/solver/corners");
+    assert_eq!(txp.zenoh.listen, ["tcp/127.0.0.1:7450"]);
+    assert_eq!(rxp.zenoh.connect, ["tcp/127.0.0.1:7450"]);
+    assert!(
+        !txp.zenoh.scouting && !rxp.zenoh.scouting,
+        "scouting is off by default"
+    );
+    let rx = p.node("zenoh-rx-solver-corners").unwrap();
+    assert_eq!(
+        rx.outputs[0].spec,
+        p.node("detector").unwrap().outputs[0].spec
+    );
+}

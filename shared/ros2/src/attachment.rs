@@ -50,7 +50,9 @@ impl Attachment {
     pub fn parse(b: &[u8]) -> Result<Self, AttachmentError> {
         let err = |what| AttachmentError { len: b.len(), what };
         if b.len() != ATTACHMENT_LEN {
-            return Err(err("expected 33 bytes (i64 sequence, i64 timestamp, 16-byte GID)"));
+            return Err(err(
+                "expected 33 bytes (i64 sequence, i64 timestamp, 16-byte GID)",
+            ));
         }
         if b[16] != 16 {
             return Err(err("the GID length byte is not 16"));
@@ -100,6 +102,9 @@ mod tests {
         assert!(Attachment::parse(&b[..32]).is_err());
         let mut bad = b;
         bad[16] = 15;
-        assert!(Attachment::parse(&bad).unwrap_err().to_string().contains("GID length"));
+        assert!(Attachment::parse(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("GID length"));
     }
 }

@@ -27,5 +27,7 @@ pub mod results;
 pub mod session;
 pub mod type_hashes;
 
-pub use node::{Received, Ros2Error, Ros2Node, Ros2Publisher, Ros2Subscriber};
+pub use node::{
+    GraphEvent, PublisherWatch, Received, Ros2Error, Ros2Node, Ros2Publisher, Ros2Subscriber,
+};
 pub use type_hashes::TypeHashes;

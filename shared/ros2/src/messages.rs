@@ -137,7 +137,12 @@ pub fn encode_odometry(p: &RobotPose) -> Vec<u8> {
     let mut w = CdrWriter::new();
     write_header(&mut w, p.header.stamp_ns, &p.header.frame_id);
     w.string(&p.child_frame_id);
-    for v in p.position.iter().chain(&p.orientation_xyzw).chain(&p.covariance) {
+    for v in p
+        .position
+        .iter()
+        .chain(&p.orientation_xyzw)
+        .chain(&p.covariance)
+    {
         w.f64(*v);
     }
     for _ in 0..(6 + 36) {
@@ -191,16 +196,36 @@ pub fn quaternion_of(m: &[[f64; 4]; 4]) -> [f64; 4] {
     let tr = r00 + r11 + r22;
     let q = if tr > 0.0 {
         let s = (tr + 1.0).sqrt() * 2.0;
-        [(m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s, 0.25 * s]
+        [
+            (m[2][1] - m[1][2]) / s,
+            (m[0][2] - m[2][0]) / s,
+            (m[1][0] - m[0][1]) / s,
+            0.25 * s,
+        ]
     } else if r00 > r11 && r00 > r22 {
         let s = (1.0 + r00 - r11 - r22).sqrt() * 2.0;
-        [0.25 * s, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s, (m[2][1] - m[1][2]) / s]
+        [
+            0.25 * s,
+            (m[0][1] + m[1][0]) / s,
+            (m[0][2] + m[2][0]) / s,
+            (m[2][1] - m[1][2]) / s,
+        ]
     } else if r11 > r22 {
         let s = (1.0 + r11 - r00 - r22).sqrt() * 2.0;
-        [(m[0][1] + m[1][0]) / s, 0.25 * s, (m[1][2] + m[2][1]) / s, (m[0][2] - m[2][0]) / s]
+        [
+            (m[0][1] + m[1][0]) / s,
+            0.25 * s,
+            (m[1][2] + m[2][1]) / s,
+            (m[0][2] - m[2][0]) / s,
+        ]
     } else {
         let s = (1.0 + r22 - r00 - r11).sqrt() * 2.0;
-        [(m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s, (m[1][0] - m[0][1]) / s]
+        [
+            (m[0][2] + m[2][0]) / s,
+            (m[1][2] + m[2][1]) / s,
+            0.25 * s,
+            (m[1][0] - m[0][1]) / s,
+        ]
     };
     let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
     let sign = if q[3] < 0.0 { -1.0 } else { 1.0 };
@@ -291,7 +316,13 @@ mod tests {
             b.extend_from_slice(&v.to_le_bytes());
         }
         let p = decode_odometry(&b).unwrap();
-        assert_eq!(p.header, Header { stamp_ns: 7_000_000_009, frame_id: "odom".into() });
+        assert_eq!(
+            p.header,
+            Header {
+                stamp_ns: 7_000_000_009,
+                frame_id: "odom".into()
+            }
+        );
         assert_eq!(p.child_frame_id, "base_link");
         assert_eq!(p.position, [1.0, 2.0, 3.0]);
         assert_eq!(p.covariance[35], 35.0);
@@ -345,10 +376,20 @@ mod tests {
 
     #[test]
     fn quaternions_of_known_rotations() {
-        let id = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0; 4]];
+        let id = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0; 4],
+        ];
         assert_eq!(quaternion_of(&id), [0.0, 0.0, 0.0, 1.0]);
         // 180 degrees about x.
-        let rx = [[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0; 4]];
+        let rx = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, -1.0, 0.0, 0.0],
+            [0.0, 0.0, -1.0, 0.0],
+            [0.0; 4],
+        ];
         let q = quaternion_of(&rx);
         assert!((q[0].abs() - 1.0).abs() < 1e-12 && q[3].abs() < 1e-12);
     }

@@ -27,7 +27,9 @@ pub enum NameError {
     #[error("ROS 2 type {0:?} is not of the form pkg/msg/Name")]
     BadType(String),
     /// A topic that is empty, not absolute or holds characters zenoh keys cannot.
-    #[error("ROS 2 topic {0:?} must start with `/` and hold no `*`, `$`, `?`, `#`, `//` or whitespace")]
+    #[error(
+        "ROS 2 topic {0:?} must start with `/` and hold no `*`, `$`, `?`, `#`, `//` or whitespace"
+    )]
     BadTopic(String),
 }
 
@@ -136,7 +138,14 @@ impl Qos {
 }
 
 /// The node's part of every token: `@ros2_lv/<domain>/<zid>/<nid>/<id>/<kind>/<enclave>/<ns>/<node>`.
-pub fn node_token(domain: u32, zid: &str, nid: u32, id: u32, kind: EntityKind, node: &str) -> String {
+pub fn node_token(
+    domain: u32,
+    zid: &str,
+    nid: u32,
+    id: u32,
+    kind: EntityKind,
+    node: &str,
+) -> String {
     format!(
         "@ros2_lv/{domain}/{zid}/{nid}/{id}/{}/%/%/{}",
         kind.code(),
@@ -187,15 +196,32 @@ mod tests {
             format!("0/robot1/chatter/std_msgs::msg::dds_::String_/{hash}")
         );
         assert_eq!(
-            node_token(0, "aac3178e146ba6f1fc6e6a4085e77f21", 0, 0, EntityKind::Node, "listener"),
+            node_token(
+                0,
+                "aac3178e146ba6f1fc6e6a4085e77f21",
+                0,
+                0,
+                EntityKind::Node,
+                "listener"
+            ),
             "@ros2_lv/0/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/listener"
         );
-        let qos = Qos { depth: 7, transient_local: false };
+        let qos = Qos {
+            depth: 7,
+            transient_local: false,
+        };
         assert_eq!(
             endpoint_token(0, "8b20917502ee955ac4476e0266340d5c", 0, 10, EntityKind::Publisher, "talker", "/chatter", &string, hash, qos),
             format!("@ros2_lv/0/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/std_msgs::msg::dds_::String_/{hash}/::,7:,:,:,,")
         );
-        assert_eq!(Qos { depth: 1, transient_local: true }.chunk(), ":1:,1:,:,:,,");
+        assert_eq!(
+            Qos {
+                depth: 1,
+                transient_local: true
+            }
+            .chunk(),
+            ":1:,1:,:,:,,"
+        );
     }
 
     #[test]

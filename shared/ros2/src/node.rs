@@ -111,6 +111,18 @@ impl Ros2Node {
         })
     }
 
+    /// Withdraws the node's tokens and closes the session, sending what is
+    /// still queued first.
+    pub fn close(self) {
+        let Self {
+            session, _token, ..
+        } = self;
+        drop(_token);
+        if let Err(e) = session.close().wait() {
+            eprintln!("zenoh: closing the session: {e}");
+        }
+    }
+
     /// The zenoh session (for its id, or to declare more).
     pub fn session(&self) -> &Session {
         &self.session
@@ -178,8 +190,35 @@ impl Ros2Node {
         })
     }
 
+    /// Watches the publishers of `ty` on `topic` (any type hash): every
+    /// `MP` token of the domain for that topic and type, those already
+    /// there included.
+    pub fn watch_publishers(&self, topic: &str, ty: &str) -> Result<PublisherWatch, Ros2Error> {
+        names::check_topic(topic)?;
+        let ty = RosType::new(ty)?;
+        let key = format!(
+            "@ros2_lv/{}/*/*/*/MP/*/*/*/{}/{}/*/*",
+            self.domain,
+            names::mangle(topic),
+            names::mangle(&ty.dds_name())
+        );
+        let sub = self
+            .session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .history(true)
+            .wait()
+            .map_err(zerr("liveliness subscriber", &key))?;
+        Ok(PublisherWatch { sub })
+    }
+
     /// A subscriber of `ty` on `topic`, hearing every type hash.
-    pub fn subscriber(&self, topic: &str, ty: &str, depth: u32) -> Result<Ros2Subscriber, Ros2Error> {
+    pub fn subscriber(
+        &self,
+        topic: &str,
+        ty: &str,
+        depth: u32,
+    ) -> Result<Ros2Subscriber, Ros2Error> {
         let qos = Qos {
             depth,
             transient_local: false,
@@ -203,6 +242,49 @@ impl Ros2Node {
             ty: ty.name,
             hash,
             _token: token,
+        })
+    }
+}
+
+/// A ROS 2 publisher of a watched topic appearing or going away.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum GraphEvent {
+    /// Its liveliness token appeared (or was there when the watch began).
+    Appeared {
+        /// The publishing node's name.
+        node: String,
+        /// Its zenoh session id.
+        zid: String,
+    },
+    /// Its token was withdrawn: the publisher, its node or its session (a
+    /// lost link, a killed process) is gone.
+    Gone {
+        /// The publishing node's name.
+        node: String,
+        /// Its zenoh session id.
+        zid: String,
+    },
+}
+
+/// Watches the ROS 2 graph for the publishers of one topic and type (their
+/// `MP` liveliness tokens, as `ros2 topic info` counts them).
+pub struct PublisherWatch {
+    sub: Subscriber<FifoChannelHandler<Sample>>,
+}
+
+impl PublisherWatch {
+    /// The next change, without waiting.
+    pub fn try_recv(&self) -> Option<GraphEvent> {
+        let sample = self.sub.try_recv().ok().flatten()?;
+        let key = sample.key_expr().as_str();
+        let chunks: Vec<&str> = key.split('/').collect();
+        let (zid, node) = match chunks.as_slice() {
+            [_, _, zid, _, _, _, _, _, node, ..] => (zid.to_string(), node.replace('%', "/")),
+            _ => (key.to_string(), String::new()),
+        };
+        Some(match sample.kind() {
+            zenoh::sample::SampleKind::Put => GraphEvent::Appeared { node, zid },
+            zenoh::sample::SampleKind::Delete => GraphEvent::Gone { node, zid },
         })
     }
 }

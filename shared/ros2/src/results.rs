@@ -141,7 +141,10 @@ pub fn from_result_dir(
             distortion: cam.camera.distortion_coefficients().to_vec(),
         };
         out.set_camera(cam.id.clone(), info);
-        for path in [dir.join(&cam.id).join("calibration.json"), dir.join("calibration.json")] {
+        for path in [
+            dir.join(&cam.id).join("calibration.json"),
+            dir.join("calibration.json"),
+        ] {
             let Ok(text) = std::fs::read(&path) else {
                 continue;
             };
@@ -165,7 +168,11 @@ pub fn from_result_dir(
 
 /// The `summary` document (`FLAG_SUMMARY`): its `extrinsics` (the camera
 /// pairs) added to `out`.
-pub fn from_summary(out: &mut ResultMessages, document: &[u8], base_frame: &str) -> Result<(), ResultError> {
+pub fn from_summary(
+    out: &mut ResultMessages,
+    document: &[u8],
+    base_frame: &str,
+) -> Result<(), ResultError> {
     #[derive(serde::Deserialize)]
     struct Summary {
         #[serde(default)]
@@ -215,7 +222,11 @@ impl<'a> ResultPublisher<'a> {
                 )?;
                 self.cameras.push((id.clone(), p));
             }
-            let (_, p) = self.cameras.iter().find(|(c, _)| c == id).expect("declared above");
+            let (_, p) = self
+                .cameras
+                .iter()
+                .find(|(c, _)| c == id)
+                .expect("declared above");
             p.put(crate::messages::camera_info_cdr(info))?;
         }
         if !m.transforms.is_empty() {

@@ -37,11 +37,12 @@ pub enum SessionError {
 }
 
 fn insert(c: &mut zenoh::Config, key: &str, json5: String) -> Result<(), SessionError> {
-    c.insert_json5(key, &json5).map_err(|e| SessionError::Config {
-        key: key.to_string(),
-        value: json5,
-        why: e.to_string(),
-    })
+    c.insert_json5(key, &json5)
+        .map_err(|e| SessionError::Config {
+            key: key.to_string(),
+            value: json5,
+            why: e.to_string(),
+        })
 }
 
 fn json(v: &impl serde::Serialize) -> String {
@@ -102,8 +103,51 @@ mod tests {
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("scouting/gossip/enabled").unwrap(), "false");
         assert_eq!(c.get_json("transport/link/tx/lease").unwrap(), "12000");
-        p.config.insert("no/such/key".into(), toml::Value::Boolean(true));
+        p.config
+            .insert("no/such/key".into(), toml::Value::Boolean(true));
         let e = zenoh_config(&p).unwrap_err().to_string();
         assert!(e.contains("no/such/key"), "{e}");
+    }
+
+    /// The first TOML block after `heading` in `doc`.
+    fn toml_after(doc: &str, heading: &str) -> toml::Table {
+        let section = &doc[doc.find(heading).expect("the section")..];
+        let start = section.find("```toml\n").expect("a toml block") + "```toml\n".len();
+        let end = start + section[start..].find("```").expect("the block's end");
+        section[start..end].parse().unwrap()
+    }
+
+    /// The locked-down setups the docs show (mutual TLS, access control)
+    /// are ones zenoh accepts key by key.
+    #[test]
+    fn the_documented_locked_down_setups_are_valid_zenoh_configs() {
+        let t = toml_after(
+            include_str!("../../../docs/pipeline.md"),
+            "A locked-down edge",
+        );
+        let edge: ZenohSessionParams = t["nodes"]["solver"]["inputs"]["corners"]["zenoh"]
+            .clone()
+            .try_into()
+            .unwrap();
+        let c = zenoh_config(&edge).unwrap();
+        assert_eq!(c.get_json("access_control/enabled").unwrap(), "true");
+
+        let t = toml_after(
+            include_str!("../../../docs/ros2.md"),
+            "## A locked-down robot",
+        );
+        let p: ZenohSessionParams = t["nodes"]["robot"]["params"]["zenoh"]
+            .clone()
+            .try_into()
+            .unwrap();
+        p.validate().unwrap();
+        let c = zenoh_config(&p).unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(
+            c.get_json("transport/link/tls/enable_mtls").unwrap(),
+            "true"
+        );
+        assert_eq!(c.get_json("access_control/enabled").unwrap(), "true");
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
     }
 }

@@ -60,7 +60,8 @@ pub use scheduling::{Scheduling, SchedulingError, CPUS_VAR, RT_PRIORITY_VAR};
 pub use status_line::StatusLine;
 
 pub use ports::{
-    sample_types as ports_sample, Input, Output, Sequenced, SliceInput, SliceOutput, SliceSample,
+    sample_types as ports_sample, Input, Output, PortMessage, Sequenced, SliceInput, SliceOutput,
+    SliceSample,
 };
 
 /// The iceoryx2 service flavour every node uses (inter-process).

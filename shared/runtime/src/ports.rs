@@ -53,6 +53,7 @@ sequenced!(Ack, |m: &Ack| m.camera_id, seq);
 
 /// Which `PortType` a Rust message type is.
 pub trait PortMessage: Debug + ZeroCopySend + WireType + Sequenced + Copy + 'static {
+    /// The port type that carries it.
     const PORT_TYPE: PortType;
 }
 impl PortMessage for Corners {

@@ -39,7 +39,12 @@ pub struct ZenohRxParams {
     pub zenoh: ZenohSessionParams,
 }
 
-fn check_common(key: &str, zenoh: &ZenohSessionParams, node: &NodeView<'_>, findings: &mut Findings) {
+fn check_common(
+    key: &str,
+    zenoh: &ZenohSessionParams,
+    node: &NodeView<'_>,
+    findings: &mut Findings,
+) {
     if key.is_empty() || key.contains(['*', '$', '?', '#']) || key.starts_with('/') {
         findings.bad_param(
             format!("{}.params.key", node.id),
