@@ -50,13 +50,13 @@ def odometry(x, y, yaw):
     zero = Twist(linear=Vec3(x=0.0, y=0.0, z=0.0), angular=Vec3(x=0.0, y=0.0, z=0.0))
     msg = Odometry(header=h, child_frame_id="base_link", pose=pose_with_cov(x, y, yaw, 1e-3),
                    twist=TwC(twist=zero, covariance=np.zeros(36)))
-    return TYPESTORE.serialize_cdr(msg, "nav_msgs/msg/Odometry"), ns
+    return bytes(TYPESTORE.serialize_cdr(msg, "nav_msgs/msg/Odometry")), ns
 
 
 def amcl(x, y, yaw):
     h, ns = header("map")
     msg = PwcS(header=h, pose=pose_with_cov(x, y, yaw, 1e-2))
-    return TYPESTORE.serialize_cdr(msg, "geometry_msgs/msg/PoseWithCovarianceStamped"), ns
+    return bytes(TYPESTORE.serialize_cdr(msg, "geometry_msgs/msg/PoseWithCovarianceStamped")), ns
 
 
 sess = session(listen=listen)

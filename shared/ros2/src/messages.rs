@@ -60,7 +60,7 @@ impl RobotPose {
     pub fn to_pose(&self, frame: PoseFrame, seq: u64) -> Pose {
         Pose {
             version: Pose::VERSION,
-            frame: frame as u32,
+            frame: frame.code(),
             seq,
             stamp_ns: self.header.stamp_ns,
             position: self.position,
