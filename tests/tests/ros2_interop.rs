@@ -284,6 +284,27 @@ fn check_graph(got: &serde_json::Value, cameras: &[&str]) {
     }
 }
 
+fn floats(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// Equal to 1e-12 relative: the published values and calibration.json's are
+/// the same solve, written through two paths (the result document, the
+/// files), which may differ in the last bit.
+fn close(got: &[f64], want: &[f64], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: {got:?} vs {want:?}");
+    for (g, w) in got.iter().zip(want) {
+        assert!(
+            (g - w).abs() <= 1e-12 * w.abs().max(1e-300),
+            "{what}: {got:?} vs {want:?}"
+        );
+    }
+}
+
 /// The CameraInfo the peer decoded matches a camera's calibration.json;
 /// `/tf_static` holds the left-from-right transform of summary.json.
 fn check_results(got: &serde_json::Value, out: &Path, what: &str) {
@@ -294,7 +315,13 @@ fn check_results(got: &serde_json::Value, out: &Path, what: &str) {
         assert_eq!(info["width"], file["image_size"][0], "{what}");
         assert_eq!(info["height"], file["image_size"][1], "{what}");
         assert_eq!(info["distortion_model"], "plumb_bob", "{what}");
-        assert_eq!(info["d"], file["distortion"], "{what} {cam} d");
+        let d: Vec<f64> = file["distortion"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        close(&floats(&info["d"]), &d, &format!("{what} {cam} d"));
         let k: Vec<f64> = file["camera_matrix"]
             .as_array()
             .unwrap()
@@ -307,7 +334,7 @@ fn check_results(got: &serde_json::Value, out: &Path, what: &str) {
             .iter()
             .map(|v| v.as_f64().unwrap())
             .collect();
-        assert_eq!(got_k, k, "{what} {cam} k");
+        close(&got_k, &k, &format!("{what} {cam} k"));
         check_attachment(&info["attachment"], &format!("{what}: {cam} CameraInfo"));
     }
     let summary = json(&out.join("summary.json"));

@@ -67,6 +67,13 @@ pub fn zenoh_config(p: &ZenohSessionParams) -> Result<zenoh::Config, SessionErro
     }
     insert(&mut c, "scouting/multicast/enabled", json(&p.scouting))?;
     insert(&mut c, "scouting/gossip/enabled", json(&p.scouting))?;
+    // Latched publishers (zenoh-ext's AdvancedPublisher cache) need sample
+    // timestamps; rmw_zenoh's default session config turns them on too.
+    insert(
+        &mut c,
+        "timestamping/enabled",
+        r#"{ "router": true, "peer": true, "client": true }"#.into(),
+    )?;
     for (key, value) in &p.config {
         insert(&mut c, key, json(value))?;
     }
