@@ -18,7 +18,7 @@
 use rigcal_messages::{Pose, PoseFrame, WireType};
 use rigcal_recording::cdr::{CdrError, CdrReader, CdrWriter};
 use rigcal_recording::codec::encode::encode_camera_info;
-use rigcal_recording::CameraInfo;
+use rigcal_recording::{CameraInfo, TransformStamped};
 
 /// A `std_msgs/msg/Header`: stamp and frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -232,18 +232,20 @@ pub fn quaternion_of(m: &[[f64; 4]; 4]) -> [f64; 4] {
     q.map(|v| sign * v / n)
 }
 
-/// `tf2_msgs/msg/TFMessage` of `transforms`, all stamped `stamp_ns`.
+/// `tf2_msgs/msg/TFMessage` of `transforms`, all stamped `stamp_ns` (the
+/// recording codec's encoding, which replay reads `/tf` with).
 pub fn encode_tf_message(stamp_ns: u64, transforms: &[Transform]) -> Vec<u8> {
-    let mut w = CdrWriter::new();
-    w.seq_len(transforms.len());
-    for t in transforms {
-        write_header(&mut w, stamp_ns, &t.parent);
-        w.string(&t.child);
-        for v in t.translation.iter().chain(&t.rotation_xyzw) {
-            w.f64(*v);
-        }
-    }
-    w.finish()
+    let stamped: Vec<TransformStamped> = transforms
+        .iter()
+        .map(|t| TransformStamped {
+            stamp_ns,
+            parent: t.parent.clone(),
+            child: t.child.clone(),
+            translation: t.translation,
+            rotation_xyzw: t.rotation_xyzw,
+        })
+        .collect();
+    rigcal_recording::codec::encode::encode_tf_message(&stamped)
 }
 
 /// A camera's `sensor_msgs/msg/CameraInfo` CDR (the recording codec's

@@ -399,7 +399,8 @@ pub fn aligned_projection_difference(
         .collect()
 }
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
+/// The `q` quantile of `v` (sorted in place; nearest rank), NaN when empty.
+pub fn percentile(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
@@ -413,6 +414,23 @@ pub fn cross_validate(
     views: &[ViewObservation],
     options: &CalibrationOptions,
     cal: &Calibration,
+) -> Option<CrossValidation> {
+    cross_validate_over(
+        board,
+        views,
+        options,
+        cal,
+        &covered_grid(cal, views, CV_GRID),
+    )
+}
+
+/// [`cross_validate`], comparing the halves at `pixels` (the covered grid).
+fn cross_validate_over(
+    board: &Board,
+    views: &[ViewObservation],
+    options: &CalibrationOptions,
+    cal: &Calibration,
+    pixels: &[Vector2<f64>],
 ) -> Option<CrossValidation> {
     let used: Vec<&ViewObservation> = views
         .iter()
@@ -443,9 +461,8 @@ pub fn cross_validate(
     };
     let (a, b) = (solve(&|i| i % 2 == 0)?, solve(&|i| i % 2 == 1)?);
     let second = solve(&|i| i < n / 2).zip(solve(&|i| i >= n / 2));
-    let pixels = covered_grid(cal, views, CV_GRID);
     let diffs = |x: &Calibration, y: &Calibration| -> Vec<f64> {
-        aligned_projection_difference(&x.camera, &y.camera, &pixels)
+        aligned_projection_difference(&x.camera, &y.camera, pixels)
             .into_iter()
             .map(|(_, d)| d)
             .collect()
@@ -506,7 +523,8 @@ pub fn assess_fit(
     let noise_ratio = detector_noise_px
         .filter(|n| *n > 0.0)
         .map(|n| cal.residual_sigma_px / n);
-    let cross_validation = cross_validate(board, views, options, cal);
+    let pixels = covered_grid(cal, views, CV_GRID);
+    let cross_validation = cross_validate_over(board, views, options, cal, &pixels);
     let misfit = structure.as_ref().is_some_and(ResidualStructure::fires)
         || noise_ratio.is_some_and(|r| r > MISFIT_NOISE_RATIO)
         || cross_validation
@@ -526,14 +544,11 @@ pub fn assess_fit(
                 let s = residual_structure(&other, views)?;
                 (!s.fires()).then(|| {
                     let score = s.z.max(s.radial_z.unwrap_or(f64::NEG_INFINITY));
-                    let mut d: Vec<f64> = aligned_projection_difference(
-                        &other.camera,
-                        &cal.camera,
-                        &covered_grid(cal, views, CV_GRID),
-                    )
-                    .into_iter()
-                    .map(|(_, d)| d)
-                    .collect();
+                    let mut d: Vec<f64> =
+                        aligned_projection_difference(&other.camera, &cal.camera, &pixels)
+                            .into_iter()
+                            .map(|(_, d)| d)
+                            .collect();
                     (
                         (model, score),
                         (!d.is_empty()).then(|| percentile(&mut d, 0.9)),

@@ -15,7 +15,9 @@
 
 use clap::Parser;
 use rand::Rng;
-use rigcal_math::calibrate::misfit::{aligned_projection_difference, assess_fit, covered_grid};
+use rigcal_math::calibrate::misfit::{
+    aligned_projection_difference, assess_fit, covered_grid, percentile,
+};
 use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
 use rigcal_math::synth::{board_poses, observe, rng, PoseSpec};
 use rigcal_math::{Board, Camera};
@@ -64,15 +66,11 @@ fn lens(kind: &str, r: &mut impl Rng) -> Camera {
 }
 
 fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    percentile(v, 0.5)
 }
 
 fn p90(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(((v.len().max(1) - 1) as f64 * 0.9).round() as usize)
-        .copied()
-        .unwrap_or(f64::NAN)
+    percentile(v, 0.9)
 }
 
 fn main() {
