@@ -30,7 +30,7 @@
 mod coverage;
 
 use nalgebra::Vector2;
-use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
+use rigcal_math::calibrate::{calibrate, CalibrationOptions, CalibrationWarning, ViewObservation};
 use rigcal_math::{Board, CameraModel};
 use serde::Serialize;
 
@@ -267,6 +267,12 @@ struct Solved {
     std_dev: Vec<(String, f64)>,
     uncertainty: Option<Uncertainty>,
     error: Option<String>,
+    /// The running calibration's warnings that say its geometry cannot pin
+    /// the intrinsics (nearly parallel views, an ill-conditioned focal
+    /// length, a singular covariance), as sentences. Any of them vetoes
+    /// "good enough", whatever the uncertainty figure says: the figure is
+    /// only as good as the model of the data behind it.
+    degenerate: Vec<String>,
 }
 
 /// Up to this many views, [`Guide::worth_solving`] says yes after every
@@ -397,6 +403,7 @@ impl Guide {
             .collect();
         let good_enough = self.views.len() >= self.options.min_views
             && CORNER_REGIONS.iter().all(|&r| self.regions[r] > 0)
+            && solved.degenerate.is_empty()
             && solved
                 .uncertainty
                 .as_ref()
@@ -426,6 +433,7 @@ impl Guide {
                     "{} view(s) so far; the running calibration needs 3",
                     self.views.len()
                 )),
+                degenerate: Vec::new(),
             };
         }
         let options = CalibrationOptions {
@@ -457,16 +465,35 @@ impl Guide {
                         p90_px: sorted[(sorted.len() * 9 / 10).min(sorted.len() - 1)],
                         worst_pixel: [p.x, p.y],
                     });
+                let degenerate = cal
+                    .warnings
+                    .iter()
+                    .filter_map(|w| match w {
+                        CalibrationWarning::NearlyParallelViews { max_angle_deg } => Some(format!(
+                            "the views are nearly parallel (all board normals within {max_angle_deg:.1} degrees of each other), so the focal length cannot be told from the board's distance"
+                        )),
+                        CalibrationWarning::IllConditionedFocalLength { fx, std_dev } => Some(format!(
+                            "the focal length is poorly determined (fx {fx:.1} px, sd {std_dev:.1} px)"
+                        )),
+                        CalibrationWarning::SingularCovariance => Some(
+                            "some combination of the intrinsics is not determined by the views at all"
+                                .to_string(),
+                        ),
+                        _ => None,
+                    })
+                    .collect();
                 Solved {
                     std_dev,
                     uncertainty,
                     error: None,
+                    degenerate,
                 }
             }
             Err(e) => Solved {
                 std_dev: Vec::new(),
                 uncertainty: None,
                 error: Some(e.to_string()),
+                degenerate: Vec::new(),
             },
         }
     }
@@ -495,6 +522,17 @@ impl Guide {
                 "move the board into the {} of the image, as close to the corner as it can go while staying whole",
                 never[0]
             ));
+        }
+        // Geometry that cannot pin the intrinsics: the views must change,
+        // not multiply.
+        if let Some(first) = solved.degenerate.first() {
+            gaps.extend(solved.degenerate.iter().cloned());
+            next.get_or_insert(if first.starts_with("the views are nearly parallel") {
+                "tilt the board by 30 to 45 degrees, left or right and up or down, keeping it whole"
+                    .to_string()
+            } else {
+                "show the board tilted and at other distances".to_string()
+            });
         }
         // Regions with far fewer corners than the best-covered one.
         let most = *self.regions.iter().max().unwrap_or(&0);

@@ -132,3 +132,31 @@ fn streamed_views_are_solved_on_a_schedule_and_announced_once_per_change() {
     let s = g.status();
     assert_eq!(s.headline().starts_with("next: "), !s.good_enough);
 }
+
+#[test]
+fn noise_free_parallel_views_are_never_good_enough() {
+    // The live fake camera's case: the same few fronto-parallel frames over
+    // and over, located perfectly. The residuals are ~0, but nothing pins
+    // the focal length against the board's distance.
+    let board = Board::new(9, 6, 0.03).unwrap();
+    let cam = default_camera();
+    let mut r = rng(11);
+    let spec = PoseSpec {
+        distance_m: (0.3, 0.9),
+        ..PoseSpec::fronto_parallel(2.0)
+    };
+    let poses = board_poses(&mut r, &cam, SIZE, &board, &spec, 40);
+    let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.0);
+    let mut g = Guide::new(board, SIZE, GuideOptions::default());
+    for (i, v) in views.into_iter().enumerate() {
+        assert!(g.add(&format!("v{i}"), v));
+    }
+    let s = g.status();
+    let text = s.render();
+    // The figure itself is honest too (the covariance's sigma floor):
+    // tens of pixels, not 0.00.
+    assert!(s.uncertainty.as_ref().unwrap().p90_px > 1.0, "{text}");
+    assert!(!s.good_enough, "{text}");
+    assert!(text.contains("the views are nearly parallel"), "{text}");
+    assert!(s.headline().starts_with("next: "), "{text}");
+}

@@ -109,7 +109,18 @@ pub struct CalibrationOptions {
     pub parallel_views_deg: f64,
     /// A relative standard deviation of `fx` above this is called ill-conditioned.
     pub focal_rel_std_warning: f64,
+    /// The covariance is scaled by the residual sigma, but never by less
+    /// than this (pixels per coordinate): how well a corner can be located
+    /// at best. Without a floor, views that the model fits exactly (the same
+    /// frame repeated, noise-free corners) would claim a calibration known
+    /// to 0.00 px whatever their geometry.
+    pub min_sigma_px: f64,
 }
+
+/// [`CalibrationOptions::min_sigma_px`]'s default: about what rigcal's
+/// detector reaches on clean, sharp renders (0.016 px measured); real
+/// images do worse, never better.
+pub const MIN_SIGMA_PX: f64 = 0.02;
 
 impl Default for CalibrationOptions {
     fn default() -> Self {
@@ -122,6 +133,7 @@ impl Default for CalibrationOptions {
             initial: None,
             parallel_views_deg: 20.0,
             focal_rel_std_warning: 0.01,
+            min_sigma_px: MIN_SIGMA_PX,
         }
     }
 }
@@ -300,7 +312,9 @@ pub struct Calibration {
     pub rms_px: f64,
     /// Corners in the final solve, over every used view.
     pub corners_used: usize,
-    /// Residual standard deviation per coordinate (dof-corrected), pixels.
+    /// Residual standard deviation per coordinate (dof-corrected), pixels,
+    /// as measured. The covariance is scaled by it, floored at
+    /// [`CalibrationOptions::min_sigma_px`].
     pub residual_sigma_px: f64,
     /// Covariance of the full parameter vector `[fx, fy, cx, cy, dist..]`.
     pub covariance: DMatrix<f64>,
@@ -493,7 +507,7 @@ fn finish(
     let rms_px = (sq_total / corners_used.max(1) as f64).sqrt();
 
     let (covariance, residual_sigma_px) =
-        uncertainty::parameter_covariance(&camera, &views, param, &options.loss, &mut warnings);
+        uncertainty::parameter_covariance(&camera, &views, param, options, &mut warnings);
     uncertainty::degeneracy_warnings(&camera, &views, param, options, &covariance, &mut warnings);
 
     Calibration {

@@ -243,3 +243,28 @@ fn projection_uncertainty_grows_towards_the_corners() {
         "centre {centre} corner {corner}"
     );
 }
+
+#[test]
+fn noise_free_corners_are_not_claimed_known_better_than_the_sigma_floor() {
+    // The model fits noise-free corners exactly, so the measured residual
+    // sigma is ~0; the covariance must still be that of corners located to
+    // `min_sigma_px`, the same as data with that much noise would give.
+    let (_, board, exact) = dataset(7, 0.0, &synth::PoseSpec::default(), 15);
+    let cal = calibrate(&board, [1280, 720], &exact, &CalibrationOptions::default()).unwrap();
+    assert!(cal.residual_sigma_px < 1e-6, "{}", cal.residual_sigma_px);
+    let (_, _, noisy) = dataset(7, MIN_SIGMA_PX, &synth::PoseSpec::default(), 15);
+    let reference = calibrate(&board, [1280, 720], &noisy, &CalibrationOptions::default()).unwrap();
+    let (sd, sd_ref) = (cal.std_dev("fx").unwrap(), reference.std_dev("fx").unwrap());
+    assert!(
+        (sd / sd_ref - 1.0).abs() < 0.25,
+        "fx sd {sd} with noise-free corners, {sd_ref} with {MIN_SIGMA_PX} px noise"
+    );
+    // Above the floor the measured sigma scales the covariance as before.
+    let (_, _, rough) = dataset(7, 0.3, &synth::PoseSpec::default(), 15);
+    let rough = calibrate(&board, [1280, 720], &rough, &CalibrationOptions::default()).unwrap();
+    let ratio = rough.std_dev("fx").unwrap() / sd_ref;
+    assert!(
+        (ratio / (rough.residual_sigma_px / reference.residual_sigma_px) - 1.0).abs() < 0.25,
+        "ratio {ratio}"
+    );
+}

@@ -6,7 +6,8 @@
 //! `s^2 S^-1` (the intrinsics block of `s^2 (J^T J)^-1`, with the poses
 //! marginalized by the Schur complement), `s^2` the residual variance per
 //! coordinate with the degrees of freedom removed (corners x 2 - free
-//! intrinsics - 6 per view). It is mapped back to the full parameter vector;
+//! intrinsics - 6 per view), `s` floored at
+//! [`CalibrationOptions::min_sigma_px`]. It is mapped back to the full parameter vector;
 //! fixed parameters have zero variance. A singular information matrix is a
 //! warning and an infinite covariance, never a failure.
 //!
@@ -19,7 +20,6 @@ use nalgebra::{DMatrix, Vector2};
 use super::lm::{accumulate, Normals, ParamMat, ParamVec, Parameterization, SolverView};
 use super::{Calibration, CalibrationOptions, CalibrationWarning};
 use crate::camera::{Camera, MAX_PARAMS};
-use crate::loss::RobustLoss;
 
 impl Calibration {
     /// Standard deviation of every parameter, in parameter-vector order (0 when fixed).
@@ -153,7 +153,9 @@ pub fn projection_uncertainty_px(
 
 /// Covariance of the full parameter vector `[fx, fy, cx, cy, dist..]` and
 /// the residual sigma per coordinate (pixels, dof-corrected) at the solution:
-/// `s^2 M S^-1 M^T` with `S` the undamped Schur complement. Fixed parameters
+/// `s^2 M S^-1 M^T` with `S` the undamped Schur complement and `s` the
+/// residual sigma floored at `options.min_sigma_px` (the returned sigma is
+/// the measured one). Fixed parameters
 /// get zero rows and columns. A singular `S` gives an infinite covariance
 /// and [`CalibrationWarning::SingularCovariance`]; a corner that cannot be
 /// projected leaves a zero covariance and a NaN sigma.
@@ -161,14 +163,14 @@ pub(super) fn parameter_covariance(
     camera: &Camera,
     views: &[SolverView],
     param: &Parameterization,
-    loss: &RobustLoss,
+    options: &CalibrationOptions,
     warnings: &mut Vec<CalibrationWarning>,
 ) -> (DMatrix<f64>, f64) {
     let n_params = camera.model.param_len();
     // Covariance of the free coordinates: s^2 S^-1 at the undamped solution.
     let mut covariance = DMatrix::zeros(n_params, n_params);
     let mut residual_sigma_px = f64::NAN;
-    if let Some(normals) = accumulate(camera, views, param, loss) {
+    if let Some(normals) = accumulate(camera, views, param, &options.loss) {
         let dof = normals.residual_count as f64 - param.free as f64 - 6.0 * views.len() as f64;
         let s2 = if dof > 0.0 {
             normals.weighted_sq / dof
@@ -176,8 +178,14 @@ pub(super) fn parameter_covariance(
             f64::NAN
         };
         residual_sigma_px = s2.sqrt();
+        // NaN stays NaN (no dof): `max` would hide it.
+        let scale2 = if s2.is_nan() {
+            s2
+        } else {
+            s2.max(options.min_sigma_px.max(0.0).powi(2))
+        };
         if let Some(s_inv) = schur_inverse(&normals, param.free) {
-            let cov_full = param.m * s_inv * param.m.transpose() * s2;
+            let cov_full = param.m * s_inv * param.m.transpose() * scale2;
             for r in 0..n_params {
                 for c in 0..n_params {
                     covariance[(r, c)] = cov_full[(r, c)];
