@@ -110,3 +110,81 @@ fn a_well_covered_recording_is_good_enough() {
     assert!(out.trim_end().ends_with("good enough"), "{out}");
     assert!(out.contains("camera `cam`: 1 views; next: "), "{out}");
 }
+
+/// `rigcal guide --device` on the capture node's synthetic device (a
+/// hand-held sweep of 24 posed views, cycled at 30 fps): the live pipeline
+/// takes each pose once (the frames repeat, the views do not), says "good
+/// enough", solves, writes the results and ends by itself.
+#[test]
+fn the_live_guide_takes_each_pose_once_and_ends_with_a_result_once_good_enough() {
+    let sb = Sandbox::new("guidelive");
+    let out = sb.path("out");
+    let o = sb.run(
+        &[
+            "guide",
+            "--device",
+            "/dev/video-fake0",
+            "--fake",
+            "--board",
+            "9x6",
+            "--square",
+            "30mm",
+            "--width",
+            "640",
+            "--height",
+            "480",
+            "--fps",
+            "30",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(180),
+    );
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("; good enough"), "{err}");
+    assert!(out.join("guide.pipeline.toml").is_file());
+    let cal: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cam0/calibration.json")).unwrap()).unwrap();
+    // The fake lens: fx = fy = 0.9 x 640, centre at the image's centre.
+    let k = &cal["camera_matrix"];
+    let fx = k[0][0].as_f64().unwrap();
+    assert!((fx / 576.0 - 1.0).abs() < 0.005, "fx {fx}");
+    assert!((k[0][2].as_f64().unwrap() - 319.5).abs() < 1.0, "{k}");
+    // At most one view per pose of the sweep, though many more frames came.
+    let used = cal["views"].as_array().unwrap().len();
+    assert!((10..=24).contains(&used), "{used} views");
+    assert!(
+        err.contains("too like earlier ones skipped") || used < 24,
+        "{err}"
+    );
+}
+
+#[test]
+fn the_live_guide_names_what_is_missing_or_wrong() {
+    let sb = Sandbox::new("guidebad");
+    for (args, says) in [
+        (vec!["--device", "/dev/video0"], "needs --board"),
+        (
+            vec![
+                "--device",
+                "/dev/video0",
+                "--board",
+                "9x6",
+                "--fourcc",
+                "Z16",
+            ],
+            "--fourcc Z16",
+        ),
+        (
+            vec!["--device", "/dev/video0", "--board", "9x6", "--fps", "0"],
+            "--fps 0",
+        ),
+    ] {
+        let mut all = vec!["guide"];
+        all.extend(&args);
+        let o = sb.run(&all, Duration::from_secs(30));
+        assert!(!o.status.success(), "{args:?}");
+        assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
+    }
+}

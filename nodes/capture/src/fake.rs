@@ -1,8 +1,12 @@
 //! Synthetic devices (`fake = true`): the capture path without the kernel.
 //!
 //! Contract: every device renders the pipeline's board a few times at open
-//! (`rigcal_detect::render`, fronto-parallel at two scales), encodes the
-//! renders in the requested fourcc (YUYV with neutral chroma, MJPEG, GREY,
+//! (`rigcal_detect::render`): a hand-held sweep of [`SWEEP_VIEWS`] views
+//! through a pinhole lens with mild barrel distortion (fx = 0.9 x width),
+//! the board tilted up to 45 degrees and spread over the whole image, as a
+//! person calibrating by hand would show it (so `rigcal guide --fake` can
+//! reach "good enough"); it falls back to two fronto-parallel views when the
+//! board cannot be placed whole. It encodes the renders in the requested fourcc (YUYV with neutral chroma, MJPEG, GREY,
 //! a Z16 ramp) and hands them out cyclically at the requested fps. The
 //! driver gets the size and fourcc it asked for. Pacing is a `timerfd`, so
 //! the capture loop polls it like a V4L2 fd; when the loop falls behind,
@@ -11,12 +15,101 @@
 use std::io;
 use std::os::fd::RawFd;
 
-use rigcal_detect::render::{render_fronto_parallel, RenderParams};
+use rigcal_detect::render::{render_fronto_parallel, render_view, RenderParams};
 use rigcal_detect::BoardSize;
+use rigcal_math::synth::{board_poses, PoseSpec};
+use rigcal_math::{Board, Camera};
 
 use crate::device::{
     Device, DeviceError, DeviceLayer, DriverFrame, Negotiated, Request, SourceFormat,
 };
+
+/// Views in a synthetic device's sweep.
+pub const SWEEP_VIEWS: usize = 24;
+
+/// The grey images a synthetic device cycles through: [`SWEEP_VIEWS`]
+/// posed views (see the module docs), or two fronto-parallel ones when the
+/// board cannot be posed whole in a `w x h` image.
+fn sweep(board: BoardSize, w: usize, h: usize) -> Vec<Vec<u8>> {
+    let fronto = || {
+        let fit = (w as f64 / (board.cols() + 3) as f64).min(h as f64 / (board.rows() + 3) as f64);
+        [0.9, 0.7]
+            .into_iter()
+            .enumerate()
+            .map(|(i, scale)| {
+                render_fronto_parallel(
+                    board,
+                    w,
+                    h,
+                    fit * scale,
+                    &RenderParams::clean(),
+                    i as u64 + 1,
+                )
+                .image
+                .data
+            })
+            .collect()
+    };
+    let f = 0.9 * w as f64;
+    let camera = Camera::brown5(
+        f,
+        f,
+        (w as f64 - 1.0) / 2.0,
+        (h as f64 - 1.0) / 2.0,
+        [-0.1, 0.02, 0.0, 0.0, 0.0],
+    );
+    let Ok(target) = Board::new(board.cols(), board.rows(), 0.03) else {
+        return fronto();
+    };
+    // Distances at which the board spans about 35% to 65% of the image
+    // width (a wide board) or height (a tall one).
+    let (bw, bh) = (
+        (board.cols() + 1) as f64 * 0.03,
+        (board.rows() + 1) as f64 * 0.03,
+    );
+    let near = (f * bw / (0.65 * w as f64)).max(f * bh / (0.65 * h as f64));
+    let spec = PoseSpec {
+        max_tilt_deg: 45.0,
+        min_tilt_deg: 10.0,
+        distance_m: (near, near * 1.8),
+        max_roll_deg: 20.0,
+        // Inner corners stay this far inside: the outer squares and a
+        // quiet zone around them are in view too (the detector checks the
+        // board's border), 1.6 squares at the near distance.
+        margin_px: 1.6 * f * 0.03 / near,
+    };
+    // `board_poses` gives up (panics) when no pose fits: fall back.
+    let poses = std::panic::catch_unwind(|| {
+        board_poses(
+            &mut rigcal_math::synth::rng(1),
+            &camera,
+            [w as u32, h as u32],
+            &target,
+            &spec,
+            SWEEP_VIEWS,
+        )
+    });
+    match poses {
+        Ok(poses) => poses
+            .iter()
+            .enumerate()
+            .map(|(i, pose)| {
+                render_view(
+                    &camera,
+                    &target,
+                    pose,
+                    w,
+                    h,
+                    &RenderParams::clean(),
+                    i as u64 + 1,
+                )
+                .image
+                .data
+            })
+            .collect(),
+        Err(_) => fronto(),
+    }
+}
 
 /// Opens synthetic devices showing a `cols x rows` board.
 #[derive(Debug, Clone, Copy)]
@@ -95,18 +188,9 @@ impl DeviceLayer for SyntheticLayer {
                 reason: format!("board {}x{}: {e}", self.cols, self.rows),
             }
         })?;
-        let fit = (w as f64 / (self.cols + 3) as f64).min(h as f64 / (self.rows + 3) as f64);
         let mut frames = Vec::new();
-        for (i, scale) in [0.9, 0.7].into_iter().enumerate() {
-            let view = render_fronto_parallel(
-                board,
-                w as usize,
-                h as usize,
-                fit * scale,
-                &RenderParams::clean(),
-                i as u64 + 1,
-            );
-            frames.push(encode(&view.image.data, w, h, request.format, path)?);
+        for image in sweep(board, w as usize, h as usize) {
+            frames.push(encode(&image, w, h, request.format, path)?);
         }
         // SAFETY: plain timerfd calls on a descriptor we own (closed in Drop).
         let timer = unsafe {

@@ -57,6 +57,7 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
 
     let listeners: Vec<_> = ports.iter().map(AnyInput::listener).collect();
     let mut published = 0u64;
+    let mut similar = 0u64;
     let mut guidance = Guidance::default();
     loop {
         if step.due() {
@@ -127,6 +128,7 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
                         if let Some(why) = &outcome.rejected {
                             eprintln!("not used: {why}");
                         }
+                        similar += outcome.similar as u64;
                         if let Some(a) = &acks {
                             a.send(outcome.ack)?;
                         }
@@ -138,14 +140,12 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
         if !step.solved() {
             guidance.show(&rt, &mut step);
         }
-        rt.report_status(
-            if step.solved() {
-                "solved"
-            } else {
-                "accumulating"
-            },
-            false,
-        );
+        let state = match (step.solved(), similar) {
+            (true, _) => "solved".to_string(),
+            (false, 0) => "accumulating".to_string(),
+            (false, n) => format!("accumulating ({n} views too like earlier ones skipped)"),
+        };
+        rt.report_status(&state, false);
     }
     Ok(())
 }

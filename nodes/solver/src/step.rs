@@ -28,11 +28,15 @@ pub struct Outcome {
     pub ack: Ack,
     /// Why the message was not used, when it was not.
     pub rejected: Option<String>,
+    /// Corners too like a view already taken (`min_view_distance`).
+    pub similar: bool,
 }
 
 #[derive(Debug, Default, Clone)]
 struct CameraState {
     views: usize,
+    /// The last guidance said "good enough" (`until_good_enough`).
+    good_enough: bool,
     ended: bool,
     last_stamp: u64,
     /// Live coverage guidance, made at the camera's first view (it needs
@@ -105,6 +109,7 @@ impl SolverStep {
             cameras: Some(cameras.to_vec()),
             min_corners: params.min_corners,
             reference: params.reference.clone(),
+            min_view_distance: params.min_view_distance,
         });
         Ok(Self {
             options: calibration_options(&params),
@@ -134,6 +139,7 @@ impl SolverStep {
             journal: taken.entries,
             ack: Ack::new(stream, id, seq, flags),
             rejected: taken.rejected,
+            similar: taken.similar,
         }
     }
 
@@ -175,6 +181,8 @@ impl SolverStep {
                                 GuideOptions {
                                     model: self.params.model,
                                     min_corners: self.params.min_corners,
+                                    good_enough_px: self.params.good_enough_px,
+                                    min_views: self.params.min_views,
                                     ..GuideOptions::default()
                                 },
                             )
@@ -195,14 +203,16 @@ impl SolverStep {
         }
     }
 
-    /// True once every camera ended (or reached the target) and the session
-    /// has not been solved yet.
+    /// True once every camera ended (or reached the target, or with
+    /// `until_good_enough` its last guidance said good enough) and the
+    /// session has not been solved yet.
     pub fn due(&self) -> bool {
         !self.solved
-            && self
-                .cameras
-                .values()
-                .all(|c| c.ended || self.params.target_views.is_some_and(|t| c.views >= t))
+            && self.cameras.values().all(|c| {
+                c.ended
+                    || self.params.target_views.is_some_and(|t| c.views >= t)
+                    || (self.params.until_good_enough && c.good_enough)
+            })
     }
 
     /// What every calibration.json of the solve records as its
@@ -221,7 +231,11 @@ impl SolverStep {
     pub fn guidance(&mut self) -> Vec<(String, GuideStatus)> {
         self.cameras
             .iter_mut()
-            .filter_map(|(id, c)| Some((id.clone(), c.guide.as_mut()?.status())))
+            .filter_map(|(id, c)| {
+                let status = c.guide.as_mut()?.status();
+                c.good_enough = status.good_enough;
+                Some((id.clone(), status))
+            })
             .collect()
     }
 

@@ -114,6 +114,87 @@ impl ViewMetrics {
     }
 }
 
+/// ROS camera_calibration's sample selection for a live camera: a view is
+/// taken only when its [`ViewMetrics`] differ from every view taken so far
+/// by more than `min_distance` (ROS's `param_distance`: the sum of the
+/// absolute differences of X, Y, size and skew; ROS uses 0.2). At 30 fps a
+/// board held still would otherwise give hundreds of copies of one view,
+/// whose errors are not independent, and the covariance would count each.
+/// A view without its whole outline is measured by its seen corners: their
+/// mean position and bounding box, skew 0.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewSelector {
+    min_distance: f64,
+    taken: Vec<[f64; 4]>,
+}
+
+impl ViewSelector {
+    /// A selector taking views more than `min_distance` apart (0: every view).
+    pub fn new(min_distance: f64) -> Self {
+        Self {
+            min_distance,
+            taken: Vec::new(),
+        }
+    }
+
+    /// Whether the view (`corners` row-major over a `cols x rows` board) is
+    /// new enough; if it is, it is taken and later views are measured
+    /// against it too.
+    pub fn offer(
+        &mut self,
+        corners: &[Option<Vector2<f64>>],
+        cols: usize,
+        rows: usize,
+        image_size: [u32; 2],
+    ) -> bool {
+        let Some(v) = ViewMetrics::of(corners, cols, rows, image_size)
+            .map(|m| m.values())
+            .or_else(|| seen_metrics(corners, image_size))
+        else {
+            return false;
+        };
+        let new = !(self.min_distance > 0.0)
+            || self.taken.iter().all(|t| {
+                t.iter().zip(&v).map(|(a, b)| (a - b).abs()).sum::<f64>() > self.min_distance
+            });
+        if new {
+            self.taken.push(v);
+        }
+        new
+    }
+}
+
+/// X, Y, size (skew 0) of a partial view from its seen corners.
+fn seen_metrics(corners: &[Option<Vector2<f64>>], image_size: [u32; 2]) -> Option<[f64; 4]> {
+    let seen: Vec<&Vector2<f64>> = corners.iter().flatten().collect();
+    if seen.is_empty() {
+        return None;
+    }
+    let (w, h) = (image_size[0].max(1) as f64, image_size[1].max(1) as f64);
+    let n = seen.len() as f64;
+    let (mx, my) = (
+        seen.iter().map(|c| c.x).sum::<f64>() / n,
+        seen.iter().map(|c| c.y).sum::<f64>() / n,
+    );
+    let (x0, x1) = seen
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| {
+            (a.min(c.x), b.max(c.x))
+        });
+    let (y0, y1) = seen
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| {
+            (a.min(c.y), b.max(c.y))
+        });
+    let v = [
+        mx / w,
+        my / h,
+        ((x1 - x0) * (y1 - y0) / (w * h)).sqrt(),
+        0.0,
+    ];
+    v.iter().all(|x| x.is_finite()).then_some(v)
+}
+
 /// One coverage bar: the range of a measure seen so far.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Bar {

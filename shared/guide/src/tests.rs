@@ -160,3 +160,36 @@ fn noise_free_parallel_views_are_never_good_enough() {
     assert!(text.contains("the views are nearly parallel"), "{text}");
     assert!(s.headline().starts_with("next: "), "{text}");
 }
+
+#[test]
+fn the_selector_takes_a_view_once_and_new_places_again() {
+    let board = Board::new(9, 6, 0.03).unwrap();
+    let cam = default_camera();
+    let mut r = rng(13);
+    let poses = board_poses(&mut r, &cam, SIZE, &board, &PoseSpec::default(), 6);
+    let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.1);
+    let mut sel = ViewSelector::new(0.2);
+    assert!(sel.offer(&views[0], 9, 6, SIZE));
+    // The same view again, a tenth of a pixel off: a copy.
+    let jittered: Vec<_> = views[0]
+        .iter()
+        .map(|c| c.map(|p| p + Vector2::new(0.1, -0.1)))
+        .collect();
+    assert!(!sel.offer(&jittered, 9, 6, SIZE));
+    // The sweep's other poses are elsewhere in the image.
+    let taken = views[1..]
+        .iter()
+        .filter(|v| sel.offer(v, 9, 6, SIZE))
+        .count();
+    assert!(taken >= 4, "{taken} of 5 other poses taken");
+    // A partial view is measured by what is seen; no corner: never taken.
+    let mut partial = views[0].clone();
+    for c in partial.iter_mut().skip(20) {
+        *c = None;
+    }
+    assert!(sel.offer(&partial, 9, 6, SIZE));
+    assert!(!sel.offer(&vec![None; 54], 9, 6, SIZE));
+    // Off, every view is taken.
+    let mut all = ViewSelector::new(0.0);
+    assert!(all.offer(&views[0], 9, 6, SIZE) && all.offer(&views[0], 9, 6, SIZE));
+}

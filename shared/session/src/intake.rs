@@ -134,6 +134,9 @@ pub struct Taken {
     pub rejected: Option<String>,
     /// True for a resend of a message already taken.
     pub duplicate: bool,
+    /// True for corners too like a view already taken
+    /// ([`IntakeConfig::min_view_distance`]): not used, and not an error.
+    pub similar: bool,
 }
 
 /// The intake's settings: the pipeline's board, cameras and solver params.
@@ -148,6 +151,11 @@ pub struct IntakeConfig {
     /// The camera depth is registered to; `None`: the first of `cameras`,
     /// else the first camera whose corners arrive.
     pub reference: Option<String>,
+    /// Corners are taken only when they differ from every view of their
+    /// camera taken so far by more than this (ROS camera_calibration's
+    /// sample distance, [`rigcal_guide::ViewSelector`]); 0 takes every view.
+    /// For hand-held calibration from a live camera.
+    pub min_view_distance: f64,
 }
 
 /// The intake as a step function. See the module docs.
@@ -161,6 +169,8 @@ pub struct Intake {
     /// Depth frames and the reference camera's corners, paired by frame; a
     /// pair comes back with the depth frame's id and stamp.
     depth: DepthPairing<(String, u64)>,
+    /// Per camera, the views taken (for `min_view_distance`).
+    selectors: BTreeMap<String, rigcal_guide::ViewSelector>,
 }
 
 /// The base pose of a `Pose` in the plane: x, y (m) and the yaw (rad) of
@@ -183,6 +193,7 @@ impl Intake {
             seen: BTreeMap::new(),
             repeated: BTreeSet::new(),
             depth: DepthPairing::new(reference),
+            selectors: BTreeMap::new(),
         }
     }
 
@@ -227,9 +238,20 @@ impl Intake {
             event,
         };
         let result: Result<Vec<Entry>, String> = match m {
-            IntakeMessage::Corners(c) => {
-                self.corners(c).map(|event| vec![entry(c.stamp_ns, event)])
+            // A frame without a board (a live camera's usual case) is no
+            // fault of the message: nothing to take, nothing to say.
+            IntakeMessage::Corners(c)
+                if !c.is_end_of_stream() && c.points().iter().all(Option::is_none) =>
+            {
+                Ok(Vec::new())
             }
+            IntakeMessage::Corners(c) => match self.corners(c) {
+                Ok(Some(event)) if !self.distinct(&event) => {
+                    out.similar = true;
+                    Ok(Vec::new())
+                }
+                taken => taken.map(|event| vec![entry(c.stamp_ns, event)]),
+            },
             IntakeMessage::Depth(h, pixels) => self.depth(h, pixels),
             // A robot message that cannot be used becomes a note, so the
             // result says so.
@@ -277,12 +299,38 @@ impl Intake {
     /// (none right after a restart: held depth frames are not journaled).
     pub fn restore(&mut self, e: &Entry) -> Option<Entry> {
         self.seen.entry(e.key()).or_insert(e.stamp_ns);
+        if let Some(event) = &e.event {
+            self.distinct(event);
+        }
         if let Some(Event::Note { .. }) = &e.event {
             if self.seen.get(&e.key()) != Some(&e.stamp_ns) {
                 self.repeated.insert((e.stream, e.id.clone()));
             }
         }
         self.pair(e)
+    }
+
+    /// Whether a corners event is new enough for its camera (always, with
+    /// `min_view_distance` 0); other events always are. Takes it if so.
+    fn distinct(&mut self, event: &Event) -> bool {
+        let Event::Corners {
+            camera,
+            image_size,
+            corners,
+            ..
+        } = event
+        else {
+            return true;
+        };
+        let (cols, rows) = self.config.board;
+        let points: Vec<_> = corners
+            .iter()
+            .map(|c| c.map(|[x, y]| nalgebra::Vector2::new(x, y)))
+            .collect();
+        self.selectors
+            .entry(camera.clone())
+            .or_insert_with(|| rigcal_guide::ViewSelector::new(self.config.min_view_distance))
+            .offer(&points, cols as usize, rows as usize, *image_size)
     }
 
     /// Feeds reference corners to the depth pairing.
@@ -442,6 +490,7 @@ mod tests {
 
     fn intake() -> Intake {
         Intake::new(IntakeConfig {
+            min_view_distance: 0.0,
             board: (9, 6),
             cameras: Some(vec!["rgb".into()]),
             min_corners: 6,

@@ -5,6 +5,8 @@
 //! rigcal guide --board 9x6 --square 30mm IMAGES_OR_DIRS...
 //! rigcal guide --corners corners.json
 //! rigcal guide --recording REC.mcap [--camera ID] [--recorded-corners]
+//! rigcal guide --device /dev/video0 --board 9x6 --square 30mm [--out DIR]
+//!     [--width 1280 --height 720 --fourcc YUYV --fps 30] [--fake]
 //! ```
 //!
 //! The views are taken in order, as a live camera would show them. Each
@@ -12,8 +14,17 @@
 //! at the end each camera's whole status is printed: the X, Y, size and
 //! skew bars, the sensor heat-map, the standard deviations, and either
 //! "good enough" or the gaps and what to show next (see `rigcal-guide`).
-//! Live cameras come with the capture node; the pipeline's solver shows
-//! the same guidance during `rigcal run`.
+//!
+//! With `--device` (a live camera; repeat it for several) the guide is a
+//! pipeline: it writes `DIR/guide.pipeline.toml` (capture -> detector ->
+//! solver -> publisher, live mode) and runs it as `rigcal run` would, so
+//! `rigcal` itself never links V4L2 (the capture node is its own binary,
+//! `rigcal-capture`, found next to `rigcal` or on PATH). The solver takes a
+//! view only when it differs from every one taken by more than
+//! `--min-view-distance` (ROS camera_calibration's rule), shows the bars and
+//! says each new piece of advice, and once every camera is good enough it
+//! solves and the publisher writes the results into DIR; the run then ends
+//! by itself. Ctrl-C before that ends it without a result.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -66,6 +77,33 @@ pub struct GuideArgs {
     /// Print the status as JSON (one object per camera) instead of text.
     #[arg(long)]
     pub json: bool,
+    /// A live V4L2 camera (repeat for several): run the live guide.
+    #[arg(long = "device", value_name = "PATH")]
+    pub devices: Vec<String>,
+    /// With --device: frame width asked of the driver.
+    #[arg(long, default_value_t = 1280)]
+    pub width: u32,
+    /// With --device: frame height asked of the driver.
+    #[arg(long, default_value_t = 720)]
+    pub height: u32,
+    /// With --device: pixel format asked of the driver: YUYV, MJPG or GREY/Y8.
+    #[arg(long, default_value = "YUYV")]
+    pub fourcc: String,
+    /// With --device: frames per second asked of the driver.
+    #[arg(long, default_value_t = 30)]
+    pub fps: u32,
+    /// With --device: synthetic devices showing the board (a hand-held
+    /// sweep) instead of V4L2, to try the guide without a camera.
+    #[arg(long)]
+    pub fake: bool,
+    /// With --device: take a view only when it differs from every view
+    /// taken by more than this (sum of X, Y, size and skew differences, as
+    /// ROS camera_calibration; 0 takes every frame).
+    #[arg(long, default_value_t = 0.2)]
+    pub min_view_distance: f64,
+    /// With --device: where the pipeline file and the results go.
+    #[arg(long, default_value = "guide-out")]
+    pub out: PathBuf,
 }
 
 struct Guides {
@@ -115,6 +153,9 @@ impl Guides {
 }
 
 pub fn run(args: GuideArgs) -> anyhow::Result<ExitCode> {
+    if !args.devices.is_empty() {
+        return live(&args);
+    }
     let options = GuideOptions {
         model: args.model,
         good_enough_px: args.good_enough_px,
@@ -287,4 +328,130 @@ fn from_recording(
         );
     }
     Ok(g)
+}
+
+/// `rigcal guide --device ...`: the live pipeline, written and run.
+fn live(args: &GuideArgs) -> anyhow::Result<ExitCode> {
+    if args.corners.is_some() || args.recording.is_some() || !args.inputs.is_empty() {
+        bail!("--device guides a live camera; give it without images, --corners or --recording");
+    }
+    if args.json {
+        bail!("--json is for images, corners and recordings; a live guide prints as it goes");
+    }
+    let Some(board) = board_of(args)? else {
+        bail!("a live guide needs --board COLSxROWS and --square (e.g. --board 9x6 --square 30mm)");
+    };
+    let text = live_pipeline(args, &board)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let path = args.out.join("guide.pipeline.toml");
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!(
+        "rigcal guide: {} (Ctrl-C to stop; the run ends by itself once good enough)",
+        path.display()
+    );
+    crate::run::run(crate::run::RunArgs {
+        pipeline: Some(path),
+        recording: None,
+        out: Some(args.out.clone()),
+        node: None,
+        config: None,
+    })
+}
+
+/// The live guide's pipeline: one capture node over every device, the
+/// detector, the solver (view selection, solve once good enough) and the
+/// publisher. Gray frames: the detector works on grey.
+fn live_pipeline(args: &GuideArgs, board: &Board) -> anyhow::Result<String> {
+    let fourcc = args.fourcc.to_ascii_uppercase();
+    if !matches!(fourcc.as_str(), "YUYV" | "MJPG" | "GREY" | "Y8") {
+        bail!(
+            "--fourcc {}: a live guide takes YUYV, MJPG or GREY/Y8",
+            args.fourcc
+        );
+    }
+    if args.width < 16 || args.height < 16 || args.width > 8192 || args.height > 8192 {
+        bail!(
+            "--width/--height {}x{}: 16..8192 pixels",
+            args.width,
+            args.height
+        );
+    }
+    if args.fps == 0 || args.fps > 240 {
+        bail!("--fps {}: 1..240", args.fps);
+    }
+    if !(0.0..=4.0).contains(&args.min_view_distance) {
+        bail!("--min-view-distance {}: 0 to 4", args.min_view_distance);
+    }
+    let ids: Vec<String> = match (&args.camera, args.devices.len()) {
+        (Some(id), 1) => vec![id.clone()],
+        (Some(_), _) => bail!("--camera names the one camera of a single --device"),
+        (None, n) => (0..n).map(|i| format!("cam{i}")).collect(),
+    };
+    let tag = std::process::id();
+    let frame_bytes = args.width as u64 * args.height as u64;
+    let mut t = String::new();
+    t.push_str(&format!(
+        "# Written by `rigcal guide --device`: a live hand-held calibration.\n\
+         [pipeline]\nname = \"guide\"\nmode = \"live\"\n\n\
+         [runtime]\niceoryx2_prefix = \"rigcal_guide_{tag}_\"\n\
+         iceoryx2_root = \"/tmp/rigcal-iceoryx2/guide-{tag}\"\n\n\
+         [board]\ncols = {}\nrows = {}\nsquare_m = {}\n\n",
+        board.cols(),
+        board.rows(),
+        board.square_m()
+    ));
+    for id in &ids {
+        t.push_str(&format!("[[cameras]]\nid = \"{id}\"\n"));
+    }
+    let devices: Vec<String> = args
+        .devices
+        .iter()
+        .zip(&ids)
+        .map(|(path, id)| {
+            format!(
+                "{{ path = {}, camera = \"{id}\", width = {}, height = {}, fourcc = \"{fourcc}\", fps = {}, format = \"gray8\" }}",
+                toml_string(path),
+                args.width,
+                args.height,
+                args.fps
+            )
+        })
+        .collect();
+    t.push_str(&format!(
+        "\n[nodes.capture]\nkind = \"capture\"\nparams = {{ fake = {}, devices = [{}] }}\n",
+        args.fake,
+        devices.join(", ")
+    ));
+    for id in &ids {
+        t.push_str(&format!(
+            "outputs.{id} = {{ type = \"Frame\", max_bytes = {frame_bytes}, queue_depth = 2, subscribers = 2 }}\n"
+        ));
+    }
+    let inputs: Vec<String> = ids
+        .iter()
+        .map(|id| format!("{id} = \"capture/{id}\""))
+        .collect();
+    t.push_str(&format!(
+        "\n[nodes.detector]\nkind = \"detector\"\nparams = {{ threads = 2 }}\ninputs = {{ {} }}\n\
+         outputs.corners = {{ type = \"Corners\", queue_depth = 16, subscribers = 2 }}\n",
+        inputs.join(", ")
+    ));
+    t.push_str(&format!(
+        "\n[nodes.solver]\nkind = \"solver\"\n\
+         params = {{ model = \"{}\", min_view_distance = {}, until_good_enough = true, good_enough_px = {}, min_views = {} }}\n\
+         inputs = {{ corners = \"detector/corners\" }}\n\
+         outputs.result = {{ type = \"CalibrationResult\", max_bytes = 4194304, queue_depth = 4, subscribers = 2, history = 2 }}\n\n\
+         [nodes.publisher]\nkind = \"publisher\"\ninputs = {{ result = \"solver/result\" }}\n",
+        args.model,
+        args.min_view_distance,
+        args.good_enough_px,
+        args.min_views
+    ));
+    Ok(t)
+}
+
+/// `s` as a TOML basic string.
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
 }

@@ -202,6 +202,7 @@ pub fn run(args: SolveSessionArgs) -> anyhow::Result<ExitCode> {
         cameras: setup.cameras.clone(),
         min_corners: setup.params.min_corners,
         reference: setup.params.reference.clone(),
+        min_view_distance: setup.params.min_view_distance,
     });
     let is_camera = |id: &str| {
         id != DEPTH_STREAM

@@ -29,6 +29,19 @@ pub struct SolverParams {
     /// (Depth16) is depth registered to it. Default: the first of
     /// `[[cameras]]`.
     pub reference: Option<String>,
+    /// Hand-held calibration from a live camera: corners are used only when
+    /// the view differs from every one already taken by more than this (ROS
+    /// camera_calibration's sample distance over X, Y, size and skew; ROS
+    /// uses 0.2). 0: every view.
+    pub min_view_distance: f64,
+    /// Solve once every camera's coverage guidance says "good enough"
+    /// (besides `target_views` and the end of the recording).
+    pub until_good_enough: bool,
+    /// The guidance's "good enough": projection uncertainty at most this
+    /// over 90% of the image, pixels.
+    pub good_enough_px: f64,
+    /// ... and at least this many views.
+    pub min_views: usize,
 }
 
 impl Default for SolverParams {
@@ -39,6 +52,10 @@ impl Default for SolverParams {
             target_views: None,
             min_corners: 6,
             reference: None,
+            min_view_distance: 0.0,
+            until_good_enough: false,
+            good_enough_px: 0.3,
+            min_views: 10,
         }
     }
 }
@@ -92,6 +109,20 @@ impl Kind for SolverParams {
                 format!("{id}.{}", second.port),
                 second.line,
                 "a solver takes one Frame input (the depth registered to its reference camera)",
+            );
+        }
+        if !(self.min_view_distance >= 0.0 && self.min_view_distance <= 4.0) {
+            findings.bad_param(
+                format!("{id}.params.min_view_distance"),
+                node.line,
+                "min_view_distance is a sum of four differences of measures in 0..1: 0 to 4",
+            );
+        }
+        if !(self.good_enough_px > 0.0 && self.good_enough_px.is_finite()) {
+            findings.bad_param(
+                format!("{id}.params.good_enough_px"),
+                node.line,
+                "good_enough_px must be a positive number of pixels",
             );
         }
         if let Some(r) = &self.reference {
