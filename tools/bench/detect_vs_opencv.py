@@ -9,7 +9,8 @@ never a product one). Steps:
 1. `cargo run --release -p rigcal-detect --example detect_bench -- OUT
    data/opencv-stereo-640x480` renders the issue's sets into OUT (15 clean
    and 15 hard 1280x720 views of a 9x6 board through k1 = -0.28, 5 noisy
-   flat and 5 cluttered frames without a board; PGM + truth.json) and times
+   flat, 5 cluttered and 5 line-cluttered frames without a board (long
+   thin segments over filled shapes); PGM + truth.json) and times
    our detector on them and on the 26 bundled OpenCV images (one thread,
    median of 7 runs per image), writing ours.json.
 2. OpenCV (one thread) on the same files: findChessboardCorners (default
@@ -69,7 +70,7 @@ def errors(found, truth):
 def opencv_run(path, kind, repeats):
     img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
     r = {}
-    if kind in ("flat", "clutter"):
+    if kind in ("flat", "clutter", "lines"):
         r["ms_fast"], (ok, _) = timed(lambda: cv2.findChessboardCorners(img, (COLS, ROWS), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK), repeats)
         r["found"] = bool(ok)
         return r
@@ -115,7 +116,7 @@ def main():
     # frame, so once.
     slow = {}
     for name in names:
-        if ours_rounds[0][name]["set"] in ("flat", "clutter"):
+        if ours_rounds[0][name]["set"] in ("flat", "clutter", "lines"):
             img = cv2.imread(os.path.join(args.out, name), cv2.IMREAD_GRAYSCALE)
             slow[name], _ = timed(lambda: cv2.findChessboardCorners(img, (COLS, ROWS)), 1)
 
@@ -124,13 +125,13 @@ def main():
     header = f"{'set':8} {'n':>3} {'ours':>5} {'ocv':>5} {'ours ms':>8} {'ocv ms':>8} {'ratio':>6} | {'ours rms':>8} {'worst':>6} | {'ocv+subpix rms':>14} {'worst':>6} | {'ocvSB rms':>9} {'worst':>6}"
     print(header)
     print("-" * len(header))
-    for s in ["clean", "hard", "flat", "clutter", "real"]:
+    for s in ["clean", "hard", "flat", "clutter", "lines", "real"]:
         group = [n for n in names if ours_rounds[0][n]["set"] == s]
         if not group:
             continue
         ours_ms = [median([r[n]["ms"] for r in ours_rounds]) for n in group]
         ours_found = sum(1 for n in group if ours_rounds[0][n]["found"])
-        if s in ("flat", "clutter"):
+        if s in ("flat", "clutter", "lines"):
             cv_ms = [median([r[n]["ms_fast"] for r in cv_rounds]) for n in group]
             cv_found = sum(1 for n in group if cv_rounds[0][n]["found"])
             print(f"{s:8} {len(group):>3} {ours_found:>5} {cv_found:>5} {median(ours_ms):>8.2f} {median(cv_ms):>8.2f} {median(ours_ms) / median(cv_ms):>6.2f} | (OpenCV FAST_CHECK; without it: median {median([slow[n] for n in group]):.0f} ms, max {max(slow[n] for n in group):.0f} ms)")

@@ -100,7 +100,7 @@ fn main() -> anyhow::Result<()> {
         }
     }
     for k in 0..(if reuse { 0 } else { 5u64 }) {
-        for (kind, set) in [(0u32, "flat"), (1u32, "clutter")] {
+        for (kind, set) in [(0u32, "flat"), (1u32, "clutter"), (2u32, "lines")] {
             let img = render_boardless(w, h, kind, &RenderParams::hard(), 300 + k);
             let name = format!("{set}{k:02}.pgm");
             truth.push(json!({"name": name, "set": set, "corners": Value::Null}));
@@ -156,7 +156,7 @@ fn main() -> anyhow::Result<()> {
 }
 
 fn summarize(_out: &Path, results: &[Value], truth: &[Value]) {
-    for set in ["clean", "hard", "flat", "clutter", "real"] {
+    for set in ["clean", "hard", "flat", "clutter", "lines", "real"] {
         let rs: Vec<&Value> = results.iter().filter(|r| r["set"] == set).collect();
         if rs.is_empty() {
             continue;
@@ -196,7 +196,7 @@ fn summarize(_out: &Path, results: &[Value], truth: &[Value]) {
             median(&mut ms)
         );
         for r in &rs {
-            if r["found"] != true && set != "flat" && set != "clutter" {
+            if r["found"] != true && !["flat", "clutter", "lines"].contains(&set) {
                 println!(
                     "   miss {} count {} reason {}",
                     r["name"], r["count"], r["reason"]

@@ -85,6 +85,10 @@ pub(crate) struct Grower<'a> {
     /// Cells of the grid being grown whose ring test failed, with the
     /// point and radius it failed at (bits).
     ring_failed: HashMap<(i32, i32), [u64; 3]>,
+    /// Per candidate, its nearest possible edge neighbour along `+e0`,
+    /// `-e0`, `+e1`, `-e1` (distance, index): made at the first seed, in one
+    /// pass over the pairs within the seed distance.
+    neighbours: std::cell::OnceCell<Vec<[Option<(f64, u32)>; 4]>>,
 }
 
 const DIR_TOL: f64 = 0.35;
@@ -100,6 +104,7 @@ impl<'a> Grower<'a> {
             params,
             used,
             ring_failed: HashMap::default(),
+            neighbours: std::cell::OnceCell::new(),
         }
     }
 
@@ -107,33 +112,59 @@ impl<'a> Grower<'a> {
         self.cands[i].pos
     }
 
-    /// Nearest candidate from `i` along direction `dir` that could be its
-    /// edge neighbour.
-    fn neighbour_along(&self, i: usize, dir: &Vector2<f64>, max_dist: f64) -> Option<usize> {
-        let c = &self.cands[i];
-        let mut best: Option<(f64, usize)> = None;
-        self.index.for_each_near(&c.pos, max_dist, |j| {
-            if j == i {
-                return;
+    /// Every candidate's nearest possible edge neighbour along each of its
+    /// four edge directions within `max_dist`: a candidate `o` at `v` from
+    /// `c`, at least 3 px away, within `DIR_TOL` of the direction, of the
+    /// opposite polarity and with an edge of its own along `v`. Each pair
+    /// is looked at once (on clutter, hundreds of candidates seed in turn,
+    /// and four disc searches per seed were most of the frame's time).
+    fn edge_neighbours(&self, max_dist: f64) -> &[[Option<(f64, u32)>; 4]] {
+        self.neighbours.get_or_init(|| {
+            let cos_tol = DIR_TOL.cos();
+            let mut best = vec![[None; 4]; self.cands.len()];
+            let mut offer = |a: usize, b: usize, v: Vector2<f64>, d: f64| {
+                let (ca, cb) = (&self.cands[a], &self.cands[b]);
+                if cb
+                    .edges
+                    .iter()
+                    .map(|e| e.dot(&v).abs() / d)
+                    .fold(0.0, f64::max)
+                    < cos_tol
+                {
+                    return;
+                }
+                let dirs = [ca.edges[0], -ca.edges[0], ca.edges[1], -ca.edges[1]];
+                for (k, dir) in dirs.iter().enumerate() {
+                    if v.dot(dir) / d >= cos_tol
+                        && best[a][k].is_none_or(|(bd, bj): (f64, u32)| (d, b as u32) < (bd, bj))
+                    {
+                        best[a][k] = Some((d, b as u32));
+                    }
+                }
+            };
+            for i in 0..self.cands.len() {
+                let p = self.cands[i].pos;
+                self.index.for_each_near(&p, max_dist, |j| {
+                    if j <= i || !self.cands[i].opposite_polarity(&self.cands[j]) {
+                        return;
+                    }
+                    let v = self.cands[j].pos - p;
+                    let d = v.norm();
+                    if !(3.0..=max_dist).contains(&d) {
+                        return;
+                    }
+                    offer(i, j, v, d);
+                    offer(j, i, -v, d);
+                });
             }
-            let o = &self.cands[j];
-            let v = o.pos - c.pos;
-            let d = v.norm();
-            if !(3.0..=max_dist).contains(&d) {
-                return;
-            }
-            let cosang = v.dot(dir) / d;
-            if cosang < DIR_TOL.cos() {
-                return;
-            }
-            if !c.opposite_polarity(o) || o.edge_angle_to(&v) > DIR_TOL {
-                return;
-            }
-            if best.is_none_or(|(bd, _)| d < bd) {
-                best = Some((d, j));
-            }
-        });
-        best.map(|(_, j)| j)
+            best
+        })
+    }
+
+    /// Nearest candidate from `i` along its edge direction `k` (`+e0`,
+    /// `-e0`, `+e1`, `-e1`) that could be its edge neighbour.
+    fn neighbour_along(&self, i: usize, k: usize, max_dist: f64) -> Option<usize> {
+        self.edge_neighbours(max_dist)[i][k].map(|(_, j)| j as usize)
     }
 
     /// Try to start a grid at candidate `seed`.
@@ -144,12 +175,10 @@ impl<'a> Grower<'a> {
         // search keeps seeding cheap on clutter.
         let max_dist = (self.smooth.w.max(self.smooth.h) as f64)
             / (0.5 * (self.params.min_dim as f64 + 1.0)).max(3.0);
-        let e0 = c.edges[0];
-        let e1 = c.edges[1];
-        let right = self.neighbour_along(seed, &e0, max_dist)?;
-        let left = self.neighbour_along(seed, &-e0, max_dist)?;
-        let down = self.neighbour_along(seed, &e1, max_dist)?;
-        let up = self.neighbour_along(seed, &-e1, max_dist)?;
+        let right = self.neighbour_along(seed, 0, max_dist)?;
+        let left = self.neighbour_along(seed, 1, max_dist)?;
+        let down = self.neighbour_along(seed, 2, max_dist)?;
+        let up = self.neighbour_along(seed, 3, max_dist)?;
         let p = c.pos;
         let ratio_ok = |a: usize, b: usize| {
             let da = (self.pos(a) - p).norm();

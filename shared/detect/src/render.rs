@@ -341,8 +341,11 @@ pub fn render_fronto_parallel(
 }
 
 /// A frame without a board: `kind` 0 = noisy flat grey, 1 = clutter
-/// (random rectangles, discs and lines of random levels), then blurred and
-/// noised like `params`.
+/// (random rectangles, discs and lines of random levels), 2 = line clutter
+/// (dozens of long, thin, bright and dark line segments crossing filled
+/// ellipses and rectangles of many grey levels: every crossing is an
+/// X-junction a saddle detector responds to), then blurred and noised like
+/// `params`.
 pub fn render_boardless(
     width: usize,
     height: usize,
@@ -356,6 +359,9 @@ pub fn render_boardless(
         .data
         .iter_mut()
         .for_each(|v| *v = params.background as f32);
+    if kind == 2 {
+        line_clutter(&mut plane, &mut rng);
+    }
     if kind == 1 {
         let (w, h) = (width as f64, height as f64);
         for _ in 0..150 {
@@ -390,4 +396,75 @@ pub fn render_boardless(
         }
     }
     finish(plane, params, seed)
+}
+
+/// `render_boardless` kind 2: 30 filled ellipses and rectangles, then 50
+/// line segments 1 to 3 px wide and a quarter to all of the image width
+/// long, bright or dark, drawn over them.
+fn line_clutter(plane: &mut Plane, rng: &mut ChaCha8Rng) {
+    let (width, height) = (plane.w, plane.h);
+    let (w, h) = (width as f64, height as f64);
+    let fill =
+        |plane: &mut Plane, level: f32, bbox: [f64; 4], inside: &dyn Fn(f64, f64) -> bool| {
+            let x0 = bbox[0].max(0.0) as usize;
+            let x1 = (bbox[1].max(0.0) as usize).min(width - 1);
+            let y0 = bbox[2].max(0.0) as usize;
+            let y1 = (bbox[3].max(0.0) as usize).min(height - 1);
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    if inside(x as f64, y as f64) {
+                        plane.data[y * width + x] = level;
+                    }
+                }
+            }
+        };
+    for _ in 0..30 {
+        let level: f32 = rng.random_range(0.0..255.0);
+        let (cx, cy) = (rng.random_range(0.0..w), rng.random_range(0.0..h));
+        let (a, b) = (
+            rng.random_range(10.0..w / 5.0),
+            rng.random_range(10.0..h / 4.0),
+        );
+        let ang: f64 = rng.random_range(0.0..std::f64::consts::PI);
+        let (ca, sa) = (ang.cos(), ang.sin());
+        let ellipse = rng.random_bool(0.5);
+        let r = a.max(b);
+        fill(plane, level, [cx - r, cx + r, cy - r, cy + r], &|x, y| {
+            let (u, v) = (
+                (x - cx) * ca + (y - cy) * sa,
+                -(x - cx) * sa + (y - cy) * ca,
+            );
+            if ellipse {
+                (u / a).powi(2) + (v / b).powi(2) <= 1.0
+            } else {
+                u.abs() <= a && v.abs() <= b
+            }
+        });
+    }
+    for _ in 0..50 {
+        let level: f32 = if rng.random_bool(0.5) {
+            rng.random_range(200.0..255.0)
+        } else {
+            rng.random_range(0.0..50.0)
+        };
+        let len = rng.random_range(w / 4.0..w);
+        let half_width = rng.random_range(0.5..1.5);
+        let (cx, cy) = (rng.random_range(0.0..w), rng.random_range(0.0..h));
+        let ang: f64 = rng.random_range(0.0..std::f64::consts::PI);
+        let (ca, sa) = (ang.cos(), ang.sin());
+        let (ex, ey) = (0.5 * len * ca, 0.5 * len * sa);
+        let bbox = [
+            cx - ex.abs() - 2.0,
+            cx + ex.abs() + 2.0,
+            cy - ey.abs() - 2.0,
+            cy + ey.abs() + 2.0,
+        ];
+        fill(plane, level, bbox, &|x, y| {
+            let (u, v) = (
+                (x - cx) * ca + (y - cy) * sa,
+                -(x - cx) * sa + (y - cy) * ca,
+            );
+            u.abs() <= 0.5 * len && v.abs() <= half_width
+        });
+    }
 }
