@@ -233,8 +233,17 @@ fn the_report_pairs_the_first_view_with_its_undistorted_image() {
         b"not the image that was calibrated",
     )
     .unwrap();
+    std::fs::write(cal.join("report/notes.txt"), b"the user's own file").unwrap();
     let o = sb.run(&["report", cal.to_str().unwrap()], Duration::from_secs(60));
     assert!(o.status.success(), "report: {}", stderr(&o));
+    // The old pair is not left behind to be taken for this report's; what
+    // is not a plot stays.
+    assert!(!cal.join("report/undistortion.png").exists());
+    assert!(
+        cal.join("report/residuals.png").exists()
+            || cal.join("report").read_dir().unwrap().count() > 2
+    );
+    assert!(cal.join("report/notes.txt").exists());
     let err = stderr(&o);
     assert!(
         err.contains("left01.jpg has changed since the calibration"),

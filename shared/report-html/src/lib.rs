@@ -189,5 +189,30 @@ pub fn write_report(dir: &Path) -> Result<WrittenReport, ReportHtmlError> {
             written.html.push(path);
         }
     }
+    // The plot directories are the report's own: a PNG this report did not
+    // write is from an earlier one (a plot that no longer applies, such as
+    // the session views of a result re-solved without a scene) and would
+    // be mistaken for part of this one. Removed only now, once the pages
+    // that refer to what stays are written.
+    let mut plot_dirs: Vec<PathBuf> = cameras.iter().map(|c| c.dir.join(PLOT_DIR)).collect();
+    plot_dirs.push(dir.join(PLOT_DIR));
+    plot_dirs.sort();
+    plot_dirs.dedup();
+    for d in plot_dirs {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.extension().is_some_and(|x| x == "png") && !written.png.contains(&path) {
+                if let Err(err) = std::fs::remove_file(&path) {
+                    written.notes.push(format!(
+                        "could not remove the stale plot {}: {err}",
+                        path.display()
+                    ));
+                }
+            }
+        }
+    }
     Ok(written)
 }
