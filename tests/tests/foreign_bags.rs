@@ -428,6 +428,8 @@ fn bad_bags_are_clear_errors_naming_the_topic_or_the_file() {
     let e = stderr(&o);
     println!("bayer, replayed: {e}");
     assert!(!o.status.success());
+    // The bag stays what it is: no restart replays it again.
+    assert!(!e.contains("restarting node `replay`"), "{e}");
     assert!(
         e.contains("bayer.mcap")
             && e.contains("/camera/color/image_raw")

@@ -134,7 +134,18 @@ pub enum ReplayError {
     },
 }
 
-impl rigcal_runtime::NodeError for ReplayError {}
+impl rigcal_runtime::NodeError for ReplayError {
+    /// What is wrong with the recording, the folder or the node's params
+    /// stays wrong: the launcher must not replay a bad bag five times over.
+    /// Only the transport's faults (a port, a consumer that did not come)
+    /// may pass with a restart.
+    fn is_final(&self) -> bool {
+        !matches!(
+            self,
+            ReplayError::Runtime(_) | ReplayError::ConsumersMissing { .. }
+        )
+    }
+}
 
 /// The longest single wait for an acknowledgement: a stop signal is
 /// noticed at the latest this late, as in the other nodes' loops.
