@@ -11,7 +11,9 @@ use rigcal_math::Board;
 use rigcal_messages::Ack;
 use rigcal_pipeline::SolverParams;
 use rigcal_runtime::Received;
-use rigcal_session::{Event, Intake, IntakeConfig, IntakeMessage, Scene, SessionAssembler};
+use rigcal_session::{
+    CaptureWindow, Event, Intake, IntakeConfig, IntakeMessage, Scene, SessionAssembler,
+};
 
 use crate::{JournalEntry, SolverNodeError};
 
@@ -75,6 +77,18 @@ pub struct SolverStep {
     session: SessionAssembler,
     solved: bool,
     provenance: Option<rigcal_report::calibration::Provenance>,
+    /// Views waiting for their capture's verdict before the guidance
+    /// counts them (the assembler's rule).
+    guide_window: CaptureWindow<GuideView>,
+}
+
+/// A view on its way to a camera's guidance.
+#[derive(Debug, Clone)]
+struct GuideView {
+    camera: String,
+    name: String,
+    image_size: [u32; 2],
+    corners: Vec<Option<nalgebra::Vector2<f64>>>,
 }
 
 /// Exactly what `rigcal calibrate` builds for `--model M [--fix-k3]`.
@@ -124,6 +138,7 @@ impl SolverStep {
             session: SessionAssembler::new(),
             solved: false,
             provenance: None,
+            guide_window: CaptureWindow::default(),
         })
     }
 
@@ -154,6 +169,30 @@ impl SolverStep {
         paired
     }
 
+    /// Feeds a view to its camera's guidance (made at the camera's first
+    /// view: it needs the image size).
+    fn guide(&mut self, v: GuideView) {
+        let Some(cam) = self.cameras.get_mut(&v.camera) else {
+            return;
+        };
+        let guide = cam.guide.get_or_insert_with(|| {
+            Guide::new(
+                self.board.clone(),
+                v.image_size,
+                GuideOptions {
+                    model: self.params.model,
+                    min_corners: self.params.min_corners,
+                    good_enough_px: self.params.good_enough_px,
+                    min_views: self.params.min_views,
+                    ..GuideOptions::default()
+                },
+            )
+        });
+        if guide.image_size() == v.image_size {
+            guide.add(&v.name, v.corners);
+        }
+    }
+
     /// Counts an entry for its camera and pushes its event to the session.
     fn record(&mut self, e: &JournalEntry) {
         match &e.event {
@@ -164,39 +203,44 @@ impl SolverStep {
                 }
             }
             Some(event) => {
-                if let Event::Corners {
-                    camera,
-                    frame_seq,
-                    image_size,
-                    corners,
-                } = event
-                {
-                    if let Some(cam) = self.cameras.get_mut(camera) {
-                        cam.views += 1;
-                        cam.last_stamp = cam.last_stamp.max(e.stamp_ns);
-                        let guide = cam.guide.get_or_insert_with(|| {
-                            Guide::new(
-                                self.board.clone(),
-                                *image_size,
-                                GuideOptions {
-                                    model: self.params.model,
-                                    min_corners: self.params.min_corners,
-                                    good_enough_px: self.params.good_enough_px,
-                                    min_views: self.params.min_views,
-                                    ..GuideOptions::default()
-                                },
-                            )
-                        });
-                        if guide.image_size() == *image_size {
-                            guide.add(
-                                &format!("{camera} frame {frame_seq}"),
-                                corners
-                                    .iter()
-                                    .map(|c| c.map(|[x, y]| nalgebra::Vector2::new(x, y)))
-                                    .collect(),
-                            );
+                match event {
+                    Event::Corners {
+                        camera,
+                        frame_seq,
+                        image_size,
+                        corners,
+                    } => {
+                        if let Some(cam) = self.cameras.get_mut(camera) {
+                            cam.views += 1;
+                            cam.last_stamp = cam.last_stamp.max(e.stamp_ns);
+                        }
+                        let view = GuideView {
+                            camera: camera.clone(),
+                            name: format!("{camera} frame {frame_seq}"),
+                            image_size: *image_size,
+                            corners: corners
+                                .iter()
+                                .map(|c| c.map(|[x, y]| nalgebra::Vector2::new(x, y)))
+                                .collect(),
+                        };
+                        if let Some(v) = self.guide_window.offer(view) {
+                            self.guide(v);
                         }
                     }
+                    // The guidance counts the views the session will use: a
+                    // rejected capture's corners never reach it.
+                    Event::Capture => {
+                        for v in self.guide_window.capture() {
+                            self.guide(v);
+                        }
+                    }
+                    Event::CaptureRejected => self.guide_window.reject(),
+                    Event::GoToWaypoint { .. } => {
+                        for v in self.guide_window.keep() {
+                            self.guide(v);
+                        }
+                    }
+                    _ => {}
                 }
                 self.session.push(e.stamp_ns, event.clone());
             }
@@ -348,6 +392,48 @@ mod tests {
         let mut e = corners(cam, seq, &[]);
         e.flags = FLAG_END_OF_STREAM;
         e
+    }
+
+    fn command(kind: CommandKind, seq: u64, stamp_ns: u64) -> Command {
+        Command {
+            version: Command::VERSION,
+            kind: kind.code(),
+            seq,
+            stamp_ns,
+            lift_height_mm: 0.0,
+            waypoint: 0,
+            _reserved: 0,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_guidance_does_not_count_a_rejected_captures_views() {
+        let mut step =
+            SolverStep::new(SolverParams::default(), &board(), &["left".into()], None).unwrap();
+        let pts = grid();
+        let views = |step: &mut SolverStep| step.guidance()[0].1.views;
+        step.accept(Message::Corners(&corners("left", 0, &pts)));
+        assert_eq!(views(&mut step), 1);
+        // Frames during a capture wait for the verdict ...
+        step.accept(Message::Command(&command(CommandKind::CaptureNow, 0, 150)));
+        step.accept(Message::Corners(&corners("left", 2, &pts)));
+        assert_eq!(views(&mut step), 1);
+        // ... a rejection drops them, as the session's assembly does ...
+        step.accept(Message::Command(&command(
+            CommandKind::RejectCapture,
+            1,
+            250,
+        )));
+        step.accept(Message::Corners(&corners("left", 3, &pts)));
+        assert_eq!(views(&mut step), 2);
+        // ... and the next capture request keeps the last one's.
+        step.accept(Message::Command(&command(CommandKind::CaptureNow, 2, 350)));
+        step.accept(Message::Corners(&corners("left", 4, &pts)));
+        step.accept(Message::Command(&command(CommandKind::CaptureNow, 3, 450)));
+        assert_eq!(views(&mut step), 3);
     }
 
     #[test]

@@ -91,8 +91,7 @@ impl SessionAssembler {
         };
         // Corners since the last capture request wait for its verdict: a
         // rejection drops them, the next command keeps them.
-        let mut pending: Option<Vec<Taken>> = None;
-        let mut rejected = 0usize;
+        let mut window = CaptureWindow::<Taken>::default();
         let mut station: Option<usize> = None;
         let mut waypoint = 0usize;
         let mut localization: Option<Planar> = None;
@@ -102,17 +101,13 @@ impl SessionAssembler {
         for i in order {
             match &self.events[i].1 {
                 Event::Capture => {
-                    for t in pending.replace(Vec::new()).into_iter().flatten() {
+                    for t in window.capture() {
                         t.commit(&mut out);
                     }
                 }
-                Event::CaptureRejected => {
-                    if pending.take().is_some() {
-                        rejected += 1;
-                    }
-                }
+                Event::CaptureRejected => window.reject(),
                 Event::GoToWaypoint { waypoint: w } => {
-                    for t in pending.take().into_iter().flatten() {
+                    for t in window.keep() {
                         t.commit(&mut out);
                     }
                     station = Some(station.map_or(0, |s| s + 1));
@@ -156,24 +151,81 @@ impl SessionAssembler {
                         observation: ViewObservation { name, corners },
                         view,
                     };
-                    match &mut pending {
-                        Some(p) => p.push(taken),
-                        None => taken.commit(&mut out),
+                    if let Some(t) = window.offer(taken) {
+                        t.commit(&mut out);
                     }
                 }
                 Event::CornerDepth { .. } => {}
                 Event::Note { text } => out.notes.push(text.clone()),
             }
         }
-        for t in pending.into_iter().flatten() {
+        for t in window.keep() {
             t.commit(&mut out);
         }
-        if rejected > 0 {
+        if window.rejected() > 0 {
             out.notes.push(format!(
-                "{rejected} capture(s) rejected by the sequencer; their frames are not used"
+                "{} capture(s) rejected by the sequencer; their frames are not used",
+                window.rejected()
             ));
         }
         out
+    }
+}
+
+/// The sequencer's verdict on a capture, applied to what was seen during
+/// it: corners after a `Capture` request wait until the next command; a
+/// `CaptureRejected` drops them, anything else keeps them. One rule for the
+/// session's assembly and the solver's live guidance, so both count the
+/// same views.
+#[derive(Debug, Clone)]
+pub struct CaptureWindow<T> {
+    pending: Option<Vec<T>>,
+    rejected: usize,
+}
+
+impl<T> Default for CaptureWindow<T> {
+    fn default() -> Self {
+        Self {
+            pending: None,
+            rejected: 0,
+        }
+    }
+}
+
+impl<T> CaptureWindow<T> {
+    /// A capture request: returns what the previous one kept; later items
+    /// wait for this one's verdict.
+    pub fn capture(&mut self) -> Vec<T> {
+        self.pending.replace(Vec::new()).unwrap_or_default()
+    }
+
+    /// The last capture was rejected: what it saw is dropped.
+    pub fn reject(&mut self) {
+        if self.pending.take().is_some() {
+            self.rejected += 1;
+        }
+    }
+
+    /// Any other command (a new goal): what the capture saw is kept.
+    pub fn keep(&mut self) -> Vec<T> {
+        self.pending.take().unwrap_or_default()
+    }
+
+    /// An item: held while a capture waits for its verdict, else returned
+    /// to be used now.
+    pub fn offer(&mut self, item: T) -> Option<T> {
+        match &mut self.pending {
+            Some(p) => {
+                p.push(item);
+                None
+            }
+            None => Some(item),
+        }
+    }
+
+    /// Captures rejected so far (with something in them).
+    pub fn rejected(&self) -> usize {
+        self.rejected
     }
 }
 

@@ -25,7 +25,7 @@ mod events;
 pub mod intake;
 mod solve;
 
-pub use assembler::{Assembled, CameraViews, SessionAssembler};
+pub use assembler::{Assembled, CameraViews, CaptureWindow, SessionAssembler};
 pub use config::{
     pose_config, pose_isometry, NoiseConfig, PoseConfig, RigConfig, Scene, SceneConfig, SceneError,
 };
