@@ -72,16 +72,8 @@ fn node(
 
 fn lift_to(seq: u64, stamp_ns: u64, h: f64) -> Command {
     Command {
-        version: Command::VERSION,
-        kind: CommandKind::LiftTo.code(),
-        seq,
-        stamp_ns,
         lift_height_mm: h,
-        waypoint: 0,
-        _reserved: 0,
-        x: 0.0,
-        y: 0.0,
-        yaw: 0.0,
+        ..Command::new(CommandKind::LiftTo, seq, stamp_ns)
     }
 }
 

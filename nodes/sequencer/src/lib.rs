@@ -350,18 +350,7 @@ fn log(r: &Report) {
 
 /// The command message of an action (reports are not commands).
 pub fn command(a: &Action, seq: u64, stamp_ns: u64) -> Command {
-    let mut c = Command {
-        version: Command::VERSION,
-        kind: 0,
-        seq,
-        stamp_ns,
-        lift_height_mm: 0.0,
-        waypoint: 0,
-        _reserved: 0,
-        x: 0.0,
-        y: 0.0,
-        yaw: 0.0,
-    };
+    let mut c = Command::new(CommandKind::CaptureNow, seq, stamp_ns);
     c.kind = match *a {
         Action::Goal {
             waypoint,

@@ -394,21 +394,6 @@ mod tests {
         e
     }
 
-    fn command(kind: CommandKind, seq: u64, stamp_ns: u64) -> Command {
-        Command {
-            version: Command::VERSION,
-            kind: kind.code(),
-            seq,
-            stamp_ns,
-            lift_height_mm: 0.0,
-            waypoint: 0,
-            _reserved: 0,
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
-        }
-    }
-
     #[test]
     fn the_guidance_does_not_count_a_rejected_captures_views() {
         let mut step =
@@ -418,11 +403,15 @@ mod tests {
         step.accept(Message::Corners(&corners("left", 0, &pts)));
         assert_eq!(views(&mut step), 1);
         // Frames during a capture wait for the verdict ...
-        step.accept(Message::Command(&command(CommandKind::CaptureNow, 0, 150)));
+        step.accept(Message::Command(&Command::new(
+            CommandKind::CaptureNow,
+            0,
+            150,
+        )));
         step.accept(Message::Corners(&corners("left", 2, &pts)));
         assert_eq!(views(&mut step), 1);
         // ... a rejection drops them, as the session's assembly does ...
-        step.accept(Message::Command(&command(
+        step.accept(Message::Command(&Command::new(
             CommandKind::RejectCapture,
             1,
             250,
@@ -430,9 +419,17 @@ mod tests {
         step.accept(Message::Corners(&corners("left", 3, &pts)));
         assert_eq!(views(&mut step), 2);
         // ... and the next capture request keeps the last one's.
-        step.accept(Message::Command(&command(CommandKind::CaptureNow, 2, 350)));
+        step.accept(Message::Command(&Command::new(
+            CommandKind::CaptureNow,
+            2,
+            350,
+        )));
         step.accept(Message::Corners(&corners("left", 4, &pts)));
-        step.accept(Message::Command(&command(CommandKind::CaptureNow, 3, 450)));
+        step.accept(Message::Command(&Command::new(
+            CommandKind::CaptureNow,
+            3,
+            450,
+        )));
         assert_eq!(views(&mut step), 3);
     }
 

@@ -489,16 +489,8 @@ mod tests {
 
     fn command(kind: CommandKind, h: f64) -> Command {
         Command {
-            version: Command::VERSION,
-            kind: kind.code(),
-            seq: 0,
-            stamp_ns: 0,
             lift_height_mm: h,
-            waypoint: 0,
-            _reserved: 0,
-            x: 0.0,
-            y: 0.0,
-            yaw: 0.0,
+            ..Command::new(kind, 0, 0)
         }
     }
 

@@ -587,6 +587,23 @@ pub struct Command {
 wire_type!(Command, "rigcal/Command/v1", 1);
 
 impl Command {
+    /// A command of `kind` with its stream's `seq` and `stamp_ns`; the
+    /// kind's own fields (height, waypoint, pose) are 0 until set.
+    pub fn new(kind: CommandKind, seq: u64, stamp_ns: u64) -> Self {
+        Self {
+            version: Self::VERSION,
+            kind: kind.code(),
+            seq,
+            stamp_ns,
+            lift_height_mm: 0.0,
+            waypoint: 0,
+            _reserved: 0,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        }
+    }
+
     /// What the command asks for; an unknown code reads as an error.
     pub fn kind(&self) -> Result<CommandKind, UnknownCode> {
         CommandKind::try_from(self.kind)

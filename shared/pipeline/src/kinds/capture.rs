@@ -195,8 +195,16 @@ inputs = { corners = "detector/corners" }
         let e = errors(&bad).join("\n");
         assert!(e.contains("fourcc \"NV12\""), "{e}");
         let bad = PIPELINE.replace("camera = \"rgb\"", "camera = \"ir\"");
-        assert!(!errors(&bad).is_empty());
+        let e = errors(&bad).join("\n");
+        assert!(
+            e.contains("capture.params.devices: camera `ir` is not in [[cameras]] (rgb)"),
+            "{e}"
+        );
         let replay = PIPELINE.replace("mode = \"live\"", "mode = \"replay\"");
-        assert!(!errors(&replay).is_empty(), "capture is live only");
+        let e = errors(&replay).join("\n");
+        assert!(
+            e.contains("capture: a capture node cannot run in replay mode"),
+            "capture is live only: {e}"
+        );
     }
 }
