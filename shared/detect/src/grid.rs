@@ -403,8 +403,8 @@ fn axis_offset(n: usize, full: usize, lo: Side, hi: Side) -> Option<usize> {
 }
 
 /// What lies beyond one side of a grown grid.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Side {
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Side {
     /// The next line would be inside the image, where growth found nothing:
     /// the board ends here.
     Border,
@@ -414,23 +414,10 @@ enum Side {
     Unknown,
 }
 
-/// Label a grown grid with board (row, col), or say why it cannot be.
-///
-/// Rules: the board's column axis is the one with `cols` corners; the
-/// labelling is right-handed in the image (col axis x row axis points into
-/// the board, as `Board::object_point` wants for a board seen from its
-/// front); the 180-degree ambiguity is settled by the square colours when
-/// `rows + cols` is odd (the square diagonally outside corner (0, 0) is dark,
-/// as in OpenCV's pattern) and otherwise by putting corner (0, 0) towards
-/// the image's top-left.
-pub(crate) fn label(
-    grower: &Grower<'_>,
-    g: &Grid,
-    board: BoardSize,
-) -> Result<Vec<Labelled>, NotFoundReason> {
+/// Border evidence of a grown grid's four sides: top (its first row),
+/// bottom, left (its first column), right.
+pub(crate) fn sides(grower: &Grower<'_>, g: &Grid) -> [Side; 4] {
     let (r0, r1, c0, c1) = g.bounds();
-    let nr = (r1 - r0 + 1) as usize;
-    let nc = (c1 - c0 + 1) as usize;
     let smooth = grower.smooth;
     let pos = |r: i32, c: i32| g.cells.get(&(r, c)).map(|&i| grower.cands[i].pos);
     let m = grower.params.ring_radius;
@@ -483,10 +470,34 @@ pub(crate) fn label(
             Side::Unknown
         }
     };
-    let top = side_border(true, r0, 1);
-    let bottom = side_border(true, r1, -1);
-    let left = side_border(false, c0, 1);
-    let right = side_border(false, c1, -1);
+    [
+        side_border(true, r0, 1),
+        side_border(true, r1, -1),
+        side_border(false, c0, 1),
+        side_border(false, c1, -1),
+    ]
+}
+
+/// Label a grown grid with board (row, col), or say why it cannot be.
+///
+/// Rules: the board's column axis is the one with `cols` corners; the
+/// labelling is right-handed in the image (col axis x row axis points into
+/// the board, as `Board::object_point` wants for a board seen from its
+/// front); the 180-degree ambiguity is settled by the square colours when
+/// `rows + cols` is odd (the square diagonally outside corner (0, 0) is dark,
+/// as in OpenCV's pattern) and otherwise by putting corner (0, 0) towards
+/// the image's top-left.
+pub(crate) fn label(
+    grower: &Grower<'_>,
+    g: &Grid,
+    board: BoardSize,
+) -> Result<Vec<Labelled>, NotFoundReason> {
+    let (r0, r1, c0, c1) = g.bounds();
+    let nr = (r1 - r0 + 1) as usize;
+    let nc = (c1 - c0 + 1) as usize;
+    let smooth = grower.smooth;
+    let m = grower.params.ring_radius;
+    let [top, bottom, left, right] = sides(grower, g);
 
     let mut options = Vec::new();
     let mut fits_any = false;
@@ -674,4 +685,169 @@ pub(crate) fn label(
         }
     }
     Ok(labels)
+}
+
+/// A grown grid that [`label`] refused as ambiguous, in the canonical form
+/// of [`crate::UnlabelledGrid`]: grid-local coordinates right-handed in the
+/// image (`col` along u, `row` along v, `u x v > 0`) and fitting the board
+/// untransposed (`rows <= board.rows`, `cols <= board.cols`), the border
+/// evidence of its sides in that frame, and which squares are dark. It
+/// passes the same square-colour and edge checks a labelled grid does.
+/// `None` when the grid cannot be put in that form or fails the checks.
+pub(crate) fn unlabelled(
+    grower: &Grower<'_>,
+    g: &Grid,
+    board: BoardSize,
+    refined: &HashMap<(i32, i32), crate::refine::Refined>,
+) -> Option<crate::UnlabelledGrid> {
+    let (r0, r1, c0, c1) = g.bounds();
+    let (mut nr, mut nc) = ((r1 - r0 + 1) as usize, (c1 - c0 + 1) as usize);
+    let mut sides = sides(grower, g);
+    // Local cell -> (grid cell, candidate).
+    let mut cells: Vec<((usize, usize), (i32, i32), usize)> = g
+        .cells
+        .iter()
+        .map(|(&(r, c), &i)| (((r - r0) as usize, (c - c0) as usize), (r, c), i))
+        .collect();
+    let smooth = grower.smooth;
+    let pos_of = |cells: &Vec<((usize, usize), (i32, i32), usize)>| -> HashMap<(usize, usize), Vector2<f64>> {
+        cells
+            .iter()
+            .map(|&(k, _, i)| (k, grower.cands[i].pos))
+            .collect()
+    };
+    let axes = |lookup: &HashMap<(usize, usize), Vector2<f64>>| {
+        let (mut u, mut v) = (Vector2::zeros(), Vector2::zeros());
+        for (&(r, c), p) in lookup {
+            if let Some(q) = lookup.get(&(r, c + 1)) {
+                u += q - p;
+            }
+            if let Some(q) = lookup.get(&(r + 1, c)) {
+                v += q - p;
+            }
+        }
+        (u, v)
+    };
+    let (u, v) = axes(&pos_of(&cells));
+    if u.x * v.y - u.y * v.x < 0.0 {
+        // Mirror the columns: right-handed, as a board seen from its front.
+        for (k, _, _) in cells.iter_mut() {
+            k.1 = nc - 1 - k.1;
+        }
+        sides.swap(2, 3);
+    }
+    if nr > board.rows() || nc > board.cols() {
+        // A quarter turn (keeps the handedness): (r, c) -> (c, nr - 1 - r);
+        // the new top was the left side, the new left the bottom.
+        for (k, _, _) in cells.iter_mut() {
+            *k = (k.1, nr - 1 - k.0);
+        }
+        let [top, bottom, left, right] = sides;
+        sides = [left, right, bottom, top];
+        std::mem::swap(&mut nr, &mut nc);
+    }
+    if nr > board.rows() || nc > board.cols() {
+        return None;
+    }
+    let lookup = pos_of(&cells);
+    // Square centre levels, and which parity is dark.
+    let mut sq: HashMap<(usize, usize), f32> = HashMap::default();
+    for (&(r, c), p) in &lookup {
+        if let (Some(a), Some(b), Some(d)) = (
+            lookup.get(&(r, c + 1)),
+            lookup.get(&(r + 1, c)),
+            lookup.get(&(r + 1, c + 1)),
+        ) {
+            let centre = 0.25 * (p + a + b + d);
+            sq.insert((r, c), smooth.sample(centre.x, centre.y));
+        }
+    }
+    let (mut e, mut ne, mut o, mut no) = (0f64, 0f64, 0f64, 0f64);
+    for (&(r, c), &val) in &sq {
+        if (r + c) % 2 == 0 {
+            e += val as f64;
+            ne += 1.0;
+        } else {
+            o += val as f64;
+            no += 1.0;
+        }
+    }
+    if ne == 0.0 || no == 0.0 {
+        return None;
+    }
+    let dark_even = e / ne < o / no;
+    let mean_contrast = cells
+        .iter()
+        .map(|&(_, _, i)| grower.cands[i].contrast)
+        .sum::<f32>()
+        / cells.len().max(1) as f32;
+    for (&(r, c), &val) in &sq {
+        let is_dark = ((r + c) % 2 == 0) == dark_even;
+        for k in [(r, c + 1), (r + 1, c)] {
+            if let Some(&nv) = sq.get(&k) {
+                let (d, l) = if is_dark { (val, nv) } else { (nv, val) };
+                if l - d < (0.2 * mean_contrast).max(2.0) {
+                    return None;
+                }
+            }
+        }
+    }
+    let m = grower.params.ring_radius;
+    for (&(r, c), p) in &lookup {
+        for q in [lookup.get(&(r, c + 1)), lookup.get(&(r + 1, c))]
+            .into_iter()
+            .flatten()
+        {
+            let mid = 0.5 * (p + q);
+            let rr = (0.3 * (q - p).norm()).clamp(2.0, m);
+            if ring_test(smooth, mid.x, mid.y, rr, grower.params.min_contrast).is_some() {
+                return None;
+            }
+        }
+    }
+    // Refined positions; rows and columns must be smooth (the rule of a
+    // labelled board's corners).
+    let full: HashMap<(usize, usize), crate::refine::Refined> = cells
+        .iter()
+        .filter_map(|&(k, cell, _)| refined.get(&cell).map(|f| (k, *f)))
+        .collect();
+    let mut corners = Vec::new();
+    for r in 0..nr {
+        for c in 0..nc {
+            let Some(f) = full.get(&(r, c)) else { continue };
+            let p = f.pos;
+            let mut smooth_ok = true;
+            for (dr, dc) in [(0usize, 1usize), (1, 0)] {
+                if r < dr || c < dc {
+                    continue;
+                }
+                if let (Some(a), Some(b)) =
+                    (full.get(&(r - dr, c - dc)), full.get(&(r + dr, c + dc)))
+                {
+                    let dev = (a.pos + b.pos - 2.0 * p).norm();
+                    if dev > 0.2 * 0.5 * (b.pos - a.pos).norm() {
+                        smooth_ok = false;
+                    }
+                }
+            }
+            if smooth_ok {
+                corners.push(crate::Corner {
+                    row: r,
+                    col: c,
+                    x: p.x,
+                    y: p.y,
+                    sigma_px: f.sigma_px,
+                    quality: (-f.sigma_px / 0.1).exp(),
+                });
+            }
+        }
+    }
+    Some(crate::UnlabelledGrid {
+        rows: nr,
+        cols: nc,
+        corners,
+        dark_even,
+        sides: sides.map(crate::GridSide::from),
+        sharpness: None,
+    })
 }

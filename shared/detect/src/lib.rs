@@ -80,12 +80,17 @@
 mod candidates;
 mod filter;
 mod grid;
+mod hint;
 pub mod image;
 mod refine;
 pub mod render;
 
 use nalgebra::Vector2;
 
+pub use hint::{
+    label_with_hint, GridSide, HintRefusal, LabellingHint, UnlabelledGrid, CONSISTENT_MEDIAN_SIGMA,
+    CONSISTENT_P90_SIGMA, REJECTED_MEDIAN_SIGMA,
+};
 pub use image::{rgb_to_gray, GrayBuffer, GrayImage};
 
 /// Errors of the detector: only malformed buffers and invalid settings.
@@ -287,6 +292,10 @@ pub struct Detection {
     pub sharpness: Option<f64>,
     /// Why nothing (or only a partial board) was reported.
     pub reason: Option<NotFoundReason>,
+    /// With [`NotFoundReason::Ambiguous`]: the largest grid that grew and
+    /// passed the checks but could not be labelled alone, for
+    /// [`label_with_hint`]. `None` otherwise.
+    pub unlabelled: Option<UnlabelledGrid>,
 }
 
 impl Detection {
@@ -298,6 +307,7 @@ impl Detection {
             partial: false,
             sharpness: None,
             reason: Some(reason),
+            unlabelled: None,
         }
     }
 
@@ -332,6 +342,7 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
     }
     let mut reason = NotFoundReason::NoCorners;
     let mut found_grid = None;
+    let mut unlabelled: Option<UnlabelledGrid> = None;
     // Each level is read from the image directly (block sums, bit-identical
     // to halving the finer level, see `filter`), and the finer one only
     // when the coarser found nothing: most boards are found at the coarser
@@ -339,7 +350,7 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
     for &levels in &attempts {
         let plane = filter::Plane::from_gray_downsampled(image, levels);
         let plane = &plane;
-        match find_grid(image, plane, levels, config) {
+        match find_grid(image, plane, levels, config, &mut unlabelled) {
             Ok(g) => {
                 found_grid = Some((levels, g));
                 break;
@@ -352,9 +363,49 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
         }
     }
     let Some((_, (labelled, sharpness))) = found_grid else {
-        return Detection::none(board, reason);
+        let mut none = Detection::none(board, reason);
+        if reason == NotFoundReason::Ambiguous {
+            none.unlabelled =
+                unlabelled.filter(|g| g.corners.len() >= config.min_partial_corners.max(4));
+        }
+        return none;
     };
     refine_and_check(labelled, sharpness, config)
+}
+
+/// [`detect_chessboard`], then, when the board came back ambiguous (a
+/// partial grid that cannot be labelled alone), [`label_with_hint`] on its
+/// grid: a partial [`Detection`] when the hint singles out one labelling.
+/// Without an ambiguous grid the detection is returned as it is (the hint
+/// never changes a board the detector labelled itself); a refusal is
+/// returned beside the unlabelled detection.
+pub fn detect_chessboard_with_hint(
+    image: &GrayImage<'_>,
+    config: &DetectorConfig,
+    hint: &LabellingHint,
+) -> (Detection, Option<HintRefusal>) {
+    let detection = detect_chessboard(image, config);
+    let Some(grid) = &detection.unlabelled else {
+        return (detection, None);
+    };
+    match label_with_hint(grid, config.board, hint) {
+        Ok(corners) => {
+            let found = corners.len() == config.board.corner_count();
+            (
+                Detection {
+                    board: config.board,
+                    found,
+                    partial: !found,
+                    sharpness: grid.sharpness,
+                    corners,
+                    reason: None,
+                    unlabelled: None,
+                },
+                None,
+            )
+        }
+        Err(why) => (detection, Some(why)),
+    }
 }
 
 /// How telling a reason is, to report the best one over pyramid levels.
@@ -376,6 +427,7 @@ fn find_grid(
     plane: &filter::Plane,
     levels: u32,
     config: &DetectorConfig,
+    unlabelled: &mut Option<UnlabelledGrid>,
 ) -> Result<(Vec<(usize, usize, refine::Refined)>, Option<f64>), NotFoundReason> {
     let board = config.board;
     let smooth = plane.gaussian(config.presmooth_sigma);
@@ -466,6 +518,19 @@ fn find_grid(
                 return Ok((labelled, sharpness));
             }
             Err(r) => {
+                // An ambiguous grid is kept (the largest) for a labelling
+                // hint; it changes nothing of the result without one.
+                if r == NotFoundReason::Ambiguous && !refined.is_empty() {
+                    if let Some(mut u) = grid::unlabelled(&grower, &g, board, &refined) {
+                        u.sharpness = sharpness;
+                        if unlabelled
+                            .as_ref()
+                            .is_none_or(|k| u.corners.len() > k.corners.len())
+                        {
+                            *unlabelled = Some(u);
+                        }
+                    }
+                }
                 // Keep the most telling reason; free the cells for other grids
                 // but do not seed from them again.
                 if reason_rank(r) > reason_rank(reason) {
@@ -638,6 +703,7 @@ fn refine_and_check(
         partial,
         sharpness,
         reason: None,
+        unlabelled: None,
     }
 }
 
