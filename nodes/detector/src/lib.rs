@@ -8,6 +8,12 @@
 //! sees exactly the corners the command line sees. [`run`] only moves frames
 //! from the input ports to the step and the results to the output port.
 //!
+//! A partial board the detector cannot label alone (`NotFoundReason::Ambiguous`)
+//! is published as an unlabelled grid (`FLAG_UNLABELLED_GRID`, see
+//! `Corners::unlabelled_grid`): grid-local corners that a reader without
+//! the flag sees as no corners; the session solve labels it from the
+//! robot's pose (`rigcal_detect::label_with_hint`).
+//!
 //! End-of-stream markers are forwarded as `Corners` with the end flag so the
 //! solver knows when a camera's recording ended.
 //!
@@ -143,7 +149,28 @@ impl DetectorStep {
             }
         }
         out.count = out.corners.iter().filter(|c| c.valid != 0).count() as u32;
+        // An ambiguous partial board travels as an unlabelled grid, for the
+        // session solve to label from its pose prior.
+        if let Some(g) = &detection.unlabelled {
+            out.set_unlabelled_grid(&grid_layout(g));
+            out.sharpness = g.sharpness.unwrap_or(0.0) as f32;
+        }
         out
+    }
+}
+
+/// The wire form of an unlabelled grid (see `Corners::unlabelled_grid`).
+pub fn grid_layout(g: &rigcal_detect::UnlabelledGrid) -> GridLayout {
+    let mut corners = vec![None; g.rows * g.cols];
+    for c in &g.corners {
+        corners[c.row * g.cols + c.col] = Some((c.x, c.y));
+    }
+    GridLayout {
+        rows: g.rows as u32,
+        cols: g.cols as u32,
+        dark_even: g.dark_even,
+        sides: g.sides.map(|s| s.code()),
+        corners,
     }
 }
 

@@ -45,6 +45,16 @@ pub const FLAG_END_OF_STREAM: u32 = 1;
 /// and every method that could not run) rather than one camera's result.
 pub const FLAG_SUMMARY: u32 = 2;
 
+/// Set on a [`Corners`] message that carries an *unlabelled grid*: a partial
+/// board the detector grew and verified but could not label alone (see
+/// [`Corners::unlabelled_grid`]). Its corners are then grid-local and marked
+/// `valid = 0`, so a reader that does not know this flag sees no corners at
+/// all and can never take them as labels.
+pub const FLAG_UNLABELLED_GRID: u32 = 4;
+/// With [`FLAG_UNLABELLED_GRID`]: the square whose top-left corner is local
+/// `(r, c)` is dark when `r + c` is even (clear: when it is odd).
+const FLAG_GRID_DARK_EVEN: u32 = 8;
+
 /// What every wire type declares about itself.
 pub trait WireType {
     /// The iceoryx2 type name; includes the version so services of two
@@ -430,6 +440,109 @@ impl Corners {
         self.flags & FLAG_END_OF_STREAM != 0
     }
 
+    /// The unlabelled grid of a message with [`FLAG_UNLABELLED_GRID`], or
+    /// `None` (no flag, or a layout that cannot be one: a corrupt message
+    /// reads as "nothing", never panics).
+    ///
+    /// Layout: `flags` bits 8..16 hold the grid's rows, 16..24 its columns
+    /// (at most the board's rows and columns: the grid is stored
+    /// untransposed), 24..32 the border evidence of its sides (2 bits each,
+    /// top, bottom, left, right: 0 unknown, 1 border, 2 out of image), bit 3
+    /// the square parity; corner slot `r * board_cols + c` holds local
+    /// corner `(r, c)` (finite `x`, `y`; NaN where none), `valid = 0`.
+    pub fn unlabelled_grid(&self) -> Option<GridLayout> {
+        if self.flags & FLAG_UNLABELLED_GRID == 0 {
+            return None;
+        }
+        let rows = (self.flags >> 8) & 0xff;
+        let cols = (self.flags >> 16) & 0xff;
+        if rows == 0 || cols == 0 || rows > self.board_rows || cols > self.board_cols {
+            return None;
+        }
+        let n = (self.board_cols as usize).saturating_mul(self.board_rows as usize);
+        if n > MAX_CORNERS {
+            return None;
+        }
+        let s = (self.flags >> 24) & 0xff;
+        let mut corners = Vec::with_capacity((rows * cols) as usize);
+        for r in 0..rows as usize {
+            for c in 0..cols as usize {
+                let k = &self.corners[r * self.board_cols as usize + c];
+                corners.push((k.x.is_finite() && k.y.is_finite()).then_some((k.x, k.y)));
+            }
+        }
+        Some(GridLayout {
+            rows,
+            cols,
+            dark_even: self.flags & FLAG_GRID_DARK_EVEN != 0,
+            sides: [s & 3, (s >> 2) & 3, (s >> 4) & 3, (s >> 6) & 3].map(|x| x as u8),
+            corners,
+        })
+    }
+
+    /// Puts an unlabelled grid into this message (see
+    /// [`Corners::unlabelled_grid`]): sets the flags, clears `found` and
+    /// `partial`. Returns false (and leaves the message as it was) when the
+    /// grid does not fit the board.
+    pub fn set_unlabelled_grid(&mut self, grid: &GridLayout) -> bool {
+        let n = (self.board_cols as usize).saturating_mul(self.board_rows as usize);
+        if grid.rows == 0
+            || grid.cols == 0
+            || grid.rows > self.board_rows
+            || grid.cols > self.board_cols
+            || grid.rows > 255
+            || grid.cols > 255
+            || n > MAX_CORNERS
+            || grid.corners.len() != (grid.rows * grid.cols) as usize
+        {
+            return false;
+        }
+        let mut count = 0;
+        for (k, slot) in self.corners[..n].iter_mut().enumerate() {
+            let (r, c) = (k / self.board_cols as usize, k % self.board_cols as usize);
+            let p = (r < grid.rows as usize && c < grid.cols as usize)
+                .then(|| grid.corners[r * grid.cols as usize + c])
+                .flatten()
+                .filter(|(x, y)| x.is_finite() && y.is_finite());
+            *slot = match p {
+                Some((x, y)) => {
+                    count += 1;
+                    Corner {
+                        x,
+                        y,
+                        quality: 0.0,
+                        valid: 0,
+                    }
+                }
+                None => Corner {
+                    x: f64::NAN,
+                    y: f64::NAN,
+                    quality: 0.0,
+                    valid: 0,
+                },
+            };
+        }
+        let sides = grid
+            .sides
+            .iter()
+            .enumerate()
+            .fold(0u32, |acc, (i, &c)| acc | (((c & 3) as u32) << (2 * i)));
+        self.flags = (self.flags & (FLAG_END_OF_STREAM | 0b11))
+            | FLAG_UNLABELLED_GRID
+            | if grid.dark_even {
+                FLAG_GRID_DARK_EVEN
+            } else {
+                0
+            }
+            | (grid.rows << 8)
+            | (grid.cols << 16)
+            | (sides << 24);
+        self.found = 0;
+        self.partial = 0;
+        self.count = count;
+        true
+    }
+
     /// The board's corners, `None` where not seen; empty when the board size
     /// is out of range (a corrupt message reads as "nothing", never panics).
     pub fn points(&self) -> Vec<Option<(f64, f64)>> {
@@ -442,6 +555,23 @@ impl Corners {
             .map(|c| (c.valid != 0).then_some((c.x, c.y)))
             .collect()
     }
+}
+
+/// An unlabelled grid as [`Corners`] carries it ([`FLAG_UNLABELLED_GRID`]):
+/// the detector crate's `UnlabelledGrid` without the detector.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridLayout {
+    /// Grid rows (at most the board's rows).
+    pub rows: u32,
+    /// Grid columns (at most the board's columns).
+    pub cols: u32,
+    /// The square whose top-left corner is local `(0, 0)` is dark.
+    pub dark_even: bool,
+    /// Border evidence of the top, bottom, left and right sides: 0 unknown,
+    /// 1 border (the board ends there), 2 out of image.
+    pub sides: [u8; 4],
+    /// `rows * cols` local corners, row-major, `None` where none.
+    pub corners: Vec<Option<(f64, f64)>>,
 }
 
 code_enum!(

@@ -24,6 +24,24 @@ pub struct CameraViews {
     pub views: Vec<ExtrinsicView>,
     /// Frame sequence number of each of `views`.
     pub frame_seq: Vec<u64>,
+    /// Partial boards the detector could not label alone, in stamp order,
+    /// for the solve to label from the pose prior.
+    pub unlabelled: Vec<UnlabelledView>,
+}
+
+/// An unlabelled grid of one frame with the robot context in force at its
+/// stamp.
+#[derive(Debug, Clone)]
+pub struct UnlabelledView {
+    /// The frame's sequence number.
+    pub frame_seq: u64,
+    /// The view's name, as a labelled view of the frame would have it.
+    pub name: String,
+    /// The grid.
+    pub grid: crate::GridRecord,
+    /// Station, waypoint, poses and lift height (its `corners` are empty);
+    /// `None` without them.
+    pub context: Option<ExtrinsicView>,
 }
 
 /// Groups stamped messages into views. See the crate docs.
@@ -155,6 +173,43 @@ impl SessionAssembler {
                         image_size: *image_size,
                         observation: ViewObservation { name, corners },
                         view,
+                        grid: None,
+                    };
+                    match &mut pending {
+                        Some(p) => p.push(taken),
+                        None => taken.commit(&mut out),
+                    }
+                }
+                Event::UnlabelledGrid {
+                    camera,
+                    frame_seq,
+                    image_size,
+                    grid,
+                } => {
+                    let name = format!("{camera}-{frame_seq:04}");
+                    let view = match (station, localization, height_m) {
+                        (Some(station), Some(loc), Some(h)) => Some(ExtrinsicView {
+                            name: name.clone(),
+                            station,
+                            waypoint,
+                            map_from_base: loc,
+                            odom_from_base: odometry,
+                            lift_height_m: h,
+                            corners: Vec::new(),
+                            corner_depth_m: None,
+                        }),
+                        _ => None,
+                    };
+                    let taken = Taken {
+                        camera: camera.clone(),
+                        frame_seq: *frame_seq,
+                        image_size: *image_size,
+                        observation: ViewObservation {
+                            name,
+                            corners: Vec::new(),
+                        },
+                        view,
+                        grid: Some(grid.clone()),
                     };
                     match &mut pending {
                         Some(p) => p.push(taken),
@@ -185,12 +240,23 @@ struct Taken {
     image_size: [u32; 2],
     observation: ViewObservation,
     view: Option<ExtrinsicView>,
+    /// Set for an unlabelled grid (then `observation` has no corners).
+    grid: Option<crate::GridRecord>,
 }
 
 impl Taken {
     fn commit(self, out: &mut Assembled) {
         let entry = out.cameras.entry(self.camera.clone()).or_default();
         entry.image_size = self.image_size;
+        if let Some(grid) = self.grid {
+            entry.unlabelled.push(UnlabelledView {
+                frame_seq: self.frame_seq,
+                name: self.observation.name,
+                grid,
+                context: self.view,
+            });
+            return;
+        }
         entry.all.push((self.frame_seq, self.observation));
         match self.view {
             Some(v) => {

@@ -57,6 +57,18 @@ pub enum Event {
         /// Pixel positions, `cols * rows` entries.
         corners: Vec<Option<[f64; 2]>>,
     },
+    /// A partial board of one camera's frame that the detector grew but
+    /// could not label alone; the solve labels it from the pose prior.
+    UnlabelledGrid {
+        /// The camera (as the topic names it).
+        camera: String,
+        /// The frame's sequence number on its camera's stream.
+        frame_seq: u64,
+        /// `[width, height]` in pixels.
+        image_size: [u32; 2],
+        /// The grid.
+        grid: GridRecord,
+    },
     /// Why a message of the session could not be used (goes into the
     /// result's notes, in stamp order).
     Note {
@@ -117,9 +129,57 @@ impl Event {
             Self::Localization { .. } | Self::Odometry { .. } => 1,
             Self::Lift { .. } => 2,
             Self::Capture => 3,
-            Self::Corners { .. } => 4,
+            Self::Corners { .. } | Self::UnlabelledGrid { .. } => 4,
             Self::CornerDepth { .. } => 5,
             Self::Note { .. } | Self::CaptureRejected => 6,
+        }
+    }
+}
+
+/// An unlabelled grid as the session keeps it (see
+/// `rigcal_detect::UnlabelledGrid`, whose canonical form it is).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridRecord {
+    /// Grid rows (at most the board's rows).
+    pub rows: usize,
+    /// Grid columns (at most the board's columns).
+    pub cols: usize,
+    /// The square whose top-left corner is local `(0, 0)` is dark.
+    pub dark_even: bool,
+    /// Border evidence of the top, bottom, left and right sides: 0 unknown,
+    /// 1 border, 2 out of image.
+    pub sides: [u8; 4],
+    /// `rows * cols` local corners, row-major, `None` where none.
+    pub corners: Vec<Option<[f64; 2]>>,
+}
+
+impl GridRecord {
+    /// The detector's form, for `rigcal_detect::label_with_hint`.
+    pub fn to_detector(&self) -> rigcal_detect::UnlabelledGrid {
+        let corners = self
+            .corners
+            .iter()
+            .enumerate()
+            .filter_map(|(k, p)| {
+                let [x, y] = (*p)?;
+                Some(rigcal_detect::Corner {
+                    row: k / self.cols.max(1),
+                    col: k % self.cols.max(1),
+                    x,
+                    y,
+                    sigma_px: 0.0,
+                    quality: 0.0,
+                })
+            })
+            .collect();
+        rigcal_detect::UnlabelledGrid {
+            rows: self.rows,
+            cols: self.cols,
+            corners,
+            dark_even: self.dark_even,
+            sides: self.sides.map(rigcal_detect::GridSide::from_code),
+            sharpness: None,
         }
     }
 }

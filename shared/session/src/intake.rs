@@ -65,7 +65,14 @@ impl IntakeMessage<'_> {
     /// for robot messages), sequence number and the flags to echo.
     pub fn ack_fields(&self) -> (AckStream, CameraId, u64, u32) {
         match self {
-            Self::Corners(c) => (AckStream::Frame, c.camera_id, c.frame_seq, c.flags),
+            // Only the end-of-stream bit is echoed: the unlabelled-grid
+            // bits of a Corners message describe its payload.
+            Self::Corners(c) => (
+                AckStream::Frame,
+                c.camera_id,
+                c.frame_seq,
+                c.flags & rigcal_messages::FLAG_END_OF_STREAM,
+            ),
             Self::Depth(h, _) => (AckStream::Frame, h.camera_id, h.seq, h.flags),
             Self::Pose(p) => (
                 match p.frame() {
@@ -321,6 +328,29 @@ impl Intake {
                 "{camera} frame {} has a {}x{} board, not {cols}x{rows}",
                 c.frame_seq, c.board_cols, c.board_rows,
             ));
+        }
+        if let Some(g) = c.unlabelled_grid() {
+            let corners: Vec<Option<[f64; 2]>> =
+                g.corners.iter().map(|p| p.map(|(x, y)| [x, y])).collect();
+            let count = corners.iter().flatten().count();
+            if count < self.config.min_corners.max(4) {
+                return Err(format!(
+                    "{camera} frame {}: an unlabelled grid of {count} corners (need {})",
+                    c.frame_seq, self.config.min_corners
+                ));
+            }
+            return Ok(Some(Event::UnlabelledGrid {
+                camera: camera.to_string(),
+                frame_seq: c.frame_seq,
+                image_size: [c.image_width, c.image_height],
+                grid: crate::GridRecord {
+                    rows: g.rows as usize,
+                    cols: g.cols as usize,
+                    dark_even: g.dark_even,
+                    sides: g.sides,
+                    corners,
+                },
+            }));
         }
         let points: Vec<Option<[f64; 2]>> = c
             .points()

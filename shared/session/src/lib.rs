@@ -22,15 +22,16 @@ mod assembler;
 mod config;
 mod depth;
 mod events;
+mod hinted;
 pub mod intake;
 mod solve;
 
-pub use assembler::{Assembled, CameraViews, SessionAssembler};
+pub use assembler::{Assembled, CameraViews, SessionAssembler, UnlabelledView};
 pub use config::{
     pose_config, pose_isometry, NoiseConfig, PoseConfig, RigConfig, Scene, SceneConfig, SceneError,
 };
 pub use depth::{sample_depth16, DepthPairing, MAX_PENDING_CORNERS, MAX_PENDING_DEPTH};
-pub use events::Event;
+pub use events::{Event, GridRecord};
 pub use intake::{Entry, Intake, IntakeConfig, IntakeMessage, Taken};
 pub use solve::{
     solve, BoardPose, BoardSummary, PlanarSummary, SceneSummary, SessionResult, StationSummary,

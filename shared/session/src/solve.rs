@@ -201,11 +201,32 @@ pub fn solve(
     options: &CalibrationOptions,
     reference: Option<&str>,
 ) -> SessionResult {
-    let assembled = assembler.assemble();
+    let mut assembled = assembler.assemble();
     let mut files = BTreeMap::new();
     let mut extrinsics_all = Vec::new();
     let mut skipped = Vec::new();
     let mut notes = assembled.notes.clone();
+    // Partial boards the detector could not label alone: labelled from the
+    // pose prior (the reference camera's mount is what predicts them).
+    if let Some(scene) = scene {
+        let hinted = reference.map(str::to_string).or_else(|| {
+            assembled
+                .cameras
+                .iter()
+                .find(|(_, cv)| !cv.all.is_empty())
+                .map(|(id, _)| id.clone())
+        });
+        for (id, cv) in assembled.cameras.iter_mut() {
+            if Some(id) == hinted.as_ref() {
+                crate::hinted::label_partial_views(id, board, scene, cv, options, &mut notes);
+            } else if !cv.unlabelled.is_empty() {
+                notes.push(format!(
+                    "camera {id}: {} partial view(s) the detector could not label alone were not labelled: the pose prior predicts the reference camera's views only",
+                    cv.unlabelled.len()
+                ));
+            }
+        }
+    }
     let mut failed = BTreeMap::new();
     if scene.is_some() {
         for (camera, n) in &assembled.without_context {
@@ -216,6 +237,10 @@ pub fn solve(
     }
     let mut cameras: BTreeMap<String, Camera> = BTreeMap::new();
     for (id, cv) in &assembled.cameras {
+        if cv.all.is_empty() {
+            // Only unlabelled grids came from it.
+            continue;
+        }
         let views: Vec<ViewObservation> = cv.all.iter().map(|(_, v)| v.clone()).collect();
         match calibrate(board, cv.image_size, &views, options) {
             Ok(cal) => {
