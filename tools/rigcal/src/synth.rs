@@ -191,6 +191,9 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
         spec.base_from_camera = parse_mount(m)?;
     }
     spec.turns_rad = a.turns.iter().map(|t| t.to_radians()).collect();
+    // A robot records every view of its procedure, whatever the board's
+    // share of the image: the detector and the solve decide what is usable.
+    spec.min_corners = 0;
     spec.runs = a.runs;
     spec.depth_noise = Some(a.depth_noise / 100.0);
     spec.noise = NoiseModel {
@@ -201,7 +204,6 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
         odom_yaw_rad: odom_yaw,
         lift_m: a.lift_noise * 1e-3,
     };
-    // Views are kept when the first camera sees enough of the board.
     let session = synth::session(&mut synth::rng(a.seed), &spec, &board);
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
