@@ -90,7 +90,8 @@ fn run(cmd: &mut Command) -> anyhow::Result<()> {
 }
 
 fn num(v: &Value, what: &str) -> anyhow::Result<f64> {
-    v.as_f64().with_context(|| format!("truth.json: {what} is not a number"))
+    v.as_f64()
+        .with_context(|| format!("truth.json: {what} is not a number"))
 }
 
 /// The truth a session's corners are checked against.
@@ -222,7 +223,10 @@ fn seed_result(dir: &Path, board: &Board) -> anyhow::Result<SeedResult> {
             .and_then(|s| s.parse().ok())
             .with_context(|| format!("view name {name} has no frame number"))
     };
-    for v in cal["residuals"].as_array().context("calibration.json: residuals")? {
+    for v in cal["residuals"]
+        .as_array()
+        .context("calibration.json: residuals")?
+    {
         let seq = seq_of(v["view"].as_str().unwrap_or(""))?;
         for c in v["corners"].as_array().into_iter().flatten() {
             let index = c[0].as_u64().context("corner index")? as usize;
