@@ -34,6 +34,18 @@
 //! the image's top-left (the sum of the column and row axes points to +x+y),
 //! which is stable for similar frames.
 //!
+//! # Partial boards from a pose prior
+//!
+//! A grid refused as [`NotFoundReason::Ambiguous`] is kept in
+//! [`Detection::unlabelled`] (grid-local coordinates, the border evidence
+//! of its sides and its square colours, after the same checks a labelled
+//! grid passes). [`label_with_hint`] labels it from predicted corner
+//! positions with an uncertainty ([`LabellingHint`]) when exactly one
+//! labelling the image allows fits the prediction and every other is
+//! clearly rejected, and refuses otherwise ([`HintRefusal`]);
+//! [`detect_chessboard_with_hint`] is both in one call. Without a hint
+//! nothing changes: the fields above are as they were.
+//!
 //! # Algorithm (the key design decision: scale-free X-corners, grown grid)
 //!
 //! 1. Work on a pyramid level: first one where the image is at most 512 px

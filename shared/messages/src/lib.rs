@@ -483,7 +483,7 @@ impl Corners {
     /// Puts an unlabelled grid into this message (see
     /// [`Corners::unlabelled_grid`]): sets the flags, clears `found` and
     /// `partial`. Returns false (and leaves the message as it was) when the
-    /// grid does not fit the board.
+    /// grid does not fit the board. `count` stays 0: no corner is labelled.
     pub fn set_unlabelled_grid(&mut self, grid: &GridLayout) -> bool {
         let n = (self.board_cols as usize).saturating_mul(self.board_rows as usize);
         if grid.rows == 0
@@ -497,7 +497,6 @@ impl Corners {
         {
             return false;
         }
-        let mut count = 0;
         for (k, slot) in self.corners[..n].iter_mut().enumerate() {
             let (r, c) = (k / self.board_cols as usize, k % self.board_cols as usize);
             let p = (r < grid.rows as usize && c < grid.cols as usize)
@@ -505,15 +504,12 @@ impl Corners {
                 .flatten()
                 .filter(|(x, y)| x.is_finite() && y.is_finite());
             *slot = match p {
-                Some((x, y)) => {
-                    count += 1;
-                    Corner {
-                        x,
-                        y,
-                        quality: 0.0,
-                        valid: 0,
-                    }
-                }
+                Some((x, y)) => Corner {
+                    x,
+                    y,
+                    quality: 0.0,
+                    valid: 0,
+                },
                 None => Corner {
                     x: f64::NAN,
                     y: f64::NAN,
@@ -537,9 +533,10 @@ impl Corners {
             | (grid.rows << 8)
             | (grid.cols << 16)
             | (sides << 24);
+        // No corner is valid (labelled): a reader without the flag sees none.
         self.found = 0;
         self.partial = 0;
-        self.count = count;
+        self.count = 0;
         true
     }
 
@@ -924,5 +921,46 @@ mod tests {
             assert_eq!(PixelFormat::from_ros_encoding(f.ros_encoding()), Some(f));
             assert_eq!(PixelFormat::try_from(f.code()), Ok(f));
         }
+    }
+
+    #[test]
+    fn an_unlabelled_grid_round_trips_and_is_invisible_without_the_flag() {
+        let h = FrameHeader::new(
+            3,
+            7,
+            CameraId::new("rgb").unwrap(),
+            1280,
+            720,
+            PixelFormat::Rgb8,
+        );
+        let mut c = Corners::empty(&h, 9, 6);
+        let corners: Vec<Option<(f64, f64)>> = (0..4 * 6)
+            .map(|k| (k != 5).then_some((10.0 + k as f64, 20.0)))
+            .collect();
+        let grid = GridLayout {
+            rows: 4,
+            cols: 6,
+            dark_even: true,
+            sides: [1, 2, 0, 1],
+            corners,
+        };
+        assert!(c.set_unlabelled_grid(&grid));
+        assert_eq!(c.unlabelled_grid(), Some(grid.clone()));
+        // Not one corner is a label; the end-of-stream bit is untouched.
+        assert!(c.points().iter().all(Option::is_none));
+        assert_eq!((c.found, c.partial, c.count), (0, 0, 0));
+        assert!(!c.is_end_of_stream());
+        // A grid that does not fit the board is refused and changes nothing.
+        let mut d = Corners::empty(&h, 9, 6);
+        let big = GridLayout {
+            rows: 7,
+            corners: vec![None; 7 * 6],
+            ..grid
+        };
+        assert!(!d.set_unlabelled_grid(&big));
+        assert_eq!(d.unlabelled_grid(), None);
+        // A corrupt layout reads as no grid.
+        d.flags = FLAG_UNLABELLED_GRID | (9 << 8) | (3 << 16);
+        assert_eq!(d.unlabelled_grid(), None);
     }
 }
