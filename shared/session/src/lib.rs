@@ -10,6 +10,11 @@
 //!   corners per camera) that groups views into stations (a stop of the
 //!   robot) and waypoints, as the extrinsics need them. Time comes only from
 //!   the messages.
+//! * partial views: a board partly out of view comes from the detector as an
+//!   unlabelled grid ([`Event::UnlabelledGrid`]); [`solve`] first labels the
+//!   reference camera's from the session's pose prior (a full view at the
+//!   same waypoint, the se3 mount, the lift and the turn's odometry; the
+//!   `hinted` module) and says in the notes what it labelled and refused.
 //! * [`solve`]: intrinsics per camera (one joint solve over all views),
 //!   camera-to-camera (stereo, jointly with the intrinsics) and
 //!   camera-to-base by the paper's method, SE(3) and fused; every method
