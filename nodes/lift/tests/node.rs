@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rigcal_liftrig::sim::SimRig;
-use rigcal_messages::{Command, CommandKind, LiftMotion, LiftState, WireType};
+use rigcal_messages::{Command, CommandKind, LiftMotion, LiftState};
 use rigcal_pipeline::kinds::lift::LiftParams;
 use rigcal_pipeline::kinds::sim_rig::SimRigParams;
 use rigcal_pipeline::*;
