@@ -2,165 +2,60 @@
 //!
 //! Contract: [`decode_odometry`] and [`decode_pose_with_covariance`] read
 //! `nav_msgs/msg/Odometry` and `geometry_msgs/msg/PoseWithCovarianceStamped`
-//! into rigcal's [`Pose`] (position, quaternion, the 6x6 covariance over
-//! x, y, z, roll, pitch, yaw, which both share with rigcal); [`encode_pose_stamped`]
-//! writes a goal as `geometry_msgs/msg/PoseStamped`; [`encode_tf_message`]
-//! writes `tf2_msgs/msg/TFMessage`; CameraInfo comes from the recording
-//! crate's codec ([`camera_info_cdr`]). Every message starts with the
-//! CDR_LE encapsulation header, as rmw writes it.
+//! into a [`RobotPose`] (position, quaternion, the 6x6 covariance over
+//! x, y, z, roll, pitch, yaw, which both share with rigcal's `Pose`);
+//! [`encode_pose_stamped`] writes a goal as `geometry_msgs/msg/PoseStamped`;
+//! [`encode_tf_message`] writes `tf2_msgs/msg/TFMessage`; CameraInfo comes
+//! from the recording crate's codec ([`camera_info_cdr`]). Every message
+//! starts with the CDR_LE encapsulation header, as rmw writes it.
 //!
-//! Key design decision: the primitive reader and writer are the recording
-//! codec's (`rigcal_recording::cdr`), so the network and the recordings
-//! speak one CDR. `TFMessage` and `PoseWithCovarianceStamped` are written
-//! here, in this small file, because the codec's own versions were not on
-//! this branch yet when it was written.
+//! Key design decision: every encoding here is the recording codec's
+//! (`rigcal_recording::codec`: its Header and pose codec, its TFMessage and
+//! CameraInfo), so the network, rigcal's recordings and bags recorded
+//! elsewhere speak one CDR; this module only names the messages the ROS 2
+//! nodes use.
 
-use rigcal_messages::{Pose, PoseFrame, WireType};
-use rigcal_recording::cdr::{CdrError, CdrReader, CdrWriter};
+use rigcal_recording::cdr::CdrError;
 use rigcal_recording::codec::encode::encode_camera_info;
+use rigcal_recording::codec::pose::{rotation_of_matrix, PoseMessage, PoseSchema};
 use rigcal_recording::{CameraInfo, TransformStamped};
 
-/// A `std_msgs/msg/Header`: stamp and frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Header {
-    /// `stamp`, ns since the Unix epoch (negative stamps read as 0).
-    pub stamp_ns: u64,
-    /// `frame_id`.
-    pub frame_id: String,
-}
+pub use rigcal_recording::codec::pose::Header;
 
-/// A pose read from the robot, before it becomes a rigcal [`Pose`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct RobotPose {
-    /// The message's header.
-    pub header: Header,
-    /// `child_frame_id` (Odometry only; empty otherwise).
-    pub child_frame_id: String,
-    /// Position, metres.
-    pub position: [f64; 3],
-    /// Orientation quaternion (x, y, z, w).
-    pub orientation_xyzw: [f64; 4],
-    /// 6x6 row-major covariance over (x, y, z, roll, pitch, yaw).
-    pub covariance: [f64; 36],
-}
-
-impl RobotPose {
-    /// Whether every number is finite and the quaternion has a length.
-    pub fn is_finite(&self) -> bool {
-        let q2: f64 = self.orientation_xyzw.iter().map(|v| v * v).sum();
-        self.position
-            .iter()
-            .chain(&self.orientation_xyzw)
-            .chain(&self.covariance)
-            .all(|v| v.is_finite())
-            && q2 > 1e-12
-    }
-
-    /// The rigcal [`Pose`] of stream `frame`, sequence `seq`.
-    pub fn to_pose(&self, frame: PoseFrame, seq: u64) -> Pose {
-        Pose {
-            version: Pose::VERSION,
-            frame: frame.code(),
-            seq,
-            stamp_ns: self.header.stamp_ns,
-            position: self.position,
-            orientation_xyzw: self.orientation_xyzw,
-            covariance: self.covariance,
-        }
-    }
-}
-
-fn read_header(r: &mut CdrReader<'_>) -> Result<Header, CdrError> {
-    let sec = r.i32()?;
-    let nsec = r.u32()?;
-    let frame_id = r.string()?;
-    Ok(Header {
-        stamp_ns: (sec.max(0) as u64) * 1_000_000_000 + nsec as u64,
-        frame_id,
-    })
-}
-
-fn write_header(w: &mut CdrWriter, stamp_ns: u64, frame_id: &str) {
-    w.i32((stamp_ns / 1_000_000_000) as i32);
-    w.u32((stamp_ns % 1_000_000_000) as u32);
-    w.string(frame_id);
-}
-
-fn read_f64s<const N: usize>(r: &mut CdrReader<'_>) -> Result<[f64; N], CdrError> {
-    let mut v = [0.0; N];
-    for x in &mut v {
-        *x = r.f64()?;
-    }
-    Ok(v)
-}
-
-/// `geometry_msgs/msg/PoseWithCovariance`: position, quaternion, covariance.
-fn read_pose_with_covariance(
-    r: &mut CdrReader<'_>,
-) -> Result<([f64; 3], [f64; 4], [f64; 36]), CdrError> {
-    Ok((read_f64s::<3>(r)?, read_f64s::<4>(r)?, read_f64s::<36>(r)?))
-}
+/// A pose read from the robot, before it becomes a rigcal `Pose`
+/// ([`RobotPose::to_pose`]); `child_frame_id` is empty but for Odometry.
+pub type RobotPose = PoseMessage;
 
 /// `nav_msgs/msg/Odometry` (the twist is read and discarded).
 pub fn decode_odometry(cdr: &[u8]) -> Result<RobotPose, CdrError> {
-    let mut r = CdrReader::new(cdr)?;
-    let header = read_header(&mut r)?;
-    let child_frame_id = r.string()?;
-    let (position, orientation_xyzw, covariance) = read_pose_with_covariance(&mut r)?;
-    let _twist = read_f64s::<{ 6 + 36 }>(&mut r)?;
-    Ok(RobotPose {
-        header,
-        child_frame_id,
-        position,
-        orientation_xyzw,
-        covariance,
-    })
+    PoseMessage::decode(PoseSchema::Odometry, cdr)
 }
 
 /// `geometry_msgs/msg/PoseWithCovarianceStamped` (AMCL's `/amcl_pose`).
 pub fn decode_pose_with_covariance(cdr: &[u8]) -> Result<RobotPose, CdrError> {
-    let mut r = CdrReader::new(cdr)?;
-    let header = read_header(&mut r)?;
-    let (position, orientation_xyzw, covariance) = read_pose_with_covariance(&mut r)?;
-    Ok(RobotPose {
-        header,
-        child_frame_id: String::new(),
-        position,
-        orientation_xyzw,
-        covariance,
-    })
+    PoseMessage::decode(PoseSchema::PoseWithCovarianceStamped, cdr)
 }
 
 /// `nav_msgs/msg/Odometry` from parts (zero twist and twist covariance):
 /// what a robot publishes, for tests and simulators.
 pub fn encode_odometry(p: &RobotPose) -> Vec<u8> {
-    let mut w = CdrWriter::new();
-    write_header(&mut w, p.header.stamp_ns, &p.header.frame_id);
-    w.string(&p.child_frame_id);
-    for v in p
-        .position
-        .iter()
-        .chain(&p.orientation_xyzw)
-        .chain(&p.covariance)
-    {
-        w.f64(*v);
-    }
-    for _ in 0..(6 + 36) {
-        w.f64(0.0);
-    }
-    w.finish()
+    p.encode(PoseSchema::Odometry)
 }
 
 /// A goal as `geometry_msgs/msg/PoseStamped`: (`x`, `y`) in `frame_id`
 /// (Nav2 wants `map`), heading `yaw` radians about z, z = 0.
 pub fn encode_pose_stamped(stamp_ns: u64, frame_id: &str, x: f64, y: f64, yaw: f64) -> Vec<u8> {
-    let mut w = CdrWriter::new();
-    write_header(&mut w, stamp_ns, frame_id);
     let (s, c) = (yaw * 0.5).sin_cos();
-    for v in [x, y, 0.0, 0.0, 0.0, s, c] {
-        w.f64(v);
+    PoseMessage {
+        header: Header {
+            stamp_ns,
+            frame_id: frame_id.into(),
+        },
+        position: [x, y, 0.0],
+        orientation_xyzw: [0.0, 0.0, s, c],
+        ..PoseMessage::default()
     }
-    w.finish()
+    .encode(PoseSchema::PoseStamped)
 }
 
 /// One `geometry_msgs/msg/TransformStamped`: `parent_from_child`.
@@ -189,47 +84,11 @@ impl Transform {
     }
 }
 
-/// The unit quaternion (x, y, z, w, w >= 0) of a rotation matrix
-/// (Shepperd's method: the largest diagonal term picks the stable branch).
+/// The unit quaternion (x, y, z, w, w >= 0) of the rotation block of a
+/// 4x4 row-major rigid transform (the recording codec's, nalgebra's
+/// closed form).
 pub fn quaternion_of(m: &[[f64; 4]; 4]) -> [f64; 4] {
-    let (r00, r11, r22) = (m[0][0], m[1][1], m[2][2]);
-    let tr = r00 + r11 + r22;
-    let q = if tr > 0.0 {
-        let s = (tr + 1.0).sqrt() * 2.0;
-        [
-            (m[2][1] - m[1][2]) / s,
-            (m[0][2] - m[2][0]) / s,
-            (m[1][0] - m[0][1]) / s,
-            0.25 * s,
-        ]
-    } else if r00 > r11 && r00 > r22 {
-        let s = (1.0 + r00 - r11 - r22).sqrt() * 2.0;
-        [
-            0.25 * s,
-            (m[0][1] + m[1][0]) / s,
-            (m[0][2] + m[2][0]) / s,
-            (m[2][1] - m[1][2]) / s,
-        ]
-    } else if r11 > r22 {
-        let s = (1.0 + r11 - r00 - r22).sqrt() * 2.0;
-        [
-            (m[0][1] + m[1][0]) / s,
-            0.25 * s,
-            (m[1][2] + m[2][1]) / s,
-            (m[0][2] - m[2][0]) / s,
-        ]
-    } else {
-        let s = (1.0 + r22 - r00 - r11).sqrt() * 2.0;
-        [
-            (m[0][2] + m[2][0]) / s,
-            (m[1][2] + m[2][1]) / s,
-            0.25 * s,
-            (m[1][0] - m[0][1]) / s,
-        ]
-    };
-    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let sign = if q[3] < 0.0 { -1.0 } else { 1.0 };
-    q.map(|v| sign * v / n)
+    rotation_of_matrix(m)
 }
 
 /// `tf2_msgs/msg/TFMessage` of `transforms`, all stamped `stamp_ns` (the

@@ -12,6 +12,7 @@ use rigcal_messages::*;
 
 use super::cdr::{CdrError, CdrReader};
 use super::item::{ReplayItem, TransformStamped};
+use super::pose::{Header, PoseMessage, PoseSchema};
 use super::topic::{Topic, DEPTH_CAMERA};
 
 /// Why a message could not be decoded.
@@ -48,13 +49,6 @@ pub enum DecodeError {
     },
 }
 
-fn read_stamp(r: &mut CdrReader<'_>) -> Result<(u64, String), CdrError> {
-    let sec = r.i32()?;
-    let nsec = r.u32()?;
-    let frame = r.string()?;
-    Ok(((sec.max(0) as u64) * 1_000_000_000 + nsec as u64, frame))
-}
-
 fn id(s: &str) -> CameraId {
     CameraId::new(s).unwrap_or_default()
 }
@@ -71,7 +65,10 @@ pub fn decode_tf_message(data: &[u8]) -> Result<Vec<TransformStamped>, DecodeErr
     let n = r.seq_len(MAX_TF_TRANSFORMS)?;
     let mut out = Vec::with_capacity(n);
     for _ in 0..n {
-        let (stamp_ns, parent) = read_stamp(&mut r)?;
+        let Header {
+            stamp_ns,
+            frame_id: parent,
+        } = Header::read(&mut r)?;
         let child = r.string()?;
         let mut v = [0.0f64; 7];
         for x in &mut v {
@@ -102,7 +99,7 @@ pub fn decode(
     let mut r = CdrReader::new(data)?;
     Ok(Some(match *topic {
         Topic::Image { camera } => {
-            let (stamp_ns, _frame_id) = read_stamp(&mut r)?;
+            let stamp_ns = Header::read(&mut r)?.stamp_ns;
             let height = r.u32()?;
             let width = r.u32()?;
             let encoding = r.string()?;
@@ -142,7 +139,7 @@ pub fn decode(
             ReplayItem::Frame { header, pixels }
         }
         Topic::CompressedImage { camera } => {
-            let (stamp_ns, _frame_id) = read_stamp(&mut r)?;
+            let stamp_ns = Header::read(&mut r)?.stamp_ns;
             let format = r.string()?;
             let data = r.bytes()?.to_vec();
             ReplayItem::CompressedFrame {
@@ -154,7 +151,7 @@ pub fn decode(
             }
         }
         Topic::Corners { camera } => {
-            let (stamp_ns, _frame_id) = read_stamp(&mut r)?;
+            let stamp_ns = Header::read(&mut r)?.stamp_ns;
             let frame_seq = r.u64()?;
             let (iw, ih, cols, rows) = (r.u32()?, r.u32()?, r.u32()?, r.u32()?);
             let h = FrameHeader::new(frame_seq, stamp_ns, camera, iw, ih, PixelFormat::Gray8);
@@ -173,39 +170,23 @@ pub fn decode(
             ReplayItem::Corners(Box::new(c))
         }
         Topic::Poses => {
-            let (stamp_ns, frame_id) = read_stamp(&mut r)?;
-            let odometry = schema == "nav_msgs/msg/Odometry";
-            if odometry {
-                let _child = r.string()?;
-            }
-            let mut v = [0.0f64; 7];
-            for x in &mut v {
-                *x = r.f64()?;
-            }
-            let mut covariance = [0.0f64; 36];
-            if odometry {
-                for x in &mut covariance {
-                    *x = r.f64()?;
-                }
-            }
-            let frame = match frame_id.as_str() {
+            // `/rigcal/odom` carries Odometry or PoseStamped (Topic::accepts).
+            let schema = PoseSchema::from_name(schema).unwrap_or(PoseSchema::PoseStamped);
+            let p = PoseMessage::decode(schema, data)?;
+            let frame = match p.header.frame_id.as_str() {
                 "map" => PoseFrame::Map,
                 "odom" => PoseFrame::Odom,
                 "truth" => PoseFrame::Truth,
-                _ => return Err(DecodeError::UnknownPoseFrame { frame_id }),
+                _ => {
+                    return Err(DecodeError::UnknownPoseFrame {
+                        frame_id: p.header.frame_id,
+                    })
+                }
             };
-            ReplayItem::Pose(Pose {
-                version: Pose::VERSION,
-                frame: frame.code(),
-                seq: sequence,
-                stamp_ns,
-                position: [v[0], v[1], v[2]],
-                orientation_xyzw: [v[3], v[4], v[5], v[6]],
-                covariance,
-            })
+            ReplayItem::Pose(p.to_pose(frame, sequence))
         }
         Topic::Lift => {
-            let (stamp_ns, _) = read_stamp(&mut r)?;
+            let stamp_ns = Header::read(&mut r)?.stamp_ns;
             let seq = r.u64()?;
             let height_mm = r.f64()?;
             let motion = r.u8()? as u32;
@@ -224,7 +205,7 @@ pub fn decode(
             })
         }
         Topic::Commands => {
-            let (stamp_ns, _) = read_stamp(&mut r)?;
+            let stamp_ns = Header::read(&mut r)?.stamp_ns;
             let seq = r.u64()?;
             let kind = r.u8()? as u32;
             let lift_height_mm = r.f64()?;
@@ -255,7 +236,7 @@ pub fn decode(
             })
         }
         Topic::Calibration { camera } => {
-            let (stamp_ns, _frame_id) = read_stamp(&mut r)?;
+            let stamp_ns = Header::read(&mut r)?.stamp_ns;
             let seq = r.u64()?;
             let ok = r.bool()? as u32;
             let enc = r.string()?;

@@ -10,6 +10,7 @@ use rigcal_messages::*;
 
 use super::cdr::CdrWriter;
 use super::item::{ros_distortion_model, CameraInfo, ReplayItem, TransformStamped};
+use super::pose::{Header, PoseMessage, PoseSchema};
 use super::schemas::*;
 
 /// One encoded message.
@@ -25,12 +26,6 @@ pub struct Encoded {
     pub stamp_ns: u64,
     /// The CDR_LE message.
     pub cdr: Vec<u8>,
-}
-
-fn stamp(w: &mut CdrWriter, ns: u64, frame_id: &str) {
-    w.i32((ns / 1_000_000_000) as i32);
-    w.u32((ns % 1_000_000_000) as u32);
-    w.string(frame_id);
 }
 
 fn encoded(
@@ -56,7 +51,7 @@ pub fn encode_frame(h: &FrameHeader, pixels: &[u8]) -> Option<Encoded> {
         return None;
     }
     let mut w = CdrWriter::with_capacity(pixels.len() + 64);
-    stamp(&mut w, h.stamp_ns, h.camera_id.as_str());
+    Header::write(&mut w, h.stamp_ns, h.camera_id.as_str());
     w.u32(h.height);
     w.u32(h.width);
     w.string(
@@ -81,7 +76,7 @@ pub fn encode_compressed_frame(
     data: &[u8],
 ) -> Encoded {
     let mut w = CdrWriter::with_capacity(data.len() + 64);
-    stamp(&mut w, stamp_ns, camera.as_str());
+    Header::write(&mut w, stamp_ns, camera.as_str());
     w.string(format);
     w.bytes(data);
     let topic = format!("/rigcal/{camera}/image_raw/compressed");
@@ -95,7 +90,7 @@ pub fn encode_corners(c: &Corners) -> Option<Encoded> {
         return None;
     }
     let mut w = CdrWriter::new();
-    stamp(&mut w, c.stamp_ns, c.camera_id.as_str());
+    Header::write(&mut w, c.stamp_ns, c.camera_id.as_str());
     w.u64(c.frame_seq);
     w.u32(c.image_width);
     w.u32(c.image_height);
@@ -120,33 +115,35 @@ pub fn encode_corners(c: &Corners) -> Option<Encoded> {
 /// A pose as `nav_msgs/msg/Odometry` on `/rigcal/odom` (`frame_id` `map`
 /// or `odom`, child `base_link`, zero twist).
 pub fn encode_pose(p: &Pose) -> Encoded {
-    let mut w = CdrWriter::new();
     let frame = match p.frame() {
         Ok(PoseFrame::Map) => "map",
         Ok(PoseFrame::Odom) => "odom",
         Ok(PoseFrame::Truth) => "truth",
         Err(_) => "unknown",
     };
-    stamp(&mut w, p.stamp_ns, frame);
-    w.string("base_link");
-    for v in p
-        .position
-        .iter()
-        .chain(&p.orientation_xyzw)
-        .chain(&p.covariance)
-    {
-        w.f64(*v);
+    let m = PoseMessage {
+        header: Header {
+            stamp_ns: p.stamp_ns,
+            frame_id: frame.into(),
+        },
+        child_frame_id: "base_link".into(),
+        position: p.position,
+        orientation_xyzw: p.orientation_xyzw,
+        covariance: p.covariance,
+    };
+    Encoded {
+        topic: "/rigcal/odom".into(),
+        schema: &ODOMETRY,
+        sequence: p.seq,
+        stamp_ns: p.stamp_ns,
+        cdr: m.encode(PoseSchema::Odometry),
     }
-    for _ in 0..(6 + 36) {
-        w.f64(0.0);
-    }
-    encoded("/rigcal/odom".into(), &ODOMETRY, p.seq, p.stamp_ns, w)
 }
 
 /// A lift state as `rigcal_msgs/msg/LiftState` on `/rigcal/lift/state`.
 pub fn encode_lift(l: &LiftState) -> Encoded {
     let mut w = CdrWriter::new();
-    stamp(&mut w, l.stamp_ns, "lift");
+    Header::write(&mut w, l.stamp_ns, "lift");
     w.u64(l.seq);
     w.f64(l.height_mm);
     w.u8(l.motion as u8);
@@ -163,7 +160,7 @@ pub fn encode_lift(l: &LiftState) -> Encoded {
 /// A command as `rigcal_msgs/msg/Command` on `/rigcal/commands`.
 pub fn encode_command(c: &Command) -> Encoded {
     let mut w = CdrWriter::new();
-    stamp(&mut w, c.stamp_ns, "");
+    Header::write(&mut w, c.stamp_ns, "");
     w.u64(c.seq);
     w.u8(c.kind as u8);
     w.f64(c.lift_height_mm);
@@ -192,7 +189,7 @@ pub fn encode_result(h: &ResultHeader, document: &[u8]) -> Option<Encoded> {
         return None;
     }
     let mut w = CdrWriter::new();
-    stamp(&mut w, h.stamp_ns, h.camera_id.as_str());
+    Header::write(&mut w, h.stamp_ns, h.camera_id.as_str());
     w.u64(h.seq);
     w.bool(h.ok != 0);
     w.string(
@@ -219,7 +216,7 @@ pub fn encode_result(h: &ResultHeader, document: &[u8]) -> Option<Encoded> {
 /// [K | 0] (a monocular camera).
 pub fn encode_camera_info(info: &CameraInfo) -> Encoded {
     let mut w = CdrWriter::new();
-    stamp(&mut w, info.stamp_ns, &info.camera);
+    Header::write(&mut w, info.stamp_ns, &info.camera);
     w.u32(info.image_size[1]);
     w.u32(info.image_size[0]);
     w.string(ros_distortion_model(&info.model));
@@ -259,7 +256,7 @@ pub fn encode_tf_message(transforms: &[TransformStamped]) -> Vec<u8> {
     let mut w = CdrWriter::with_capacity(16 + transforms.len() * 128);
     w.seq_len(transforms.len());
     for t in transforms {
-        stamp(&mut w, t.stamp_ns, &t.parent);
+        Header::write(&mut w, t.stamp_ns, &t.parent);
         w.string(&t.child);
         for v in t.translation.iter().chain(&t.rotation_xyzw) {
             w.f64(*v);

@@ -52,15 +52,14 @@ use rigcal_messages::*;
 use super::cdr::{CdrError, CdrReader};
 use super::decode::DecodeError;
 use super::item::{ReplayItem, TransformStamped};
-use super::schemas::{COMPRESSED_IMAGE, IMAGE, ODOMETRY};
-use super::topic::{DEPTH_CAMERA, POSE_STAMPED_SCHEMA_NAME};
+use super::pose::{isometry, parts, Header, PoseMessage, PoseSchema};
+use super::schemas::{COMPRESSED_IMAGE, IMAGE};
+use super::topic::DEPTH_CAMERA;
+
+pub use super::pose::POSE_WITH_COVARIANCE_STAMPED_SCHEMA_NAME;
 
 /// The topic `/tf` (`tf2_msgs/msg/TFMessage`).
 pub const TF_TOPIC: &str = "/tf";
-
-/// AMCL's pose type.
-pub const POSE_WITH_COVARIANCE_STAMPED_SCHEMA_NAME: &str =
-    "geometry_msgs/msg/PoseWithCovarianceStamped";
 
 /// The default base frame of `/tf` poses.
 pub const DEFAULT_BASE_FRAME: &str = "base_link";
@@ -210,11 +209,7 @@ fn is_camera_id(s: &str) -> bool {
 pub fn accepts(stream: MappedStream, schema: &str) -> bool {
     match stream {
         MappedStream::Camera(_) => schema == IMAGE.name || schema == COMPRESSED_IMAGE.name,
-        MappedStream::Poses(_) => {
-            schema == ODOMETRY.name
-                || schema == POSE_WITH_COVARIANCE_STAMPED_SCHEMA_NAME
-                || schema == POSE_STAMPED_SCHEMA_NAME
-        }
+        MappedStream::Poses(_) => PoseSchema::from_name(schema).is_some(),
     }
 }
 
@@ -226,13 +221,6 @@ pub fn expected_schemas(stream: MappedStream) -> &'static str {
     }
 }
 
-fn read_stamp(r: &mut CdrReader<'_>) -> Result<u64, CdrError> {
-    let sec = r.i32()?;
-    let nsec = r.u32()?;
-    let _frame_id = r.string()?;
-    Ok((sec.max(0) as u64) * 1_000_000_000 + nsec as u64)
-}
-
 /// Decodes one message of a mapped topic (its schema checked with
 /// [`accepts`]) as frame or pose number `sequence` of its stream.
 pub fn decode_mapped(
@@ -241,77 +229,38 @@ pub fn decode_mapped(
     sequence: u64,
     data: &[u8],
 ) -> Result<ReplayItem, DecodeError> {
-    let mut r = CdrReader::new(data)?;
-    match stream {
-        MappedStream::Camera(camera) if schema == COMPRESSED_IMAGE.name => {
-            let stamp_ns = read_stamp(&mut r)?;
-            let format = r.string()?;
-            let data = r.bytes()?.to_vec();
-            Ok(ReplayItem::CompressedFrame {
-                camera,
-                seq: sequence,
-                stamp_ns,
-                format,
-                data,
-            })
-        }
-        MappedStream::Camera(camera) => {
-            let stamp_ns = read_stamp(&mut r)?;
-            let height = r.u32()?;
-            let width = r.u32()?;
-            let encoding = r.string()?;
-            let big_endian = r.u8()? != 0;
-            let step = r.u32()?;
-            let data = r.bytes()?;
-            let (header, pixels) = image_frame(
-                camera, sequence, stamp_ns, width, height, &encoding, big_endian, step, data,
-            )?;
-            Ok(ReplayItem::Frame { header, pixels })
-        }
+    let camera = match stream {
         MappedStream::Poses(frame) => {
-            let stamp_ns = read_stamp(&mut r)?;
-            if schema == ODOMETRY.name {
-                let _child = r.string()?;
-            }
-            let mut v = [0.0f64; 7];
-            for x in &mut v {
-                *x = r.f64()?;
-            }
-            let mut covariance = [0.0f64; 36];
-            if schema != POSE_STAMPED_SCHEMA_NAME {
-                for x in &mut covariance {
-                    *x = r.f64()?;
-                }
-            }
-            Ok(ReplayItem::Pose(pose(
-                frame,
-                sequence,
-                stamp_ns,
-                [v[0], v[1], v[2]],
-                [v[3], v[4], v[5], v[6]],
-                covariance,
-            )))
+            // The map, not the message's frame_id, names the stream.
+            let schema = PoseSchema::from_name(schema).unwrap_or(PoseSchema::PoseStamped);
+            let p = PoseMessage::decode(schema, data)?;
+            return Ok(ReplayItem::Pose(p.to_pose(frame, sequence)));
         }
+        MappedStream::Camera(camera) => camera,
+    };
+    let mut r = CdrReader::new(data)?;
+    let stamp_ns = Header::read(&mut r)?.stamp_ns;
+    if schema == COMPRESSED_IMAGE.name {
+        let format = r.string()?;
+        let data = r.bytes()?.to_vec();
+        return Ok(ReplayItem::CompressedFrame {
+            camera,
+            seq: sequence,
+            stamp_ns,
+            format,
+            data,
+        });
     }
-}
-
-fn pose(
-    frame: PoseFrame,
-    seq: u64,
-    stamp_ns: u64,
-    position: [f64; 3],
-    orientation_xyzw: [f64; 4],
-    covariance: [f64; 36],
-) -> Pose {
-    Pose {
-        version: Pose::VERSION,
-        frame: frame.code(),
-        seq,
-        stamp_ns,
-        position,
-        orientation_xyzw,
-        covariance,
-    }
+    let height = r.u32()?;
+    let width = r.u32()?;
+    let encoding = r.string()?;
+    let big_endian = r.u8()? != 0;
+    let step = r.u32()?;
+    let data = r.bytes()?;
+    let (header, pixels) = image_frame(
+        camera, sequence, stamp_ns, width, height, &encoding, big_endian, step, data,
+    )?;
+    Ok(ReplayItem::Frame { header, pixels })
 }
 
 /// A `sensor_msgs/msg/Image` as a frame the detector reads (see the module
@@ -389,46 +338,10 @@ fn image_frame(
     ))
 }
 
-/// Rotates `v` by the unit quaternion `q` (x, y, z, w).
-fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    let [x, y, z, w] = q;
-    // t = 2 q_vec x v; v' = v + w t + q_vec x t
-    let t = [
-        2.0 * (y * v[2] - z * v[1]),
-        2.0 * (z * v[0] - x * v[2]),
-        2.0 * (x * v[1] - y * v[0]),
-    ];
-    [
-        v[0] + w * t[0] + (y * t[2] - z * t[1]),
-        v[1] + w * t[1] + (z * t[0] - x * t[2]),
-        v[2] + w * t[2] + (x * t[1] - y * t[0]),
-    ]
-}
-
-/// The Hamilton product `a * b` of quaternions (x, y, z, w).
-fn multiply(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
-    let [ax, ay, az, aw] = a;
-    let [bx, by, bz, bw] = b;
-    [
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ]
-}
-
 /// `a_from_c = a_from_b * b_from_c` of rigid transforms (translation,
 /// rotation x, y, z, w).
 fn compose(a_from_b: ([f64; 3], [f64; 4]), b_from_c: ([f64; 3], [f64; 4])) -> ([f64; 3], [f64; 4]) {
-    let r = rotate(a_from_b.1, b_from_c.0);
-    (
-        [
-            a_from_b.0[0] + r[0],
-            a_from_b.0[1] + r[1],
-            a_from_b.0[2] + r[2],
-        ],
-        multiply(a_from_b.1, b_from_c.1),
-    )
+    parts(&(isometry(a_from_b.0, a_from_b.1) * isometry(b_from_c.0, b_from_c.1)))
 }
 
 /// Base poses from `/tf` messages, for the pose streams a [`TopicMap`]
@@ -459,7 +372,16 @@ impl TfPoses {
         let n = &mut self.next_seq[(frame == PoseFrame::Map) as usize];
         let seq = *n;
         *n += 1;
-        pose(frame, seq, stamp_ns, t.0, t.1, [0.0; 36])
+        PoseMessage {
+            header: Header {
+                stamp_ns,
+                frame_id: String::new(),
+            },
+            position: t.0,
+            orientation_xyzw: t.1,
+            ..PoseMessage::default()
+        }
+        .to_pose(frame, seq)
     }
 
     /// The poses one `TFMessage`'s transforms give, in message order.

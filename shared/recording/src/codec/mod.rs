@@ -27,6 +27,7 @@ pub mod decode;
 pub mod encode;
 pub mod foreign;
 mod item;
+pub mod pose;
 pub mod schemas;
 mod topic;
 
