@@ -352,8 +352,8 @@ pub fn run(rt: Runtime) -> Result<(), OdometryError> {
                 }
                 if !(c.x.is_finite() && c.y.is_finite() && c.yaw.is_finite()) {
                     eprintln!(
-                        "odometry: goal {} is not finite: not sent to {}",
-                        c.seq, p.goal_topic
+                        "odometry: goal {} (waypoint {}) is not finite (x {}, y {}, yaw {}): not sent to {}",
+                        c.seq, c.waypoint, c.x, c.y, c.yaw, p.goal_topic
                     );
                     continue;
                 }
