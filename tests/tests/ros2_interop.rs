@@ -510,3 +510,210 @@ fn detector_to_solver_over_zenoh_gives_the_same_result() {
         println!("cross-host edge over loopback: {l}");
     }
 }
+
+/// The transform `tf` (as the peer decoded it) is `entry`'s matrix: the
+/// translation to the bit, the quaternion's rotation matrix to 1e-12.
+fn check_transform(tf: &serde_json::Value, entry: &serde_json::Value, what: &str) {
+    let m = &entry["matrix"];
+    let at = |i: usize, j: usize| m[i][j].as_f64().unwrap();
+    for i in 0..3 {
+        let have = tf["t"][i].as_f64().unwrap();
+        assert!(
+            (at(i, 3) - have).abs() < 1e-15,
+            "{what}: translation {i}: {have} vs {}",
+            at(i, 3)
+        );
+    }
+    let q: Vec<f64> = (0..4).map(|i| tf["q"][i].as_f64().unwrap()).collect();
+    let (x, y, z, w) = (q[0], q[1], q[2], q[3]);
+    assert!(
+        ((x * x + y * y + z * z + w * w) - 1.0).abs() < 1e-12,
+        "{what}: {q:?} is not a unit quaternion"
+    );
+    let r = [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ];
+    for (i, row) in r.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            assert!(
+                (v - at(i, j)).abs() < 1e-12,
+                "{what}: rotation ({i}, {j}): {v} vs {}",
+                at(i, j)
+            );
+        }
+    }
+}
+
+/// `/tf_static` as the peer decoded it holds base_link -> camera_rgb and
+/// camera_rgb -> camera_ir_left, each once, with the values of the first
+/// entry of that pair in the child camera's calibration.json (the one the
+/// publisher takes), which summary.json lists too; no frame is left named
+/// rigcal's `base`.
+fn check_session_transforms(got: &serde_json::Value, out: &Path, what: &str) {
+    let tf = got["tf_static"].as_array().unwrap();
+    check_attachment(&got["tf_static_attachment"], &format!("{what}: /tf_static"));
+    let summary = json(&out.join("summary.json"));
+    for (parent, file_parent, child, cam) in [
+        ("base_link", "base", "camera_rgb", "rgb"),
+        ("camera_rgb", "camera_rgb", "camera_ir_left", "ir_left"),
+    ] {
+        let file = json(&out.join(cam).join("calibration.json"));
+        let entry = file["extrinsics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["parent"] == file_parent && e["child"] == child)
+            .unwrap_or_else(|| {
+                panic!("{what}: no {file_parent} -> {child} in {cam}/calibration.json")
+            });
+        assert!(
+            summary["extrinsics"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|e| e["parent"] == file_parent
+                    && e["child"] == child
+                    && e["matrix"] == entry["matrix"]),
+            "{what}: summary.json lacks {cam}'s {file_parent} -> {child}"
+        );
+        let mine: Vec<&serde_json::Value> = tf
+            .iter()
+            .filter(|t| t["parent"] == parent && t["child"] == child)
+            .collect();
+        assert_eq!(mine.len(), 1, "{what}: {parent} -> {child} once: {tf:?}");
+        check_transform(
+            mine[0],
+            entry,
+            &format!("{what}: {parent} -> {child} ({})", entry["method"]),
+        );
+        println!(
+            "{what}: /tf_static {parent} -> {child} = {cam}/calibration.json's {} entry",
+            entry["method"]
+        );
+        check_attachment(
+            &got["camera_info"][cam]["attachment"],
+            &format!("{what}: {cam} CameraInfo"),
+        );
+        assert_eq!(got["camera_info"][cam]["frame_id"], child, "{what}");
+    }
+    assert!(
+        tf.iter()
+            .all(|t| t["parent"] != "base" && t["child"] != "base"),
+        "{what}: rigcal's `base` frame went out unrenamed: {tf:?}"
+    );
+}
+
+#[test]
+fn a_session_result_puts_base_to_camera_and_camera_to_camera_on_tf_static() {
+    let Some(py) = test_python("session_tf_static") else {
+        return;
+    };
+    let sb = Sandbox::new("ros2tf");
+    let dir = sb.path("session");
+    let o = sb.run(
+        &[
+            "synth",
+            "session",
+            "--out",
+            dir.to_str().unwrap(),
+            "--seed",
+            "21",
+            "--cameras",
+            "rgb,ir_left",
+        ],
+        T,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let port = free_port();
+    let got_live = sb.path("live.json");
+    let mut tool = peer(
+        &py,
+        "ros2_results_peer.py",
+        &[
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+            got_live.to_str().unwrap(),
+            "rgb",
+            "ir_left",
+        ],
+    );
+    assert!(first_line(&mut tool).contains("ready"));
+    // The session's own pipeline plus a ros2-publisher on the solver's
+    // results, beside it so its relative paths resolve as before.
+    let own = String::from_utf8(read(&dir.join("pipeline.toml"))).unwrap();
+    let result = "outputs.result = { type = \"CalibrationResult\", max_bytes = 1048576, queue_depth = 8, subscribers = 2, history = 8 }";
+    assert!(own.contains(result), "{own}");
+    let text = own.replace(
+        result,
+        &result.replace("subscribers = 2", "subscribers = 3"),
+    ) + &format!(
+        r#"
+[nodes.ros2]
+kind = "ros2-publisher"
+params = {{ zenoh = {{ connect = ["tcp/127.0.0.1:{port}"] }} }}
+inputs = {{ result = "solver/result" }}
+"#
+    );
+    let pipeline = dir.join("pipeline-ros2.toml");
+    std::fs::write(&pipeline, text).unwrap();
+    let out = sb.path("out");
+    let run = sb.run_pipeline(&pipeline, &out, T);
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert!(
+        wait_bounded(tool, T).status.success(),
+        "the Python subscriber got nothing: {}",
+        stderr(&run)
+    );
+    check_session_transforms(&json(&got_live), &out, "ros2-publisher node");
+
+    // `rigcal publish` on the finished session result, a late subscriber.
+    let port2 = free_port();
+    let mut publish = sb
+        .rigcal(&[
+            "publish",
+            out.to_str().unwrap(),
+            "--listen",
+            &format!("tcp/127.0.0.1:{port2}"),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let said = first_line(&mut publish);
+    assert!(said.contains("Ctrl-C to stop"), "{said}");
+    let got_late = sb.path("late.json");
+    let late = peer(
+        &py,
+        "ros2_results_peer.py",
+        &[
+            "--connect",
+            &format!("tcp/127.0.0.1:{port2}"),
+            got_late.to_str().unwrap(),
+            "rgb",
+            "ir_left",
+        ],
+    );
+    assert!(
+        wait_bounded(late, T).status.success(),
+        "the late subscriber got nothing"
+    );
+    check_session_transforms(&json(&got_late), &out, "rigcal publish, late subscriber");
+    kill(publish.id(), libc::SIGINT);
+    let o = wait_bounded(publish, T);
+    assert!(o.status.success(), "{}", stderr(&o));
+    println!("session: base_link -> camera_rgb and camera_rgb -> camera_ir_left on /tf_static, live and latched");
+}
