@@ -9,6 +9,12 @@
 //!   the test's subscriber decodes the CDR by hand from the message
 //!   definition and compares. Non-finite goals are refused, reported by
 //!   name and never published.
+//! * `bridge_rx_*`: the `rigcal-zenoh-rx` binary, this test its zenoh tx
+//!   side and its iceoryx2 consumer: a sample of the wrong size, one
+//!   without the time attachment and one of another type are each reported
+//!   naming the edge's key and dropped; the tx side vanishing (its session
+//!   closed) is reported; the good messages before and after cross
+//!   unchanged, and the bridge keeps going until it is stopped.
 
 use std::io::Read;
 use std::net::TcpListener;
@@ -16,8 +22,9 @@ use std::path::Path;
 use std::process::{Child, Command as Process, Stdio};
 use std::time::{Duration, Instant};
 
-use rigcal_messages::{Command, CommandKind, WireType};
+use rigcal_messages::{Command, CommandKind, Pose, WireType};
 use rigcal_pipeline::kinds::odometry::OdometryParams;
+use rigcal_pipeline::kinds::zenoh_bridge::ZenohRxParams;
 use rigcal_pipeline::kinds::zenoh_session::ZenohSessionParams;
 use rigcal_pipeline::*;
 use rigcal_runtime::Runtime;
@@ -365,6 +372,196 @@ fn goal_commands_over_iceoryx2_reach_goal_pose_and_non_finite_ones_are_refused()
     }
     assert!(!err.contains("panicked"), "{err}");
     drop(commands);
+    drop(rt);
+    rigcal_runtime::remove_run_resources(&Iceoryx2Isolation {
+        prefix: sb.prefix.clone(),
+        root: sb.iox_root(),
+    });
+}
+
+/// A zenoh peer connecting to `127.0.0.1:port` only, scouting off.
+fn zenoh_connecting(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", r#""peer""#.to_string()),
+        ("connect/endpoints", format!(r#"["tcp/127.0.0.1:{port}"]"#)),
+        ("scouting/multicast/enabled", "false".into()),
+        ("scouting/gossip/enabled", "false".into()),
+    ] {
+        c.insert_json5(k, &v).unwrap();
+    }
+    zenoh::open(c).wait().unwrap()
+}
+
+fn pose(seq: u64, x: f64) -> Pose {
+    Pose {
+        version: Pose::VERSION,
+        frame: 2,
+        seq,
+        stamp_ns: 1_000 + seq,
+        position: [x, -x, 0.5],
+        orientation_xyzw: [0.0, 0.0, 0.6, 0.8],
+        covariance: [1e-4; 36],
+    }
+}
+
+/// A pose's bytes, as the tx side puts them.
+fn pose_bytes(p: &Pose) -> Vec<u8> {
+    // SAFETY: Pose is repr(C) plain data without padding (u32, u32, then
+    // u64s and f64s), so all its bytes are initialized.
+    unsafe {
+        std::slice::from_raw_parts((p as *const Pose).cast::<u8>(), std::mem::size_of::<Pose>())
+    }
+    .to_vec()
+}
+
+fn now_ns() -> [u8; 8] {
+    (std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i64)
+        .to_le_bytes()
+}
+
+/// The tx side of an edge: its liveliness token and a publisher that the
+/// rx side matched (bounded wait).
+fn tx_side(
+    s: &zenoh::Session,
+    key: &str,
+) -> (
+    zenoh::liveliness::LivelinessToken,
+    zenoh::pubsub::Publisher<'static>,
+) {
+    let token = s
+        .liveliness()
+        .declare_token(format!("{key}/tx"))
+        .wait()
+        .unwrap();
+    let publisher = s
+        .declare_publisher(format!("{key}/{}", Pose::TYPE_NAME))
+        .wait()
+        .unwrap();
+    assert!(
+        wait_until(T, || publisher
+            .matching_status()
+            .wait()
+            .is_ok_and(|m| m.matching())),
+        "the rx side never subscribed"
+    );
+    (token, publisher)
+}
+
+#[test]
+fn bridge_rx_reports_bad_samples_and_a_vanished_tx_side_and_keeps_going() {
+    let sb = Sandbox::new("zrx");
+    let zport = free_port();
+    let key = "rigcal/edge/test";
+    let rx = node(
+        &sb,
+        "rx",
+        NodeParams::ZenohRx(ZenohRxParams {
+            key: key.into(),
+            zenoh: ZenohSessionParams {
+                listen: vec![format!("tcp/127.0.0.1:{zport}")],
+                ..Default::default()
+            },
+        }),
+        vec![],
+        vec![port("poses", "rx/poses", PortType::Pose)],
+    );
+    // This test is the edge's consumer (the solver, say).
+    let rt = Runtime::open(node(
+        &sb,
+        "solver",
+        NodeParams::Recorder(Default::default()),
+        vec![port("poses", "rx/poses", PortType::Pose)],
+        vec![],
+    ))
+    .unwrap();
+    let poses = rt.input::<Pose>("poses").unwrap();
+    std::fs::create_dir_all(sb.path("run")).unwrap();
+    let started = start("rigcal-zenoh-rx", &rx, &sb.path("run"));
+    let mut got = Vec::new();
+    let mut receive = |n: usize| {
+        let end = Instant::now() + T;
+        while got.len() < n && Instant::now() < end {
+            while let Some(p) = poses.receive().unwrap() {
+                got.push(p);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+
+    let zs = zenoh_connecting(zport);
+    let (token, publisher) = tx_side(&zs, key);
+    let good = [pose(1, 0.25), pose(2, -1.5), pose(3, 7.0)];
+    let t = now_ns();
+    publisher
+        .put(pose_bytes(&good[0]))
+        .attachment(t.to_vec())
+        .wait()
+        .unwrap();
+    // Wrong size, no attachment, another type: each dropped, reported.
+    publisher
+        .put(vec![7u8; 10])
+        .attachment(t.to_vec())
+        .wait()
+        .unwrap();
+    publisher.put(pose_bytes(&good[1])).wait().unwrap();
+    zs.put(format!("{key}/rigcal/Pose/v0"), pose_bytes(&good[1]))
+        .attachment(t.to_vec())
+        .wait()
+        .unwrap();
+    publisher
+        .put(pose_bytes(&good[1]))
+        .attachment(now_ns().to_vec())
+        .wait()
+        .unwrap();
+    receive(2);
+    // The tx side vanishes (its session, and with it its token, gone) and
+    // comes back on a new session: the rx side, still running, bridges on.
+    drop(publisher);
+    drop(token);
+    zs.close().wait().unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let zs = zenoh_connecting(zport);
+    let (_token, publisher) = tx_side(&zs, key);
+    publisher
+        .put(pose_bytes(&good[2]))
+        .attachment(now_ns().to_vec())
+        .wait()
+        .unwrap();
+    receive(3);
+    std::thread::sleep(Duration::from_millis(300));
+    while let Some(p) = poses.receive().unwrap() {
+        got.push(p);
+    }
+    let (ok, _out, err) = started.stop();
+    println!("{err}");
+    assert!(ok, "the rx side failed:\n{err}");
+    assert_eq!(
+        got, good,
+        "exactly the good poses, unchanged, in order:\n{err}"
+    );
+    let full = format!("{key}/{}", Pose::TYPE_NAME);
+    let size = std::mem::size_of::<Pose>();
+    for report in [
+        format!("zenoh-rx: {full}: 10 bytes, not the {size} of rigcal/Pose/v1: dropped"),
+        format!("zenoh-rx: a message on {full} without the bridge's 8-byte time attachment: dropped"),
+        format!("zenoh-rx: a message on {key}/rigcal/Pose/v0, not {full} (another message type or rigcal build on the other side): dropped"),
+        format!("zenoh-rx: {full}: the tx side is gone"),
+        format!("zenoh-rx: {full}: 3 messages bridged; added latency"),
+    ] {
+        assert!(err.contains(&report), "no {report:?} in:\n{err}");
+    }
+    assert_eq!(
+        err.matches("the tx side is there").count(),
+        2,
+        "there, gone, there again:\n{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    zs.close().wait().unwrap();
+    drop(poses);
     drop(rt);
     rigcal_runtime::remove_run_resources(&Iceoryx2Isolation {
         prefix: sb.prefix.clone(),
