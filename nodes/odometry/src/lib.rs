@@ -26,27 +26,11 @@ use rigcal_pipeline::NodeParams;
 use rigcal_ros2::messages::{self, RobotPose};
 use rigcal_ros2::names::Qos;
 use rigcal_ros2::node::{GraphEvent, PublisherWatch};
-use rigcal_ros2::{Received, Ros2Error, Ros2Node, Ros2Subscriber, TypeHashes};
+use rigcal_ros2::{Received, Ros2Node, Ros2Subscriber, TypeHashes, ZenohNodeError};
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
 
-/// Why the odometry node stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum OdometryError {
-    /// The runtime.
-    #[error(transparent)]
-    Runtime(#[from] RuntimeError),
-    /// zenoh or a ROS 2 name.
-    #[error(transparent)]
-    Ros2(#[from] Ros2Error),
-    /// A bad type hash override.
-    #[error(transparent)]
-    TypeHash(#[from] rigcal_ros2::type_hashes::TypeHashError),
-    /// The config is not an odometry node's.
-    #[error("node `{0}` is not an odometry node")]
-    NotOdometry(String),
-}
-
-impl rigcal_runtime::NodeError for OdometryError {}
+/// Why the odometry node stopped (the error of every zenoh-speaking node).
+pub type OdometryError = ZenohNodeError;
 
 /// What is wrong with a pose, if anything.
 #[derive(Debug, Clone, PartialEq)]
@@ -285,7 +269,10 @@ impl Stream<'_> {
 /// Runs the node until it is asked to stop.
 pub fn run(rt: Runtime) -> Result<(), OdometryError> {
     let NodeParams::Odometry(p) = &rt.config().params else {
-        return Err(OdometryError::NotOdometry(rt.node_id().to_string()));
+        return Err(ZenohNodeError::config(
+            rt.node_id(),
+            "is not an odometry node",
+        ));
     };
     let p = p.clone();
     let hashes = TypeHashes::with_overrides(&p.type_hashes)?;

@@ -17,33 +17,18 @@ use std::time::Duration;
 use rigcal_messages::{ResultHeader, FLAG_SUMMARY};
 use rigcal_pipeline::{NodeParams, PortType};
 use rigcal_ros2::results::{self, ResultMessages, ResultPublisher};
-use rigcal_ros2::{Ros2Error, Ros2Node, TypeHashes};
-use rigcal_runtime::{Runtime, RuntimeError, Wake};
+use rigcal_ros2::{Ros2Node, TypeHashes, ZenohNodeError};
+use rigcal_runtime::{Runtime, Wake};
 
-/// Why the node stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum Ros2PublisherError {
-    /// The runtime.
-    #[error(transparent)]
-    Runtime(#[from] RuntimeError),
-    /// zenoh or a ROS 2 name.
-    #[error(transparent)]
-    Ros2(#[from] Ros2Error),
-    /// A bad type hash override.
-    #[error(transparent)]
-    TypeHash(#[from] rigcal_ros2::type_hashes::TypeHashError),
-    /// The config is not a ros2-publisher's.
-    #[error("node `{0}` is not a ros2-publisher node")]
-    NotRos2Publisher(String),
-}
-
-impl rigcal_runtime::NodeError for Ros2PublisherError {}
+/// Why the node stopped (the error of every zenoh-speaking node).
+pub type Ros2PublisherError = ZenohNodeError;
 
 /// Runs the node until it is asked to stop.
 pub fn run(rt: Runtime) -> Result<(), Ros2PublisherError> {
     let NodeParams::Ros2Publisher(p) = &rt.config().params else {
-        return Err(Ros2PublisherError::NotRos2Publisher(
-            rt.node_id().to_string(),
+        return Err(ZenohNodeError::config(
+            rt.node_id(),
+            "is not a ros2-publisher node",
         ));
     };
     let p = p.clone();

@@ -28,46 +28,22 @@ use rigcal_messages::{
 };
 use rigcal_pipeline::{NodeParams, PortType};
 use rigcal_ros2::session::open_session;
+use rigcal_ros2::{Ros2Error, ZenohNodeError};
 use rigcal_runtime::{PortMessage, Runtime, RuntimeError, Wake};
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
-/// Why a bridge stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum BridgeError {
-    /// The runtime.
-    #[error(transparent)]
-    Runtime(#[from] RuntimeError),
-    /// The zenoh session.
-    #[error(transparent)]
-    Session(#[from] rigcal_ros2::session::SessionError),
-    /// zenoh refused a declaration.
-    #[error("zenoh: {what} on {key}: {why}")]
-    Zenoh {
-        /// What was asked.
-        what: &'static str,
-        /// The key.
-        key: String,
-        /// zenoh's words.
-        why: String,
-    },
-    /// The config is not a bridge's, or has no port to bridge.
-    #[error("node `{node}`: {what}")]
-    Config {
-        /// The node.
-        node: String,
-        /// What is wrong.
-        what: String,
-    },
-}
-
-impl rigcal_runtime::NodeError for BridgeError {}
+/// Why a bridge stopped (the error of every zenoh-speaking node).
+pub type BridgeError = ZenohNodeError;
 
 fn zerr<'k>(what: &'static str, key: &'k str) -> impl FnOnce(zenoh::Error) -> BridgeError + 'k {
-    move |e| BridgeError::Zenoh {
-        what,
-        key: key.to_string(),
-        why: e.to_string(),
+    move |e| {
+        Ros2Error::Zenoh {
+            what,
+            key: key.to_string(),
+            why: e.to_string(),
+        }
+        .into()
     }
 }
 
@@ -401,63 +377,76 @@ fn rx_slice<H: PortMessage + Default>(
     })
 }
 
-/// Runs a `zenoh-tx` node.
-pub fn run_tx(rt: Runtime) -> Result<(), BridgeError> {
-    let NodeParams::ZenohTx(p) = &rt.config().params else {
-        return Err(BridgeError::Config {
-            node: rt.node_id().into(),
-            what: "is not a zenoh-tx node".into(),
-        });
+/// Which half of an edge a node is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Half {
+    /// iceoryx2 to zenoh: bridges its one input.
+    Tx,
+    /// zenoh to iceoryx2: bridges to its one output.
+    Rx,
+}
+
+/// Bridges a half's one port, typed by the port's message type.
+macro_rules! bridge {
+    ($ty:expr, $typed:ident, $slice:ident, $args:tt) => {
+        match $ty {
+            PortType::Frame => $slice::<FrameHeader> $args,
+            PortType::CalibrationResult => $slice::<ResultHeader> $args,
+            PortType::Corners => $typed::<Corners> $args,
+            PortType::Pose => $typed::<Pose> $args,
+            PortType::LiftState => $typed::<LiftState> $args,
+            PortType::Command => $typed::<Command> $args,
+            PortType::Ack => $typed::<Ack> $args,
+        }
     };
-    let p = p.clone();
-    let Some(port) = rt.config().inputs.first().cloned() else {
-        return Err(BridgeError::Config {
-            node: rt.node_id().into(),
-            what: "has no input to bridge".into(),
-        });
+}
+
+/// Runs one half: its params and port checked, its session opened, its
+/// port bridged until the node is stopped, the session closed (which
+/// flushes what is still queued for the other side).
+fn run_half(rt: Runtime, half: Half) -> Result<(), BridgeError> {
+    let cfg = rt.config();
+    let (key, zenoh, ports, missing) = match (&cfg.params, half) {
+        (NodeParams::ZenohTx(p), Half::Tx) => {
+            (&p.key, &p.zenoh, &cfg.inputs, "has no input to bridge")
+        }
+        (NodeParams::ZenohRx(p), Half::Rx) => {
+            (&p.key, &p.zenoh, &cfg.outputs, "has no output to bridge to")
+        }
+        (_, Half::Tx) => {
+            return Err(ZenohNodeError::config(
+                rt.node_id(),
+                "is not a zenoh-tx node",
+            ))
+        }
+        (_, Half::Rx) => {
+            return Err(ZenohNodeError::config(
+                rt.node_id(),
+                "is not a zenoh-rx node",
+            ))
+        }
     };
-    let session = open_session(&p.zenoh)?;
-    let (rt, s, key, port) = (&rt, &session, p.key.as_str(), port.port.as_str());
-    let r = match rt.config().inputs[0].ty {
-        PortType::Frame => tx_slice::<FrameHeader>(rt, s, key, port),
-        PortType::CalibrationResult => tx_slice::<ResultHeader>(rt, s, key, port),
-        PortType::Corners => tx_typed::<Corners>(rt, s, key, port),
-        PortType::Pose => tx_typed::<Pose>(rt, s, key, port),
-        PortType::LiftState => tx_typed::<LiftState>(rt, s, key, port),
-        PortType::Command => tx_typed::<Command>(rt, s, key, port),
-        PortType::Ack => tx_typed::<Ack>(rt, s, key, port),
+    let Some(port) = ports.first() else {
+        return Err(ZenohNodeError::config(rt.node_id(), missing));
     };
-    // Closing flushes what is still queued for the rx side.
+    let session = open_session(zenoh)?;
+    let (key, name) = (key.as_str(), port.port.as_str());
+    let r = match half {
+        Half::Tx => bridge!(port.ty, tx_typed, tx_slice, (&rt, &session, key, name)),
+        Half::Rx => bridge!(port.ty, rx_typed, rx_slice, (&rt, &session, key, name)),
+    };
     let _ = session.close().wait();
     r
 }
 
+/// Runs a `zenoh-tx` node.
+pub fn run_tx(rt: Runtime) -> Result<(), BridgeError> {
+    run_half(rt, Half::Tx)
+}
+
 /// Runs a `zenoh-rx` node.
 pub fn run_rx(rt: Runtime) -> Result<(), BridgeError> {
-    let NodeParams::ZenohRx(p) = &rt.config().params else {
-        return Err(BridgeError::Config {
-            node: rt.node_id().into(),
-            what: "is not a zenoh-rx node".into(),
-        });
-    };
-    let p = p.clone();
-    let Some(port) = rt.config().outputs.first().cloned() else {
-        return Err(BridgeError::Config {
-            node: rt.node_id().into(),
-            what: "has no output to bridge to".into(),
-        });
-    };
-    let session = open_session(&p.zenoh)?;
-    let (rt, s, key, port) = (&rt, &session, p.key.as_str(), port.port.as_str());
-    match rt.config().outputs[0].ty {
-        PortType::Frame => rx_slice::<FrameHeader>(rt, s, key, port),
-        PortType::CalibrationResult => rx_slice::<ResultHeader>(rt, s, key, port),
-        PortType::Corners => rx_typed::<Corners>(rt, s, key, port),
-        PortType::Pose => rx_typed::<Pose>(rt, s, key, port),
-        PortType::LiftState => rx_typed::<LiftState>(rt, s, key, port),
-        PortType::Command => rx_typed::<Command>(rt, s, key, port),
-        PortType::Ack => rx_typed::<Ack>(rt, s, key, port),
-    }
+    run_half(rt, Half::Rx)
 }
 
 #[cfg(test)]

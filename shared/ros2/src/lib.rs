@@ -23,6 +23,7 @@ pub mod attachment;
 pub mod messages;
 pub mod names;
 pub mod node;
+pub mod node_error;
 pub mod results;
 pub mod session;
 pub mod type_hashes;
@@ -30,4 +31,5 @@ pub mod type_hashes;
 pub use node::{
     GraphEvent, PublisherWatch, Received, Ros2Error, Ros2Node, Ros2Publisher, Ros2Subscriber,
 };
+pub use node_error::ZenohNodeError;
 pub use type_hashes::TypeHashes;

@@ -63,6 +63,16 @@ fn zerr<'k>(what: &'static str, key: &'k str) -> impl FnOnce(zenoh::Error) -> Ro
     }
 }
 
+/// Declares the liveliness token `key` (a node's, a publisher's or a
+/// subscriber's: what `ros2 node list` and `ros2 topic list` read).
+fn declare_token(session: &Session, key: &str) -> Result<LivelinessToken, Ros2Error> {
+    session
+        .liveliness()
+        .declare_token(key.to_string())
+        .wait()
+        .map_err(zerr("liveliness token", key))
+}
+
 /// A ROS 2 node on a zenoh session.
 pub struct Ros2Node {
     session: Session,
@@ -95,11 +105,7 @@ impl Ros2Node {
     ) -> Result<Self, Ros2Error> {
         let zid = session.zid().to_string();
         let key = names::node_token(domain, &zid, 0, 0, EntityKind::Node, name);
-        let token = session
-            .liveliness()
-            .declare_token(key.clone())
-            .wait()
-            .map_err(zerr("liveliness token", &key))?;
+        let token = declare_token(&session, &key)?;
         Ok(Self {
             session,
             domain,
@@ -175,12 +181,7 @@ impl Ros2Node {
                 .map_err(zerr("publisher", &key))?;
             PublisherKind::Volatile(p)
         };
-        let token = self
-            .session
-            .liveliness()
-            .declare_token(token_key.clone())
-            .wait()
-            .map_err(zerr("liveliness token", &token_key))?;
+        let token = declare_token(&self.session, &token_key)?;
         Ok(Ros2Publisher {
             inner,
             key,
@@ -230,12 +231,7 @@ impl Ros2Node {
             .declare_subscriber(key.clone())
             .wait()
             .map_err(zerr("subscriber", &key))?;
-        let token = self
-            .session
-            .liveliness()
-            .declare_token(token_key.clone())
-            .wait()
-            .map_err(zerr("liveliness token", &token_key))?;
+        let token = declare_token(&self.session, &token_key)?;
         Ok(Ros2Subscriber {
             sub,
             topic: topic.to_string(),
