@@ -374,6 +374,40 @@ fn check_results(got: &serde_json::Value, out: &Path, what: &str) {
     }
 }
 
+/// `rigcal publish OUT` serving a finished result on a free port, and a
+/// subscriber that joins after it published (so it gets the latched
+/// samples): what the subscriber got. `rigcal publish` is then stopped with
+/// Ctrl-C and must exit cleanly.
+fn published_to_a_late_subscriber(
+    sb: &Sandbox,
+    py: &Path,
+    out: &Path,
+    cameras: &[&str],
+) -> serde_json::Value {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut publish = sb
+        .rigcal(&["publish", out.to_str().unwrap(), "--listen", &endpoint])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let said = first_line(&mut publish);
+    assert!(said.contains("Ctrl-C to stop"), "{said}");
+    std::thread::sleep(Duration::from_millis(500));
+    let got = sb.path("late.json");
+    let mut args = vec!["--connect", &endpoint, got.to_str().unwrap()];
+    args.extend(cameras);
+    let late = peer(py, "ros2_results_peer.py", &args);
+    assert!(
+        wait_bounded(late, T).status.success(),
+        "the late subscriber got nothing"
+    );
+    kill(publish.id(), libc::SIGINT);
+    let o = wait_bounded(publish, T);
+    assert!(o.status.success(), "{}", stderr(&o));
+    json(&got)
+}
+
 #[test]
 fn results_reach_a_ros2_subscriber_and_rigcal_publish_latches_them() {
     let Some(py) = test_python("results") else {
@@ -418,41 +452,9 @@ inputs = {{ result = "solver/result" }}
     check_results(&json(&got_live), &out_dir, "ros2-publisher node");
 
     // `rigcal publish` on the finished result; the subscriber joins late.
-    let port2 = free_port();
-    let mut publish = sb
-        .rigcal(&[
-            "publish",
-            out_dir.to_str().unwrap(),
-            "--listen",
-            &format!("tcp/127.0.0.1:{port2}"),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let said = first_line(&mut publish);
-    assert!(said.contains("Ctrl-C to stop"), "{said}");
-    std::thread::sleep(Duration::from_millis(500));
-    let got_late = sb.path("late.json");
-    let late = peer(
-        &py,
-        "ros2_results_peer.py",
-        &[
-            "--connect",
-            &format!("tcp/127.0.0.1:{port2}"),
-            got_late.to_str().unwrap(),
-            "left",
-            "right",
-        ],
-    );
-    let status = wait_bounded(late, T).status;
-    assert!(status.success(), "the late subscriber got nothing");
-    let late = json(&got_late);
+    let late = published_to_a_late_subscriber(&sb, &py, &out_dir, &["left", "right"]);
     check_results(&late, &out_dir, "rigcal publish, late subscriber");
     check_graph(&late, &["left", "right"]);
-    kill(publish.id(), libc::SIGINT);
-    let o = wait_bounded(publish, T);
-    assert!(o.status.success(), "{}", stderr(&o));
     println!("results: CameraInfo and /tf_static decoded by rosbags, live and latched");
 }
 
@@ -681,39 +683,7 @@ inputs = {{ result = "solver/result" }}
     check_session_transforms(&json(&got_live), &out, "ros2-publisher node");
 
     // `rigcal publish` on the finished session result, a late subscriber.
-    let port2 = free_port();
-    let mut publish = sb
-        .rigcal(&[
-            "publish",
-            out.to_str().unwrap(),
-            "--listen",
-            &format!("tcp/127.0.0.1:{port2}"),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let said = first_line(&mut publish);
-    assert!(said.contains("Ctrl-C to stop"), "{said}");
-    let got_late = sb.path("late.json");
-    let late = peer(
-        &py,
-        "ros2_results_peer.py",
-        &[
-            "--connect",
-            &format!("tcp/127.0.0.1:{port2}"),
-            got_late.to_str().unwrap(),
-            "rgb",
-            "ir_left",
-        ],
-    );
-    assert!(
-        wait_bounded(late, T).status.success(),
-        "the late subscriber got nothing"
-    );
-    check_session_transforms(&json(&got_late), &out, "rigcal publish, late subscriber");
-    kill(publish.id(), libc::SIGINT);
-    let o = wait_bounded(publish, T);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let late = published_to_a_late_subscriber(&sb, &py, &out, &["rgb", "ir_left"]);
+    check_session_transforms(&late, &out, "rigcal publish, late subscriber");
     println!("session: base_link -> camera_rgb and camera_rgb -> camera_ir_left on /tf_static, live and latched");
 }

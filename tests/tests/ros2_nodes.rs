@@ -46,12 +46,16 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// A zenoh peer listening on `127.0.0.1:port` only, scouting off.
-fn zenoh_listening(port: u16) -> zenoh::Session {
+/// A zenoh peer that `listen`s on or `connect`s to `127.0.0.1:port` only,
+/// scouting off.
+fn zenoh_peer(side: &str, port: u16) -> zenoh::Session {
     let mut c = zenoh::Config::default();
     for (k, v) in [
         ("mode", r#""peer""#.to_string()),
-        ("listen/endpoints", format!(r#"["tcp/127.0.0.1:{port}"]"#)),
+        (
+            &format!("{side}/endpoints"),
+            format!(r#"["tcp/127.0.0.1:{port}"]"#),
+        ),
         ("scouting/multicast/enabled", "false".into()),
         ("scouting/gossip/enabled", "false".into()),
     ] {
@@ -255,7 +259,7 @@ fn pose_stamped(b: &[u8]) -> PoseStamped {
 fn goal_commands_over_iceoryx2_reach_goal_pose_and_non_finite_ones_are_refused() {
     let sb = Sandbox::new("goal");
     let zport = free_port();
-    let zs = zenoh_listening(zport);
+    let zs = zenoh_peer("listen", zport);
     let sub = zs.declare_subscriber("0/goal_pose/**").wait().unwrap();
 
     let params = OdometryParams {
@@ -379,20 +383,6 @@ fn goal_commands_over_iceoryx2_reach_goal_pose_and_non_finite_ones_are_refused()
     });
 }
 
-/// A zenoh peer connecting to `127.0.0.1:port` only, scouting off.
-fn zenoh_connecting(port: u16) -> zenoh::Session {
-    let mut c = zenoh::Config::default();
-    for (k, v) in [
-        ("mode", r#""peer""#.to_string()),
-        ("connect/endpoints", format!(r#"["tcp/127.0.0.1:{port}"]"#)),
-        ("scouting/multicast/enabled", "false".into()),
-        ("scouting/gossip/enabled", "false".into()),
-    ] {
-        c.insert_json5(k, &v).unwrap();
-    }
-    zenoh::open(c).wait().unwrap()
-}
-
 fn pose(seq: u64, x: f64) -> Pose {
     Pose {
         version: Pose::VERSION,
@@ -492,7 +482,7 @@ fn bridge_rx_reports_bad_samples_and_a_vanished_tx_side_and_keeps_going() {
         }
     };
 
-    let zs = zenoh_connecting(zport);
+    let zs = zenoh_peer("connect", zport);
     let (token, publisher) = tx_side(&zs, key);
     let good = [pose(1, 0.25), pose(2, -1.5), pose(3, 7.0)];
     let t = now_ns();
@@ -524,7 +514,7 @@ fn bridge_rx_reports_bad_samples_and_a_vanished_tx_side_and_keeps_going() {
     drop(token);
     zs.close().wait().unwrap();
     std::thread::sleep(Duration::from_millis(500));
-    let zs = zenoh_connecting(zport);
+    let zs = zenoh_peer("connect", zport);
     let (_token, publisher) = tx_side(&zs, key);
     publisher
         .put(pose_bytes(&good[2]))
