@@ -561,10 +561,10 @@ fn check_transform(tf: &serde_json::Value, entry: &serde_json::Value, what: &str
 }
 
 /// `/tf_static` as the peer decoded it holds base_link -> camera_rgb and
-/// camera_rgb -> camera_ir_left, each once, with the values of the first
-/// entry of that pair in the child camera's calibration.json (the one the
-/// publisher takes), which summary.json lists too; no frame is left named
-/// rigcal's `base`.
+/// camera_rgb -> camera_ir_left, each once, with the values of the best
+/// entry of that pair in the child camera's calibration.json (`fused`
+/// before `se3` before ... `paper`: the one the publisher takes), which
+/// summary.json lists too; no frame is left named rigcal's `base`.
 fn check_session_transforms(got: &serde_json::Value, out: &Path, what: &str) {
     let tf = got["tf_static"].as_array().unwrap();
     check_attachment(&got["tf_static_attachment"], &format!("{what}: /tf_static"));
@@ -578,7 +578,14 @@ fn check_session_transforms(got: &serde_json::Value, out: &Path, what: &str) {
             .as_array()
             .unwrap()
             .iter()
-            .find(|e| e["parent"] == file_parent && e["child"] == child)
+            .filter(|e| e["parent"] == file_parent && e["child"] == child)
+            .min_by_key(|e| {
+                // The contract (docs/ros2.md): the best estimate of a pair.
+                ["fused", "se3", "stereo", "hand_eye", "paper"]
+                    .iter()
+                    .position(|m| e["method"] == *m)
+                    .unwrap_or(5)
+            })
             .unwrap_or_else(|| {
                 panic!("{what}: no {file_parent} -> {child} in {cam}/calibration.json")
             });
@@ -606,6 +613,9 @@ fn check_session_transforms(got: &serde_json::Value, out: &Path, what: &str) {
             "{what}: /tf_static {parent} -> {child} = {cam}/calibration.json's {} entry",
             entry["method"]
         );
+        if parent == "base_link" {
+            assert_ne!(entry["method"], "paper", "{what}: a full solve exists");
+        }
         check_attachment(
             &got["camera_info"][cam]["attachment"],
             &format!("{what}: {cam} CameraInfo"),

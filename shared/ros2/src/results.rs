@@ -3,9 +3,10 @@
 //!
 //! Contract: a camera's CameraInfo goes on `/rigcal/<camera>/camera_info`
 //! with `header.frame_id` = `camera_<id>` (the frame the transforms name).
-//! The transforms are every extrinsic entry of the result, one per
-//! (parent, child) pair (the first the files list), `parent_from_child`
-//! as `tf2` reads it; rigcal's `base` frame is renamed to `base_frame`
+//! The transforms are the result's extrinsics, one per (parent, child)
+//! pair: the best estimate the files list for it, by [`METHOD_PREFERENCE`]
+//! (`fused`, then `se3`, `stereo`, `hand_eye`, `paper`, then any other, in
+//! file order among equals), `parent_from_child` as `tf2` reads it; rigcal's `base` frame is renamed to `base_frame`
 //! (`base_link` by default). [`from_document`] reads one
 //! `CalibrationResult` document (a calibration.json), [`from_result_dir`] a
 //! finished result directory via `rigcal_export::read_result` plus each
@@ -77,12 +78,28 @@ fn frame(name: &str, base_frame: &str) -> String {
     }
 }
 
+/// The methods in the order `/tf_static` prefers them for one (parent,
+/// child) pair: the robot's transform tree should carry the most accurate
+/// estimate, never the paper's fixed-rotation one when a full solve exists.
+pub const METHOD_PREFERENCE: [&str; 5] = ["fused", "se3", "stereo", "hand_eye", "paper"];
+
+/// Where `method` stands in [`METHOD_PREFERENCE`] (unknown methods last).
+pub fn method_rank(method: &str) -> usize {
+    METHOD_PREFERENCE
+        .iter()
+        .position(|m| *m == method)
+        .unwrap_or(METHOD_PREFERENCE.len())
+}
+
 fn add_entries(
     out: &mut ResultMessages,
     entries: &[rigcal_report::extrinsics::ExtrinsicEntry],
     base_frame: &str,
 ) {
-    for e in entries {
+    let mut ranked: Vec<_> = entries.iter().collect();
+    // Stable: among entries of one rank, the files' order.
+    ranked.sort_by_key(|e| method_rank(&e.method));
+    for e in ranked {
         out.add_transform(Transform::from_matrix(
             &frame(&e.parent, base_frame),
             &frame(&e.child, base_frame),
