@@ -140,12 +140,33 @@ impl SessionAssembler {
                     camera,
                     frame_seq,
                     image_size,
-                    corners,
+                    ..
+                }
+                | Event::UnlabelledGrid {
+                    camera,
+                    frame_seq,
+                    image_size,
+                    ..
                 } => {
-                    let corners: Vec<Option<Vector2<f64>>> = corners
-                        .iter()
-                        .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
-                        .collect();
+                    // Labelled corners, with their depth; an unlabelled
+                    // grid (labelled before the solve, from a hint) has
+                    // neither yet.
+                    let (corners, corner_depth_m, grid) = match &self.events[i].1 {
+                        Event::Corners { corners, .. } => (
+                            corners
+                                .iter()
+                                .map(|c| c.map(|[x, y]| Vector2::new(x, y)))
+                                .collect(),
+                            depth
+                                .get(&(camera.as_str(), *frame_seq))
+                                .map(|d| d.to_vec()),
+                            None,
+                        ),
+                        Event::UnlabelledGrid { grid, .. } => {
+                            (Vec::new(), None, Some(grid.clone()))
+                        }
+                        _ => unreachable!("matched above"),
+                    };
                     let name = format!("{camera}-{frame_seq:04}");
                     let view = match (station, localization, height_m) {
                         (Some(station), Some(loc), Some(h)) => Some(ExtrinsicView {
@@ -156,9 +177,7 @@ impl SessionAssembler {
                             odom_from_base: odometry,
                             lift_height_m: h,
                             corners: corners.clone(),
-                            corner_depth_m: depth
-                                .get(&(camera.as_str(), *frame_seq))
-                                .map(|d| d.to_vec()),
+                            corner_depth_m,
                         }),
                         _ => None,
                     };
@@ -168,42 +187,7 @@ impl SessionAssembler {
                         image_size: *image_size,
                         observation: ViewObservation { name, corners },
                         view,
-                        grid: None,
-                    };
-                    if let Some(t) = window.offer(taken) {
-                        t.commit(&mut out);
-                    }
-                }
-                Event::UnlabelledGrid {
-                    camera,
-                    frame_seq,
-                    image_size,
-                    grid,
-                } => {
-                    let name = format!("{camera}-{frame_seq:04}");
-                    let view = match (station, localization, height_m) {
-                        (Some(station), Some(loc), Some(h)) => Some(ExtrinsicView {
-                            name: name.clone(),
-                            station,
-                            waypoint,
-                            map_from_base: loc,
-                            odom_from_base: odometry,
-                            lift_height_m: h,
-                            corners: Vec::new(),
-                            corner_depth_m: None,
-                        }),
-                        _ => None,
-                    };
-                    let taken = Taken {
-                        camera: camera.clone(),
-                        frame_seq: *frame_seq,
-                        image_size: *image_size,
-                        observation: ViewObservation {
-                            name,
-                            corners: Vec::new(),
-                        },
-                        view,
-                        grid: Some(grid.clone()),
+                        grid,
                     };
                     if let Some(t) = window.offer(taken) {
                         t.commit(&mut out);

@@ -75,3 +75,46 @@ pub fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
     times.sort_by(|a, b| a.total_cmp(b));
     times[times.len() / 2]
 }
+
+/// The 4x4 row-major `matrix` of a calibration.json extrinsic entry as an
+/// isometry (`p_parent = T p_child`).
+pub fn matrix_isometry(m: &serde_json::Value) -> anyhow::Result<nalgebra::Isometry3<f64>> {
+    use anyhow::Context;
+    let g = |r: usize, c: usize| -> anyhow::Result<f64> {
+        m[r][c].as_f64().context("matrix entry is not a number")
+    };
+    let mut r = nalgebra::Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            r[(i, j)] = g(i, j)?;
+        }
+    }
+    let rot = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(&r));
+    Ok(nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(g(0, 3)?, g(1, 3)?, g(2, 3)?),
+        rot,
+    ))
+}
+
+/// A JSON file, with its path in the error.
+pub fn read_json(p: &std::path::Path) -> anyhow::Result<serde_json::Value> {
+    use anyhow::Context;
+    let text =
+        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+    Ok(serde_json::from_str(&text)?)
+}
+
+/// Runs `cmd` to the end; a failure carries its stderr.
+pub fn run_command(cmd: &mut std::process::Command) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let out = cmd
+        .output()
+        .with_context(|| format!("cannot run {cmd:?}"))?;
+    if !out.status.success() {
+        anyhow::bail!(
+            "{cmd:?} failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    Ok(())
+}

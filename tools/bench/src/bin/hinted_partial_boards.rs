@@ -26,7 +26,8 @@ use std::process::Command;
 
 use anyhow::{bail, Context};
 use clap::Parser;
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
+use rigcal_bench::{matrix_isometry, read_json, run_command as run};
 use rigcal_math::extrinsics::{transform_error, Planar, Rig};
 use rigcal_math::{Board, Camera};
 use serde_json::Value;
@@ -52,42 +53,6 @@ struct Args {
 
 /// A corner this far from its true position is mislabelled (pixels).
 const MISLABEL_PX: f64 = 5.0;
-
-fn matrix_isometry(m: &Value) -> anyhow::Result<Isometry3<f64>> {
-    let g = |r: usize, c: usize| -> anyhow::Result<f64> {
-        m[r][c].as_f64().context("matrix entry is not a number")
-    };
-    let mut r = Matrix3::zeros();
-    for i in 0..3 {
-        for j in 0..3 {
-            r[(i, j)] = g(i, j)?;
-        }
-    }
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-    Ok(Isometry3::from_parts(
-        Translation3::new(g(0, 3)?, g(1, 3)?, g(2, 3)?),
-        rot,
-    ))
-}
-
-fn read_json(p: &Path) -> anyhow::Result<Value> {
-    let text =
-        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-    Ok(serde_json::from_str(&text)?)
-}
-
-fn run(cmd: &mut Command) -> anyhow::Result<()> {
-    let out = cmd
-        .output()
-        .with_context(|| format!("cannot run {cmd:?}"))?;
-    if !out.status.success() {
-        bail!(
-            "{cmd:?} failed: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
-    }
-    Ok(())
-}
 
 fn num(v: &Value, what: &str) -> anyhow::Result<f64> {
     v.as_f64()

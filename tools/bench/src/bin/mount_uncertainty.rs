@@ -23,7 +23,7 @@ use std::process::Command;
 
 use anyhow::{bail, Context};
 use clap::Parser;
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use rigcal_bench::{matrix_isometry, read_json, run_command as run};
 use rigcal_math::extrinsics::transform_error;
 use serde_json::Value;
 
@@ -59,42 +59,6 @@ const AXES: [&str; 7] = ["x", "y", "z", "roll", "pitch", "yaw", "fx"];
 struct Sample {
     err: [f64; 7],
     sd: [f64; 7],
-}
-
-fn matrix_isometry(m: &Value) -> anyhow::Result<Isometry3<f64>> {
-    let g = |r: usize, c: usize| -> anyhow::Result<f64> {
-        m[r][c].as_f64().context("matrix entry is not a number")
-    };
-    let mut r = Matrix3::zeros();
-    for i in 0..3 {
-        for j in 0..3 {
-            r[(i, j)] = g(i, j)?;
-        }
-    }
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-    Ok(Isometry3::from_parts(
-        Translation3::new(g(0, 3)?, g(1, 3)?, g(2, 3)?),
-        rot,
-    ))
-}
-
-fn read_json(p: &Path) -> anyhow::Result<Value> {
-    let text =
-        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-    Ok(serde_json::from_str(&text)?)
-}
-
-fn run(cmd: &mut Command) -> anyhow::Result<()> {
-    let out = cmd
-        .output()
-        .with_context(|| format!("cannot run {cmd:?}"))?;
-    if !out.status.success() {
-        bail!(
-            "{cmd:?} failed: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
-    }
-    Ok(())
 }
 
 /// Every `base -> camera_rgb` entry of a result: (method, sample).
