@@ -577,19 +577,6 @@ pub(crate) fn label(
         .iter()
         .map(|l| ((l.row, l.col), grower.cands[l.cand].pos))
         .collect();
-    let axes = |lookup: &HashMap<(usize, usize), Vector2<f64>>| {
-        let mut u = Vector2::zeros();
-        let mut v = Vector2::zeros();
-        for (&(r, c), p) in lookup {
-            if let Some(q) = lookup.get(&(r, c + 1)) {
-                u += q - p;
-            }
-            if let Some(q) = lookup.get(&(r + 1, c)) {
-                v += q - p;
-            }
-        }
-        (u, v)
-    };
     let flip = |labels: &mut Vec<Labelled>, rows: bool, cols: bool| {
         for l in labels.iter_mut() {
             if rows {
@@ -609,7 +596,7 @@ pub(crate) fn label(
     // A square board cannot tell its axes apart by their lengths: the
     // column axis is the one closer to the image's x axis.
     if board.rows == board.cols {
-        let (u, v) = axes(&lookup);
+        let (u, v) = grid_axes(&lookup);
         if v.x.abs() > u.x.abs() {
             for l in labels.iter_mut() {
                 std::mem::swap(&mut l.row, &mut l.col);
@@ -617,7 +604,7 @@ pub(crate) fn label(
             lookup = rebuild(&labels);
         }
     }
-    let (u, v) = axes(&lookup);
+    let (u, v) = grid_axes(&lookup);
     if u.x * v.y - u.y * v.x < 0.0 {
         flip(&mut labels, false, true);
         lookup = rebuild(&labels);
@@ -662,7 +649,7 @@ pub(crate) fn label(
             sq = squares(&lookup);
         }
     } else {
-        let (u, v) = axes(&lookup);
+        let (u, v) = grid_axes(&lookup);
         if (u + v).dot(&Vector2::new(1.0, 1.0)) < 0.0 {
             flip(&mut labels, true, true);
             lookup = rebuild(&labels);
@@ -745,19 +732,7 @@ pub(crate) fn unlabelled(
             .map(|&(k, _, i)| (k, grower.cands[i].pos))
             .collect()
     };
-    let axes = |lookup: &HashMap<(usize, usize), Vector2<f64>>| {
-        let (mut u, mut v) = (Vector2::zeros(), Vector2::zeros());
-        for (&(r, c), p) in lookup {
-            if let Some(q) = lookup.get(&(r, c + 1)) {
-                u += q - p;
-            }
-            if let Some(q) = lookup.get(&(r + 1, c)) {
-                v += q - p;
-            }
-        }
-        (u, v)
-    };
-    let (u, v) = axes(&pos_of(&cells));
+    let (u, v) = grid_axes(&pos_of(&cells));
     if u.x * v.y - u.y * v.x < 0.0 {
         // Mirror the columns: right-handed, as a board seen from its front.
         for (k, _, _) in cells.iter_mut() {
@@ -879,4 +854,20 @@ pub(crate) fn unlabelled(
         sides: sides.map(crate::GridSide::from),
         sharpness: None,
     })
+}
+
+/// The summed column step (`(r, c) -> (r, c + 1)`) and row step (`(r, c)
+/// -> (r + 1, c)`) over a grid's cells: its axes in the image, whose cross
+/// product's sign is the grid's handedness.
+fn grid_axes(lookup: &HashMap<(usize, usize), Vector2<f64>>) -> (Vector2<f64>, Vector2<f64>) {
+    let (mut u, mut v) = (Vector2::zeros(), Vector2::zeros());
+    for (&(r, c), p) in lookup {
+        if let Some(q) = lookup.get(&(r, c + 1)) {
+            u += q - p;
+        }
+        if let Some(q) = lookup.get(&(r + 1, c)) {
+            v += q - p;
+        }
+    }
+    (u, v)
 }
