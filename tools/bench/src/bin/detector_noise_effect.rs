@@ -25,13 +25,21 @@ struct Args {
     /// Number of sessions.
     #[arg(long, default_value_t = 12)]
     seeds: u64,
+    /// In-place turns at each waypoint, degrees.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        default_value = "-15,15"
+    )]
+    turns: Vec<f64>,
 }
 
 fn main() {
     let args = <Args as clap::Parser>::parse();
     let board = Board::new(9, 6, 0.03).unwrap();
     let mut spec = SessionSpec::paper_like();
-    spec.turns_rad = vec![(-15f64).to_radians(), 15f64.to_radians()];
+    spec.turns_rad = args.turns.iter().map(|t| t.to_radians()).collect();
     spec.noise = NoiseModel {
         corner_px: 0.0,
         ..NoiseModel::default()
@@ -44,6 +52,8 @@ fn main() {
     let options = CalibrationOptions::default();
     let n = args.seeds;
     let mut acc = [[0.0f64; 8]; 2];
+    // The detector's error vs truth: every coordinate, and each view's mean.
+    let (mut err_sq, mut err_n, mut mean_sq, mut views_n) = (0.0f64, 0usize, 0.0f64, 0usize);
     let mut nrng = synth::rng(4242);
     for seed in 0..n {
         let s = synth::session(&mut synth::rng(700 + seed), &spec, &board);
@@ -72,6 +82,21 @@ fn main() {
             let mut c = vec![None; 54];
             for k in &d.corners {
                 c[k.row * 9 + k.col] = Some(Vector2::new(k.x, k.y));
+            }
+            let mut mean = Vector2::zeros();
+            let mut k = 0;
+            for (d, t) in c.iter().zip(&r.corners) {
+                if let (Some(d), Some([x, y])) = (d, t) {
+                    let e = d - Vector2::new(*x, *y);
+                    err_sq += e.norm_squared();
+                    err_n += 2;
+                    mean += e;
+                    k += 1;
+                }
+            }
+            if k > 0 {
+                mean_sq += (mean / k as f64).norm_squared();
+                views_n += 2;
             }
             det[vi].corners = c;
             white[vi].corners = r
@@ -118,6 +143,12 @@ fn main() {
             }
         }
     }
+    println!(
+        "detector error vs truth: RMS per coordinate {:.4} px; RMS of each view's mean error per coordinate {:.4} px ({} views)",
+        (err_sq / err_n.max(1) as f64).sqrt(),
+        (mean_sq / views_n.max(1) as f64).sqrt(),
+        views_n / 2
+    );
     for (w, name) in ["detector", "white"].iter().enumerate() {
         println!(
             "{name}: error/sd RMS x y z roll pitch yaw fx cal_fx: {:?}",
