@@ -174,3 +174,31 @@ fn a_node_runs_on_the_cpus_its_table_names() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(pinned, "the detector's affinity was {seen:?}, not {cpu}");
 }
+
+/// A result document larger than its port's `max_bytes` (a pipeline sized
+/// for fewer views than it got) is a configuration the same result meets
+/// again: the solver stops once, names the port, its limit and the fix, and
+/// the launcher does not re-solve it on restart after restart.
+#[test]
+fn a_result_larger_than_its_port_stops_the_solver_once_and_names_the_port() {
+    let sb = Sandbox::new("toolarge");
+    let text = default_pipeline_with(&[(
+        "outputs.result = { type = \"CalibrationResult\", max_bytes = 1048576",
+        "outputs.result = { type = \"CalibrationResult\", max_bytes = 4096",
+    )]);
+    let pipeline = sb.pipeline("pipeline.toml", &text);
+    let out = sb.path("out");
+    let o = sb.run_pipeline(&pipeline, &out, T);
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("exceeds the port's max_bytes = 4096")
+            && err.contains("raise `max_bytes` of `outputs.result`"),
+        "{err}"
+    );
+    assert!(!err.contains("restarting node `solver`"), "{err}");
+    assert!(
+        out.join(".run/solver.journal.jsonl").exists(),
+        "the views are journaled for the next run: {err}"
+    );
+}

@@ -83,4 +83,14 @@ pub enum SolverNodeError {
     },
 }
 
-impl rigcal_runtime::NodeError for SolverNodeError {}
+impl rigcal_runtime::NodeError for SolverNodeError {
+    /// A result too large for its port would be solved and refused again on
+    /// every restart; the journal keeps the views for the run after the
+    /// port is widened.
+    fn is_final(&self) -> bool {
+        matches!(
+            self,
+            SolverNodeError::Runtime(rigcal_runtime::RuntimeError::PayloadTooLarge { .. })
+        )
+    }
+}

@@ -118,6 +118,24 @@ pub enum RuntimeError {
         /// The type name this build uses.
         type_name: &'static str,
     },
+    #[error(
+        "node `{node}`: port `{port}` (service `{service}`): a payload of {len} bytes exceeds the port's max_bytes = {max_bytes}; \
+         raise `max_bytes` of `outputs.{port}` in the pipeline (the same payload would be refused again)"
+    )]
+    /// A message larger than its output's `max_bytes`: a configuration the
+    /// same message would meet again, so no restart cures it.
+    PayloadTooLarge {
+        /// The node's id.
+        node: String,
+        /// The port.
+        port: String,
+        /// The iceoryx2 service name.
+        service: String,
+        /// The payload's size.
+        len: usize,
+        /// The port's configured limit.
+        max_bytes: u64,
+    },
     #[error("node `{node}`: port `{port}` (service `{service}`): {what}")]
     /// iceoryx2 refused an operation on a port (open, loan, send, receive).
     Port {

@@ -87,10 +87,13 @@ impl Endpoint<'_> {
     /// Refuses a payload larger than the port's configured `max_bytes`.
     fn check_len(&self, len: usize) -> Result<(), RuntimeError> {
         if len as u64 > self.cfg.max_bytes {
-            return Err(self.err(format!(
-                "a payload of {len} bytes exceeds the port's max_bytes = {}",
-                self.cfg.max_bytes
-            )));
+            return Err(RuntimeError::PayloadTooLarge {
+                node: self.rt.config.node_id.clone(),
+                port: self.cfg.port.clone(),
+                service: self.cfg.service.clone(),
+                len,
+                max_bytes: self.cfg.max_bytes,
+            });
         }
         Ok(())
     }
