@@ -389,3 +389,95 @@ fn the_paper_entry_with_its_bias_bound_covers_its_error() {
         );
     }
 }
+
+/// Repeated runs of one procedure see each station's board where they saw
+/// it before, so a corner error that is a function of the image (a
+/// detector's or a lens model's systematic error) repeats with every run
+/// instead of averaging down. The bundle must see the repetition in its
+/// residuals and widen the covariance by it, so the error stays covered
+/// (issue 11: 15 runs left roll 5.7 sd off); white noise must not set it
+/// off, so a session of independent errors keeps its covariance.
+#[test]
+fn views_that_repeat_a_geometry_with_a_systematic_corner_error_widen_the_covariance() {
+    use rigcal_math::calibrate::{calibrate, CalibrationOptions};
+    use rigcal_math::extrinsics::joint_bundle;
+    let spec = SessionSpec {
+        turns_rad: vec![(-15f64).to_radians(), 15f64.to_radians()],
+        runs: 4,
+        noise: NoiseModel {
+            corner_px: 0.0,
+            ..NoiseModel::default()
+        },
+        ..SessionSpec::paper_like()
+    };
+    let start = NoiseModel {
+        corner_px: 0.1,
+        ..spec.noise
+    };
+    let options = CalibrationOptions::default();
+    let mut worst = [0.0f64; 2];
+    for seed in 0..3u64 {
+        let s = synth::session(&mut synth::rng(1300 + seed), &spec, &board());
+        let mut rng = synth::rng(77 + seed);
+        for (k, systematic) in [0.0, 0.12].into_iter().enumerate() {
+            let mut views = s.views.clone();
+            for v in &mut views {
+                // The station's geometry: the view's name without its run.
+                let geometry = v.name.split_once('_').map_or("", |(_, g)| g).to_string();
+                for (ci, c) in v.corners.iter_mut().enumerate() {
+                    let Some(c) = c else { continue };
+                    // An error fixed by the geometry and the corner (the
+                    // same in every run's view of that station), plus
+                    // white noise.
+                    let mut g = synth::rng(
+                        geometry
+                            .bytes()
+                            .fold(ci as u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64)),
+                    );
+                    *c += nalgebra::Vector2::new(
+                        systematic * synth::standard_normal(&mut g)
+                            + 0.04 * synth::standard_normal(&mut rng),
+                        systematic * synth::standard_normal(&mut g)
+                            + 0.04 * synth::standard_normal(&mut rng),
+                    );
+                }
+            }
+            let obs: Vec<_> = views.iter().map(ExtrinsicView::observation).collect();
+            let cal = calibrate(&board(), spec.image_size, &obs, &options).unwrap();
+            let b = joint_bundle(
+                JointKind::Se3,
+                &cal.camera,
+                &options.fix,
+                &board(),
+                &spec.rig,
+                &views,
+                &start,
+            )
+            .unwrap();
+            let e = &b.extrinsic;
+            let note = e.notes.iter().find(|n| n.contains("repeat the geometry"));
+            let (dt, dr) = transform_error(&e.parent_from_child, &spec.base_from_camera);
+            let sd = e.std_dev;
+            let ratios = [
+                dt.x * 1e3 / sd.x_mm.unwrap(),
+                dt.y * 1e3 / sd.y_mm.unwrap(),
+                dt.z * 1e3 / sd.z_mm.unwrap(),
+                dr.x.to_degrees() / sd.roll_deg.unwrap(),
+                dr.y.to_degrees() / sd.pitch_deg.unwrap(),
+                dr.z.to_degrees() / sd.yaw_deg.unwrap(),
+            ];
+            println!("seed {seed} systematic {systematic}: error/sd {ratios:.2?}; {note:?}");
+            worst[k] = ratios.iter().fold(worst[k], |w, r| w.max(r.abs()));
+            // The repetition is seen where it is there, and only there.
+            assert_eq!(note.is_some(), systematic > 0.0, "{:?}", e.notes);
+        }
+    }
+    println!(
+        "worst |error|/sd: white {:.2}, systematic {:.2}",
+        worst[0], worst[1]
+    );
+    // Counting every view as independent leaves the systematic case 3.4 sd
+    // off on seed 0 (pitch).
+    assert!(worst[0] < 3.0, "white: {}", worst[0]);
+    assert!(worst[1] < 3.0, "systematic: {}", worst[1]);
+}
