@@ -17,6 +17,7 @@ pub mod homography;
 pub mod loss;
 pub mod lsq;
 pub mod pnp;
+pub mod repeats;
 pub mod so3;
 pub mod stereo;
 pub mod synth;

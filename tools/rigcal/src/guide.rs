@@ -37,6 +37,7 @@ use rigcal_guide::{Announcer, Guide, GuideOptions};
 use rigcal_math::{Board, CameraModel};
 use rigcal_messages::PixelFormat;
 use rigcal_recording::{open_recording, ReplayItem};
+use serde_json::json;
 use rigcal_report::corners::CornersFile;
 
 use crate::calibrate::{parse_board_size, parse_length_m, parse_model};
@@ -390,68 +391,67 @@ fn live_pipeline(args: &GuideArgs, board: &Board) -> anyhow::Result<String> {
     };
     let tag = std::process::id();
     let frame_bytes = args.width as u64 * args.height as u64;
-    let mut t = String::new();
-    t.push_str(&format!(
-        "# Written by `rigcal guide --device`: a live hand-held calibration.\n\
-         [pipeline]\nname = \"guide\"\nmode = \"live\"\n\n\
-         [runtime]\niceoryx2_prefix = \"rigcal_guide_{tag}_\"\n\
-         iceoryx2_root = \"/tmp/rigcal-iceoryx2/guide-{tag}\"\n\n\
-         [board]\ncols = {}\nrows = {}\nsquare_m = {}\n\n",
-        board.cols(),
-        board.rows(),
-        board.square_m()
-    ));
-    for id in &ids {
-        t.push_str(&format!("[[cameras]]\nid = \"{id}\"\n"));
-    }
-    let devices: Vec<String> = args
+    let devices: Vec<_> = args
         .devices
         .iter()
         .zip(&ids)
         .map(|(path, id)| {
-            format!(
-                "{{ path = {}, camera = \"{id}\", width = {}, height = {}, fourcc = \"{fourcc}\", fps = {}, format = \"gray8\" }}",
-                toml_string(path),
-                args.width,
-                args.height,
-                args.fps
-            )
+            json!({ "path": path, "camera": id, "width": args.width, "height": args.height,
+                    "fourcc": fourcc, "fps": args.fps, "format": "gray8" })
         })
         .collect();
-    t.push_str(&format!(
-        "\n[nodes.capture]\nkind = \"capture\"\nparams = {{ fake = {}, devices = [{}] }}\n",
-        args.fake,
-        devices.join(", ")
-    ));
-    for id in &ids {
-        t.push_str(&format!(
-            "outputs.{id} = {{ type = \"Frame\", max_bytes = {frame_bytes}, queue_depth = 2, subscribers = 2 }}\n"
-        ));
-    }
-    let inputs: Vec<String> = ids
+    let frame_outputs: serde_json::Map<String, serde_json::Value> = ids
         .iter()
-        .map(|id| format!("{id} = \"capture/{id}\""))
+        .map(|id| {
+            let port = json!({ "type": "Frame", "max_bytes": frame_bytes, "queue_depth": 2, "subscribers": 2 });
+            (id.clone(), port)
+        })
         .collect();
-    t.push_str(&format!(
-        "\n[nodes.detector]\nkind = \"detector\"\nparams = {{ threads = 2 }}\ninputs = {{ {} }}\n\
-         outputs.corners = {{ type = \"Corners\", queue_depth = 16, subscribers = 2 }}\n",
-        inputs.join(", ")
-    ));
-    t.push_str(&format!(
-        "\n[nodes.solver]\nkind = \"solver\"\n\
-         params = {{ model = \"{}\", min_view_distance = {}, until_good_enough = true, good_enough_px = {}, min_views = {} }}\n\
-         inputs = {{ corners = \"detector/corners\" }}\n\
-         outputs.result = {{ type = \"CalibrationResult\", max_bytes = 4194304, queue_depth = 4, subscribers = 2, history = 2 }}\n\n\
-         [nodes.publisher]\nkind = \"publisher\"\ninputs = {{ result = \"solver/result\" }}\n",
-        args.model,
-        args.min_view_distance,
-        args.good_enough_px,
-        args.min_views
-    ));
-    Ok(t)
+    let detector_inputs: serde_json::Map<String, serde_json::Value> = ids
+        .iter()
+        .map(|id| (id.clone(), json!(format!("capture/{id}"))))
+        .collect();
+    // Built as a document and serialized, so every path and name is quoted
+    // by the TOML writer and the file parses whatever they contain.
+    let doc = json!({
+        "pipeline": { "name": "guide", "mode": "live" },
+        "runtime": {
+            "iceoryx2_prefix": format!("rigcal_guide_{tag}_"),
+            "iceoryx2_root": format!("/tmp/rigcal-iceoryx2/guide-{tag}"),
+        },
+        "board": { "cols": board.cols(), "rows": board.rows(), "square_m": board.square_m() },
+        "cameras": ids.iter().map(|id| json!({ "id": id })).collect::<Vec<_>>(),
+        "nodes": {
+            "capture": {
+                "kind": "capture",
+                "params": { "fake": args.fake, "devices": devices },
+                "outputs": frame_outputs,
+            },
+            "detector": {
+                "kind": "detector",
+                "params": { "threads": 2 },
+                "inputs": detector_inputs,
+                "outputs": { "corners": { "type": "Corners", "queue_depth": 16, "subscribers": 2 } },
+            },
+            "solver": {
+                "kind": "solver",
+                "params": {
+                    "model": args.model.to_string(),
+                    "min_view_distance": args.min_view_distance,
+                    "until_good_enough": true,
+                    "good_enough_px": args.good_enough_px,
+                    "min_views": args.min_views,
+                },
+                "inputs": { "corners": "detector/corners" },
+                "outputs": { "result": { "type": "CalibrationResult", "max_bytes": 4194304,
+                                         "queue_depth": 4, "subscribers": 2, "history": 2 } },
+            },
+            "publisher": { "kind": "publisher", "inputs": { "result": "solver/result" } },
+        },
+    });
+    let body = toml::to_string(&doc).context("writing the guide's pipeline")?;
+    Ok(format!(
+        "# Written by `rigcal guide --device`: a live hand-held calibration.\n{body}"
+    ))
 }
 
-/// `s` as a TOML basic string.
-fn toml_string(s: &str) -> String {
-    toml::Value::String(s.to_string()).to_string()
-}

@@ -230,6 +230,21 @@ pub enum CalibrationWarning {
     },
     /// Some combination of parameters has no information at all.
     SingularCovariance,
+    /// Views repeat the geometry of others (the same station on later runs)
+    /// and their residuals correlate: the covariance counts them by their
+    /// design effect ([`crate::repeats`]), not as independent views.
+    RepeatedViews {
+        /// Views that repeat another's geometry.
+        views: usize,
+        /// The geometries they repeat.
+        stations: usize,
+        /// Their residuals' intraclass correlation.
+        rho: f64,
+        /// What the used views are worth as independent views.
+        effective_views: f64,
+        /// Views used.
+        used: usize,
+    },
 }
 
 impl CalibrationWarning {
@@ -242,6 +257,7 @@ impl CalibrationWarning {
             CalibrationWarning::ClosedFormFallback => "closed_form_fallback",
             CalibrationWarning::NotConverged { .. } => "not_converged",
             CalibrationWarning::SingularCovariance => "singular_covariance",
+            CalibrationWarning::RepeatedViews { .. } => "repeated_views",
         }
     }
 }
@@ -277,6 +293,11 @@ impl std::fmt::Display for CalibrationWarning {
             CalibrationWarning::SingularCovariance => write!(
                 f,
                 "the data do not determine every parameter (singular information matrix): fix parameters or use a simpler model"
+            ),
+            CalibrationWarning::RepeatedViews { views, stations, rho, effective_views, used } => write!(
+                f,
+                "{views} views repeat the geometry of {stations} stations and their residuals correlate (intraclass correlation {rho:.2}): \
+                 the {used} views count as {effective_views:.1} independent views in the covariance; views of new poses add more than repeats"
             ),
         }
     }
@@ -506,8 +527,34 @@ fn finish(
     }
     let rms_px = (sq_total / corners_used.max(1) as f64).sqrt();
 
-    let (covariance, residual_sigma_px) =
+    let (mut covariance, residual_sigma_px) =
         uncertainty::parameter_covariance(&camera, &views, param, options, &mut warnings);
+    // Views that repeat a geometry repeat its systematic error: the
+    // information of the used views is theirs as effective views. It is
+    // scaled as a whole, exact when every geometry repeats alike (runs of
+    // one procedure) and otherwise the average design effect.
+    let used: Vec<&[Option<Vector2<f64>>]> = inputs
+        .iter()
+        .zip(&camera_from_board)
+        .map(|(v, pose)| match pose {
+            Some(_) => v.corners.as_slice(),
+            None => &[],
+        })
+        .collect();
+    if let Some(r) = crate::repeats::repeats(&used, &residuals, camera.fx) {
+        let n_used = camera_from_board.iter().flatten().count();
+        let effective = r.effective_views - (inputs.len() - n_used) as f64;
+        if effective > 0.0 {
+            covariance *= n_used as f64 / effective;
+            warnings.push(CalibrationWarning::RepeatedViews {
+                views: r.repeated_views,
+                stations: r.groups,
+                rho: r.rho,
+                effective_views: effective,
+                used: n_used,
+            });
+        }
+    }
     uncertainty::degeneracy_warnings(&camera, &views, param, options, &covariance, &mut warnings);
 
     Calibration {

@@ -18,7 +18,7 @@
 //! the fit shows and the problem solved again, so priors and reprojections
 //! are balanced by what the data say.
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Point3, Translation3, Vector6};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Point3, Translation3, Vector2, Vector6};
 
 use super::{
     average_poses, board_pose, transform_error, usable, wrap_angle, AxisStdDev, Extrinsic,
@@ -27,6 +27,7 @@ use super::{
 use crate::calibrate::FixedParameters;
 use crate::loss::RobustLoss;
 use crate::lsq::{self, BlockProblem};
+use crate::repeats::{repeats, Repeats};
 use crate::so3::perturb_left;
 use crate::{Board, Camera};
 
@@ -122,7 +123,7 @@ struct JointProblem<'a> {
     noise: NoiseModel,
     corner_sigma: f64,
     /// Each view's corner sigma relative to `corner_sigma` (above 1 for
-    /// views that repeat another's geometry, see [`repeat_design_effect`]).
+    /// views that repeat another's geometry, [`crate::repeats`]).
     view_scale: Vec<f64>,
     blocks: Vec<Block>,
     params: Vec<Vec<usize>>,
@@ -711,139 +712,21 @@ fn joint_once(
     })
 }
 
-/// Two views of one camera repeat a geometry (the same station revisited on
-/// a later run, off by the localization's error: about 1 cm and 0.5 degree,
-/// which shifts the board by about 10 px at 1 m and barely changes its
-/// shape) when their common corners differ by a shift of less than
-/// `REPEAT_SHIFT_FX` of the focal length and, once that shift is removed,
-/// by less than `REPEAT_SHAPE_FX` RMS. Distinct stations differ by whole
-/// turns and lift heights (hundreds of pixels) or, seen from another side
-/// at the same range, by the board's foreshortening (tens of pixels at its
-/// edges for 10 degrees).
-const REPEAT_SHIFT_FX: f64 = 0.05;
-const REPEAT_SHAPE_FX: f64 = 0.005;
-
-/// How repeated geometry dilutes the corners' information.
-struct RepeatEffect {
-    view_scale: Vec<f64>,
-    groups: usize,
-    repeated_views: usize,
-    rho: f64,
-    effective_views: f64,
-    views: usize,
-}
-
-impl RepeatEffect {
-    fn note(&self) -> String {
-        format!(
-            "{} views repeat the geometry of {} stations (the same station on later runs): their residuals correlate (intraclass correlation {:.2}), as a detector's or a lens model's systematic error repeats with the image, so their corners count as {:.1} independent views of {} in the covariance, not {}",
-            self.repeated_views, self.groups, self.rho, self.effective_views, self.views, self.views
-        )
-    }
-}
-
-/// The corners' information when views repeat a geometry. A detector's
-/// error at a corner is partly a function of the image there (blur,
-/// perspective, the lens model's misfit): views of the same board pose
-/// repeat it, so 15 runs of one procedure do not average it down 15 times,
-/// while a covariance that counts every view as independent shrinks as if
-/// they did. Views are grouped by their common corners' image distance
-/// ([`REPEAT_SHIFT_FX`], [`REPEAT_SHAPE_FX`]); the intraclass correlation `rho` of the fitted
-/// residuals of the same corner in views of one group (pairwise, over both
-/// coordinates) gives each group of `R` views the design effect
-/// `1 + (R - 1) rho` (Kish), applied as a corner sigma scaled by its square
-/// root. `None` when no view repeats another or the residuals do not
-/// correlate, so sessions of distinct views are solved as before.
-fn repeat_design_effect(p: &JointProblem<'_>, s: &JointState) -> Option<RepeatEffect> {
-    let views = &p.views;
-    let n = views.len();
-    let (shift_limit, shape_limit) = (REPEAT_SHIFT_FX * s.camera.fx, REPEAT_SHAPE_FX * s.camera.fx);
-    let min_common = (p.object.len() / 2).max(4);
-    // Union-find over views that repeat each other.
-    let mut parent: Vec<usize> = (0..n).collect();
-    fn root(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
-    let mut d = Vec::new();
-    for a in 0..n {
-        for b in a + 1..n {
-            d.clear();
-            for (ca, cb) in views[a].corners.iter().zip(&views[b].corners) {
-                if let (Some(ca), Some(cb)) = (ca, cb) {
-                    d.push(cb - ca);
-                }
-            }
-            if d.len() < min_common {
-                continue;
-            }
-            let shift = d.iter().sum::<nalgebra::Vector2<f64>>() / d.len() as f64;
-            let shape =
-                (d.iter().map(|x| (x - shift).norm_squared()).sum::<f64>() / d.len() as f64).sqrt();
-            if shift.norm() < shift_limit && shape < shape_limit {
-                let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
-                parent[ra] = rb;
-            }
-        }
-    }
-    let group: Vec<usize> = (0..n).map(|i| root(&mut parent, i)).collect();
-    let mut size = vec![0usize; n];
-    for &g in &group {
-        size[g] += 1;
-    }
-    if size.iter().all(|&k| k < 2) {
-        return None;
-    }
-    // Fitted residuals (pixels) per view and corner.
-    let mut residual: Vec<Vec<Option<[f64; 2]>>> = vec![vec![None; p.object.len()]; n];
+/// [`crate::repeats`] of the problem's views at a state.
+fn repeat_design_effect(p: &JointProblem<'_>, s: &JointState) -> Option<Repeats> {
+    let mut residual: Vec<Vec<Option<Vector2<f64>>>> = vec![vec![None; p.object.len()]; p.views.len()];
     let mut buf = Vec::new();
     for (b, block) in p.blocks.iter().enumerate() {
         if let Block::Corner { view, corner } = *block {
             buf.clear();
             if p.residuals(s, b, &mut buf) {
                 let sigma = p.corner_sigma * p.view_scale[view];
-                residual[view][corner] = Some([buf[0] * sigma, buf[1] * sigma]);
+                residual[view][corner] = Some(Vector2::new(buf[0], buf[1]) * sigma);
             }
         }
     }
-    let (mut num, mut den) = (0.0, 0.0);
-    for a in 0..n {
-        for b in a + 1..n {
-            if group[a] != group[b] {
-                continue;
-            }
-            for (ea, eb) in residual[a].iter().zip(&residual[b]) {
-                if let (Some(ea), Some(eb)) = (ea, eb) {
-                    num += ea[0] * eb[0] + ea[1] * eb[1];
-                    den += 0.5 * (ea[0] * ea[0] + ea[1] * ea[1] + eb[0] * eb[0] + eb[1] * eb[1]);
-                }
-            }
-        }
-    }
-    let rho = if den > 0.0 {
-        (num / den).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    if !(rho > 0.0) {
-        return None;
-    }
-    let view_scale: Vec<f64> = group
-        .iter()
-        .map(|&g| (1.0 + (size[g] as f64 - 1.0) * rho).sqrt())
-        .collect();
-    let effective_views = view_scale.iter().map(|k| 1.0 / (k * k)).sum();
-    Some(RepeatEffect {
-        groups: size.iter().filter(|&&k| k >= 2).count(),
-        repeated_views: size.iter().filter(|&&k| k >= 2).sum(),
-        view_scale,
-        rho,
-        effective_views,
-        views: n,
-    })
+    let corners: Vec<&[Option<Vector2<f64>>]> = p.views.iter().map(|v| v.corners.as_slice()).collect();
+    repeats(&corners, &residual, s.camera.fx)
 }
 
 fn reprojection_sum_squares(p: &JointProblem<'_>, s: &JointState) -> f64 {
