@@ -10,12 +10,30 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use rigcal_detect::render::{issue_camera, render_boardless, render_view, RenderParams};
+use rigcal_detect::render::{
+    issue_camera, render_boardless, render_view, steep_set, RenderParams, SteepRecipe,
+};
 use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig, GrayBuffer};
 use rigcal_math::{synth, Board};
 use serde_json::{json, Value};
 
 const REPEATS: usize = 7;
+
+/// Every set, in report order.
+const SETS: [&str; 10] = [
+    "clean",
+    "hard",
+    "steep-clean",
+    "steep-hard",
+    "flat",
+    "clutter",
+    "lines",
+    "lines-sharp",
+    "dense",
+    "real",
+];
+/// The sets without a board.
+const BOARDLESS: [&str; 5] = ["flat", "clutter", "lines", "lines-sharp", "dense"];
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -99,9 +117,43 @@ fn main() -> anyhow::Result<()> {
             images.push((set.to_string(), name, v.image));
         }
     }
+    // The broadened sets (after the old ones, which stay as they were):
+    // steep, small boards with cluttered backgrounds, JPEG and motion blur.
+    for (set, recipe, seed) in [
+        ("steep-clean", SteepRecipe::Clean, 404u64),
+        ("steep-hard", SteepRecipe::Hard, 505u64),
+    ] {
+        if reuse {
+            break;
+        }
+        for (k, v) in steep_set(recipe, seed, 15).into_iter().enumerate() {
+            let name = format!("{set}{k:02}.pgm");
+            truth.push(json!({
+                "name": name, "set": set, "corners": v.view.corners,
+                "min_square_px": v.min_square_px, "jpeg": v.params.jpeg_quality,
+                "motion_blur_px": v.params.motion_blur_px,
+                "background_clutter": v.params.background_clutter,
+            }));
+            images.push((set.to_string(), name, v.view.image));
+        }
+    }
+    let sharp_jpeg = RenderParams {
+        jpeg_quality: Some(85),
+        ..RenderParams::clean()
+    };
+    let dense_jpeg = RenderParams {
+        jpeg_quality: Some(75),
+        ..RenderParams::hard()
+    };
     for k in 0..(if reuse { 0 } else { 5u64 }) {
-        for (kind, set) in [(0u32, "flat"), (1u32, "clutter"), (2u32, "lines")] {
-            let img = render_boardless(w, h, kind, &RenderParams::hard(), 300 + k);
+        for (kind, set, params) in [
+            (0u32, "flat", RenderParams::hard()),
+            (1u32, "clutter", RenderParams::hard()),
+            (2u32, "lines", RenderParams::hard()),
+            (2u32, "lines-sharp", sharp_jpeg.clone()),
+            (3u32, "dense", dense_jpeg.clone()),
+        ] {
+            let img = render_boardless(w, h, kind, &params, 300 + k);
             let name = format!("{set}{k:02}.pgm");
             truth.push(json!({"name": name, "set": set, "corners": Value::Null}));
             images.push((set.to_string(), name, img));
@@ -156,7 +208,7 @@ fn main() -> anyhow::Result<()> {
 }
 
 fn summarize(_out: &Path, results: &[Value], truth: &[Value]) {
-    for set in ["clean", "hard", "flat", "clutter", "lines", "real"] {
+    for set in SETS {
         let rs: Vec<&Value> = results.iter().filter(|r| r["set"] == set).collect();
         if rs.is_empty() {
             continue;
@@ -190,13 +242,28 @@ fn summarize(_out: &Path, results: &[Value], truth: &[Value]) {
         } else {
             (errs.iter().sum::<f64>() / errs.len() as f64).sqrt()
         };
+        let mut squares: Vec<f64> = truth
+            .iter()
+            .filter(|t| t["set"] == set)
+            .filter_map(|t| t["min_square_px"].as_f64())
+            .collect();
+        let squares = if squares.is_empty() {
+            String::new()
+        } else {
+            squares.sort_by(f64::total_cmp);
+            format!(
+                "  far squares {:.1}..{:.1} px",
+                squares[0],
+                squares[squares.len() - 1]
+            )
+        };
         println!(
-            "{set:8} found {found}/{} median {:.3} ms  rms {rms:.4} px  worst {worst:.4} px",
+            "{set:11} found {found}/{} median {:.3} ms  rms {rms:.4} px  worst {worst:.4} px{squares}",
             rs.len(),
             median(&mut ms)
         );
         for r in &rs {
-            if r["found"] != true && !["flat", "clutter", "lines"].contains(&set) {
+            if r["found"] != true && !BOARDLESS.contains(&set) {
                 println!(
                     "   miss {} count {} reason {}",
                     r["name"], r["count"], r["reason"]

@@ -58,6 +58,19 @@ pub struct RenderParams {
     pub vignette: f64,
     /// Lighting gradient: levels added from the left edge (-g/2) to the right (+g/2).
     pub gradient: f64,
+    /// Linear motion blur: length of the smear, pixels (0 = none), applied
+    /// before the Gaussian blur. The kernel is centred, so the true corners
+    /// do not move.
+    pub motion_blur_px: f64,
+    /// Direction of the motion blur, radians from the image x axis.
+    pub motion_blur_angle: f64,
+    /// JPEG quality (1..=100) the finished image is encoded at and decoded
+    /// from (block artefacts and ringing at the edges); `None` = none.
+    pub jpeg_quality: Option<u8>,
+    /// Outside the board and its margin, line clutter (filled ellipses and
+    /// rectangles crossed by thin bright and dark segments, seeded by the
+    /// view's seed) instead of the flat `background` level.
+    pub background_clutter: bool,
 }
 
 impl RenderParams {
@@ -72,6 +85,10 @@ impl RenderParams {
             noise_sigma: 3.0,
             vignette: 0.0,
             gradient: 0.0,
+            motion_blur_px: 0.0,
+            motion_blur_angle: 0.0,
+            jpeg_quality: None,
+            background_clutter: false,
         }
     }
 
@@ -87,6 +104,10 @@ impl RenderParams {
             noise_sigma: 6.0,
             vignette: 0.2,
             gradient: 20.0,
+            motion_blur_px: 0.0,
+            motion_blur_angle: 0.0,
+            jpeg_quality: None,
+            background_clutter: false,
         }
     }
 }
@@ -203,10 +224,28 @@ pub fn render_view(
         }
         (-2, params.background)
     };
+    // Outside the board (region -2) a pixel takes the background plane's
+    // level: flat, or line clutter.
+    let background = params.background_clutter.then(|| {
+        let mut bg = Plane::new(width, height);
+        bg.data
+            .iter_mut()
+            .for_each(|v| *v = params.background as f32);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xc1a7_7e2b);
+        line_clutter(&mut bg, &mut rng, &LineClutter::SPARSE);
+        bg
+    });
     let mut plane = Plane::new(width, height);
     const SS: usize = 8;
     for y in 0..height {
         for x in 0..width {
+            let bg = background
+                .as_ref()
+                .map_or(params.background, |b| b.data[y * width + x] as f64);
+            let region = |b: Vector2<f64>| match region(b) {
+                (-2, _) => (-2, bg),
+                r => r,
+            };
             let b00 = grid[y * gw + x];
             let b10 = grid[y * gw + x + 1];
             let b01 = grid[(y + 1) * gw + x];
@@ -278,9 +317,14 @@ pub fn visible_pixel(
     (ray.dot(&p.normalize()) > 1.0 - 1e-9).then_some([u.x, u.y])
 }
 
-/// Blur, vignette, gradient, noise, quantize.
+/// Motion blur, blur, vignette, gradient, noise, quantize, JPEG.
 fn finish(plane: Plane, params: &RenderParams, seed: u64) -> GrayBuffer {
     let (w, h) = (plane.w, plane.h);
+    let plane = if params.motion_blur_px > 0.0 {
+        motion_blur(&plane, params.motion_blur_px, params.motion_blur_angle)
+    } else {
+        plane
+    };
     let mut plane = if params.blur_sigma > 0.0 {
         plane.gaussian(params.blur_sigma)
     } else {
@@ -304,7 +348,7 @@ fn finish(plane: Plane, params: &RenderParams, seed: u64) -> GrayBuffer {
             plane.data[y * w + x] = v as f32;
         }
     }
-    GrayBuffer {
+    let image = GrayBuffer {
         data: plane
             .data
             .iter()
@@ -312,7 +356,61 @@ fn finish(plane: Plane, params: &RenderParams, seed: u64) -> GrayBuffer {
             .collect(),
         width: w,
         height: h,
+    };
+    match params.jpeg_quality {
+        Some(q) => jpeg_round_trip(&image, q).unwrap_or(image),
+        None => image,
     }
+}
+
+/// A centred linear smear of `length` pixels along `angle` (bilinear
+/// samples every half pixel, averaged).
+fn motion_blur(plane: &Plane, length: f64, angle: f64) -> Plane {
+    let (w, h) = (plane.w, plane.h);
+    let taps = (2.0 * length).ceil().max(1.0) as usize + 1;
+    let (dx, dy) = (angle.cos(), angle.sin());
+    let offsets: Vec<(f64, f64)> = (0..taps)
+        .map(|k| {
+            let t = length * (k as f64 / (taps - 1) as f64 - 0.5);
+            (t * dx, t * dy)
+        })
+        .collect();
+    let mut out = Plane::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            let sum: f32 = offsets
+                .iter()
+                .map(|&(ox, oy)| plane.sample(x as f64 + ox, y as f64 + oy))
+                .sum();
+            out.data[y * w + x] = sum / taps as f32;
+        }
+    }
+    out
+}
+
+/// `image` encoded as a JPEG of quality `quality` and decoded again; `None`
+/// if the codec refuses (the caller keeps the uncompressed image).
+fn jpeg_round_trip(image: &GrayBuffer, quality: u8) -> Option<GrayBuffer> {
+    use ::image::codecs::jpeg::JpegEncoder;
+    let mut bytes = Vec::new();
+    JpegEncoder::new_with_quality(&mut bytes, quality.clamp(1, 100))
+        .encode(
+            &image.data,
+            u32::try_from(image.width).ok()?,
+            u32::try_from(image.height).ok()?,
+            ::image::ExtendedColorType::L8,
+        )
+        .ok()?;
+    let decoded = ::image::load_from_memory_with_format(&bytes, ::image::ImageFormat::Jpeg)
+        .ok()?
+        .to_luma8();
+    (decoded.width() as usize == image.width && decoded.height() as usize == image.height).then(
+        || GrayBuffer {
+            data: decoded.into_raw(),
+            width: image.width,
+            height: image.height,
+        },
+    )
 }
 
 /// A fronto-parallel board with `square_px` pixel squares centred in a
@@ -344,7 +442,8 @@ pub fn render_fronto_parallel(
 /// (random rectangles, discs and lines of random levels), 2 = line clutter
 /// (dozens of long, thin, bright and dark line segments crossing filled
 /// ellipses and rectangles of many grey levels: every crossing is an
-/// X-junction a saddle detector responds to), then blurred and noised like
+/// X-junction a saddle detector responds to), 3 = dense line clutter (twice
+/// the shapes, some filled with grey ramps, and twice the segments), then blurred, noised, vignetted and compressed like
 /// `params`.
 pub fn render_boardless(
     width: usize,
@@ -359,8 +458,10 @@ pub fn render_boardless(
         .data
         .iter_mut()
         .for_each(|v| *v = params.background as f32);
-    if kind == 2 {
-        line_clutter(&mut plane, &mut rng);
+    match kind {
+        2 => line_clutter(&mut plane, &mut rng, &LineClutter::SPARSE),
+        3 => line_clutter(&mut plane, &mut rng, &LineClutter::DENSE),
+        _ => {}
     }
     if kind == 1 {
         let (w, h) = (width as f64, height as f64);
@@ -398,27 +499,56 @@ pub fn render_boardless(
     finish(plane, params, seed)
 }
 
-/// `render_boardless` kind 2: 30 filled ellipses and rectangles, then 50
-/// line segments 1 to 3 px wide and a quarter to all of the image width
-/// long, bright or dark, drawn over them.
-fn line_clutter(plane: &mut Plane, rng: &mut ChaCha8Rng) {
+/// How much line clutter to draw.
+struct LineClutter {
+    shapes: usize,
+    segments: usize,
+    /// Fill some shapes with a linear grey ramp instead of one level.
+    ramps: bool,
+    /// Half widths of the segments, pixels.
+    half_width: (f64, f64),
+}
+
+impl LineClutter {
+    /// `render_boardless` kind 2 (and the clutter behind boards).
+    const SPARSE: Self = Self {
+        shapes: 30,
+        segments: 50,
+        ramps: false,
+        half_width: (0.5, 1.5),
+    };
+    /// `render_boardless` kind 3.
+    const DENSE: Self = Self {
+        shapes: 60,
+        segments: 100,
+        ramps: true,
+        half_width: (0.5, 1.2),
+    };
+}
+
+/// Line clutter: filled ellipses and rectangles, then line segments a
+/// quarter to all of the image width long, bright or dark, drawn over them
+/// (kind 2: 30 shapes and 50 segments 1 to 3 px wide).
+fn line_clutter(plane: &mut Plane, rng: &mut ChaCha8Rng, spec: &LineClutter) {
     let (width, height) = (plane.w, plane.h);
     let (w, h) = (width as f64, height as f64);
-    let fill =
-        |plane: &mut Plane, level: f32, bbox: [f64; 4], inside: &dyn Fn(f64, f64) -> bool| {
-            let x0 = bbox[0].max(0.0) as usize;
-            let x1 = (bbox[1].max(0.0) as usize).min(width - 1);
-            let y0 = bbox[2].max(0.0) as usize;
-            let y1 = (bbox[3].max(0.0) as usize).min(height - 1);
-            for y in y0..=y1 {
-                for x in x0..=x1 {
-                    if inside(x as f64, y as f64) {
-                        plane.data[y * width + x] = level;
-                    }
+    let fill = |plane: &mut Plane,
+                level: &dyn Fn(f64, f64) -> f32,
+                bbox: [f64; 4],
+                inside: &dyn Fn(f64, f64) -> bool| {
+        let x0 = bbox[0].max(0.0) as usize;
+        let x1 = (bbox[1].max(0.0) as usize).min(width - 1);
+        let y0 = bbox[2].max(0.0) as usize;
+        let y1 = (bbox[3].max(0.0) as usize).min(height - 1);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                if inside(x as f64, y as f64) {
+                    plane.data[y * width + x] = level(x as f64, y as f64);
                 }
             }
-        };
-    for _ in 0..30 {
+        }
+    };
+    for _ in 0..spec.shapes {
         let level: f32 = rng.random_range(0.0..255.0);
         let (cx, cy) = (rng.random_range(0.0..w), rng.random_range(0.0..h));
         let (a, b) = (
@@ -429,7 +559,19 @@ fn line_clutter(plane: &mut Plane, rng: &mut ChaCha8Rng) {
         let (ca, sa) = (ang.cos(), ang.sin());
         let ellipse = rng.random_bool(0.5);
         let r = a.max(b);
-        fill(plane, level, [cx - r, cx + r, cy - r, cy + r], &|x, y| {
+        // A ramp of up to +-80 levels across the shape, along a random
+        // direction (drawn only for ramped clutter, so kind 2 is unchanged).
+        let ramp = if spec.ramps && rng.random_bool(0.5) {
+            let g: f64 = rng.random_range(-80.0..80.0) / r;
+            let t: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            (g * t.cos(), g * t.sin())
+        } else {
+            (0.0, 0.0)
+        };
+        let shade = |x: f64, y: f64| {
+            (level as f64 + ramp.0 * (x - cx) + ramp.1 * (y - cy)).clamp(0.0, 255.0) as f32
+        };
+        fill(plane, &shade, [cx - r, cx + r, cy - r, cy + r], &|x, y| {
             let (u, v) = (
                 (x - cx) * ca + (y - cy) * sa,
                 -(x - cx) * sa + (y - cy) * ca,
@@ -441,14 +583,14 @@ fn line_clutter(plane: &mut Plane, rng: &mut ChaCha8Rng) {
             }
         });
     }
-    for _ in 0..50 {
+    for _ in 0..spec.segments {
         let level: f32 = if rng.random_bool(0.5) {
             rng.random_range(200.0..255.0)
         } else {
             rng.random_range(0.0..50.0)
         };
         let len = rng.random_range(w / 4.0..w);
-        let half_width = rng.random_range(0.5..1.5);
+        let half_width = rng.random_range(spec.half_width.0..spec.half_width.1);
         let (cx, cy) = (rng.random_range(0.0..w), rng.random_range(0.0..h));
         let ang: f64 = rng.random_range(0.0..std::f64::consts::PI);
         let (ca, sa) = (ang.cos(), ang.sin());
@@ -459,7 +601,7 @@ fn line_clutter(plane: &mut Plane, rng: &mut ChaCha8Rng) {
             cy - ey.abs() - 2.0,
             cy + ey.abs() + 2.0,
         ];
-        fill(plane, level, bbox, &|x, y| {
+        fill(plane, &|_, _| level, bbox, &|x, y| {
             let (u, v) = (
                 (x - cx) * ca + (y - cy) * sa,
                 -(x - cx) * sa + (y - cy) * ca,
@@ -467,4 +609,139 @@ fn line_clutter(plane: &mut Plane, rng: &mut ChaCha8Rng) {
             u.abs() <= 0.5 * len && v.abs() <= half_width
         });
     }
+}
+
+/// Which recipe a [`steep_set`] starts from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SteepRecipe {
+    /// [`RenderParams::clean`]; every other view has a cluttered
+    /// background, every third is a quality-90 JPEG.
+    Clean,
+    /// [`RenderParams::hard`]; every other view has a cluttered background,
+    /// two in three are JPEGs of quality 60 to 85, half are smeared by a
+    /// 2 to 5 px motion blur in a random direction.
+    Hard,
+}
+
+/// One view of a [`steep_set`].
+#[derive(Debug, Clone)]
+pub struct SteepView {
+    /// The render settings of this view.
+    pub params: RenderParams,
+    /// The image and its truth.
+    pub view: RenderedView,
+    /// The shortest distance between edge-adjacent true corners, pixels
+    /// (the far side's squares).
+    pub min_square_px: f64,
+}
+
+/// The camera, board and pose spread of [`steep_set`]: [`issue_camera`], a
+/// 9x6 board of 20 mm squares at 0.35 to 0.85 m, tilted 30 to 60 degrees
+/// (rolled up to 30).
+pub fn steep_spec() -> (Camera, Board, rigcal_math::synth::PoseSpec) {
+    let spec = rigcal_math::synth::PoseSpec {
+        max_tilt_deg: 60.0,
+        min_tilt_deg: 30.0,
+        distance_m: (0.35, 0.85),
+        max_roll_deg: 30.0,
+        margin_px: 10.0,
+    };
+    let board = Board::new(9, 6, 0.02).expect("a valid board");
+    (issue_camera(), board, spec)
+}
+
+/// `n` seeded 1280x720 views of steep, small boards (the far side's
+/// squares 8 to 30 px wide): [`steep_spec`]'s poses, kept only when the whole board and a
+/// quiet zone of one square around it are in the image (the margin is one
+/// square wide), rendered with `recipe`.
+pub fn steep_set(recipe: SteepRecipe, seed: u64, n: usize) -> Vec<SteepView> {
+    let (camera, board, spec) = steep_spec();
+    let (w, h) = (1280usize, 720usize);
+    let s = board.square_m();
+    let (cols, rows) = (board.cols() as f64, board.rows() as f64);
+    // The quiet zone's outline (board metres), every half square.
+    let mut outline = Vec::new();
+    let (x0, x1, y0, y1) = (-2.0 * s, (cols + 1.0) * s, -2.0 * s, (rows + 1.0) * s);
+    let steps = (2.0 * (cols + 3.0)) as usize;
+    for k in 0..=steps {
+        let t = k as f64 / steps as f64;
+        outline.push(Vector3::new(x0 + t * (x1 - x0), y0, 0.0));
+        outline.push(Vector3::new(x0 + t * (x1 - x0), y1, 0.0));
+        outline.push(Vector3::new(x0, y0 + t * (y1 - y0), 0.0));
+        outline.push(Vector3::new(x1, y0 + t * (y1 - y0), 0.0));
+    }
+    let mut rng = rigcal_math::synth::rng(seed);
+    let mut looks = ChaCha8Rng::seed_from_u64(seed ^ 0x57ee_9);
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        let poses = rigcal_math::synth::board_poses(
+            &mut rng,
+            &camera,
+            [w as u32, h as u32],
+            &board,
+            &spec,
+            n,
+        );
+        for pose in poses {
+            if out.len() == n {
+                break;
+            }
+            let in_view = outline.iter().all(|p| {
+                visible_pixel(&camera, &(pose * nalgebra::Point3::from(*p)).coords, w, h).is_some()
+            });
+            if !in_view {
+                continue;
+            }
+            let k = out.len();
+            let mut params = match recipe {
+                SteepRecipe::Clean => RenderParams::clean(),
+                SteepRecipe::Hard => RenderParams::hard(),
+            };
+            params.margin_squares = 1.0;
+            params.background_clutter = k % 2 == 1;
+            match recipe {
+                SteepRecipe::Clean => {
+                    params.jpeg_quality = (k % 3 == 2).then_some(90);
+                }
+                SteepRecipe::Hard => {
+                    params.jpeg_quality = (k % 3 != 0).then(|| looks.random_range(60..=85));
+                    if looks.random_bool(0.5) {
+                        params.motion_blur_px = looks.random_range(2.0..5.0);
+                        params.motion_blur_angle = looks.random_range(0.0..std::f64::consts::PI);
+                    }
+                }
+            }
+            let view = render_view(
+                &camera,
+                &board,
+                &pose,
+                w,
+                h,
+                &params,
+                seed * 1000 + k as u64,
+            );
+            let (bc, br) = (board.cols(), board.rows());
+            let at = |r: usize, c: usize| {
+                (r < br && c < bc)
+                    .then(|| view.corners[r * bc + c])
+                    .flatten()
+            };
+            let mut min_square_px = f64::INFINITY;
+            for r in 0..br {
+                for c in 0..bc {
+                    for (a, b) in [(at(r, c), at(r, c + 1)), (at(r, c), at(r + 1, c))] {
+                        if let (Some(a), Some(b)) = (a, b) {
+                            min_square_px = min_square_px.min((a[0] - b[0]).hypot(a[1] - b[1]));
+                        }
+                    }
+                }
+            }
+            out.push(SteepView {
+                params,
+                view,
+                min_square_px,
+            });
+        }
+    }
+    out
 }
