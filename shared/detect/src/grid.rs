@@ -213,48 +213,10 @@ impl<'a> Grower<'a> {
         Some(g)
     }
 
-    /// Predict the position of cell (r, c) from its filled neighbours.
-    /// Returns the mean prediction, the local spacing and the number of
-    /// independent predictions.
+    /// Predict the position of cell (r, c) from its filled neighbours
+    /// (see [`predict_cell`]).
     fn predict(&self, g: &Grid, r: i32, c: i32) -> Option<(Vector2<f64>, f64, usize)> {
-        let get = |r: i32, c: i32| g.cells.get(&(r, c)).map(|&i| self.pos(i));
-        let mut sum = Vector2::zeros();
-        let mut n = 0usize;
-        let mut spacing = 0.0;
-        let mut ns = 0usize;
-        let mut add = |p: Vector2<f64>, step: f64, sum: &mut Vector2<f64>, n: &mut usize| {
-            *sum += p;
-            *n += 1;
-            spacing += step;
-            ns += 1;
-        };
-        for (dr, dc) in [(0, 1), (0, -1), (1, 0), (-1, 0)] {
-            // Extrapolation from two cells on one side (quadratic with three).
-            if let (Some(a), Some(b)) = (get(r + dr, c + dc), get(r + 2 * dr, c + 2 * dc)) {
-                let p = match get(r + 3 * dr, c + 3 * dc) {
-                    Some(z) => 3.0 * a - 3.0 * b + z,
-                    None => 2.0 * a - b,
-                };
-                add(p, (a - b).norm(), &mut sum, &mut n);
-            }
-        }
-        for (dr, dc) in [(0, 1), (1, 0)] {
-            if let (Some(a), Some(b)) = (get(r + dr, c + dc), get(r - dr, c - dc)) {
-                add(0.5 * (a + b), 0.5 * (a - b).norm(), &mut sum, &mut n);
-            }
-        }
-        for (dr, dc) in [(1, 1), (1, -1), (-1, 1), (-1, -1)] {
-            if let (Some(a), Some(b), Some(d)) =
-                (get(r + dr, c), get(r, c + dc), get(r + dr, c + dc))
-            {
-                let p = a + b - d;
-                add(p, 0.5 * ((a - d).norm() + (b - d).norm()), &mut sum, &mut n);
-            }
-        }
-        if n == 0 || ns == 0 {
-            return None;
-        }
-        Some((sum / n as f64, spacing / ns as f64, n))
+        predict_cell(|r, c| g.cells.get(&(r, c)).map(|&i| self.pos(i)), r, c)
     }
 
     /// Fill cell (r, c) if a unique, consistent X-corner sits at its
@@ -406,6 +368,49 @@ impl<'a> Grower<'a> {
         }
         Ok(g)
     }
+}
+
+/// Predict the position of cell (r, c) from the filled cells around it
+/// (`get`): extrapolation along rows and columns from two cells on one side
+/// (quadratic with three), interpolation between two, parallelograms.
+/// Returns the mean prediction, the local spacing and the number of
+/// independent predictions.
+pub(crate) fn predict_cell(
+    get: impl Fn(i32, i32) -> Option<Vector2<f64>>,
+    r: i32,
+    c: i32,
+) -> Option<(Vector2<f64>, f64, usize)> {
+    let mut sum = Vector2::zeros();
+    let mut n = 0usize;
+    let mut spacing = 0.0;
+    let mut add = |p: Vector2<f64>, step: f64| {
+        sum += p;
+        n += 1;
+        spacing += step;
+    };
+    for (dr, dc) in [(0, 1), (0, -1), (1, 0), (-1, 0)] {
+        if let (Some(a), Some(b)) = (get(r + dr, c + dc), get(r + 2 * dr, c + 2 * dc)) {
+            let p = match get(r + 3 * dr, c + 3 * dc) {
+                Some(z) => 3.0 * a - 3.0 * b + z,
+                None => 2.0 * a - b,
+            };
+            add(p, (a - b).norm());
+        }
+    }
+    for (dr, dc) in [(0, 1), (1, 0)] {
+        if let (Some(a), Some(b)) = (get(r + dr, c + dc), get(r - dr, c - dc)) {
+            add(0.5 * (a + b), 0.5 * (a - b).norm());
+        }
+    }
+    for (dr, dc) in [(1, 1), (1, -1), (-1, 1), (-1, -1)] {
+        if let (Some(a), Some(b), Some(d)) = (get(r + dr, c), get(r, c + dc), get(r + dr, c + dc)) {
+            add(a + b - d, 0.5 * ((a - d).norm() + (b - d).norm()));
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    Some((sum / n as f64, spacing / n as f64, n))
 }
 
 /// A labelled corner at the detection level.

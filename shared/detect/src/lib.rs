@@ -374,7 +374,7 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
             }
         }
     }
-    let Some((_, (labelled, sharpness))) = found_grid else {
+    let Some((levels, (mut labelled, sharpness))) = found_grid else {
         let mut none = Detection::none(board, reason);
         if reason == NotFoundReason::Ambiguous {
             none.unlabelled =
@@ -382,6 +382,7 @@ pub fn detect_chessboard(image: &GrayImage<'_>, config: &DetectorConfig) -> Dete
         }
         return none;
     };
+    complete_board(image, levels, &mut labelled, sharpness, config);
     refine_and_check(labelled, sharpness, config)
 }
 
@@ -573,7 +574,6 @@ fn refine_cells(
     init: &grid::HashMap<(i32, i32), Vector2<f64>>,
     config: &DetectorConfig,
 ) -> (grid::HashMap<(i32, i32), refine::Refined>, Option<f64>) {
-    let scale = (1u32 << levels) as f64;
     // The edge blur sizes the windows; the initial positions are good
     // enough to measure it (edge midpoints barely move).
     let mut pairs = Vec::new();
@@ -591,63 +591,152 @@ fn refine_cells(
             .unwrap_or(std::cmp::Ordering::Equal)
     });
     let edge_width = edge_width_median(image, &pairs);
-    let blur_sigma = edge_width.map(|w| w / 2.563).unwrap_or(1.0);
-    let blur_total =
-        (blur_sigma * blur_sigma + config.refine_smooth_sigma * config.refine_smooth_sigma).sqrt();
+    let blur_total = blur_total(edge_width, config);
     let mut out = grid::HashMap::default();
     let mut scratch = refine::Scratch::default();
-    for (&(r, c), &p) in init {
-        let nb = |dr: i32, dc: i32| init.get(&(r + dr, c + dc)).map(|q| q - p);
-        let mut spacing = [(0, 1), (0, -1), (1, 0), (-1, 0)]
-            .iter()
-            .filter_map(|&(dr, dc)| nb(dr, dc))
-            .map(|u| u.norm())
-            .fold(f64::INFINITY, f64::min);
-        // The thinnest of the four squares around the corner: the height of
-        // the parallelogram between two neighbours along different axes
-        // (|u x v| / max(|u|, |v|), the distance from the corner to a far
-        // side). On square cells it is the spacing; on the thin rhombi of a
-        // steep view it is much less, and once the far sides' blurred edges
-        // reach the line fit's bands around the corner's own edges (3 blur
-        // + 1 wide, see `refine`) they pull the intersection of two nearly
-        // parallel lines off by pixels while the residuals, and so the
-        // quality, look fine. Then the window is sized by that height, so
-        // the far sides stay outside it (or, below the blur limit next, the
-        // corner is left out).
-        let mut height = f64::INFINITY;
-        for u in [nb(0, 1), nb(0, -1)].into_iter().flatten() {
-            for v in [nb(1, 0), nb(-1, 0)].into_iter().flatten() {
-                height = height.min((u.x * v.y - u.y * v.x).abs() / u.norm().max(v.norm()));
-            }
-        }
-        if height < 5.0 * blur_total + 1.0 {
-            spacing = spacing.min(height);
-        }
-        // Squares hardly wider than the blur cannot place a corner to a
-        // pixel: leave it out rather than report it badly.
-        if !spacing.is_finite() || 0.6 * spacing < 1.5 * blur_total + 1.0 {
-            continue;
-        }
-        // Long enough to locate blurred edges, short of the neighbours.
-        let radius = (config.refine_blur_factor * blur_total)
-            .max(6.0)
-            .min(0.6 * spacing)
-            .min(config.max_refine_radius)
-            .max(2.5);
-        let max_shift = (0.5 * scale + 1.5).min(radius);
-        if let Some(f) = refine::refine_corner(
-            &mut scratch,
-            image,
-            p,
-            radius,
-            max_shift,
-            config.refine_smooth_sigma,
-            blur_total,
-        ) {
-            out.insert((r, c), f);
+    for &key in init.keys() {
+        if let Some(f) = refine_cell(&mut scratch, image, levels, init, key, blur_total, config) {
+            out.insert(key, f);
         }
     }
     (out, edge_width)
+}
+
+/// The total edge blur (pixels) the refinement windows are sized by: the
+/// image's, from the median 10-90 % edge width, and the refinement's own
+/// smoothing.
+fn blur_total(edge_width: Option<f64>, config: &DetectorConfig) -> f64 {
+    let blur_sigma = edge_width.map(|w| w / 2.563).unwrap_or(1.0);
+    (blur_sigma * blur_sigma + config.refine_smooth_sigma * config.refine_smooth_sigma).sqrt()
+}
+
+/// Refine cell `key` of `init` (cell -> full-resolution initial position,
+/// found at pyramid level `levels`) with a window sized to the squares
+/// around it and the blur; `None` when its squares are too small for the
+/// blur or it does not refine to a verified X.
+fn refine_cell(
+    scratch: &mut refine::Scratch,
+    image: &GrayImage<'_>,
+    levels: u32,
+    init: &grid::HashMap<(i32, i32), Vector2<f64>>,
+    (r, c): (i32, i32),
+    blur_total: f64,
+    config: &DetectorConfig,
+) -> Option<refine::Refined> {
+    let scale = (1u32 << levels) as f64;
+    let p = *init.get(&(r, c))?;
+    let nb = |dr: i32, dc: i32| init.get(&(r + dr, c + dc)).map(|q| q - p);
+    let mut spacing = [(0, 1), (0, -1), (1, 0), (-1, 0)]
+        .iter()
+        .filter_map(|&(dr, dc)| nb(dr, dc))
+        .map(|u| u.norm())
+        .fold(f64::INFINITY, f64::min);
+    // The thinnest of the four squares around the corner: the height of
+    // the parallelogram between two neighbours along different axes
+    // (|u x v| / max(|u|, |v|), the distance from the corner to a far
+    // side). On square cells it is the spacing; on the thin rhombi of a
+    // steep view it is much less, and once the far sides' blurred edges
+    // reach the line fit's bands around the corner's own edges (3 blur
+    // + 1 wide, see `refine`) they pull the intersection of two nearly
+    // parallel lines off by pixels while the residuals, and so the
+    // quality, look fine. Then the window is sized by that height, so
+    // the far sides stay outside it (or, below the blur limit next, the
+    // corner is left out).
+    let mut height = f64::INFINITY;
+    for u in [nb(0, 1), nb(0, -1)].into_iter().flatten() {
+        for v in [nb(1, 0), nb(-1, 0)].into_iter().flatten() {
+            height = height.min((u.x * v.y - u.y * v.x).abs() / u.norm().max(v.norm()));
+        }
+    }
+    if height < 5.0 * blur_total + 1.0 {
+        spacing = spacing.min(height);
+    }
+    // Squares hardly wider than the blur cannot place a corner to a
+    // pixel: leave it out rather than report it badly.
+    if !spacing.is_finite() || 0.6 * spacing < 1.5 * blur_total + 1.0 {
+        return None;
+    }
+    // Long enough to locate blurred edges, short of the neighbours.
+    let radius = (config.refine_blur_factor * blur_total)
+        .max(6.0)
+        .min(0.6 * spacing)
+        .min(config.max_refine_radius)
+        .max(2.5);
+    let max_shift = (0.5 * scale + 1.5).min(radius);
+    refine::refine_corner(
+        scratch,
+        image,
+        p,
+        radius,
+        max_shift,
+        config.refine_smooth_sigma,
+        blur_total,
+    )
+}
+
+/// Complete a labelled board at full resolution: every board cell the grid
+/// left empty (a corner whose squares were too small at the detection
+/// level for the ring test, typically the far side of a steep view) is
+/// predicted from its refined neighbours and refined there like any other
+/// cell (window sized to its squares, verified as an X). The labels are the
+/// grid's, so nothing is relabelled; a cell is added only when at least two
+/// independent predictions place it, and passes repeat while cells are
+/// added (a missing row fills from its filled neighbours inwards out).
+fn complete_board(
+    image: &GrayImage<'_>,
+    levels: u32,
+    labelled: &mut Vec<(usize, usize, refine::Refined)>,
+    sharpness: Option<f64>,
+    config: &DetectorConfig,
+) {
+    let board = config.board;
+    if labelled.len() >= board.corner_count() {
+        return;
+    }
+    let blur_total = blur_total(sharpness, config);
+    let mut known: grid::HashMap<(i32, i32), Vector2<f64>> = labelled
+        .iter()
+        .map(|&(r, c, f)| ((r as i32, c as i32), f.pos))
+        .collect();
+    let mut scratch = refine::Scratch::default();
+    loop {
+        let mut added = Vec::new();
+        for r in 0..board.rows as i32 {
+            for c in 0..board.cols as i32 {
+                if known.contains_key(&(r, c)) {
+                    continue;
+                }
+                let Some((p, _, n)) = grid::predict_cell(|r, c| known.get(&(r, c)).copied(), r, c)
+                else {
+                    continue;
+                };
+                if n < 2 {
+                    continue;
+                }
+                known.insert((r, c), p);
+                let f = refine_cell(
+                    &mut scratch,
+                    image,
+                    levels,
+                    &known,
+                    (r, c),
+                    blur_total,
+                    config,
+                );
+                known.remove(&(r, c));
+                if let Some(f) = f {
+                    added.push((r as usize, c as usize, f));
+                }
+            }
+        }
+        if added.is_empty() {
+            break;
+        }
+        for &(r, c, f) in &added {
+            known.insert((r as i32, c as i32), f.pos);
+        }
+        labelled.extend(added);
+    }
 }
 
 /// Consistency checks on labelled, refined corners and the result.
