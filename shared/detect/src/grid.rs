@@ -85,26 +85,42 @@ pub(crate) struct Grower<'a> {
     /// Cells of the grid being grown whose ring test failed, with the
     /// point and radius it failed at (bits).
     ring_failed: HashMap<(i32, i32), [u64; 3]>,
-    /// Per candidate, its nearest possible edge neighbour along `+e0`,
-    /// `-e0`, `+e1`, `-e1` (distance, index): made at the first seed, in one
-    /// pass over the pairs within the seed distance.
-    neighbours: std::cell::OnceCell<Vec<[Option<(f64, u32)>; 4]>>,
+    /// Farthest apart two edge-adjacent corners of a board that fits in
+    /// the image can be (detection-level pixels): a seed's neighbours are
+    /// searched within this.
+    seed_dist: f64,
+    /// The candidates in buckets sized for the neighbour searches of seeds.
+    seed_index: SpatialIndex,
+    /// Per candidate, once it was asked for: its nearest possible edge
+    /// neighbour along `+e0`, `-e0`, `+e1`, `-e1` (distance, index).
+    neighbours: std::cell::RefCell<Vec<Option<[Option<(f64, u32)>; 4]>>>,
 }
 
 const DIR_TOL: f64 = 0.35;
+/// Smallest ratio of a seed's distances to its two neighbours along one
+/// axis.
+const SEED_RATIO: f64 = 0.6;
 
 impl<'a> Grower<'a> {
     pub fn new(cands: Vec<Candidate>, smooth: &'a Plane, params: GrowParams) -> Self {
         let index = SpatialIndex::new(&cands, smooth.w, smooth.h, 16.0);
+        // Neighbours of a board that fits in the image are at most this far
+        // apart (its shorter side spans the image at most); a tighter
+        // search keeps seeding cheap on clutter.
+        let seed_dist =
+            (smooth.w.max(smooth.h) as f64) / (0.5 * (params.min_dim as f64 + 1.0)).max(3.0);
+        let seed_index = SpatialIndex::new(&cands, smooth.w, smooth.h, (seed_dist / 8.0).max(16.0));
         let used = vec![false; cands.len()];
         Self {
+            neighbours: std::cell::RefCell::new(vec![None; cands.len()]),
             cands,
             index,
             smooth,
             params,
             used,
             ring_failed: HashMap::default(),
-            neighbours: std::cell::OnceCell::new(),
+            seed_dist,
+            seed_index,
         }
     }
 
@@ -112,79 +128,94 @@ impl<'a> Grower<'a> {
         self.cands[i].pos
     }
 
-    /// Every candidate's nearest possible edge neighbour along each of its
-    /// four edge directions within `max_dist`: a candidate `o` at `v` from
-    /// `c`, at least 3 px away, within `DIR_TOL` of the direction, of the
-    /// opposite polarity and with an edge of its own along `v`. Each pair
-    /// is looked at once (on clutter, hundreds of candidates seed in turn,
-    /// and four disc searches per seed were most of the frame's time).
-    fn edge_neighbours(&self, max_dist: f64) -> &[[Option<(f64, u32)>; 4]] {
-        self.neighbours.get_or_init(|| {
-            let cos_tol = DIR_TOL.cos();
-            let mut best = vec![[None; 4]; self.cands.len()];
-            let mut offer = |a: usize, b: usize, v: Vector2<f64>, d: f64| {
-                let (ca, cb) = (&self.cands[a], &self.cands[b]);
-                if cb
-                    .edges
-                    .iter()
-                    .map(|e| e.dot(&v).abs() / d)
-                    .fold(0.0, f64::max)
-                    < cos_tol
+    /// Candidate `a`'s nearest possible edge neighbour along each of its
+    /// four edge directions within `seed_dist`: a candidate `b` at `v` from
+    /// `a`, at least 3 px away, within `DIR_TOL` of the direction, of the
+    /// opposite polarity and with an edge of its own along `v`. Made when
+    /// first asked for (only seeds ask), searching discs of growing radius:
+    /// once every direction has a neighbour inside the disc searched, no
+    /// candidate outside it can be nearer, so the answer is that of the
+    /// whole `seed_dist` disc at a fraction of its cost on clutter and on
+    /// boards of small squares. The search also stops when an axis has one
+    /// neighbour and the disc already covers where its partner would have
+    /// to be for a seed; the missing partner is then reported as none,
+    /// which `seed` rejects as it would the far one.
+    fn edge_neighbours(&self, a: usize) -> [Option<(f64, u32)>; 4] {
+        if let Some(n) = self.neighbours.borrow().get(a).copied().flatten() {
+            return n;
+        }
+        let cos_tol = DIR_TOL.cos();
+        let ca = &self.cands[a];
+        let dirs = [ca.edges[0], -ca.edges[0], ca.edges[1], -ca.edges[1]];
+        let mut radius = self.seed_dist / 8.0;
+        let best = loop {
+            let r = radius.min(self.seed_dist);
+            let mut best = [None::<(f64, u32)>; 4];
+            self.seed_index.for_each_near(&ca.pos, r, |b| {
+                let cb = &self.cands[b];
+                if b == a || !ca.opposite_polarity(cb) {
+                    return;
+                }
+                let v = cb.pos - ca.pos;
+                let d = v.norm();
+                if !(3.0..=r).contains(&d)
+                    || cb
+                        .edges
+                        .iter()
+                        .map(|e| e.dot(&v).abs() / d)
+                        .fold(0.0, f64::max)
+                        < cos_tol
                 {
                     return;
                 }
-                let dirs = [ca.edges[0], -ca.edges[0], ca.edges[1], -ca.edges[1]];
                 for (k, dir) in dirs.iter().enumerate() {
                     if v.dot(dir) / d >= cos_tol
-                        && best[a][k].is_none_or(|(bd, bj): (f64, u32)| (d, b as u32) < (bd, bj))
+                        && best[k].is_none_or(|(bd, bj)| (d, b as u32) < (bd, bj))
                     {
-                        best[a][k] = Some((d, b as u32));
+                        best[k] = Some((d, b as u32));
                     }
                 }
-            };
-            for i in 0..self.cands.len() {
-                let p = self.cands[i].pos;
-                self.index.for_each_near(&p, max_dist, |j| {
-                    if j <= i || !self.cands[i].opposite_polarity(&self.cands[j]) {
-                        return;
-                    }
-                    let v = self.cands[j].pos - p;
-                    let d = v.norm();
-                    if !(3.0..=max_dist).contains(&d) {
-                        return;
-                    }
-                    offer(i, j, v, d);
-                    offer(j, i, -v, d);
-                });
+            });
+            // Seeding needs both neighbours of each axis at distances within
+            // a ratio of 0.6 (see `seed`): once one is found, a partner
+            // farther than it / 0.6 fails the seed anyway.
+            let hopeless = (0..2).any(|axis| {
+                let (a, b) = (best[2 * axis], best[2 * axis + 1]);
+                match (a, b) {
+                    (Some((d, _)), None) | (None, Some((d, _))) => r >= d / SEED_RATIO,
+                    _ => false,
+                }
+            });
+            if r >= self.seed_dist || best.iter().all(Option::is_some) || hopeless {
+                break best;
             }
-            best
-        })
+            radius *= 2.0;
+        };
+        if let Some(slot) = self.neighbours.borrow_mut().get_mut(a) {
+            *slot = Some(best);
+        }
+        best
     }
 
     /// Nearest candidate from `i` along its edge direction `k` (`+e0`,
     /// `-e0`, `+e1`, `-e1`) that could be its edge neighbour.
-    fn neighbour_along(&self, i: usize, k: usize, max_dist: f64) -> Option<usize> {
-        self.edge_neighbours(max_dist)[i][k].map(|(_, j)| j as usize)
+    fn neighbour_along(&self, i: usize, k: usize) -> Option<usize> {
+        self.edge_neighbours(i)[k].map(|(_, j)| j as usize)
     }
 
     /// Try to start a grid at candidate `seed`.
     pub fn seed(&self, seed: usize) -> Option<Grid> {
         let c = &self.cands[seed];
-        // Neighbours of a board that fits in the image are at most this far
-        // apart (its shorter side spans the image at most); a tighter
-        // search keeps seeding cheap on clutter.
-        let max_dist = (self.smooth.w.max(self.smooth.h) as f64)
-            / (0.5 * (self.params.min_dim as f64 + 1.0)).max(3.0);
-        let right = self.neighbour_along(seed, 0, max_dist)?;
-        let left = self.neighbour_along(seed, 1, max_dist)?;
-        let down = self.neighbour_along(seed, 2, max_dist)?;
-        let up = self.neighbour_along(seed, 3, max_dist)?;
+        let right = self.neighbour_along(seed, 0)?;
+        let left = self.neighbour_along(seed, 1)?;
+        let down = self.neighbour_along(seed, 2)?;
+        let up = self.neighbour_along(seed, 3)?;
         let p = c.pos;
         let ratio_ok = |a: usize, b: usize| {
             let da = (self.pos(a) - p).norm();
             let db = (self.pos(b) - p).norm();
             let r = da / db;
-            (0.6..=1.0 / 0.6).contains(&r)
+            (SEED_RATIO..=1.0 / SEED_RATIO).contains(&r)
         };
         if !ratio_ok(right, left) || !ratio_ok(down, up) {
             return None;

@@ -480,6 +480,16 @@ fn find_grid(
         let outcome = grower.grow(seed);
         let mut refined = grid::HashMap::default();
         let mut sharpness = None;
+        // Fewer cells than any report needs (a partial board, a grid kept
+        // for a hint): the grid cannot pass, and refining it at full
+        // resolution was a good part of a cluttered frame's time. (Refining
+        // only removes cells, and the completion only follows a labelled
+        // grid.)
+        let reportable = config.min_partial_corners.max(4).min(board.corner_count());
+        let outcome = match outcome {
+            Ok(g) if g.cells.len() < reportable => Err((g, NotFoundReason::NoGrid)),
+            o => o,
+        };
         let (g, res) = match outcome {
             Ok(mut g) => {
                 // Refine and verify every cell at full resolution before
@@ -497,7 +507,7 @@ fn find_grid(
                     .iter()
                     .map(|(&k, &i)| (k, full(grower.cands[i].pos)))
                     .collect();
-                (refined, sharpness) = refine_cells(image, levels, &init, config);
+                (refined, sharpness) = refine_cells(image, levels, &init, reportable, config);
                 let removed: Vec<usize> = g
                     .cells
                     .iter()
@@ -568,10 +578,13 @@ fn find_grid(
 /// initial position), with windows sized to the local square and the
 /// measured blur. Cells whose corner does not refine to a verified X (see
 /// [`refine`]) are absent from the result, so labelling never counts them.
+/// Refinement stops (with what it has) once fewer than `need` cells can
+/// remain: such a grid cannot be reported.
 fn refine_cells(
     image: &GrayImage<'_>,
     levels: u32,
     init: &grid::HashMap<(i32, i32), Vector2<f64>>,
+    need: usize,
     config: &DetectorConfig,
 ) -> (grid::HashMap<(i32, i32), refine::Refined>, Option<f64>) {
     // The edge blur sizes the windows; the initial positions are good
@@ -594,7 +607,10 @@ fn refine_cells(
     let blur_total = blur_total(edge_width, config);
     let mut out = grid::HashMap::default();
     let mut scratch = refine::Scratch::default();
-    for &key in init.keys() {
+    for (k, &key) in init.keys().enumerate() {
+        if out.len() + (init.len() - k) < need {
+            break;
+        }
         if let Some(f) = refine_cell(&mut scratch, image, levels, init, key, blur_total, config) {
             out.insert(key, f);
         }
