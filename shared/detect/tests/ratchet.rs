@@ -4,7 +4,11 @@
 //! the 26 bundled OpenCV stereo images (all 54 corners, median distance to
 //! OpenCV's `cornerSubPix` corners from `data/fixtures/`) and a few rendered
 //! hard cases with exact ground truth (`tests/ratchet/*.png` +
-//! `truth.json`: count, RMS and worst error). The test fails when an image
+//! `truth.json`: count, RMS and worst error): the issue's clean and hard
+//! views, steep views of a small board (`render::steep_set`: far-side
+//! squares of 12 to 20 px, cluttered backgrounds, JPEG and motion blur;
+//! two of them once came back partial), and frames without a board (flat,
+//! clutter, sharp line clutter through JPEG, dense line clutter). The test fails when an image
 //! is missing, when a figure is worse than its baseline, and when a
 //! baseline is looser than the issue's target (so baselines can only be
 //! tightened, never relaxed past the contract). `RATCHET_UPDATE=1 cargo test
@@ -17,7 +21,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use rigcal_detect::render::{issue_camera, render_view, RenderParams};
+use rigcal_detect::render::{issue_camera, render_view, steep_set, RenderParams, SteepRecipe};
 use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig, GrayBuffer};
 use serde_json::{json, Value};
 
@@ -26,6 +30,8 @@ const TARGET_OPENCV_MEDIAN_PX: f64 = 0.1;
 const TARGET_HARD_RMS_PX: f64 = 0.15;
 const TARGET_CLEAN_RMS_PX: f64 = 0.03;
 const TARGET_CLEAN_WORST_PX: f64 = 0.1;
+/// No corner of the hard views over this (issue 14).
+const TARGET_HARD_WORST_PX: f64 = 0.5;
 /// Slack for floating-point noise between machines.
 const EPS: f64 = 1e-6;
 /// Single-image error figures may move within this (relative, at least
@@ -134,7 +140,7 @@ fn measure() -> BTreeMap<String, BTreeMap<String, f64>> {
         let d = detect_chessboard(&img.view(), &cfg);
         let t: Vec<Option<[f64; 2]>> = serde_json::from_value(v["corners"].clone()).unwrap();
         let e = distances(&d.grid(), &t);
-        for set in ["clean", "hard"] {
+        for set in ["clean", "hard", "steep-clean", "steep-hard"] {
             if name.starts_with(set) {
                 set_errors.entry(set).or_default().extend(&e);
             }
@@ -174,9 +180,12 @@ fn target(case: &str, key: &str) -> Option<f64> {
     match (case, key) {
         (_, "wrong") => Some(0.0),
         ("set/opencv", "median_px") => Some(TARGET_OPENCV_MEDIAN_PX),
-        ("set/rendered-clean", "rms_px") => Some(TARGET_CLEAN_RMS_PX),
-        ("set/rendered-clean", "worst_px") => Some(TARGET_CLEAN_WORST_PX),
+        ("set/rendered-clean" | "set/rendered-steep-clean", "rms_px") => Some(TARGET_CLEAN_RMS_PX),
+        ("set/rendered-clean" | "set/rendered-steep-clean", "worst_px") => {
+            Some(TARGET_CLEAN_WORST_PX)
+        }
         ("set/rendered-hard", "rms_px") => Some(TARGET_HARD_RMS_PX),
+        ("set/rendered-hard", "worst_px") => Some(TARGET_HARD_WORST_PX),
         _ => None,
     }
 }
@@ -366,15 +375,39 @@ fn regenerate_rendered() {
             9200,
         ),
     );
-    // Frames without a board.
-    for (k, kind) in [0u32, 1].iter().enumerate() {
-        let img = rigcal_detect::render::render_boardless(
-            1280,
-            720,
-            *kind,
-            &RenderParams::hard(),
-            9300 + k as u64,
-        );
+    // Steep views of a small board (the bench's steep sets, same seeds):
+    // the first of each came back partial (50 and 49 of 54) before the
+    // detector completed labelled boards at full resolution.
+    for (set, recipe, seed, picks) in [
+        ("steep-clean", SteepRecipe::Clean, 404, [12usize, 2, 11, 13]),
+        ("steep-hard", SteepRecipe::Hard, 505, [11, 4, 9, 13]),
+    ] {
+        let views = steep_set(recipe, seed, 15);
+        for (k, &i) in picks.iter().enumerate() {
+            write(&format!("{set}-{k}.png"), &views[i].view);
+        }
+    }
+    // Frames without a board: flat and clutter (hard recipe), sharp line
+    // clutter through JPEG, dense line clutter.
+    let sharp_jpeg = RenderParams {
+        jpeg_quality: Some(85),
+        ..RenderParams::clean()
+    };
+    let dense_jpeg = RenderParams {
+        jpeg_quality: Some(75),
+        ..RenderParams::hard()
+    };
+    for (k, (kind, params)) in [
+        (0u32, RenderParams::hard()),
+        (1, RenderParams::hard()),
+        (2, sharp_jpeg),
+        (3, dense_jpeg),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let img =
+            rigcal_detect::render::render_boardless(1280, 720, kind, &params, 9300 + k as u64);
         let v = rigcal_detect::render::RenderedView {
             image: img,
             corners: vec![None; 54],
