@@ -292,7 +292,6 @@ pub(crate) fn find_candidates(
         let floor = RELATIVE_FLOOR * reference;
         peaks.retain(|p| p.0 >= floor);
     }
-    suppress_near_stronger(&mut peaks, ring_radius, w, h);
     peaks.truncate(max_candidates);
     let mut out = Vec::with_capacity(peaks.len());
     for &(v, x, y) in &peaks {
@@ -320,37 +319,6 @@ pub(crate) fn find_candidates(
         }
     }
     out
-}
-
-/// Drop every peak within `radius` of a stronger one kept (`peaks` sorted
-/// strongest first). Two X-corners a ring of that radius verifies are
-/// farther apart than it (closer, the ring would cross the other's edges,
-/// and growth probes a missed one again at its predicted position), while
-/// noise along a strong edge makes rows of weak peaks a few pixels apart:
-/// on cluttered frames they were most of the ring tests.
-fn suppress_near_stronger(peaks: &mut Vec<(f32, usize, usize)>, radius: f64, w: usize, h: usize) {
-    let cell = radius.max(1.0);
-    let (cols, rows) = (
-        (w as f64 / cell).ceil() as usize + 1,
-        (h as f64 / cell).ceil() as usize + 1,
-    );
-    let mut buckets: Vec<Vec<(usize, usize)>> = vec![Vec::new(); cols * rows];
-    let r2 = radius * radius;
-    peaks.retain(|&(_, x, y)| {
-        let (bx, by) = ((x as f64 / cell) as usize, (y as f64 / cell) as usize);
-        for yy in by.saturating_sub(1)..=(by + 1).min(rows - 1) {
-            for xx in bx.saturating_sub(1)..=(bx + 1).min(cols - 1) {
-                for &(px, py) in &buckets[yy * cols + xx] {
-                    let (dx, dy) = (px as f64 - x as f64, py as f64 - y as f64);
-                    if dx * dx + dy * dy <= r2 {
-                        return false;
-                    }
-                }
-            }
-        }
-        buckets[by * cols + bx].push((x, y));
-        true
-    });
 }
 
 /// A uniform bucket grid over candidate positions for neighbour queries.
