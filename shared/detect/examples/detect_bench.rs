@@ -137,21 +137,13 @@ fn main() -> anyhow::Result<()> {
             images.push((set.to_string(), name, v.view.image));
         }
     }
-    let sharp_jpeg = RenderParams {
-        jpeg_quality: Some(85),
-        ..RenderParams::clean()
-    };
-    let dense_jpeg = RenderParams {
-        jpeg_quality: Some(75),
-        ..RenderParams::hard()
-    };
     for k in 0..(if reuse { 0 } else { 5u64 }) {
         for (kind, set, params) in [
             (0u32, "flat", RenderParams::hard()),
             (1u32, "clutter", RenderParams::hard()),
             (2u32, "lines", RenderParams::hard()),
-            (2u32, "lines-sharp", sharp_jpeg.clone()),
-            (3u32, "dense", dense_jpeg.clone()),
+            (2u32, "lines-sharp", RenderParams::clean().with_jpeg(85)),
+            (3u32, "dense", RenderParams::hard().with_jpeg(75)),
         ] {
             let img = render_boardless(w, h, kind, &params, 300 + k);
             let name = format!("{set}{k:02}.pgm");

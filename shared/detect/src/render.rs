@@ -112,6 +112,16 @@ impl RenderParams {
     }
 }
 
+impl RenderParams {
+    /// These settings, then JPEG at `quality` (see `jpeg_quality`).
+    pub fn with_jpeg(self, quality: u8) -> Self {
+        Self {
+            jpeg_quality: Some(quality),
+            ..self
+        }
+    }
+}
+
 /// A rendered view and its ground truth.
 #[derive(Debug, Clone)]
 pub struct RenderedView {

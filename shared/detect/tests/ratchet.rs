@@ -389,19 +389,11 @@ fn regenerate_rendered() {
     }
     // Frames without a board: flat and clutter (hard recipe), sharp line
     // clutter through JPEG, dense line clutter.
-    let sharp_jpeg = RenderParams {
-        jpeg_quality: Some(85),
-        ..RenderParams::clean()
-    };
-    let dense_jpeg = RenderParams {
-        jpeg_quality: Some(75),
-        ..RenderParams::hard()
-    };
     for (k, (kind, params)) in [
         (0u32, RenderParams::hard()),
         (1, RenderParams::hard()),
-        (2, sharp_jpeg),
-        (3, dense_jpeg),
+        (2, RenderParams::clean().with_jpeg(85)),
+        (3, RenderParams::hard().with_jpeg(75)),
     ]
     .into_iter()
     .enumerate()
