@@ -6,7 +6,7 @@
 //! hard cases with exact ground truth (`tests/ratchet/*.png` +
 //! `truth.json`: count, RMS and worst error): the clean and hard
 //! views, steep views of a small board (`render::steep_set`: far-side
-//! squares of 12 to 20 px, cluttered backgrounds, JPEG and motion blur;
+//! squares of 15 to 28 px, cluttered backgrounds, JPEG and motion blur;
 //! two of them once came back partial), and frames without a board (flat,
 //! clutter, sharp line clutter through JPEG, dense line clutter). The test fails when an image
 //! is missing, when a figure is worse than its baseline, and when a
