@@ -70,7 +70,13 @@
 //!    of the thinnest square around the corner) and the blur, and verified
 //!    as an X-junction (all four half-edges present); only then is the
 //!    grid labelled, so an L or T junction at the board's rim can never
-//!    shift the labels. Then rows and columns must be smooth.
+//!    shift the labels.
+//! 5. A labelled board with empty cells (corners whose squares were too
+//!    small at the detection level for the ring test, typically the far
+//!    side of a steep view) is completed at full resolution: each empty
+//!    board cell with two independent predictions from its refined
+//!    neighbours is refined and verified there like any other cell; the
+//!    labels stay the grid's. Then rows and columns must be smooth.
 //!
 //! # Example
 //!
