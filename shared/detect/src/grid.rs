@@ -93,8 +93,12 @@ pub(crate) struct Grower<'a> {
     seed_index: SpatialIndex,
     /// Per candidate, once it was asked for: its nearest possible edge
     /// neighbour along `+e0`, `-e0`, `+e1`, `-e1` (distance, index).
-    neighbours: std::cell::RefCell<Vec<Option<[Option<(f64, u32)>; 4]>>>,
+    neighbours: std::cell::RefCell<Vec<Option<EdgeNeighbours>>>,
 }
+
+/// A candidate's nearest possible edge neighbour (distance, index) along
+/// `+e0`, `-e0`, `+e1`, `-e1`.
+type EdgeNeighbours = [Option<(f64, u32)>; 4];
 
 const DIR_TOL: f64 = 0.35;
 /// Smallest ratio of a seed's distances to its two neighbours along one
@@ -140,7 +144,7 @@ impl<'a> Grower<'a> {
     /// neighbour and the disc already covers where its partner would have
     /// to be for a seed; the missing partner is then reported as none,
     /// which `seed` rejects as it would the far one.
-    fn edge_neighbours(&self, a: usize) -> [Option<(f64, u32)>; 4] {
+    fn edge_neighbours(&self, a: usize) -> EdgeNeighbours {
         if let Some(n) = self.neighbours.borrow().get(a).copied().flatten() {
             return n;
         }

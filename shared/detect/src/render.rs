@@ -681,7 +681,7 @@ pub fn steep_set(recipe: SteepRecipe, seed: u64, n: usize) -> Vec<SteepView> {
         outline.push(Vector3::new(x1, y0 + t * (y1 - y0), 0.0));
     }
     let mut rng = rigcal_math::synth::rng(seed);
-    let mut looks = ChaCha8Rng::seed_from_u64(seed ^ 0x57ee_9);
+    let mut looks = ChaCha8Rng::seed_from_u64(seed ^ 0x0005_7ee9);
     let mut out = Vec::with_capacity(n);
     while out.len() < n {
         let poses = rigcal_math::synth::board_poses(
