@@ -181,7 +181,11 @@ mod tests {
         let r = repeats(&corners, &residuals, 900.0).unwrap();
         assert_eq!((r.groups, r.repeated_views), (2, 6));
         assert!((r.rho - 1.0).abs() < 1e-12, "{}", r.rho);
-        assert!((r.effective_views - 3.0).abs() < 1e-9, "{}", r.effective_views);
+        assert!(
+            (r.effective_views - 3.0).abs() < 1e-9,
+            "{}",
+            r.effective_views
+        );
         assert_eq!(r.view_scale[6], 1.0);
         // Residuals that alternate in sign between repeats do not correlate.
         let mut residuals = residuals;
@@ -195,8 +199,7 @@ mod tests {
         assert!(repeats(&corners, &residuals, 900.0).is_none_or(|r| r.rho < 0.1));
         // No repeats at all: nothing to say.
         let distinct = [grid(0.0, 0.0, 1.0), grid(0.0, 250.0, 1.0)];
-        let corners: Vec<&[Option<Vector2<f64>>]> =
-            distinct.iter().map(|v| v.as_slice()).collect();
+        let corners: Vec<&[Option<Vector2<f64>>]> = distinct.iter().map(|v| v.as_slice()).collect();
         assert!(repeats(&corners, &residuals[..2], 900.0).is_none());
     }
 }

@@ -37,8 +37,8 @@ use rigcal_guide::{Announcer, Guide, GuideOptions};
 use rigcal_math::{Board, CameraModel};
 use rigcal_messages::PixelFormat;
 use rigcal_recording::{open_recording, ReplayItem};
-use serde_json::json;
 use rigcal_report::corners::CornersFile;
+use serde_json::json;
 
 use crate::calibrate::{parse_board_size, parse_length_m, parse_model};
 
@@ -454,4 +454,3 @@ fn live_pipeline(args: &GuideArgs, board: &Board) -> anyhow::Result<String> {
         "# Written by `rigcal guide --device`: a live hand-held calibration.\n{body}"
     ))
 }
-

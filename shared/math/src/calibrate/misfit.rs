@@ -159,11 +159,12 @@ pub fn residual_structure(
         });
     });
     let t = binned_chi2(&samples, 2, bx * by)?;
+    let chi2 = t.chi2 / design_effect(cal);
     Some(ResidualStructure {
         bins: t.bins,
-        chi2: t.chi2,
+        chi2,
         dof: t.dof,
-        z: chi2_normal_score(t.chi2, t.dof),
+        z: chi2_normal_score(chi2, t.dof),
         max_bin_mean_px: t.max_mean,
         radial_z: radial_structure(cal, views),
     })
@@ -305,7 +306,27 @@ fn radial_structure(cal: &Calibration, views: &[ViewObservation]) -> Option<f64>
         }
     });
     let t = binned_chi2(&samples, 1, RADIAL_BINS)?;
-    Some(chi2_normal_score(t.chi2, t.dof))
+    Some(chi2_normal_score(t.chi2 / design_effect(cal), t.dof))
+}
+
+/// How much repeated views ([`super::CalibrationWarning::RepeatedViews`])
+/// inflate a bin mean's variance over independent corners: the used views
+/// over what they are worth as independent ones (1 without repeats). Views
+/// that repeat a geometry put their correlated residuals into the same
+/// bins, so their means scatter by that much more under a model that fits.
+fn design_effect(cal: &Calibration) -> f64 {
+    cal.warnings
+        .iter()
+        .find_map(|w| match w {
+            super::CalibrationWarning::RepeatedViews {
+                used,
+                effective_views,
+                ..
+            } if *effective_views > 0.0 => Some(*used as f64 / effective_views),
+            _ => None,
+        })
+        .unwrap_or(1.0)
+        .max(1.0)
 }
 
 /// The pixels of an `n x n` grid from `(0, 0)` to `(width - 1, height - 1)`

@@ -714,7 +714,8 @@ fn joint_once(
 
 /// [`crate::repeats`] of the problem's views at a state.
 fn repeat_design_effect(p: &JointProblem<'_>, s: &JointState) -> Option<Repeats> {
-    let mut residual: Vec<Vec<Option<Vector2<f64>>>> = vec![vec![None; p.object.len()]; p.views.len()];
+    let mut residual: Vec<Vec<Option<Vector2<f64>>>> =
+        vec![vec![None; p.object.len()]; p.views.len()];
     let mut buf = Vec::new();
     for (b, block) in p.blocks.iter().enumerate() {
         if let Block::Corner { view, corner } = *block {
@@ -725,7 +726,8 @@ fn repeat_design_effect(p: &JointProblem<'_>, s: &JointState) -> Option<Repeats>
             }
         }
     }
-    let corners: Vec<&[Option<Vector2<f64>>]> = p.views.iter().map(|v| v.corners.as_slice()).collect();
+    let corners: Vec<&[Option<Vector2<f64>>]> =
+        p.views.iter().map(|v| v.corners.as_slice()).collect();
     repeats(&corners, &residual, s.camera.fx)
 }
 
