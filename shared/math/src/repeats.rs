@@ -24,11 +24,13 @@ use nalgebra::Vector2;
 /// shape) when their common corners differ by a mean shift of less than
 /// this fraction of the focal length...
 pub const REPEAT_SHIFT_FX: f64 = 0.05;
-/// ...and, once that shift is removed, by less than this fraction RMS.
-/// Distinct stations differ by whole turns and lift heights (hundreds of
-/// pixels) or, seen from another side at the same range, by the board's
-/// foreshortening (about 10 px at its edges for 10 degrees).
-pub const REPEAT_SHAPE_FX: f64 = 0.005;
+/// ...and, once that shift is removed, by less than this fraction RMS
+/// (1.35 px at fx 900). Measured on the 15 simulated runs of
+/// `pipeline.sim.toml` (1 cm / 0.5 degree localization): the 2730 pairs of
+/// repeats differ in shape by less than 0.5 px, distinct stations by 4 px
+/// or more (the board seen from waypoints 0.4 m apart at the same range)
+/// and mostly by tens of pixels (turns, lift heights).
+pub const REPEAT_SHAPE_FX: f64 = 0.0015;
 
 /// How repeated geometry dilutes a set of views' information.
 #[derive(Debug, Clone, PartialEq)]
