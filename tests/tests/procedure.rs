@@ -262,3 +262,116 @@ fn with_inputs_of(live: &[u8], offline: &[u8]) -> Vec<u8> {
     v["provenance"]["inputs"] = o["provenance"]["inputs"].clone();
     (serde_json::to_string_pretty(&v).unwrap() + "\n").into_bytes()
 }
+
+/// The journal's reports of one kind, in order.
+fn journaled(journal: &Path, kind: &str) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(journal)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|r| r["report"] == kind)
+        .collect()
+}
+
+/// The simulated rig's request log (complete lines only).
+fn rig_requests(log: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+#[test]
+fn ctrl_c_mid_procedure_stops_the_rig_before_it_goes_and_keeps_the_views_accepted() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let sb = Sandbox::new("simint");
+    let log = sb.path("rig-requests.jsonl");
+    // A slower lift (10 mm/s: a 200 mm move is 20 s of run time, 0.4 s of
+    // wall) so the signal can land while it moves.
+    let text = sim_pipeline(&[
+        (
+            "speed_mm_s = 50.0, height_range_mm = [0.0, 300.0], encoder_sigma_mm = 0.1, seed = 1 }",
+            &format!(
+                "speed_mm_s = 10.0, height_range_mm = [0.0, 300.0], encoder_sigma_mm = 0.1, seed = 1, request_log = {:?} }}",
+                log.display().to_string()
+            ),
+        ),
+    ]);
+    let pipeline = sb.pipeline("sim.toml", &text);
+    let out = sb.path("out");
+    let journal = out.join(".run/sequencer.journal.jsonl");
+    let child = sb.spawn_pipeline(&pipeline, &out);
+    let pid = child.id();
+    let accepted_some = wait_until(Duration::from_secs(180), || {
+        journaled(&journal, "accepted").len() >= 3
+    });
+    let moving = accepted_some
+        && wait_until(Duration::from_secs(60), || {
+            rig_requests(&log)
+                .last()
+                .is_some_and(|r| r["answer"]["moving"] == true)
+        });
+    let before = journaled(&journal, "accepted");
+    let seen = rig_requests(&log).len();
+    kill(pid, libc::SIGINT);
+    let t0 = std::time::Instant::now();
+    // Every node gets `grace_ms` (3 s) after its signal, the rig only after
+    // its clients: well inside 20 s, or the stop is broken.
+    let o = wait_bounded(child, Duration::from_secs(20));
+    let took = t0.elapsed();
+    let err = stderr(&o);
+    assert!(accepted_some, "fewer than 3 views accepted\n{err}");
+    assert!(moving, "the lift was never seen moving\n{err}");
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    assert!(took < Duration::from_secs(10), "{took:?}\n{err}");
+
+    // The rig got a stop after the signal, answered it at rest, and was
+    // not driven again: the lift bridge stopped it before the rig went.
+    let requests = rig_requests(&log);
+    let stops: Vec<usize> = (seen..requests.len())
+        .filter(|&i| requests[i]["method"] == "POST" && requests[i]["path"] == "/stop")
+        .collect();
+    let last_stop = *stops.last().unwrap_or_else(|| {
+        panic!(
+            "no POST /stop after the signal: {:#?}\n{err}",
+            &requests[seen..]
+        )
+    });
+    assert_eq!(requests[last_stop]["status"], 200, "{err}");
+    assert_eq!(requests[last_stop]["answer"]["moving"], false, "{err}");
+    assert!(
+        requests[last_stop + 1..]
+            .iter()
+            .all(|r| r["method"] == "GET" && r["answer"]["moving"] == false),
+        "the rig was driven after its stop: {:#?}",
+        &requests[last_stop..]
+    );
+    assert!(!err.contains("could not stop the rig"), "{err}");
+    let lift_stopped = err
+        .find("[lift] lift: stopped the rig at")
+        .unwrap_or_else(|| panic!("{err}"));
+    let rig_gone = err
+        .find("[rig] sim-rig: stopped serving at")
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(lift_stopped < rig_gone, "{err}");
+    assert!(err[rig_gone..].contains("not moving"), "{err}");
+
+    // The views accepted before the signal are journaled, first, as they
+    // were, and procedure.json says the procedure was stopped.
+    let after = journaled(&journal, "accepted");
+    assert!(after.len() >= before.len(), "{after:?}");
+    assert_eq!(after[..before.len()], before[..]);
+    let aborted = journaled(&journal, "aborted");
+    assert_eq!(aborted.len(), 1, "{aborted:?}");
+    assert!(
+        aborted[0]["reason"]
+            .as_str()
+            .unwrap()
+            .starts_with("stopped"),
+        "{aborted:?}"
+    );
+    let procedure = json(&out.join("procedure.json"));
+    assert_eq!(reports(&procedure, "accepted").len(), after.len());
+    assert_eq!(reports(&procedure, "aborted").len(), 1);
+}

@@ -2,7 +2,9 @@
 //! ([`rigcal_liftrig::sim::SimRig`]) on `params.listen`, on the run's
 //! clock, until SIGINT/SIGTERM. It has no ports: the `lift` node talks to
 //! it over HTTP and the simulated camera reads the board's true height
-//! from `GET /sim/truth`.
+//! from `GET /sim/truth`. The launcher stops it after those clients
+//! (`rigcal_pipeline::Node::services`), so the bridge's last `POST /stop`
+//! still finds it.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -55,7 +57,19 @@ pub fn run_until(rt: Runtime, stop: &AtomicBool) -> Result<(), SimRigError> {
             false,
         );
     }
+    // Its clients were stopped first (the launcher's order), so this is
+    // where they left the lift.
+    let (t, served) = (rig.truth(), rig.requests_served());
     drop(rig);
+    eprintln!(
+        "sim-rig: stopped serving at {:.1} mm, {}, after {served} rig requests",
+        t.height_mm,
+        if t.moving {
+            "still moving"
+        } else {
+            "not moving"
+        }
+    );
     rt.report_status("stopped", true);
     Ok(())
 }

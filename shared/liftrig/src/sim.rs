@@ -74,6 +74,14 @@ pub enum SimError {
     /// A thread could not be started.
     #[error("sim-rig: cannot start a thread: {0}")]
     Thread(io::Error),
+    /// The request log could not be opened.
+    #[error("sim-rig: cannot open the request log {}: {source}", path.display())]
+    RequestLog {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The OS's error.
+        source: io::Error,
+    },
 }
 
 /// A fault in the rig's schedule, with its progress.
@@ -274,6 +282,28 @@ struct Shared {
     /// Wakes a worker's `slow` delay when the rig stops.
     stop_signal: (Mutex<()>, Condvar),
     parked: Mutex<Vec<TcpStream>>,
+    /// `params.request_log`, open for appending; `None` once a write failed.
+    request_log: Mutex<Option<RequestLog>>,
+}
+
+/// The request log's file.
+struct RequestLog {
+    path: std::path::PathBuf,
+    file: std::fs::File,
+}
+
+/// One line of the request log.
+#[derive(serde::Serialize)]
+struct LoggedRequest<'a> {
+    /// Run time of the answer, s.
+    at_s: f64,
+    method: &'a str,
+    path: &'a str,
+    query: String,
+    /// `None`: no answer (`no_answer`).
+    status: Option<u16>,
+    /// The body answered (the state, or `{"error": ...}`).
+    answer: Option<serde_json::Value>,
 }
 
 impl Shared {
@@ -288,6 +318,34 @@ impl Shared {
         let (lock, cv) = &self.stop_signal;
         let guard = lock.lock().unwrap_or_else(|e| e.into_inner());
         let _ = cv.wait_timeout_while(guard, d, |_| !self.stopping.load(Ordering::SeqCst));
+    }
+
+    /// Appends one rig request and its answer to the request log, if any.
+    fn log_request(&self, r: &Request, answer: Option<&Answer>) {
+        let mut log = self.request_log.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(l) = log.as_mut() else { return };
+        let line = LoggedRequest {
+            at_s: self.model().clock.now_ns() as f64 * 1e-9,
+            method: &r.method,
+            path: &r.path,
+            query: r
+                .query
+                .iter()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect::<Vec<_>>()
+                .join("&"),
+            status: answer.map(|a| a.0),
+            answer: answer.and_then(|a| serde_json::from_str(&a.1).ok()),
+        };
+        let text = serde_json::to_string(&line).unwrap_or_default() + "\n";
+        if let Err(e) = l.file.write_all(text.as_bytes()) {
+            // The rig serves on without its log; say so once.
+            eprintln!(
+                "sim-rig: cannot write the request log {}: {e}; no longer logging",
+                l.path.display()
+            );
+            *log = None;
+        }
     }
 
     fn park(&self, stream: TcpStream) {
@@ -328,12 +386,27 @@ impl SimRig {
             listen: params.listen.clone(),
             source,
         })?;
+        let request_log = match &params.request_log {
+            Some(path) => Some(RequestLog {
+                file: std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)
+                    .map_err(|source| SimError::RequestLog {
+                        path: path.clone(),
+                        source,
+                    })?,
+                path: path.clone(),
+            }),
+            None => None,
+        };
         let shared = Arc::new(Shared {
             model: Mutex::new(Model::new(params, clock)),
             paths: LiftPaths::default(),
             stopping: AtomicBool::new(false),
             stop_signal: (Mutex::new(()), Condvar::new()),
             parked: Mutex::new(Vec::new()),
+            request_log: Mutex::new(request_log),
         });
         let mut rig = Self {
             addr,
@@ -565,6 +638,7 @@ fn serve(shared: &Shared, stream: TcpStream) {
     }
     let effects = shared.model().take_effects();
     if effects.no_answer {
+        shared.log_request(&request, None);
         return shared.park(stream);
     }
     if effects.delay_ms > 0 {
@@ -575,6 +649,7 @@ fn serve(shared: &Shared, stream: TcpStream) {
     } else {
         rig_request(shared, &request, effects.offset_mm)
     };
+    shared.log_request(&request, Some(&answer));
     write_answer(&stream, answer);
 }
 

@@ -495,3 +495,72 @@ fn the_true_height_moves_with_the_lift_and_the_server_stops_when_dropped() {
         Err(RigError::Refused { .. })
     ));
 }
+
+#[test]
+fn the_request_log_holds_every_rig_request_and_its_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("requests.jsonl");
+    let rig = SimRig::start(
+        &SimRigParams {
+            request_log: Some(log.clone()),
+            faults: vec![SimFault {
+                after_requests: 2,
+                count: Some(1),
+                ..SimFault::new(SimFaultKind::Http500)
+            }],
+            ..sim_params()
+        },
+        Clock::starting_now(1.0),
+    )
+    .unwrap();
+    let c = RigClient::new(&rig.url(), Default::default(), Duration::from_secs(2)).unwrap();
+    c.send(RigRequest::MoveTo(150.0)).unwrap();
+    c.send(RigRequest::Stop).unwrap();
+    assert!(c.send(RigRequest::State).is_err());
+    c.clear_faults().unwrap();
+    drop(rig);
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // `/sim/...` requests are not rig requests: not logged.
+    assert_eq!(lines.len(), 3, "{lines:?}");
+    let l = &lines[0];
+    assert_eq!(
+        (&l["method"], &l["path"], &l["query"], &l["status"]),
+        (
+            &"POST".into(),
+            &"/move".into(),
+            &"height_mm=150".into(),
+            &200.into()
+        )
+    );
+    assert_eq!(l["answer"]["moving"], true);
+    assert_eq!(
+        (&lines[1]["path"], &lines[1]["answer"]["moving"]),
+        (&"/stop".into(), &false.into())
+    );
+    assert_eq!(lines[2]["status"], 500);
+    assert!(lines[2]["answer"]["error"]
+        .as_str()
+        .unwrap()
+        .contains("http_500"));
+    let at: Vec<f64> = lines.iter().map(|l| l["at_s"].as_f64().unwrap()).collect();
+    assert!(at.windows(2).all(|w| w[0] <= w[1]), "{at:?}");
+
+    let missing = dir.path().join("no/such/dir/requests.jsonl");
+    let err = SimRig::start(
+        &SimRigParams {
+            request_log: Some(missing.clone()),
+            ..sim_params()
+        },
+        Clock::starting_now(1.0),
+    )
+    .err()
+    .unwrap();
+    assert!(
+        err.to_string().contains(&missing.display().to_string()),
+        "{err}"
+    );
+}

@@ -648,10 +648,31 @@ pub(crate) fn validate(
     if active.is_empty() && !nodes.is_empty() {
         cx.push("nodes", 1, GraphErrorKind::NoNodes);
     }
+    // A node reaching another's server outside the ports (the lift bridge
+    // and the simulated camera reach the simulated rig over HTTP) starts
+    // after it, and the launcher stops it first.
+    let services: Vec<Vec<usize>> = nodes
+        .iter()
+        .map(|n| {
+            let reaches = n.5.reaches();
+            active
+                .iter()
+                .copied()
+                .filter(|&s| {
+                    nodes[s].5.serves().is_some_and(|addr| {
+                        reaches
+                            .iter()
+                            .any(|(host, port)| serves_at(addr, host, *port))
+                    })
+                })
+                .collect()
+        })
+        .collect();
     let order = topo_order(
         &nodes.iter().map(|n| n.0.clone()).collect::<Vec<_>>(),
         &active,
         &all_inputs,
+        &services,
         &by_id,
     )
     .unwrap_or_else(|cycle| {
@@ -668,9 +689,13 @@ pub(crate) fn validate(
         cx.errors.sort_by_key(|e| e.line);
         return Err(cx.errors);
     }
+    let service_ids: Vec<Vec<String>> = services
+        .iter()
+        .map(|s| s.iter().map(|&i| nodes[i].0.clone()).collect())
+        .collect();
     let mut out_nodes = Vec::new();
-    for ((id, rn, kind, modes, active, params, outputs, line), inputs) in
-        nodes.into_iter().zip(all_inputs)
+    for (((id, rn, kind, modes, active, params, outputs, line), inputs), services) in
+        nodes.into_iter().zip(all_inputs).zip(service_ids)
     {
         out_nodes.push(Node {
             id,
@@ -687,6 +712,7 @@ pub(crate) fn validate(
             params,
             inputs,
             outputs,
+            services,
             line,
         });
     }
@@ -783,6 +809,7 @@ fn bridge_zenoh_edges(mut p: Pipeline) -> Pipeline {
                 params,
                 inputs: Vec::new(),
                 outputs: Vec::new(),
+                services: Vec::new(),
                 line: inp.line,
             };
             let mut tx = bridge(
@@ -835,10 +862,21 @@ fn bridge_zenoh_edges(mut p: Pipeline) -> Pipeline {
     p
 }
 
+/// Whether a server listening on `addr` is the one `host:port` reaches: the
+/// same port, and the same IP (a loopback IP for `localhost`; any, for a
+/// server on the unspecified address).
+fn serves_at(addr: std::net::SocketAddr, host: &str, port: u16) -> bool {
+    addr.port() == port
+        && (addr.ip().is_unspecified()
+            || host.parse::<std::net::IpAddr>().ok() == Some(addr.ip())
+            || (host == "localhost" && addr.ip().is_loopback()))
+}
+
 fn topo_order(
     ids: &[String],
     active: &[usize],
     inputs: &[Vec<Input>],
+    services: &[Vec<usize>],
     by_id: &BTreeMap<&str, usize>,
 ) -> Result<Vec<usize>, Vec<String>> {
     // 0 = unvisited, 1 = on stack, 2 = done. Depth-first over producers.
@@ -848,6 +886,7 @@ fn topo_order(
         i: usize,
         ids: &[String],
         inputs: &[Vec<Input>],
+        services: &[Vec<usize>],
         by_id: &BTreeMap<&str, usize>,
         active: &[usize],
         state: &mut [u8],
@@ -873,9 +912,12 @@ fn topo_order(
             }
             if let Some(&p) = by_id.get(inp.from_node.as_str()) {
                 if active.contains(&p) {
-                    visit(p, ids, inputs, by_id, active, state, order, stack)?;
+                    visit(p, ids, inputs, services, by_id, active, state, order, stack)?;
                 }
             }
+        }
+        for &p in &services[i] {
+            visit(p, ids, inputs, services, by_id, active, state, order, stack)?;
         }
         stack.pop();
         state[i] = 2;
@@ -885,7 +927,7 @@ fn topo_order(
     let mut stack = Vec::new();
     for &i in active {
         visit(
-            i, ids, inputs, by_id, active, &mut state, &mut order, &mut stack,
+            i, ids, inputs, services, by_id, active, &mut state, &mut order, &mut stack,
         )?;
     }
     Ok(order)

@@ -427,6 +427,10 @@ pub struct Node {
     pub inputs: Vec<Input>,
     /// Its outputs.
     pub outputs: Vec<Output>,
+    /// The active nodes whose server it reaches outside the ports (a lift
+    /// bridge's simulated rig; see [`crate::kinds::Kind::reaches`]): they
+    /// start before it, and the launcher stops it before them.
+    pub services: Vec<String>,
     /// Line of the node's `kind` key.
     pub line: usize,
 }

@@ -171,3 +171,37 @@ fn a_zenoh_edge_becomes_two_bridge_nodes() {
         p.node("detector").unwrap().outputs[0].spec
     );
 }
+
+/// The simulated rig serves the lift bridge and the simulated camera over
+/// HTTP, outside the ports: the graph knows them as its clients, so it
+/// starts before them (and the launcher stops it after them); a lift
+/// pointed at another address is no client of it.
+#[test]
+fn the_clients_of_a_simulated_rig_start_after_it() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../pipeline.sim.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let p = rigcal_pipeline::parse(&text, &path).unwrap();
+    let order = p.start_order();
+    let at = |id: &str| order.iter().position(|n| *n == id).unwrap();
+    assert!(
+        at("rig") < at("lift") && at("rig") < at("camera"),
+        "{order:?}"
+    );
+    assert_eq!(p.node("lift").unwrap().services, ["rig"]);
+    assert_eq!(p.node("camera").unwrap().services, ["rig"]);
+    assert!(p.node("sequencer").unwrap().services.is_empty());
+
+    let elsewhere = text.replace(
+        "base_url = \"http://127.0.0.1:18080\"",
+        "base_url = \"http://127.0.0.1:18081\"",
+    );
+    assert_ne!(elsewhere, text);
+    let p = rigcal_pipeline::parse(&elsewhere, &path).unwrap();
+    assert!(p.node("lift").unwrap().services.is_empty());
+    let localhost = text.replace(
+        "base_url = \"http://127.0.0.1:18080\"",
+        "base_url = \"http://localhost:18080\"",
+    );
+    let p = rigcal_pipeline::parse(&localhost, &path).unwrap();
+    assert_eq!(p.node("lift").unwrap().services, ["rig"]);
+}

@@ -45,6 +45,10 @@ pub struct SimRigArgs {
     /// Run time per wall time (the simulated lift moves this much faster).
     #[arg(long, default_value_t = 1.0)]
     pub clock_rate: f64,
+    /// Append every rig request served to this file, one JSON line each
+    /// (docs/lift-rig.md).
+    #[arg(long, value_name = "PATH")]
+    pub request_log: Option<std::path::PathBuf>,
 }
 
 pub fn run(args: SimRigArgs) -> anyhow::Result<ExitCode> {
@@ -65,6 +69,7 @@ pub fn run(args: SimRigArgs) -> anyhow::Result<ExitCode> {
         encoder_sigma_mm: args.encoder_sigma_mm,
         seed: args.seed,
         faults,
+        request_log: args.request_log,
     };
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;

@@ -168,6 +168,10 @@ impl Kind for LiftParams {
         }
     }
 
+    fn reaches(&self) -> Vec<(String, u16)> {
+        parse_base_url(&self.base_url).into_iter().collect()
+    }
+
     fn check(&self, node: &NodeView<'_>, findings: &mut Findings) {
         let id = node.id;
         let line = node.line;

@@ -95,6 +95,20 @@ pub trait Kind:
     fn resolve_paths(&mut self, abs: &dyn Fn(&Path) -> PathBuf) {
         let _ = abs;
     }
+
+    /// The address the node serves other nodes on outside its ports (the
+    /// simulated rig's HTTP), if any: its clients start after it and stop
+    /// before it.
+    fn serves(&self) -> Option<std::net::SocketAddr> {
+        None
+    }
+
+    /// The `(host, port)` servers its params reach outside its ports (the
+    /// lift bridge's rig): a node of the pipeline serving one of them is
+    /// started before it and stopped after it.
+    fn reaches(&self) -> Vec<(String, u16)> {
+        Vec::new()
+    }
 }
 
 /// What a kind's [`Kind::check`] sees of its node and the graph.
@@ -277,6 +291,14 @@ macro_rules! kinds {
             }
             pub(crate) fn resolve_paths(&mut self, abs: &dyn Fn(&Path) -> PathBuf) {
                 match self { $(NodeParams::$variant(p) => p.resolve_paths(abs),)+ }
+            }
+            /// See [`Kind::serves`].
+            pub fn serves(&self) -> Option<std::net::SocketAddr> {
+                match self { $(NodeParams::$variant(p) => p.serves(),)+ }
+            }
+            /// See [`Kind::reaches`].
+            pub fn reaches(&self) -> Vec<(String, u16)> {
+                match self { $(NodeParams::$variant(p) => p.reaches(),)+ }
             }
         }
     };

@@ -95,6 +95,12 @@ impl Kind for SimCameraParams {
         }
     }
 
+    fn reaches(&self) -> Vec<(String, u16)> {
+        crate::kinds::lift::parse_base_url(&self.rig_url)
+            .into_iter()
+            .collect()
+    }
+
     fn check(&self, node: &NodeView<'_>, findings: &mut Findings) {
         let p = |k: &str| format!("{}.params.{k}", node.id);
         for u in &self.units {

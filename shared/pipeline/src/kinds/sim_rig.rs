@@ -6,6 +6,7 @@
 //! Sim mode only; a service.
 
 use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -215,6 +216,11 @@ pub struct SimRigParams {
     pub seed: u64,
     /// Scheduled faults.
     pub faults: Vec<SimFault>,
+    /// A file to append every rig request served to, one JSON line each
+    /// (run time, method, path, query, status, the state answered); `None`:
+    /// no log. What a client did to the rig stays readable after the rig
+    /// is gone (a run's last `POST /stop`, say).
+    pub request_log: Option<PathBuf>,
 }
 
 impl Default for SimRigParams {
@@ -227,6 +233,7 @@ impl Default for SimRigParams {
             encoder_sigma_mm: 0.1,
             seed: 1,
             faults: Vec::new(),
+            request_log: None,
         }
     }
 }
@@ -290,6 +297,14 @@ impl Kind for SimRigParams {
 
     fn input_types(_port: &str) -> Result<&'static [PortType], &'static str> {
         Err("has no inputs (the lift bridge talks to it over HTTP)")
+    }
+
+    fn resolve_paths(&mut self, abs: &dyn Fn(&Path) -> PathBuf) {
+        self.request_log = self.request_log.as_deref().map(abs);
+    }
+
+    fn serves(&self) -> Option<SocketAddr> {
+        self.listen.parse().ok()
     }
 
     fn check(&self, node: &NodeView<'_>, findings: &mut Findings) {

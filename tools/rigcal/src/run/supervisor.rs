@@ -42,6 +42,10 @@ pub(super) struct Supervised {
     pub(super) restart: RestartPolicy,
     pub(super) max_restarts: u32,
     pub(super) required: bool,
+    /// The nodes that reach this one's server outside the ports (the lift
+    /// bridge and the simulated camera of a simulated rig), by index: on
+    /// stop this node is signalled only once they are gone.
+    pub(super) clients: Vec<usize>,
     /// Placement for the node's process (`RIGCAL_CPUS`, `RIGCAL_RT_PRIORITY`).
     pub(super) scheduling: Vec<(&'static str, String)>,
     pub(super) child: Option<Child>,
@@ -121,6 +125,7 @@ impl Supervisor {
                 restart: node.restart,
                 max_restarts: node.max_restarts,
                 required: node.required,
+                clients: Vec::new(),
                 scheduling: scheduling_env(node),
                 child: None,
                 state: State::Starting,
@@ -129,6 +134,15 @@ impl Supervisor {
                 status: String::new(),
                 bar,
             });
+        }
+        let active: Vec<&rigcal_pipeline::Node> = pipeline.active_nodes().collect();
+        for (i, server) in active.iter().enumerate() {
+            nodes[i].clients = active
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.services.contains(&server.id))
+                .map(|(j, _)| j)
+                .collect();
         }
         Ok(Self {
             nodes,
@@ -336,21 +350,35 @@ impl Supervisor {
         None
     }
 
-    /// Stops what still runs: SIGTERM, `grace`, then SIGKILL.
+    /// Stops what still runs: SIGTERM, `grace`, then SIGKILL, clients
+    /// before their servers. A node serving others outside the ports (a
+    /// simulated rig) is signalled once its clients have exited or were
+    /// killed, so the lift bridge's last `POST /stop` still finds the rig;
+    /// every node gets its own `grace` from its signal.
     pub(super) fn stop_all(&mut self, grace: Duration) {
         for n in self.nodes.iter_mut() {
-            if let Some(c) = &n.child {
-                unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
-            }
             if matches!(n.state, State::WaitingRestart(_)) {
                 n.state = State::Stopped;
             }
         }
-        let t0 = Instant::now();
+        let mut signalled: Vec<Option<Instant>> = vec![None; self.nodes.len()];
         loop {
+            for i in 0..self.nodes.len() {
+                let clients_gone = self.nodes[i]
+                    .clients
+                    .iter()
+                    .all(|&c| self.nodes[c].child.is_none());
+                if signalled[i].is_none() && clients_gone {
+                    if let Some(c) = &self.nodes[i].child {
+                        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+                        signalled[i] = Some(Instant::now());
+                    }
+                }
+            }
             self.pump(Duration::from_millis(20));
             let mut alive = false;
-            for n in self.nodes.iter_mut() {
+            for i in 0..self.nodes.len() {
+                let n = &mut self.nodes[i];
                 let Some(c) = n.child.as_mut() else { continue };
                 match c.try_wait() {
                     Ok(Some(status)) => {
@@ -361,28 +389,24 @@ impl Supervisor {
                                 .finish_with_message(format!("stopped ({})", describe(status)));
                         }
                     }
+                    _ if signalled[i].is_some_and(|t| t.elapsed() > grace) => {
+                        let mut c = n.child.take().expect("checked above");
+                        let _ = c.kill();
+                        let _ = c.wait();
+                        n.state = State::Stopped;
+                        let line = format!(
+                            "rigcal run: node `{}` did not stop within {} ms: killed it",
+                            n.id,
+                            grace.as_millis()
+                        );
+                        self.log(line);
+                    }
                     _ => alive = true,
                 }
             }
             if !alive {
                 return;
             }
-            if t0.elapsed() > grace {
-                break;
-            }
-        }
-        for i in 0..self.nodes.len() {
-            let Some(mut c) = self.nodes[i].child.take() else {
-                continue;
-            };
-            self.log(format!(
-                "rigcal run: node `{}` did not stop within {} ms: killing it",
-                self.nodes[i].id,
-                grace.as_millis()
-            ));
-            let _ = c.kill();
-            let _ = c.wait();
-            self.nodes[i].state = State::Stopped;
         }
     }
 
