@@ -113,6 +113,23 @@ impl Sandbox {
             })
             .unwrap_or_default()
     }
+    /// `rigcal synth session --out <sandbox>/session --seed SEED ARGS`
+    /// (bounded), checked to succeed; returns the session folder.
+    pub fn synth_session(&self, seed: &str, args: &[&str]) -> PathBuf {
+        let dir = self.path("session");
+        let mut all = vec![
+            "synth",
+            "session",
+            "--out",
+            dir.to_str().unwrap(),
+            "--seed",
+            seed,
+        ];
+        all.extend_from_slice(args);
+        let o = self.run(&all, Duration::from_secs(300));
+        assert!(o.status.success(), "synth session: {}", stderr(&o));
+        dir
+    }
     /// Writes a pipeline file into the sandbox.
     pub fn pipeline(&self, name: &str, text: &str) -> PathBuf {
         let p = self.path(name);
@@ -127,6 +144,15 @@ impl Drop for Sandbox {
             let _ = std::fs::remove_file(Path::new("/dev/shm").join(n));
         }
     }
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// Waits for `child` at most `timeout`, then kills it and fails.

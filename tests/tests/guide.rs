@@ -21,7 +21,7 @@ fn recording(sb: &Sandbox, dir: &Path, spec: &PoseSpec, n: usize, seed: u64) -> 
     let camera = Camera::brown5(900.0, 900.0, 639.5, 359.5, [-0.28, 0.08, 0.0, 0.0, 0.0]);
     let board = Board::new(9, 6, 0.03).unwrap();
     let mut r = rng(seed);
-    let poses = board_poses(&mut r, &camera, [W as u32, H as u32], &board, spec, n);
+    let poses = board_poses(&mut r, &camera, [W as u32, H as u32], &board, spec, n).unwrap();
     std::fs::create_dir_all(dir).unwrap();
     for (i, pose) in poses.iter().enumerate() {
         let v = render_view(

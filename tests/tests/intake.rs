@@ -175,23 +175,7 @@ fn a_recording_truncated_before_its_first_message_never_hangs() {
 /// PIPELINE`.
 fn session_both_ways(tag: &str, params: &str) {
     let sb = Sandbox::new(tag);
-    let dir = sb.path("session");
-    let o = sb.run(
-        &[
-            "synth",
-            "session",
-            "--out",
-            dir.to_str().unwrap(),
-            "--seed",
-            "3",
-            "--cameras",
-            "rgb,ir_left",
-            "--runs",
-            "2",
-        ],
-        T,
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = sb.synth_session("3", &["--cameras", "rgb,ir_left", "--runs", "2"]);
     let own = std::fs::read_to_string(dir.join("pipeline.toml")).unwrap();
     let default_params = "params = { model = \"brown5\", reference = \"rgb\" }";
     assert!(

@@ -4,19 +4,10 @@
 //! runs one run of the procedure on its own free port, iceoryx2 prefix and
 //! out directory, at a fast clock, bounded in time.
 
-use std::net::TcpListener;
 use std::path::Path;
 use std::time::Duration;
 
 use rigcal_tests::*;
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// `pipeline.sim.toml` for one run on a free port (at its 20x clock),
 /// with replacements.

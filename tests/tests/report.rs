@@ -173,21 +173,7 @@ fn the_report_of_a_robot_session_renders_in_a_browser() {
         return;
     };
     let sb = Sandbox::new("report");
-    let session = sb.path("session");
-    let o = sb.run(
-        &[
-            "synth",
-            "session",
-            "--out",
-            session.to_str().unwrap(),
-            "--seed",
-            "1",
-            "--cameras",
-            "rgb,ir_left",
-        ],
-        T,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    let session = sb.synth_session("1", &["--cameras", "rgb,ir_left"]);
     let out = sb.path("out");
     let o = sb.run(
         &[

@@ -17,22 +17,13 @@
 //!   result and a subscriber that joins late still gets it (latched).
 
 use std::io::{BufRead, BufReader};
-use std::net::TcpListener;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use rigcal_tests::*;
 
 const T: Duration = Duration::from_secs(300);
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 fn peer(py: &Path, script: &str, args: &[&str]) -> Child {
     Command::new(py)
@@ -62,6 +53,20 @@ fn first_line(child: &mut Child) -> String {
     });
     rx.recv_timeout(Duration::from_secs(60))
         .expect("the Python peer said nothing within 60 s")
+}
+
+/// The ROS 2 results peer (`ros2_results_peer.py`) listening on a free
+/// loopback port for `cameras`' CameraInfo and `/tf_static`, ready: it,
+/// its port and the file it writes what it got to.
+fn results_peer(py: &Path, sb: &Sandbox, cameras: &[&str]) -> (Child, u16, PathBuf) {
+    let port = free_port();
+    let got = sb.path("live.json");
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let mut args = vec!["--listen", &listen, got.to_str().unwrap()];
+    args.extend_from_slice(cameras);
+    let mut tool = peer(py, "ros2_results_peer.py", &args);
+    assert!(first_line(&mut tool).contains("ready"));
+    (tool, port, got)
 }
 
 fn json(p: &Path) -> serde_json::Value {
@@ -414,20 +419,7 @@ fn results_reach_a_ros2_subscriber_and_rigcal_publish_latches_them() {
         return;
     };
     let sb = Sandbox::new("ros2res");
-    let port = free_port();
-    let got_live = sb.path("live.json");
-    let mut tool = peer(
-        &py,
-        "ros2_results_peer.py",
-        &[
-            "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
-            got_live.to_str().unwrap(),
-            "left",
-            "right",
-        ],
-    );
-    assert!(first_line(&mut tool).contains("ready"));
+    let (tool, port, got_live) = results_peer(&py, &sb, &["left", "right"]);
     let text = default_pipeline_with(&[(
         "outputs.result = { type = \"CalibrationResult\", max_bytes = 1048576, queue_depth = 4, subscribers = 2, history = 2 }",
         "outputs.result = { type = \"CalibrationResult\", max_bytes = 1048576, queue_depth = 4, subscribers = 3, history = 2 }",
@@ -635,35 +627,8 @@ fn a_session_result_puts_base_to_camera_and_camera_to_camera_on_tf_static() {
         return;
     };
     let sb = Sandbox::new("ros2tf");
-    let dir = sb.path("session");
-    let o = sb.run(
-        &[
-            "synth",
-            "session",
-            "--out",
-            dir.to_str().unwrap(),
-            "--seed",
-            "21",
-            "--cameras",
-            "rgb,ir_left",
-        ],
-        T,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let port = free_port();
-    let got_live = sb.path("live.json");
-    let mut tool = peer(
-        &py,
-        "ros2_results_peer.py",
-        &[
-            "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
-            got_live.to_str().unwrap(),
-            "rgb",
-            "ir_left",
-        ],
-    );
-    assert!(first_line(&mut tool).contains("ready"));
+    let dir = sb.synth_session("21", &["--cameras", "rgb,ir_left"]);
+    let (tool, port, got_live) = results_peer(&py, &sb, &["rgb", "ir_left"]);
     // The session's own pipeline plus a ros2-publisher on the solver's
     // results, beside it so its relative paths resolve as before.
     let own = String::from_utf8(read(&dir.join("pipeline.toml"))).unwrap();

@@ -17,7 +17,6 @@
 //!   unchanged, and the bridge keeps going until it is stopped.
 
 use std::io::Read;
-use std::net::TcpListener;
 use std::path::Path;
 use std::process::{Child, Command as Process, Stdio};
 use std::time::{Duration, Instant};
@@ -37,14 +36,6 @@ const T: Duration = Duration::from_secs(60);
 /// `hash_rihs01` of Jazzy's definition), written out here so the key is
 /// checked against the number, not against our own table.
 const POSE_STAMPED_KEY: &str = "0/goal_pose/geometry_msgs::msg::dds_::PoseStamped_/RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8";
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// A zenoh peer that `listen`s on or `connect`s to `127.0.0.1:port` only,
 /// scouting off.
@@ -88,33 +79,18 @@ fn node(
     inputs: Vec<ResolvedPort>,
     outputs: Vec<ResolvedPort>,
 ) -> ResolvedNode {
+    let iso = Iceoryx2Isolation {
+        prefix: sb.prefix.clone(),
+        root: sb.iox_root(),
+    };
     ResolvedNode {
-        pipeline_name: "ros2-nodes".into(),
-        pipeline_text: String::new(),
-        node_id: id.into(),
-        kind: params.kind(),
-        mode: Mode::Live,
-        params,
-        board: BoardSpec {
-            cols: 9,
-            rows: 6,
-            square_m: 0.03,
-        },
-        cameras: vec!["rgb".into()],
-        scene: None,
         inputs,
         outputs,
-        run: RunContext {
-            run_id: "r".into(),
-            out_dir: sb.path("out"),
-            run_dir: sb.path("run"),
-            iceoryx2: Iceoryx2Isolation {
-                prefix: sb.prefix.clone(),
-                root: sb.iox_root(),
-            },
-            clock: Clock::starting_now(1.0),
-            inputs: Default::default(),
-        },
+        ..rigcal_runtime::testing::resolved_node(
+            id,
+            params,
+            rigcal_runtime::testing::run_context(sb.dir.path(), iso, Clock::starting_now(1.0)),
+        )
     }
 }
 

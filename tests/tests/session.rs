@@ -13,22 +13,7 @@ use serde_json::Value;
 const T: Duration = Duration::from_secs(180);
 
 fn synth(sb: &Sandbox, seed: &str) -> PathBuf {
-    let dir = sb.path("session");
-    let o = sb.run(
-        &[
-            "synth",
-            "session",
-            "--out",
-            dir.to_str().unwrap(),
-            "--seed",
-            seed,
-            "--cameras",
-            "rgb,ir_left",
-        ],
-        T,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    dir
+    sb.synth_session(seed, &["--cameras", "rgb,ir_left"])
 }
 
 fn json(p: &Path) -> Value {
@@ -243,22 +228,7 @@ fn a_turned_session_labels_its_partial_views_from_the_pose_prior() {
     // it): the detector refuses the partial ones alone, the solve labels
     // them from a full view at the waypoint, the mount and the odometry.
     let sb = Sandbox::new("session_hint");
-    let dir = sb.path("session");
-    let o = sb.run(
-        &[
-            "synth",
-            "session",
-            "--out",
-            dir.to_str().unwrap(),
-            "--seed",
-            "21",
-            "--turns=-35,35",
-            "--odom-noise",
-            "1mm,0.05deg",
-        ],
-        T,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    let dir = sb.synth_session("21", &["--turns=-35,35", "--odom-noise", "1mm,0.05deg"]);
     let out = sb.path("out");
     let o = sb.run(
         &[

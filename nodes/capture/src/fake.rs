@@ -78,17 +78,16 @@ fn sweep(board: BoardSize, w: usize, h: usize) -> Vec<Vec<u8>> {
         // board's border), 1.6 squares at the near distance.
         margin_px: 1.6 * f * 0.03 / near,
     };
-    // `board_poses` gives up (panics) when no pose fits: fall back.
-    let poses = std::panic::catch_unwind(|| {
-        board_poses(
-            &mut rigcal_math::synth::rng(1),
-            &camera,
-            [w as u32, h as u32],
-            &target,
-            &spec,
-            SWEEP_VIEWS,
-        )
-    });
+    // No sweep pose fits a board this large for the image: the fronto-
+    // parallel view still shows it.
+    let poses = board_poses(
+        &mut rigcal_math::synth::rng(1),
+        &camera,
+        [w as u32, h as u32],
+        &target,
+        &spec,
+        SWEEP_VIEWS,
+    );
     match poses {
         Ok(poses) => poses
             .iter()

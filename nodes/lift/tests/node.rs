@@ -44,29 +44,14 @@ fn node(
     outputs: Vec<ResolvedPort>,
 ) -> ResolvedNode {
     ResolvedNode {
-        pipeline_name: "lift-test".into(),
-        pipeline_text: String::new(),
-        node_id: id.into(),
-        kind: params.kind(),
         mode: Mode::Sim,
-        params,
-        board: BoardSpec {
-            cols: 9,
-            rows: 6,
-            square_m: 0.03,
-        },
-        cameras: vec!["rgb".into()],
-        scene: None,
         inputs,
         outputs,
-        run: RunContext {
-            run_id: "r".into(),
-            out_dir: iso.root.join("out"),
-            run_dir: iso.root.join("run"),
-            iceoryx2: iso.clone(),
-            clock,
-            inputs: Default::default(),
-        },
+        ..rigcal_runtime::testing::resolved_node(
+            id,
+            params,
+            rigcal_runtime::testing::run_context(&iso.root, iso.clone(), clock),
+        )
     }
 }
 

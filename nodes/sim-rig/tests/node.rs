@@ -32,29 +32,12 @@ fn the_node_serves_until_stopped_on_the_runs_clock() {
     };
     let clock = Clock::starting_now(20.0);
     let cfg = ResolvedNode {
-        pipeline_name: "sim-rig-test".into(),
-        pipeline_text: String::new(),
-        node_id: "rig".into(),
-        kind: NodeKind::SimRig,
         mode: Mode::Sim,
-        params: NodeParams::SimRig(params),
-        board: BoardSpec {
-            cols: 9,
-            rows: 6,
-            square_m: 0.03,
-        },
-        cameras: vec!["rgb".into()],
-        scene: None,
-        inputs: vec![],
-        outputs: vec![],
-        run: RunContext {
-            run_id: "r".into(),
-            out_dir: iso.root.join("out"),
-            run_dir: iso.root.join("run"),
-            iceoryx2: iso.clone(),
-            clock,
-            inputs: Default::default(),
-        },
+        ..rigcal_runtime::testing::resolved_node(
+            "rig",
+            NodeParams::SimRig(params),
+            rigcal_runtime::testing::run_context(&iso.root, iso.clone(), clock),
+        )
     };
     let stop = Arc::new(AtomicBool::new(false));
     let node_stop = stop.clone();

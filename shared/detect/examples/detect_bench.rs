@@ -91,7 +91,8 @@ fn main() -> anyhow::Result<()> {
             &board,
             &spec,
             15,
-        );
+        )
+        .unwrap();
         for (k, pose) in poses.iter().enumerate() {
             let v = render_view(&camera, &board, pose, w, h, &params, seed * 1000 + k as u64);
             let name = format!("{set}{k:02}.pgm");

@@ -20,7 +20,8 @@ fn main() {
         margin_px: 30.0,
         ..synth::PoseSpec::default()
     };
-    let poses = synth::board_poses(&mut synth::rng(202), &cam, [1280, 720], &board, &spec, 4);
+    let poses =
+        synth::board_poses(&mut synth::rng(202), &cam, [1280, 720], &board, &spec, 4).unwrap();
     let args: Vec<String> = std::env::args().collect();
     let mut p = RenderParams::hard();
     for a in &args[1..] {

@@ -22,7 +22,7 @@
 //! use rigcal_math::synth;
 //! let camera = rigcal_math::Camera::brown5(900.0, 900.0, 320.0, 240.0, [-0.28, 0.0, 0.0, 0.0, 0.0]);
 //! let board = rigcal_math::Board::new(9, 6, 0.03).unwrap();
-//! let pose = synth::board_poses(&mut synth::rng(1), &camera, [640, 480], &board, &synth::PoseSpec::default(), 1)[0];
+//! let pose = synth::board_poses(&mut synth::rng(1), &camera, [640, 480], &board, &synth::PoseSpec::default(), 1).unwrap()[0];
 //! let view = render_view(&camera, &board, &pose, 640, 480, &RenderParams::clean(), 1);
 //! assert_eq!(view.corners.len(), 54);
 //! assert_eq!(view.image.data.len(), 640 * 480);

@@ -187,7 +187,8 @@ fn rendered_boards_never_give_a_wrong_corner() {
             &board,
             &spec,
             1,
-        )[0];
+        )
+        .unwrap()[0];
         let mut params = if rng.random_bool(0.5) {
             RenderParams::clean()
         } else {

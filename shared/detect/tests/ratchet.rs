@@ -295,7 +295,8 @@ fn regenerate_rendered() {
         &board,
         &spec,
         3,
-    );
+    )
+    .unwrap();
     for (k, pose) in poses.iter().enumerate() {
         write(
             &format!("hard-{k}.png"),
@@ -317,7 +318,8 @@ fn regenerate_rendered() {
         &board,
         &spec,
         2,
-    );
+    )
+    .unwrap();
     for (k, pose) in poses.iter().enumerate() {
         write(
             &format!("clean-{k}.png"),

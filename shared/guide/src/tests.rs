@@ -7,7 +7,7 @@ fn guide_with(spec: &PoseSpec, n: usize, seed: u64) -> Guide {
     let board = Board::new(9, 6, 0.03).unwrap();
     let cam = default_camera();
     let mut r = rng(seed);
-    let poses = board_poses(&mut r, &cam, SIZE, &board, spec, n);
+    let poses = board_poses(&mut r, &cam, SIZE, &board, spec, n).unwrap();
     let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.1);
     let mut g = Guide::new(board, SIZE, GuideOptions::default());
     for (i, v) in views.into_iter().enumerate() {
@@ -108,7 +108,7 @@ fn streamed_views_are_solved_on_a_schedule_and_announced_once_per_change() {
     let cam = default_camera();
     let mut r = rng(5);
     let spec = PoseSpec::default();
-    let poses = board_poses(&mut r, &cam, SIZE, &board, &spec, 80);
+    let poses = board_poses(&mut r, &cam, SIZE, &board, &spec, 80).unwrap();
     let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.1);
     let mut g = Guide::new(board, SIZE, GuideOptions::default());
     let mut announcer = Announcer::default();
@@ -145,7 +145,7 @@ fn noise_free_parallel_views_are_never_good_enough() {
         distance_m: (0.3, 0.9),
         ..PoseSpec::fronto_parallel(2.0)
     };
-    let poses = board_poses(&mut r, &cam, SIZE, &board, &spec, 40);
+    let poses = board_poses(&mut r, &cam, SIZE, &board, &spec, 40).unwrap();
     let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.0);
     let mut g = Guide::new(board, SIZE, GuideOptions::default());
     for (i, v) in views.into_iter().enumerate() {
@@ -166,7 +166,7 @@ fn the_selector_takes_a_view_once_and_new_places_again() {
     let board = Board::new(9, 6, 0.03).unwrap();
     let cam = default_camera();
     let mut r = rng(13);
-    let poses = board_poses(&mut r, &cam, SIZE, &board, &PoseSpec::default(), 6);
+    let poses = board_poses(&mut r, &cam, SIZE, &board, &PoseSpec::default(), 6).unwrap();
     let views = observe(&mut r, &cam, SIZE, &board, &poses, 0.1);
     let mut sel = ViewSelector::new(0.2);
     assert!(sel.offer(&views[0], 9, 6, SIZE));

@@ -9,7 +9,7 @@
 //! let mut rng = synth::rng(7);
 //! let camera = synth::default_camera();
 //! let board = Board::new(9, 6, 0.03).unwrap();
-//! let poses = synth::board_poses(&mut rng, &camera, [1280, 720], &board, &synth::PoseSpec::default(), 15);
+//! let poses = synth::board_poses(&mut rng, &camera, [1280, 720], &board, &synth::PoseSpec::default(), 15).unwrap();
 //! let views = synth::observe(&mut rng, &camera, [1280, 720], &board, &poses, 0.3);
 //! assert_eq!(views.len(), 15);
 //! assert!(views.iter().all(|v| v.iter().all(|c| c.is_some())));
@@ -73,10 +73,39 @@ impl PoseSpec {
     }
 }
 
+/// No board pose of a [`PoseSpec`] keeps every corner inside the image.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "no board pose fits the {}x{} image (pose {} of {n}, {tries} tries): a {}x{} board of {} m squares is too large for distances {:.2}..{:.2} m with a {:.1} px margin",
+    image_size[0], image_size[1], found + 1, board.cols(), board.rows(), board.square_m(),
+    distance_m.0, distance_m.1, margin_px
+)]
+pub struct NoPoseFits {
+    /// The image asked for, pixels.
+    pub image_size: [u32; 2],
+    /// The board.
+    pub board: Board,
+    /// The spec's distance range, metres.
+    pub distance_m: (f64, f64),
+    /// The spec's margin, pixels.
+    pub margin_px: f64,
+    /// Poses asked for.
+    pub n: usize,
+    /// Poses found before it gave up.
+    pub found: usize,
+    /// Draws tried for the next pose.
+    pub tries: usize,
+}
+
+/// Draws tried for one pose before [`board_poses`] gives up.
+pub const POSE_TRIES: usize = 100_000;
+
 /// `n` poses `camera_from_board` with every corner inside the image. The
 /// board centres are spread over a jittered grid of image cells so the views
 /// cover the image; tilt directions are uniform, tilt magnitudes uniform in
-/// `[min_tilt, max_tilt]`.
+/// `[min_tilt, max_tilt]`. When [`POSE_TRIES`] draws in a row give no pose
+/// that fits (the board too large for the distances and the margin), it
+/// says so instead.
 pub fn board_poses(
     rng: &mut SynthRng,
     camera: &Camera,
@@ -84,7 +113,7 @@ pub fn board_poses(
     board: &Board,
     spec: &PoseSpec,
     n: usize,
-) -> Vec<Isometry3<f64>> {
+) -> Result<Vec<Isometry3<f64>>, NoPoseFits> {
     let (w, h) = (image_size[0] as f64, image_size[1] as f64);
     let cols = (n as f64).sqrt().ceil().max(1.0) as usize;
     let rows = n.div_ceil(cols);
@@ -113,12 +142,19 @@ pub fn board_poses(
                 attempts = 0;
             }
         }
-        assert!(
-            attempts < 100_000,
-            "no board pose fits the image: board too large for the distance range"
-        );
+        if attempts >= POSE_TRIES {
+            return Err(NoPoseFits {
+                image_size,
+                board: *board,
+                distance_m: spec.distance_m,
+                margin_px: spec.margin_px,
+                n,
+                found: poses.len(),
+                tries: attempts,
+            });
+        }
     }
-    poses
+    Ok(poses)
 }
 
 fn pose_towards(
@@ -407,4 +443,37 @@ pub fn compose_planar(
         a.y + s * b.x + c * b.y,
         a.yaw + b.yaw,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_board_too_large_for_the_distances_is_an_error_naming_why() {
+        let camera = default_camera();
+        let board = Board::new(9, 6, 0.3).unwrap();
+        let spec = PoseSpec {
+            distance_m: (0.35, 0.4),
+            ..PoseSpec::default()
+        };
+        let err = board_poses(&mut rng(1), &camera, [1280, 720], &board, &spec, 3).unwrap_err();
+        assert_eq!((err.found, err.n, err.tries), (0, 3, POSE_TRIES));
+        let text = err.to_string();
+        assert!(
+            text.contains("1280x720") && text.contains("9x6 board of 0.3 m squares"),
+            "{text}"
+        );
+        // The same board from far enough away fits.
+        let far = PoseSpec {
+            distance_m: (6.0, 8.0),
+            ..PoseSpec::default()
+        };
+        assert_eq!(
+            board_poses(&mut rng(1), &camera, [1280, 720], &board, &far, 3)
+                .unwrap()
+                .len(),
+            3
+        );
+    }
 }

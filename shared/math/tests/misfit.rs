@@ -15,7 +15,7 @@ const SIZE: [u32; 2] = [1280, 720];
 
 fn views(seed: u64, truth: &Camera, board: &Board, sigma: f64) -> Vec<ViewObservation> {
     let mut rng = synth::rng(seed);
-    let poses = synth::board_poses(&mut rng, truth, SIZE, board, &PoseSpec::default(), 20);
+    let poses = synth::board_poses(&mut rng, truth, SIZE, board, &PoseSpec::default(), 20).unwrap();
     synth::observe(&mut rng, truth, SIZE, board, &poses, sigma)
         .into_iter()
         .enumerate()

@@ -84,7 +84,8 @@ fn synthetic_rig_is_recovered_with_honest_sigma() {
             &board,
             &PoseSpec::default(),
             15,
-        );
+        )
+        .unwrap();
         // Keep frames that camera 1 sees whole too.
         let obs0 = synth::observe(&mut rng, &cam0, [1280, 720], &board, &poses, 0.3);
         let poses1: Vec<_> = poses.iter().map(|p| rel.inverse() * p).collect();

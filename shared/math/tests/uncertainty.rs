@@ -14,7 +14,7 @@ fn trial(
     let mut rng = synth::rng(seed);
     let truth = synth::default_camera();
     let board = Board::new(9, 6, 0.03).unwrap();
-    let poses = synth::board_poses(&mut rng, &truth, [1280, 720], &board, spec, 15);
+    let poses = synth::board_poses(&mut rng, &truth, [1280, 720], &board, spec, 15).unwrap();
     let views: Vec<ViewObservation> =
         synth::observe(&mut rng, &truth, [1280, 720], &board, &poses, sigma)
             .into_iter()

@@ -23,7 +23,8 @@ fn calibration_json() -> String {
         &board,
         &Default::default(),
         20,
-    );
+    )
+    .unwrap();
     let obs = synth::observe(&mut rng, &camera, [1280, 720], &board, &poses, 0.3);
     let mut views: Vec<ViewObservation> = obs
         .into_iter()

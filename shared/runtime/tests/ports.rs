@@ -43,29 +43,15 @@ fn node(
     outputs: Vec<ResolvedPort>,
 ) -> ResolvedNode {
     ResolvedNode {
-        pipeline_name: "test".into(),
-        pipeline_text: String::new(),
-        node_id: id.into(),
-        kind: NodeKind::Detector,
         mode: Mode::Replay,
-        params: NodeParams::Detector(DetectorParams::default()),
-        board: BoardSpec {
-            cols: 9,
-            rows: 6,
-            square_m: 0.025,
-        },
         cameras: vec!["left".into()],
-        scene: None,
         inputs,
         outputs,
-        run: RunContext {
-            run_id: "r".into(),
-            out_dir: iso.root.join("out"),
-            run_dir: iso.root.join("run"),
-            iceoryx2: iso.clone(),
-            clock: Default::default(),
-            inputs: Default::default(),
-        },
+        ..rigcal_runtime::testing::resolved_node(
+            id,
+            NodeParams::Detector(DetectorParams::default()),
+            rigcal_runtime::testing::run_context(&iso.root, iso.clone(), Default::default()),
+        )
     }
 }
 

@@ -31,7 +31,8 @@ pub fn trial(seed: u64, n: usize, spec: &PoseSpec, sigma: f64) -> Trial {
     let truth = synth::default_camera();
     let board = Board::new(9, 6, 0.03).expect("valid board");
     let image_size = [1280, 720];
-    let poses = synth::board_poses(&mut rng, &truth, image_size, &board, spec, n);
+    let poses = synth::board_poses(&mut rng, &truth, image_size, &board, spec, n)
+        .expect("the benches draw poses a 9x6 board of 3 cm squares fits");
     let obs = synth::observe(&mut rng, &truth, image_size, &board, &poses, sigma);
     let views = obs
         .into_iter()
@@ -117,4 +118,51 @@ pub fn run_command(cmd: &mut std::process::Command) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The `rigcal` binary: `given`, or the one beside this executable (cargo
+/// builds both into `target/release/`).
+pub fn rigcal_binary(given: Option<&std::path::Path>) -> anyhow::Result<std::path::PathBuf> {
+    use anyhow::Context;
+    match given {
+        Some(p) => Ok(p.to_path_buf()),
+        None => Ok(std::env::current_exe()?
+            .parent()
+            .context("the benchmark's executable has no folder")?
+            .join("rigcal")),
+    }
+}
+
+/// The per-seed loop of the session benchmarks: for each seed, the session
+/// `root/s<seed>` that `rigcal synth session --seed SEED SYNTH_ARGS` writes
+/// (anew when `fresh`; otherwise one already there, with its
+/// `truth.json`, is kept), then `each(seed, session)`; their results in
+/// seed order.
+pub fn per_seed_session<T>(
+    rigcal: &std::path::Path,
+    root: &std::path::Path,
+    seeds: std::ops::Range<u64>,
+    synth_args: &[&str],
+    fresh: bool,
+    mut each: impl FnMut(u64, &std::path::Path) -> anyhow::Result<T>,
+) -> anyhow::Result<Vec<T>> {
+    std::fs::create_dir_all(root)?;
+    let mut out = Vec::new();
+    for seed in seeds {
+        let dir = root.join(format!("s{seed}"));
+        if fresh {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+        if fresh || !dir.join("truth.json").exists() {
+            run_command(
+                std::process::Command::new(rigcal)
+                    .args(["synth", "session", "--seed", &seed.to_string()])
+                    .args(synth_args)
+                    .arg("--out")
+                    .arg(&dir),
+            )?;
+        }
+        out.push(each(seed, &dir)?);
+    }
+    Ok(out)
 }

@@ -36,7 +36,7 @@
 //! let truth = synth::default_camera();
 //! let board = Board::new(9, 6, 0.03).unwrap();
 //! let spec = synth::PoseSpec::default();
-//! let poses = synth::board_poses(&mut rng, &truth, [1280, 720], &board, &spec, 10);
+//! let poses = synth::board_poses(&mut rng, &truth, [1280, 720], &board, &spec, 10).unwrap();
 //! let views: Vec<ViewObservation> = synth::observe(&mut rng, &truth, [1280, 720], &board, &poses, 0.0)
 //!     .into_iter()
 //!     .enumerate()

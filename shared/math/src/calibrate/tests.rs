@@ -23,7 +23,7 @@ fn dataset(
     let mut rng = synth::rng(seed);
     let camera = synth::default_camera();
     let board = Board::new(9, 6, 0.03).unwrap();
-    let poses = synth::board_poses(&mut rng, &camera, [1280, 720], &board, spec, n);
+    let poses = synth::board_poses(&mut rng, &camera, [1280, 720], &board, spec, n).unwrap();
     let obs = synth::observe(&mut rng, &camera, [1280, 720], &board, &poses, sigma);
     (camera, board, views_from(obs))
 }
@@ -64,7 +64,8 @@ fn fisheye_model_recovers_a_kb4_camera() {
         &board,
         &synth::PoseSpec::default(),
         15,
-    );
+    )
+    .unwrap();
     let obs = synth::observe(&mut rng, &truth, [1280, 720], &board, &poses, 0.0);
     let opts = CalibrationOptions {
         model: CameraModel::KannalaBrandt4,

@@ -76,29 +76,14 @@ fn node(
     outputs: Vec<ResolvedPort>,
 ) -> ResolvedNode {
     ResolvedNode {
-        pipeline_name: "cross-host-latency".into(),
-        pipeline_text: String::new(),
-        node_id: id.into(),
-        kind: params.kind(),
-        mode: Mode::Live,
-        params,
-        board: BoardSpec {
-            cols: 9,
-            rows: 6,
-            square_m: 0.03,
-        },
         cameras: vec!["left".into()],
-        scene: None,
         inputs,
         outputs,
-        run: RunContext {
-            run_id: "bench".into(),
-            out_dir: dir.join("out"),
-            run_dir: dir.join("run"),
-            iceoryx2: iso.clone(),
-            clock: Clock::starting_now(1.0),
-            inputs: Default::default(),
-        },
+        ..rigcal_runtime::testing::resolved_node(
+            id,
+            params,
+            rigcal_runtime::testing::run_context(dir, iso.clone(), Clock::starting_now(1.0)),
+        )
     }
 }
 

@@ -27,7 +27,9 @@ use std::process::Command;
 use anyhow::{bail, Context};
 use clap::Parser;
 use nalgebra::{Isometry3, Vector3};
-use rigcal_bench::{matrix_isometry, read_json, run_command as run};
+use rigcal_bench::{
+    matrix_isometry, per_seed_session, read_json, rigcal_binary, run_command as run,
+};
 use rigcal_math::extrinsics::{transform_error, Planar, Rig};
 use rigcal_math::{Board, Camera};
 use serde_json::Value;
@@ -231,15 +233,8 @@ fn rms(v: impl Iterator<Item = f64>) -> f64 {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    let rigcal = match &a.rigcal {
-        Some(p) => p.clone(),
-        None => std::env::current_exe()?
-            .parent()
-            .context("no folder")?
-            .join("rigcal"),
-    };
+    let rigcal = rigcal_binary(a.rigcal.as_deref())?;
     let board = Board::new(9, 6, 0.03)?;
-    std::fs::create_dir_all(&a.dir)?;
     println!(
         "turns {}, odometry 1mm,0.05deg, rendered images through `rigcal run --recording`",
         a.turns
@@ -257,21 +252,16 @@ fn main() -> anyhow::Result<()> {
         "unchecked",
         "worst px"
     );
-    let mut all = Vec::new();
-    for seed in a.first..a.first + a.seeds {
-        let dir = a.dir.join(format!("s{seed}"));
-        let _ = std::fs::remove_dir_all(&dir);
-        run(Command::new(&rigcal)
-            .args(["synth", "session", "--seed", &seed.to_string()])
-            .arg(format!("--turns={}", a.turns))
-            .args(["--odom-noise", "1mm,0.05deg", "--out"])
-            .arg(&dir))?;
+    let turns = format!("--turns={}", a.turns);
+    let synth = [turns.as_str(), "--odom-noise", "1mm,0.05deg"];
+    let seeds = a.first..a.first + a.seeds;
+    let all = per_seed_session(&rigcal, &a.dir, seeds, &synth, true, |seed, dir| {
         run(Command::new(&rigcal)
             .args(["run", "--recording"])
-            .arg(&dir)
+            .arg(dir)
             .arg("--out")
             .arg(dir.join("out")))?;
-        let r = seed_result(&dir, &board)?;
+        let r = seed_result(dir, &board)?;
         println!(
             "{seed:>5} {:>10} {:>10} {:>8} {:>8.2},{:>8.2} {:>8.2},{:>8.2} {:>8} {:>11} {:>9} {:>10.2}",
             format!("{}/{}", r.used, r.recorded),
@@ -286,8 +276,8 @@ fn main() -> anyhow::Result<()> {
             r.unchecked,
             r.worst_correct_px
         );
-        all.push(r);
-    }
+        Ok(r)
+    })?;
     let se3 = [0, 1].map(|k| rms(all.iter().map(|r| r.se3_xy_mm[k])));
     let fused = [0, 1].map(|k| rms(all.iter().map(|r| r.fused_xy_mm[k])));
     println!(

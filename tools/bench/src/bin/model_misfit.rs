@@ -96,7 +96,8 @@ fn main() {
                 &board,
                 &PoseSpec::default(),
                 args.views,
-            );
+            )
+            .unwrap();
             let views: Vec<ViewObservation> = observe(&mut r, &truth, SIZE, &board, &poses, noise)
                 .into_iter()
                 .enumerate()

@@ -23,7 +23,9 @@ use std::process::Command;
 
 use anyhow::{bail, Context};
 use clap::Parser;
-use rigcal_bench::{matrix_isometry, read_json, run_command as run};
+use rigcal_bench::{
+    matrix_isometry, per_seed_session, read_json, rigcal_binary, run_command as run,
+};
 use rigcal_math::extrinsics::transform_error;
 use serde_json::Value;
 
@@ -220,14 +222,7 @@ fn report(mode: &str, all: &[(String, Sample)], sessions: usize) {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
-    let rigcal = match &a.rigcal {
-        Some(p) => p.clone(),
-        None => std::env::current_exe()?
-            .parent()
-            .context("no folder")?
-            .join("rigcal"),
-    };
-    std::fs::create_dir_all(&a.dir)?;
+    let rigcal = rigcal_binary(a.rigcal.as_deref())?;
     for mode in &a.modes {
         if mode != "corners" && mode != "detector" {
             bail!("unknown mode '{mode}': corners, detector");
@@ -235,14 +230,9 @@ fn main() -> anyhow::Result<()> {
     }
     let mut per_mode: Vec<Vec<(String, Sample)>> = vec![Vec::new(); a.modes.len()];
     let mut sessions = vec![0usize; a.modes.len()];
-    for seed in a.first..a.first + a.seeds {
-        let dir = a.dir.join(format!("s{seed}"));
-        if !dir.join("truth.json").exists() {
-            run(Command::new(&rigcal)
-                .args(["synth", "session", "--seed", &seed.to_string()])
-                .args(["--turns=-15,15", "--corner-noise", "0.25", "--out"])
-                .arg(&dir))?;
-        }
+    let synth = ["--turns=-15,15", "--corner-noise", "0.25"];
+    let seeds = a.first..a.first + a.seeds;
+    per_seed_session(&rigcal, &a.dir, seeds, &synth, false, |seed, dir| {
         let truth = read_json(&dir.join("truth.json"))?;
         for (mi, mode) in a.modes.iter().enumerate() {
             let out = dir.join(format!("out_{mode}_{}", a.tag));
@@ -268,7 +258,8 @@ fn main() -> anyhow::Result<()> {
                 Err(e) => eprintln!("seed {seed} {mode}: {e}"),
             }
         }
-    }
+        Ok(())
+    })?;
     println!(
         "mount_uncertainty: seeds {}..{} ({}), sessions: --turns=-15,15 --corner-noise 0.25, default localization; rigcal {}",
         a.first,
