@@ -154,10 +154,22 @@ fn the_live_guide_takes_each_pose_once_and_ends_with_a_result_once_good_enough()
     // At most one view per pose of the sweep, though many more frames came.
     let used = cal["views"].as_array().unwrap().len();
     assert!((10..=24).contains(&used), "{used} views");
-    assert!(
-        err.contains("too like earlier ones skipped") || used < 24,
-        "{err}"
-    );
+    // The repeats of the sweep reached the solver and view selection
+    // dropped them (its last status counts them): without it the first
+    // frames alone would fill the range above.
+    let skipped = skipped_as_too_similar(&err);
+    assert!(skipped >= 1, "no view skipped as too similar:\n{err}");
+}
+
+/// `N` of the solver's last status "... (N views too like earlier ones
+/// skipped)" in the launcher's report; 0 without one.
+fn skipped_as_too_similar(err: &str) -> u64 {
+    err.lines()
+        .filter(|l| l.contains("solver: ") && l.contains("last status:"))
+        .filter_map(|l| l.split_once(" views too like earlier ones skipped"))
+        .filter_map(|(head, _)| head.rsplit('(').next()?.trim().parse().ok())
+        .max()
+        .unwrap_or(0)
 }
 
 #[test]

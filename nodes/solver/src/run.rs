@@ -104,14 +104,8 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
         }
         match rt.wait(&listeners, Duration::from_millis(500))? {
             Wake::Stop => {
-                rt.report_status(
-                    if step.solved() {
-                        "solved"
-                    } else {
-                        "stopped before solving"
-                    },
-                    true,
-                );
+                let last = state(step.solved(), similar, "stopped before solving");
+                rt.report_status(&last, true);
                 break;
             }
             Wake::Timeout => {}
@@ -140,14 +134,20 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
         if !step.solved() {
             guidance.show(&rt, &mut step);
         }
-        let state = match (step.solved(), similar) {
-            (true, _) => "solved".to_string(),
-            (false, 0) => "accumulating".to_string(),
-            (false, n) => format!("accumulating ({n} views too like earlier ones skipped)"),
-        };
-        rt.report_status(&state, false);
+        rt.report_status(&state(step.solved(), similar, "accumulating"), false);
     }
     Ok(())
+}
+
+/// The solver's status: solved, or `unsolved`; with the views view
+/// selection skipped so far, which stays in the last status the launcher
+/// reports once solved.
+fn state(solved: bool, similar: u64, unsolved: &str) -> String {
+    let s = if solved { "solved" } else { unsolved };
+    match similar {
+        0 => s.to_string(),
+        n => format!("{s} ({n} views too like earlier ones skipped)"),
+    }
 }
 
 /// Live coverage guidance in the terminal of `rigcal run`: per camera, the
