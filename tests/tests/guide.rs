@@ -21,7 +21,7 @@ fn recording(sb: &Sandbox, dir: &Path, spec: &PoseSpec, n: usize, seed: u64) -> 
     let camera = Camera::brown5(900.0, 900.0, 639.5, 359.5, [-0.28, 0.08, 0.0, 0.0, 0.0]);
     let board = Board::new(9, 6, 0.03).unwrap();
     let mut r = rng(seed);
-    let poses = board_poses(&mut r, &camera, [W as u32, H as u32], &board, spec, n);
+    let poses = board_poses(&mut r, &camera, [W as u32, H as u32], &board, spec, n).unwrap();
     std::fs::create_dir_all(dir).unwrap();
     for (i, pose) in poses.iter().enumerate() {
         let v = render_view(
@@ -154,10 +154,22 @@ fn the_live_guide_takes_each_pose_once_and_ends_with_a_result_once_good_enough()
     // At most one view per pose of the sweep, though many more frames came.
     let used = cal["views"].as_array().unwrap().len();
     assert!((10..=24).contains(&used), "{used} views");
-    assert!(
-        err.contains("too like earlier ones skipped") || used < 24,
-        "{err}"
-    );
+    // The repeats of the sweep reached the solver and view selection
+    // dropped them (its last status counts them): without it the first
+    // frames alone would fill the range above.
+    let skipped = skipped_as_too_similar(&err);
+    assert!(skipped >= 1, "no view skipped as too similar:\n{err}");
+}
+
+/// `N` of the solver's last status "... (N views too like earlier ones
+/// skipped)" in the launcher's report; 0 without one.
+fn skipped_as_too_similar(err: &str) -> u64 {
+    err.lines()
+        .filter(|l| l.contains("solver: ") && l.contains("last status:"))
+        .filter_map(|l| l.split_once(" views too like earlier ones skipped"))
+        .filter_map(|(head, _)| head.rsplit('(').next()?.trim().parse().ok())
+        .max()
+        .unwrap_or(0)
 }
 
 #[test]

@@ -304,7 +304,8 @@ fn regenerate_rendered() {
         &board,
         &spec,
         3,
-    );
+    )
+    .unwrap();
     for (k, pose) in poses.iter().enumerate() {
         write(
             &format!("hard-{k}.png"),
@@ -326,7 +327,8 @@ fn regenerate_rendered() {
         &board,
         &spec,
         2,
-    );
+    )
+    .unwrap();
     for (k, pose) in poses.iter().enumerate() {
         write(
             &format!("clean-{k}.png"),
