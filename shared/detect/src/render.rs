@@ -691,7 +691,8 @@ pub fn steep_set(recipe: SteepRecipe, seed: u64, n: usize) -> Vec<SteepView> {
             &board,
             &spec,
             n,
-        );
+        )
+        .expect("steep_spec's poses fit its own 1280x720 camera");
         for pose in poses {
             if out.len() == n {
                 break;
