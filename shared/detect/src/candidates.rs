@@ -321,51 +321,208 @@ pub(crate) fn find_candidates(
     out
 }
 
-/// A uniform bucket grid over candidate positions for neighbour queries.
+/// Polarity classes of the seed index: equal arcs of the polarity's doubled
+/// angle.
+const POLARITY_CLASSES: usize = 8;
+
+/// A candidate's polarity class (see [`SpatialIndex::by_polarity`]).
+fn polarity_class(polarity: &Vector2<f64>) -> usize {
+    let a = polarity.y.atan2(polarity.x) + std::f64::consts::PI;
+    ((a / std::f64::consts::TAU * POLARITY_CLASSES as f64) as usize) % POLARITY_CLASSES
+}
+
+/// A uniform bucket grid over candidate positions for neighbour queries,
+/// optionally split by polarity class (one grid of buckets per class). The
+/// buckets are one array (counting sort), class by class, row by row, each
+/// bucket's candidates in index order, so a row of buckets is one slice.
 pub(crate) struct SpatialIndex {
     cell: f64,
     cols: usize,
     rows: usize,
-    buckets: Vec<Vec<u32>>,
+    /// Polarity classes per bucket (1: not split).
+    classes: usize,
+    /// `items[start[b]..start[b + 1]]` are the candidates of slot `b`
+    /// (class `b / (cols * rows)`, bucket `b % (cols * rows)`).
+    start: Vec<u32>,
+    items: Vec<u32>,
 }
 
 impl SpatialIndex {
     pub fn new(cands: &[Candidate], w: usize, h: usize, cell: f64) -> Self {
+        Self::build(cands, w, h, cell, 1)
+    }
+
+    /// An index whose buckets are split by polarity class, for
+    /// [`Self::for_each_near_opposite`].
+    pub fn by_polarity(cands: &[Candidate], w: usize, h: usize, cell: f64) -> Self {
+        Self::build(cands, w, h, cell, POLARITY_CLASSES)
+    }
+
+    fn build(cands: &[Candidate], w: usize, h: usize, cell: f64, classes: usize) -> Self {
         let cols = ((w as f64 / cell).ceil() as usize).max(1);
         let rows = ((h as f64 / cell).ceil() as usize).max(1);
-        let mut buckets = vec![Vec::new(); cols * rows];
-        for (i, c) in cands.iter().enumerate() {
+        let slot = |c: &Candidate| {
             let bx = ((c.pos.x / cell) as usize).min(cols - 1);
             let by = ((c.pos.y / cell) as usize).min(rows - 1);
-            buckets[by * cols + bx].push(i as u32);
+            let class = if classes > 1 {
+                polarity_class(&c.polarity)
+            } else {
+                0
+            };
+            (class * rows + by) * cols + bx
+        };
+        let slots: Vec<usize> = cands.iter().map(slot).collect();
+        let mut start = vec![0u32; cols * rows * classes + 1];
+        for &b in &slots {
+            start[b + 1] += 1;
+        }
+        for b in 1..start.len() {
+            start[b] += start[b - 1];
+        }
+        let mut fill = start.clone();
+        let mut items = vec![0u32; cands.len()];
+        for (i, &b) in slots.iter().enumerate() {
+            items[fill[b] as usize] = i as u32;
+            fill[b] += 1;
         }
         Self {
             cell,
             cols,
             rows,
-            buckets,
+            classes,
+            start,
+            items,
         }
     }
 
-    /// Call `f` with every candidate index within `radius` of `p`'s bucket
-    /// neighbourhood (a superset of the disc; callers check the distance).
-    pub fn for_each_near(&self, p: &Vector2<f64>, radius: f64, mut f: impl FnMut(usize)) {
+    /// The bucket range covering the disc of `radius` around `p`.
+    fn bucket_range(&self, p: &Vector2<f64>, radius: f64) -> Option<[usize; 4]> {
         if !(p.x.is_finite() && p.y.is_finite() && radius.is_finite()) {
-            return;
+            return None;
         }
         let x0 = ((p.x - radius) / self.cell).floor().max(0.0) as usize;
         let y0 = ((p.y - radius) / self.cell).floor().max(0.0) as usize;
         let x1 = (((p.x + radius) / self.cell).floor().max(0.0) as usize).min(self.cols - 1);
         let y1 = (((p.y + radius) / self.cell).floor().max(0.0) as usize).min(self.rows - 1);
-        if x0 > x1 || y0 > y1 {
+        (x0 <= x1 && y0 <= y1).then_some([x0, y0, x1, y1])
+    }
+
+    /// Call `f` with every candidate index within `radius` of `p`'s bucket
+    /// neighbourhood (a superset of the disc; callers check the distance).
+    pub fn for_each_near(&self, p: &Vector2<f64>, radius: f64, mut f: impl FnMut(usize)) {
+        let Some([x0, y0, x1, y1]) = self.bucket_range(p, radius) else {
             return;
+        };
+        for class in 0..self.classes {
+            self.for_each_in_class(class, [x0, y0, x1, y1], &mut f);
         }
+    }
+
+    /// Every candidate of polarity class `class` in the buckets `range`.
+    fn for_each_in_class(&self, class: usize, range: [usize; 4], f: &mut impl FnMut(usize)) {
+        let [x0, y0, x1, y1] = range;
         for by in y0..=y1 {
-            for bx in x0..=x1 {
-                for &i in &self.buckets[by * self.cols + bx] {
-                    f(i as usize);
-                }
+            let row = (class * self.rows + by) * self.cols;
+            let (a, b) = (self.start[row + x0], self.start[row + x1 + 1]);
+            for &i in &self.items[a as usize..b as usize] {
+                f(i as usize);
             }
         }
+    }
+
+    /// [`Self::for_each_near`] restricted to the polarity classes that can
+    /// hold a candidate of the opposite polarity to `polarity` (see
+    /// [`Candidate::opposite_polarity`]; a superset, callers check it).
+    /// Edge neighbours of a chessboard corner have the opposite polarity,
+    /// so a seed's search skips about half of the candidates.
+    pub fn for_each_near_opposite(
+        &self,
+        p: &Vector2<f64>,
+        radius: f64,
+        polarity: &Vector2<f64>,
+        mut f: impl FnMut(usize),
+    ) {
+        let k = self.classes;
+        if k == 1 {
+            return self.for_each_near(p, radius, f);
+        }
+        let Some(range) = self.bucket_range(p, radius) else {
+            return;
+        };
+        // Opposite means a doubled-angle difference beyond acos(-0.3), so
+        // within pi - acos(-0.3) of the antipode; the margin covers rounding.
+        let half = std::f64::consts::PI - (-0.3f64).acos() + 0.02;
+        let w = std::f64::consts::TAU / k as f64;
+        let anti = polarity.y.atan2(polarity.x) + 2.0 * std::f64::consts::PI;
+        let first = ((anti - half) / w).floor() as usize;
+        let last = ((anti + half) / w).floor() as usize;
+        for class in first..=last.min(first + k - 1) {
+            self.for_each_in_class(class % k, range, &mut f);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_candidates(n: usize, w: f64, h: f64, seed: u64) -> Vec<Candidate> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                let t: f64 = rng.random_range(-4.0..4.0);
+                let e: f64 = rng.random_range(0.0..3.2);
+                Candidate {
+                    pos: Vector2::new(rng.random_range(0.0..w), rng.random_range(0.0..h)),
+                    edges: [
+                        Vector2::new(e.cos(), e.sin()),
+                        Vector2::new(-e.sin(), e.cos()),
+                    ],
+                    polarity: Vector2::new(t.cos(), t.sin()),
+                    strength: 1.0,
+                    contrast: 50.0,
+                }
+            })
+            .collect()
+    }
+
+    /// The polarity-split search finds every candidate of opposite polarity
+    /// in the disc that the plain search finds (and the plain index visits
+    /// each bucket's candidates in index order, as the seeds rely on).
+    #[test]
+    fn opposite_polarity_search_misses_nothing() {
+        let (w, h) = (640usize, 360usize);
+        let cands = random_candidates(3000, w as f64, h as f64, 7);
+        let plain = SpatialIndex::new(&cands, w, h, 16.0);
+        let split = SpatialIndex::by_polarity(&cands, w, h, 45.0);
+        let mut checked = 0;
+        for (a, ca) in cands.iter().enumerate().step_by(7) {
+            for r in [10.0, 45.0, 180.0] {
+                let keep = |b: usize| {
+                    b != a && ca.opposite_polarity(&cands[b]) && (cands[b].pos - ca.pos).norm() <= r
+                };
+                let mut want = Vec::new();
+                plain.for_each_near(&ca.pos, r, |b| want.push(b));
+                let mut visited = want.clone();
+                visited.sort_unstable();
+                visited.dedup();
+                assert_eq!(visited.len(), want.len(), "a bucket visited twice");
+                want.retain(|&b| keep(b));
+                let mut got = Vec::new();
+                split.for_each_near_opposite(&ca.pos, r, &ca.polarity, |b| got.push(b));
+                got.retain(|&b| keep(b));
+                want.sort_unstable();
+                got.sort_unstable();
+                assert_eq!(got, want, "candidate {a}, radius {r}");
+                checked += want.len();
+            }
+        }
+        assert!(checked > 1000, "too few neighbours to tell: {checked}");
+        // Index order within one bucket of the plain index.
+        let mut seen = Vec::new();
+        plain.for_each_near(&Vector2::new(8.0, 8.0), 0.0, |b| seen.push(b));
+        assert!(!seen.is_empty() && seen.windows(2).all(|p| p[0] < p[1]));
     }
 }

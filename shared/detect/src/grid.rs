@@ -89,7 +89,8 @@ pub(crate) struct Grower<'a> {
     /// the image can be (detection-level pixels): a seed's neighbours are
     /// searched within this.
     seed_dist: f64,
-    /// The candidates in buckets sized for the neighbour searches of seeds.
+    /// The candidates in buckets sized for the neighbour searches of seeds,
+    /// split by polarity.
     seed_index: SpatialIndex,
     /// Per candidate, once it was asked for: its nearest possible edge
     /// neighbour along `+e0`, `-e0`, `+e1`, `-e1` (distance, index).
@@ -113,7 +114,8 @@ impl<'a> Grower<'a> {
         // search keeps seeding cheap on clutter.
         let seed_dist =
             (smooth.w.max(smooth.h) as f64) / (0.5 * (params.min_dim as f64 + 1.0)).max(3.0);
-        let seed_index = SpatialIndex::new(&cands, smooth.w, smooth.h, (seed_dist / 8.0).max(16.0));
+        let seed_index =
+            SpatialIndex::by_polarity(&cands, smooth.w, smooth.h, (seed_dist / 4.0).max(16.0));
         let used = vec![false; cands.len()];
         Self {
             neighbours: std::cell::RefCell::new(vec![None; cands.len()]),
@@ -155,31 +157,32 @@ impl<'a> Grower<'a> {
         let best = loop {
             let r = radius.min(self.seed_dist);
             let mut best = [None::<(f64, u32)>; 4];
-            self.seed_index.for_each_near(&ca.pos, r, |b| {
-                let cb = &self.cands[b];
-                if b == a || !ca.opposite_polarity(cb) {
-                    return;
-                }
-                let v = cb.pos - ca.pos;
-                let d = v.norm();
-                if !(3.0..=r).contains(&d)
-                    || cb
-                        .edges
-                        .iter()
-                        .map(|e| e.dot(&v).abs() / d)
-                        .fold(0.0, f64::max)
-                        < cos_tol
-                {
-                    return;
-                }
-                for (k, dir) in dirs.iter().enumerate() {
-                    if v.dot(dir) / d >= cos_tol
-                        && best[k].is_none_or(|(bd, bj)| (d, b as u32) < (bd, bj))
-                    {
-                        best[k] = Some((d, b as u32));
+            self.seed_index
+                .for_each_near_opposite(&ca.pos, r, &ca.polarity, |b| {
+                    let cb = &self.cands[b];
+                    if b == a || !ca.opposite_polarity(cb) {
+                        return;
                     }
-                }
-            });
+                    let v = cb.pos - ca.pos;
+                    let d = v.norm();
+                    if !(3.0..=r).contains(&d)
+                        || cb
+                            .edges
+                            .iter()
+                            .map(|e| e.dot(&v).abs() / d)
+                            .fold(0.0, f64::max)
+                            < cos_tol
+                    {
+                        return;
+                    }
+                    for (k, dir) in dirs.iter().enumerate() {
+                        if v.dot(dir) / d >= cos_tol
+                            && best[k].is_none_or(|(bd, bj)| (d, b as u32) < (bd, bj))
+                        {
+                            best[k] = Some((d, b as u32));
+                        }
+                    }
+                });
             // Seeding needs both neighbours of each axis at distances within
             // a ratio of 0.6 (see `seed`): once one is found, a partner
             // farther than it / 0.6 fails the seed anyway.
