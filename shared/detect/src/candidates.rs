@@ -11,8 +11,9 @@ const RELATIVE_RANK: usize = 16;
 /// Fraction of that response below which peaks are dropped.
 const RELATIVE_FLOOR: f32 = 0.03;
 
-/// Samples on the verification ring.
+/// Samples on the verification ring (one bit each of a `u32` mask).
 const RING_SAMPLES: usize = 32;
+const _: () = assert!(RING_SAMPLES == u32::BITS as usize);
 
 /// A verified X-corner at the detection level.
 #[derive(Debug, Clone)]
@@ -137,28 +138,27 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
         return None;
     }
     let thr = 0.5 * (lo + hi);
-    // Crossings of the mid level, as fractional sample positions.
-    let mut crossings = [0f64; 4];
-    let mut first_bright = false;
-    let mut n = 0;
-    for k in 0..RING_SAMPLES {
-        let a = s[k];
-        let b = s[(k + 1) % RING_SAMPLES];
-        if (a > thr) != (b > thr) {
-            if n == 4 {
-                return None;
-            }
-            if n == 0 {
-                // Sector after the first crossing is bright when b is.
-                first_bright = b > thr;
-            }
-            let f = ((thr - a) / (b - a)) as f64;
-            crossings[n] = k as f64 + f;
-            n += 1;
-        }
-    }
-    if n != 4 {
+    // Crossings of the mid level (between samples k and k + 1, bit k), and
+    // exactly four of them: counted on a bit mask of the bright samples,
+    // cheaper than a branch per sample on clutter, where most rings fail.
+    let bright = s
+        .iter()
+        .enumerate()
+        .fold(0u32, |m, (k, &v)| m | (((v > thr) as u32) << k));
+    let mut cross = bright ^ bright.rotate_right(1);
+    if cross.count_ones() != 4 {
         return None;
+    }
+    // As fractional sample positions.
+    let mut crossings = [0f64; 4];
+    // Sector after the first crossing is bright when its sample is.
+    let first_bright = bright & (1 << ((cross.trailing_zeros() as usize + 1) % RING_SAMPLES)) != 0;
+    for c in crossings.iter_mut() {
+        let k = cross.trailing_zeros() as usize;
+        cross &= cross - 1;
+        let (a, b) = (s[k], s[(k + 1) % RING_SAMPLES]);
+        let f = ((thr - a) / (b - a)) as f64;
+        *c = k as f64 + f;
     }
     // Sector lengths and mean levels.
     let mut means = [0f32; 4];
@@ -172,12 +172,12 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
         if end - start < 1.8 {
             return None;
         }
+        // The samples strictly inside the sector (k < end for an integer k
+        // is k < ceil(end)).
         let (mut sum, mut cnt) = (0f32, 0f32);
-        let mut k = start.floor() as usize + 1;
-        while (k as f64) < end {
+        for k in start.floor() as usize + 1..end.ceil() as usize {
             sum += s[k % RING_SAMPLES];
             cnt += 1.0;
-            k += 1;
         }
         means[i] = if cnt > 0.0 { sum / cnt } else { thr };
     }
