@@ -152,7 +152,6 @@ impl<'a> Grower<'a> {
         }
         let cos_tol = DIR_TOL.cos();
         let ca = &self.cands[a];
-        let dirs = [ca.edges[0], -ca.edges[0], ca.edges[1], -ca.edges[1]];
         let mut radius = self.seed_dist / 8.0;
         let best = loop {
             let r = radius.min(self.seed_dist);
@@ -164,7 +163,14 @@ impl<'a> Grower<'a> {
                         return;
                     }
                     let v = cb.pos - ca.pos;
-                    let d = v.norm();
+                    // Most candidates of the disc's buckets are outside it:
+                    // no square root for them (the margin keeps the test
+                    // below the exact one).
+                    let d2 = v.norm_squared();
+                    if d2 > r * r * (1.0 + 1e-9) {
+                        return;
+                    }
+                    let d = d2.sqrt();
                     if !(3.0..=r).contains(&d)
                         || cb
                             .edges
@@ -175,10 +181,11 @@ impl<'a> Grower<'a> {
                     {
                         return;
                     }
-                    for (k, dir) in dirs.iter().enumerate() {
-                        if v.dot(dir) / d >= cos_tol
-                            && best[k].is_none_or(|(bd, bj)| (d, b as u32) < (bd, bj))
-                        {
+                    // Along +e0, -e0, +e1, -e1 (the same values as dividing
+                    // each direction's dot product: negation is exact).
+                    let (t0, t1) = (v.dot(&ca.edges[0]) / d, v.dot(&ca.edges[1]) / d);
+                    for (k, t) in [t0, -t0, t1, -t1].into_iter().enumerate() {
+                        if t >= cos_tol && best[k].is_none_or(|(bd, bj)| (d, b as u32) < (bd, bj)) {
                             best[k] = Some((d, b as u32));
                         }
                     }
