@@ -4,7 +4,7 @@
 
 use nalgebra::Vector2;
 
-use crate::filter::Plane;
+use crate::filter::{multiversion, Plane};
 
 /// Rank of the peak whose response sets the relative threshold.
 const RELATIVE_RANK: usize = 16;
@@ -231,6 +231,52 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
     })
 }
 
+multiversion! {
+    /// Local maxima of `response` above `min_response` at least `border`
+    /// from the edges, as (response, x, y) in scan order. (With AVX2 the
+    /// test of eight pixels at once against the threshold, which is most of
+    /// the scan, is a single vector compare.)
+    fn response_peaks(response: &Plane, border: usize, min_response: f32) -> Vec<(f32, usize, usize)> {
+        let (w, h) = (response.w, response.h);
+        let mut peaks: Vec<(f32, usize, usize)> = Vec::new();
+        for y in border..h - border {
+            let row = &response.data[y * w..(y + 1) * w];
+            let up = &response.data[(y - 1) * w..y * w];
+            let dn = &response.data[(y + 1) * w..(y + 2) * w];
+            let mut x = border;
+            let end = w - border;
+            while x < end {
+                // Most of a frame is far below the threshold: skip eight such
+                // pixels at once (each would fail the first test below, so the
+                // peaks found are the same).
+                if let Some(c) = row.get(x..x + 8).filter(|_| x + 8 <= end) {
+                    if !c.iter().fold(false, |a, &v| a | (v > min_response)) {
+                        x += 8;
+                        continue;
+                    }
+                }
+                let v = row[x];
+                if v > min_response
+                    && v >= row[x - 1]
+                    && v > row[x + 1]
+                    && v >= up[x - 1]
+                    && v >= up[x]
+                    && v >= up[x + 1]
+                    && v > dn[x - 1]
+                    && v > dn[x]
+                    && v > dn[x + 1]
+                {
+                    peaks.push((v, x, y));
+                    x += 2;
+                    continue;
+                }
+                x += 1;
+            }
+        }
+        peaks
+    }
+}
+
 /// Find and verify X-corner candidates.
 ///
 /// `response` is the saddle response of `smooth`; at most `max_candidates`
@@ -248,41 +294,7 @@ pub(crate) fn find_candidates(
     if w <= 2 * border || h <= 2 * border {
         return Vec::new();
     }
-    let mut peaks: Vec<(f32, usize, usize)> = Vec::new();
-    for y in border..h - border {
-        let row = &response.data[y * w..(y + 1) * w];
-        let up = &response.data[(y - 1) * w..y * w];
-        let dn = &response.data[(y + 1) * w..(y + 2) * w];
-        let mut x = border;
-        let end = w - border;
-        while x < end {
-            // Most of a frame is far below the threshold: skip eight such
-            // pixels at once (each would fail the first test below, so the
-            // peaks found are the same).
-            if let Some(c) = row.get(x..x + 8).filter(|_| x + 8 <= end) {
-                if !c.iter().fold(false, |a, &v| a | (v > min_response)) {
-                    x += 8;
-                    continue;
-                }
-            }
-            let v = row[x];
-            if v > min_response
-                && v >= row[x - 1]
-                && v > row[x + 1]
-                && v >= up[x - 1]
-                && v >= up[x]
-                && v >= up[x + 1]
-                && v > dn[x - 1]
-                && v > dn[x]
-                && v > dn[x + 1]
-            {
-                peaks.push((v, x, y));
-                x += 2;
-                continue;
-            }
-            x += 1;
-        }
-    }
+    let mut peaks = response_peaks(response, border, min_response);
     // Strongest first; bounded work however cluttered the frame is.
     peaks.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
     // Noise on strong edges makes weak peaks in proportion to the contrast;
