@@ -10,7 +10,7 @@
 //! little more than a shift ([`REPEAT_SHIFT_FX`], [`REPEAT_SHAPE_FX`]),
 //! measures the intraclass correlation `rho` of the fitted residuals of the
 //! same corner in views of one group (pairwise, over both coordinates,
-//! clamped to [0, 1]) and gives each group of `R` views the design effect
+//! clamped to [0, 1], and ignored within 3 standard errors of 0) and gives each group of `R` views the design effect
 //! `1 + (R - 1) rho` (Kish): its corners carry the information of `R / (1 +
 //! (R - 1) rho)` independent views. It returns `None` when no view repeats
 //! another or their residuals do not correlate, so a session of distinct
@@ -108,7 +108,7 @@ pub fn repeats(
     if size.iter().all(|&k| k < 2) {
         return None;
     }
-    let (mut num, mut den) = (0.0, 0.0);
+    let (mut num, mut den, mut products) = (0.0, 0.0, 0usize);
     for a in 0..n {
         for b in a + 1..n {
             if group[a] != group[b] {
@@ -119,6 +119,7 @@ pub fn repeats(
                     if ea.iter().chain(eb.iter()).all(|x| x.is_finite()) {
                         num += ea.dot(eb);
                         den += 0.5 * (ea.norm_squared() + eb.norm_squared());
+                        products += 2;
                     }
                 }
             }
@@ -129,7 +130,9 @@ pub fn repeats(
     } else {
         0.0
     };
-    if !(rho > 0.0) {
+    // Independent residuals give rho about 0 with a standard error of about
+    // 1 / sqrt(products): a rho within 3 of those is noise, not repetition.
+    if !(rho > 3.0 / (products.max(1) as f64).sqrt()) {
         return None;
     }
     let view_scale: Vec<f64> = group
