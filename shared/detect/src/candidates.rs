@@ -32,6 +32,8 @@ pub(crate) struct Candidate {
     pub strength: f32,
     /// Bright minus dark level on the ring (grey levels).
     pub contrast: f32,
+    /// See [`Ring::centre_offset`].
+    pub centre_offset: f32,
 }
 
 impl Candidate {
@@ -75,12 +77,24 @@ pub(crate) struct Ring {
     pub edges: [Vector2<f64>; 2],
     pub polarity: Vector2<f64>,
     pub contrast: f32,
+    /// The level at the centre minus the angular mean of the sectors (dark
+    /// level plus the bright sectors' share of the ring times the
+    /// contrast), in units of bright minus dark sector level. At an
+    /// X-junction the blurred centre is that mean (about 0, whatever the
+    /// sector widths); on a thin line, whose two crossings of the ring look
+    /// like two narrow sectors of one colour, the centre lies on the line
+    /// and the offset is far from 0 (towards the narrow sectors' level).
+    /// Also far from 0 where the ring reaches past the four squares around
+    /// a corner (squares smaller than the ring at the detection level).
+    pub centre_offset: f32,
 }
 
+multiversion! {
 /// Test whether the intensities on a circle of radius `r` around (x, y) show
 /// the four alternating sectors of a chessboard X-corner: exactly four
 /// crossings of the mid level, opposite crossings about pi apart, opposite
-/// sectors of the same level.
+/// sectors of the same level. (With AVX2 for the rounding instructions:
+/// without SSE4.1 every `floor` is a library call.)
 pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) -> Option<Ring> {
     let mut s = [0f32; RING_SAMPLES];
     let step = std::f64::consts::TAU / RING_SAMPLES as f64;
@@ -128,10 +142,16 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
             s[k] = sample(x + r * c, y + r * sn);
         }
     }
+    // (Compares, not `f32::min`/`max`, whose NaN rule costs a few
+    // instructions each; the same values, as samples are never NaN.)
     let (mut lo, mut hi) = (f32::MAX, f32::MIN);
     for &v in &s {
-        lo = lo.min(v);
-        hi = hi.max(v);
+        if v < lo {
+            lo = v;
+        }
+        if v > hi {
+            hi = v;
+        }
     }
     let contrast = hi - lo;
     if !(contrast >= min_contrast) {
@@ -141,10 +161,12 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
     // Crossings of the mid level (between samples k and k + 1, bit k), and
     // exactly four of them: counted on a bit mask of the bright samples,
     // cheaper than a branch per sample on clutter, where most rings fail.
+    // (Shifted in by one from the last sample: a variable shift carries an
+    // overflow check per sample in this profile.)
     let bright = s
         .iter()
-        .enumerate()
-        .fold(0u32, |m, (k, &v)| m | (((v > thr) as u32) << k));
+        .rev()
+        .fold(0u32, |m, &v| (m << 1) | (v > thr) as u32);
     let mut cross = bright ^ bright.rotate_right(1);
     if cross.count_ones() != 4 {
         return None;
@@ -193,7 +215,7 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
     if b0.min(b1) - d0.max(d1) < 0.4 * contrast {
         return None;
     }
-    let ang: Vec<f64> = crossings.iter().map(|c| c * step).collect();
+    let ang = crossings.map(|c| c * step);
     let pi = std::f64::consts::PI;
     let opposite = |a: f64, b: f64| {
         let d = (b - a - pi).abs();
@@ -224,11 +246,22 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
     };
     let mid = 0.5 * (bs + be);
     let polarity = Vector2::new((2.0 * mid).cos(), (2.0 * mid).sin());
+    // The bright sectors' share of the ring, from the crossings.
+    let bright_share = if first_bright {
+        (crossings[1] - crossings[0]) + (crossings[3] - crossings[2])
+    } else {
+        (crossings[2] - crossings[1]) + (crossings[0] + RING_SAMPLES as f64 - crossings[3])
+    } / RING_SAMPLES as f64;
+    let (bright, dark) = (0.5 * (b0 + b1), 0.5 * (d0 + d1));
+    let expected = dark + bright_share as f32 * (bright - dark);
+    let centre_offset = (sample(x, y) - expected) / (bright - dark);
     Some(Ring {
         edges: [e0, e1],
         polarity,
         contrast,
+        centre_offset,
     })
+}
 }
 
 multiversion! {
@@ -295,16 +328,27 @@ pub(crate) fn find_candidates(
         return Vec::new();
     }
     let mut peaks = response_peaks(response, border, min_response);
-    // Strongest first; bounded work however cluttered the frame is.
-    peaks.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
+    // Strongest first (ties in scan order); bounded work however cluttered
+    // the frame is. Only the ranks that matter are ordered: a full sort of
+    // the thousands of peaks of a line-cluttered frame cost more than the
+    // response.
+    let order = |a: &(f32, usize, usize), b: &(f32, usize, usize)| {
+        b.0.total_cmp(&a.0).then((a.2, a.1).cmp(&(b.2, b.1)))
+    };
     // Noise on strong edges makes weak peaks in proportion to the contrast;
     // corners of one board have responses within a small factor of each
     // other, so peaks far below the strong ones are not worth a ring test.
-    if let Some(&(reference, _, _)) = peaks.get(RELATIVE_RANK) {
+    if peaks.len() > RELATIVE_RANK {
+        let reference = peaks.select_nth_unstable_by(RELATIVE_RANK, order).1 .0;
         let floor = RELATIVE_FLOOR * reference;
         peaks.retain(|p| p.0 >= floor);
     }
-    peaks.truncate(max_candidates);
+    if peaks.len() > max_candidates {
+        peaks.select_nth_unstable_by(max_candidates, order);
+        peaks.truncate(max_candidates);
+    }
+    // The survivors are ordered (strongest first) once tested: the ring
+    // test does not depend on the order, and few peaks of clutter pass.
     let mut out = Vec::with_capacity(peaks.len());
     for &(v, x, y) in &peaks {
         // Quadratic peak interpolation in x and y separately.
@@ -321,16 +365,19 @@ pub(crate) fn find_candidates(
         let px = x as f64 + dx;
         let py = y as f64 + dy;
         if let Some(ring) = ring_test(smooth, px, py, ring_radius, min_contrast) {
-            out.push(Candidate {
+            let c = Candidate {
                 pos: Vector2::new(px, py),
                 edges: ring.edges,
                 polarity: ring.polarity,
                 strength: v,
                 contrast: ring.contrast,
-            });
+                centre_offset: ring.centre_offset,
+            };
+            out.push(((v, x, y), c));
         }
     }
-    out
+    out.sort_unstable_by(|a, b| order(&a.0, &b.0));
+    out.into_iter().map(|(_, c)| c).collect()
 }
 
 /// Polarity classes of the seed index: equal arcs of the polarity's doubled
@@ -495,6 +542,7 @@ mod tests {
                     polarity: Vector2::new(t.cos(), t.sin()),
                     strength: 1.0,
                     contrast: 50.0,
+                    centre_offset: 0.0,
                 }
             })
             .collect()

@@ -348,6 +348,7 @@ impl<'a> Grower<'a> {
             polarity: ring.polarity,
             strength: 0.0,
             contrast: ring.contrast,
+            centre_offset: ring.centre_offset,
         };
         let consistent = neighbours.iter().all(|&k| {
             let nb = &self.cands[k];
