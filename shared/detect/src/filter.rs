@@ -285,7 +285,15 @@ multiversion! {
             if let Ok(k) = <[f32; 5]>::try_from(&kernel[..]) {
                 // The detector's pre-smoothing (sigma 1): one pass per row
                 // instead of one per tap.
-                let taps: [&[f32]; 5] = std::array::from_fn(|t| &padded[t..t + w]);
+                // (Not `array::from_fn`: a call per row that cost a tenth of
+                // the blur.)
+                let taps: [&[f32]; 5] = [
+                    &padded[..w],
+                    &padded[1..1 + w],
+                    &padded[2..2 + w],
+                    &padded[3..3 + w],
+                    &padded[4..4 + w],
+                ];
                 for (x, d) in dst.iter_mut().enumerate() {
                     *d = taps5(&k, [taps[0][x], taps[1][x], taps[2][x], taps[3][x], taps[4][x]]);
                 }
@@ -306,7 +314,7 @@ multiversion! {
         for y in 0..h {
             let dst = &mut out.data[y * w..(y + 1) * w];
             if let Ok(k) = <[f32; 5]>::try_from(&kernel[..]) {
-                let taps: [&[f32]; 5] = std::array::from_fn(|t| row(t, y));
+                let taps: [&[f32]; 5] = [row(0, y), row(1, y), row(2, y), row(3, y), row(4, y)];
                 for (x, d) in dst.iter_mut().enumerate() {
                     *d = taps5(&k, [taps[0][x], taps[1][x], taps[2][x], taps[3][x], taps[4][x]]);
                 }

@@ -102,6 +102,15 @@ pub(crate) struct Grower<'a> {
 type EdgeNeighbours = [Option<(f64, u32)>; 4];
 
 const DIR_TOL: f64 = 0.35;
+/// Largest |centre offset| (see `candidates::Ring::centre_offset`) of a
+/// seed's five corners. Thin lines pass the ring test everywhere (their two
+/// crossings of the ring look like two narrow sectors of the line's
+/// level), and seeds among them were much of a line-cluttered frame's
+/// time; but their centre lies on the line, an offset of about 0.8 (over
+/// 0.5 for most), while the corners of the bench's boards found at the
+/// finer level stay under 0.4, and most found at the coarser one (all but
+/// squares hardly larger than the ring) under 0.1.
+pub(crate) const SEED_MAX_CENTRE_OFFSET: f32 = 0.5;
 /// Smallest ratio of a seed's distances to its two neighbours along one
 /// axis.
 const SEED_RATIO: f64 = 0.6;
@@ -248,6 +257,17 @@ impl<'a> Grower<'a> {
             if ids[k + 1..].contains(&a) {
                 return None;
             }
+        }
+        // All five look like clean X-junctions at their centres (see
+        // `SEED_MAX_CENTRE_OFFSET`): a seed on line clutter whose
+        // neighbours are points on lines grew grids that were refined at
+        // full resolution before they failed. (Growth still takes any
+        // candidate.)
+        if ids
+            .iter()
+            .any(|&i| !(self.cands[i].centre_offset.abs() <= SEED_MAX_CENTRE_OFFSET))
+        {
+            return None;
         }
         let mut g = Grid::default();
         g.cells.insert((0, 0), seed);

@@ -59,9 +59,10 @@
 //!    eight-sample pre-test of contrast and point symmetry). Few survivors
 //!    on a frame without a board: it is rejected here, in about a
 //!    millisecond at 1280x720.
-//! 3. A seed with four edge-aligned neighbours, whose centre level is the
-//!    angular mean of its sectors (as at an X-junction; not on a thin
-//!    line, whose two crossings of the ring pass the ring test), grows into
+//! 3. A seed with four edge-aligned neighbours, all five with their centre
+//!    level at the angular mean of their sectors (as at an X-junction; not
+//!    on a thin line, whose two crossings of the ring pass the ring test),
+//!    grows into
 //!    a grid cell by cell from predicted positions; growth past the requested size means
 //!    "board larger than requested". Partial grids are labelled from border
 //!    evidence: a side whose next line would be inside the image (and was
@@ -441,15 +442,6 @@ fn reason_rank(r: NotFoundReason) -> u8 {
     }
 }
 
-/// Largest |centre offset| (see `candidates::Ring::centre_offset`) of a
-/// seed. Searching a seed's neighbours is most of the time of a frame
-/// with line clutter, whose thin lines pass the ring test everywhere (two
-/// narrow sectors of the line's level): their centre lies on the line, an
-/// offset of about 0.8 (over 0.5 for most), while corners of the bench's
-/// boards found at the finer level stay under 0.4 and most found at the
-/// coarser one (all but squares hardly larger than the ring) under 0.1.
-const SEED_MAX_CENTRE_OFFSET: f32 = 0.5;
-
 /// Find, refine and label a grid at pyramid level `levels` (`plane` is the
 /// image at that level).
 fn find_grid(
@@ -493,8 +485,9 @@ fn find_grid(
         }
         tried[s] = true;
         // A seed must look like a clean X-junction at its centre (see
-        // `SEED_MAX_CENTRE_OFFSET`); other candidates still join grids.
-        if !(grower.cands[s].centre_offset.abs() <= SEED_MAX_CENTRE_OFFSET) {
+        // `grid::SEED_MAX_CENTRE_OFFSET`); checked before its neighbour
+        // search, the cost of a seed. Other candidates still join grids.
+        if !(grower.cands[s].centre_offset.abs() <= grid::SEED_MAX_CENTRE_OFFSET) {
             continue;
         }
         let Some(seed) = grower.seed(s) else { continue };
