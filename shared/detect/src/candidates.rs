@@ -71,6 +71,94 @@ fn ring_table() -> &'static [(f64, f64); RING_SAMPLES] {
     })
 }
 
+/// The ring's sample directions as separate cosine and sine arrays (the
+/// same values as [`ring_table`]), for the vector sampler.
+#[cfg(target_arch = "x86_64")]
+fn ring_table_soa() -> &'static ([f64; RING_SAMPLES], [f64; RING_SAMPLES]) {
+    static TABLE: std::sync::OnceLock<([f64; RING_SAMPLES], [f64; RING_SAMPLES])> =
+        std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let t = ring_table();
+        (t.map(|e| e.0), t.map(|e| e.1))
+    })
+}
+
+/// All samples of the ring of radius `r` around (x, y), four at a time
+/// with AVX2: bit for bit [`Plane::sample_inside`] at each point
+/// (the same operations in the same order, no FMA; truncation is floor as
+/// the points are not negative). One sample at a time, the position,
+/// rounding, indexing and bounds checks made a sample cost about 45
+/// instructions, and the samples most of the ring test, which is the
+/// largest cost of a cluttered frame. Returns false, with `out`
+/// untouched, unless every pixel the ring reads is inside the plane
+/// (checked here on the ring's bounding box, so the loads never read
+/// outside the buffer whatever the caller passes).
+///
+/// # Safety
+///
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn ring_samples_avx2(
+    img: &Plane,
+    x: f64,
+    y: f64,
+    r: f64,
+    out: &mut [f32; RING_SAMPLES],
+) -> bool {
+    use std::arch::x86_64::*;
+    let w = img.w;
+    let len = img.data.len();
+    // Every point x + r cos, y + r sin lies in [x - r, x + r] x [y - r,
+    // y + r] (|cos|, |sin| <= 1 and rounding is monotone), so it reads
+    // pixels (xi, yi) .. (xi + 1, yi + 1) with 0 <= xi, xi + 1 <= xm and
+    // yi + 1 <= ym; indices fit an i32.
+    if !(x - r >= 0.0 && y - r >= 0.0 && x + r < 1e9 && y + r < 1e9) || len > i32::MAX as usize {
+        return false;
+    }
+    let (xm, ym) = ((x + r) as usize + 1, (y + r) as usize + 1);
+    if !(xm < w && ym * w + xm < len) {
+        return false;
+    }
+    let (cx, sy) = ring_table_soa();
+    let base = img.data.as_ptr();
+    // SAFETY (here and below): AVX2 is available (the caller's contract);
+    // the vector loads read 4 of the 32 table entries per block; the pixel
+    // loads read indices yi * w + xi (+ 1, + w, + w + 1) of `img.data`, all
+    // below `len` by the check above.
+    unsafe {
+        let (vx, vy, vr) = (_mm256_set1_pd(x), _mm256_set1_pd(y), _mm256_set1_pd(r));
+        let vw = _mm_set1_epi32(w as i32);
+        for blk in 0..RING_SAMPLES / 4 {
+            let c = _mm256_loadu_pd(cx.as_ptr().add(4 * blk));
+            let sn = _mm256_loadu_pd(sy.as_ptr().add(4 * blk));
+            let px = _mm256_add_pd(vx, _mm256_mul_pd(vr, c));
+            let py = _mm256_add_pd(vy, _mm256_mul_pd(vr, sn));
+            let xi = _mm256_cvttpd_epi32(px);
+            let yi = _mm256_cvttpd_epi32(py);
+            let fx = _mm256_cvtpd_ps(_mm256_sub_pd(px, _mm256_cvtepi32_pd(xi)));
+            let fy = _mm256_cvtpd_ps(_mm256_sub_pd(py, _mm256_cvtepi32_pd(yi)));
+            let mut i = [0i32; 4];
+            _mm_storeu_si128(
+                i.as_mut_ptr().cast(),
+                _mm_add_epi32(_mm_mullo_epi32(yi, vw), xi),
+            );
+            // Plain loads, not gathers: AVX2 gathers are slow on some CPUs
+            // (this one's, an AMD EPYC, took as long as the scalar code).
+            let at = |o: usize| {
+                let p = |k: usize| *base.add(i[k] as usize + o);
+                _mm_setr_ps(p(0), p(1), p(2), p(3))
+            };
+            let (a, b, cc, d) = (at(0), at(1), at(w), at(w + 1));
+            let top = _mm_add_ps(a, _mm_mul_ps(_mm_sub_ps(b, a), fx));
+            let bot = _mm_add_ps(cc, _mm_mul_ps(_mm_sub_ps(d, cc), fx));
+            let v = _mm_add_ps(top, _mm_mul_ps(_mm_sub_ps(bot, top), fy));
+            _mm_storeu_ps(out.as_mut_ptr().add(4 * blk), v);
+        }
+    }
+    true
+}
+
 /// Result of the ring test at one point.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Ring {
@@ -112,12 +200,25 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
             img.sample(x, y)
         }
     };
+    // With AVX2 the whole ring at once, in less than the scalar code takes
+    // for the eight samples below.
+    #[allow(unused_mut)]
+    let mut all = false;
+    #[cfg(target_arch = "x86_64")]
+    if inside && std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        all = unsafe { ring_samples_avx2(img, x, y, r, &mut s) };
+    }
     // Every fourth sample first: most peaks of a noisy or flat frame fail
     // the contrast test on those alone, at a quarter of the cost.
     let (mut lo, mut hi) = (f32::MAX, f32::MIN);
     for k in (0..RING_SAMPLES).step_by(4) {
-        let (c, sn) = table[k];
-        let v = sample(x + r * c, y + r * sn);
+        let v = if all {
+            s[k]
+        } else {
+            let (c, sn) = table[k];
+            sample(x + r * c, y + r * sn)
+        };
         s[k] = v;
         lo = lo.min(v);
         hi = hi.max(v);
@@ -137,7 +238,7 @@ pub(crate) fn ring_test(img: &Plane, x: f64, y: f64, r: f64, min_contrast: f32) 
         return None;
     }
     for k in 0..RING_SAMPLES {
-        if k % 4 != 0 {
+        if k % 4 != 0 && !all {
             let (c, sn) = table[k];
             s[k] = sample(x + r * c, y + r * sn);
         }
@@ -272,6 +373,10 @@ multiversion! {
     fn response_peaks(response: &Plane, border: usize, min_response: f32) -> Vec<(f32, usize, usize)> {
         let (w, h) = (response.w, response.h);
         let mut peaks: Vec<(f32, usize, usize)> = Vec::new();
+        // Eight values from `r[at..]`.
+        fn eight(r: &[f32], at: usize) -> Option<&[f32; 8]> {
+            r.get(at..at + 8).and_then(|c| c.try_into().ok())
+        }
         for y in border..h - border {
             let row = &response.data[y * w..(y + 1) * w];
             let up = &response.data[(y - 1) * w..y * w];
@@ -281,9 +386,46 @@ multiversion! {
             while x < end {
                 // Most of a frame is far below the threshold: skip eight such
                 // pixels at once (each would fail the first test below, so the
-                // peaks found are the same).
-                if let Some(c) = row.get(x..x + 8).filter(|_| x + 8 <= end) {
+                // peaks found are the same); eight with some above it (many,
+                // on clutter) are tested at once without a branch per test
+                // (with AVX2, vector compares), and only their peaks visited.
+                if let Some(c) = eight(row, x).filter(|_| x + 8 <= end) {
                     if !c.iter().fold(false, |a, &v| a | (v > min_response)) {
+                        x += 8;
+                        continue;
+                    }
+                    let n = [
+                        eight(row, x - 1),
+                        eight(row, x + 1),
+                        eight(up, x - 1),
+                        eight(up, x),
+                        eight(up, x + 1),
+                        eight(dn, x - 1),
+                        eight(dn, x),
+                        eight(dn, x + 1),
+                    ];
+                    if let [Some(l), Some(r), Some(ul), Some(u), Some(ur), Some(dl), Some(d), Some(dr)] = n {
+                        // Byte i is 1 where pixel x + i is a peak (the same
+                        // tests as below).
+                        let mut hit = [0u8; 8];
+                        for i in 0..8 {
+                            let v = c[i];
+                            hit[i] = ((v > min_response)
+                                & (v >= l[i])
+                                & (v > r[i])
+                                & (v >= ul[i])
+                                & (v >= u[i])
+                                & (v >= ur[i])
+                                & (v > dl[i])
+                                & (v > d[i])
+                                & (v > dr[i])) as u8;
+                        }
+                        let mut bits = u64::from_le_bytes(hit);
+                        while bits != 0 {
+                            let i = (bits.trailing_zeros() / 8) as usize;
+                            bits &= bits - 1;
+                            peaks.push((c[i], x + i, y));
+                        }
                         x += 8;
                         continue;
                     }
@@ -546,6 +688,51 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    /// The vector ring sampler gives the scalar sampler's bits at every
+    /// point, and refuses rings that reach outside the plane.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn vector_ring_samples_equal_scalar_ones() {
+        if !std::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (w, h) = (97usize, 61usize);
+        let mut img = Plane::new(w, h);
+        img.data
+            .iter_mut()
+            .for_each(|v| *v = rng.random_range(0.0..255.0));
+        let table = ring_table();
+        let mut tested = 0;
+        for _ in 0..2000 {
+            let r: f64 = rng.random_range(1.0..6.0);
+            let x: f64 = rng.random_range(-2.0..w as f64 + 2.0);
+            let y: f64 = rng.random_range(-2.0..h as f64 + 2.0);
+            let mut out = [f32::NAN; RING_SAMPLES];
+            // SAFETY: AVX2 is available (checked above).
+            let ok = unsafe { ring_samples_avx2(&img, x, y, r, &mut out) };
+            let inside = x - r >= 0.0
+                && y - r >= 0.0
+                && ((x + r) as usize + 1) < w
+                && ((y + r) as usize + 1) < h;
+            assert_eq!(ok, inside, "at ({x}, {y}) radius {r}");
+            if ok {
+                tested += 1;
+                for (k, &(c, sn)) in table.iter().enumerate() {
+                    let v = img.sample_inside(x + r * c, y + r * sn);
+                    assert_eq!(
+                        out[k].to_bits(),
+                        v.to_bits(),
+                        "sample {k} at ({x}, {y}) radius {r}"
+                    );
+                }
+            } else {
+                assert!(out.iter().all(|v| v.is_nan()));
+            }
+        }
+        assert!(tested > 500);
     }
 
     /// The polarity-split search finds every candidate of opposite polarity
