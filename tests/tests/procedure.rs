@@ -90,6 +90,28 @@ fn one_run_of_the_procedure_calibrates_the_camera_against_the_truth() {
         "fx {fx} vs {true_fx}"
     );
     assert!(out.join("summary.json").exists());
+    // The solver's running focal length reached the procedure (its
+    // `progress` output): the last one is in the finished report and the
+    // progress, close to the final solve's, and the target is reported
+    // at most once, when it was met.
+    let finished = reports(&procedure, "finished");
+    let focal = &finished[0]["focal"];
+    let (running_fx, running_sd) = (
+        focal["fx_px"].as_f64().unwrap_or(f64::NAN),
+        focal["fx_sd_px"].as_f64().unwrap_or(f64::NAN),
+    );
+    assert!(running_sd > 0.0 && running_sd < 20.0, "{procedure}");
+    assert!(focal["views"].as_u64().unwrap() >= planned / 2, "{focal}");
+    assert!((running_fx - fx).abs() / fx < 0.01, "running fx {running_fx} vs {fx}");
+    assert_eq!(procedure["progress"]["focal"], *focal);
+    let target = procedure["progress"]["target_fx_sd_px"].as_f64().unwrap();
+    let met = reports(&procedure, "focal_target_met");
+    assert!(met.len() <= 1, "{met:?}");
+    if let Some(m) = met.first() {
+        assert!(m["focal"]["fx_sd_px"].as_f64().unwrap() <= target, "{m}");
+    } else {
+        assert!(running_sd > target, "{procedure}");
+    }
 }
 
 #[test]

@@ -109,6 +109,11 @@ pub fn run(rt: Runtime) -> Result<(), PublisherError> {
         for input in &inputs {
             while let Some(sample) = input.receive()? {
                 let header = *sample.user_header();
+                // A running estimate (the solver's `progress` output) is
+                // not a result.
+                if header.is_progress() {
+                    continue;
+                }
                 let r = publish(&out_dir, &header, sample.payload())?;
                 if r.is_ok() {
                     let text = String::from_utf8_lossy(sample.payload()).into_owned();

@@ -62,7 +62,7 @@ pub fn run(rt: Runtime) -> Result<(), Ros2PublisherError> {
         for input in &inputs {
             while let Some(sample) = input.receive()? {
                 let h: ResultHeader = *sample.user_header();
-                if h.is_end_of_stream() {
+                if h.is_end_of_stream() || h.is_progress() {
                     continue;
                 }
                 let camera = h.camera_id.as_str().to_string();

@@ -10,8 +10,10 @@
 //!   `<out_dir>/procedure.json` (rewritten atomically), so the views
 //!   accepted are never lost; a restarted sequencer resumes after the last
 //!   accepted view;
-//! * progress goes to the launcher: bars of runs and views done, and accepted / rejected counts and the current step as
-//!   the status line;
+//! * progress goes to the launcher: bars of runs and views done, and
+//!   accepted / rejected counts, the solver's running focal-length
+//!   uncertainty (with a `solver` input: the solver's `progress` output)
+//!   and the current step as the status line;
 //! * on a stop request (Ctrl-C) it sends a lift stop before it exits;
 //! * an aborted procedure still sends `Finish` (the views accepted are
 //!   solved and published) and the node exits normally: the abort is the
@@ -24,8 +26,10 @@ use std::time::{Duration, Instant};
 use rigcal_messages::*;
 use rigcal_pipeline::{NodeParams, PortType};
 use rigcal_procedure::{
-    Action, Detection, Input, LiftMotion as PLift, Plan, PoseSource, Procedure, Report,
+    Action, Detection, FocalEstimate, Input, LiftMotion as PLift, Plan, PoseSource, Procedure,
+    Report,
 };
+use rigcal_report::progress::RunningCalibration;
 use rigcal_runtime::{Runtime, RuntimeError, Wake};
 use serde::Serialize;
 
@@ -107,6 +111,7 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
         .map_err(|e| SequencerError::Scene(e.to_string()))?;
     let plan = Plan::new(&params, &scene)?;
     let target_tilt = params.target_tilt_span_deg;
+    let target_fx_sd = params.target_fx_sd_px;
     let turns = plan.turns_deg.clone();
     for (i, t) in turns.iter().enumerate() {
         eprintln!("waypoint {i}: headings {t:?} deg");
@@ -142,6 +147,12 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
     let poses = rt.input::<Pose>("poses")?;
     let lift = rt.input::<LiftState>("lift")?;
     let corners = rt.input::<Corners>("corners")?;
+    // The solver's running calibrations (optional): the focal length's
+    // uncertainty during the procedure.
+    let solver = match rt.config().inputs.iter().any(|i| i.port == "solver") {
+        true => Some(rt.slice_input::<ResultHeader>("solver")?),
+        false => None,
+    };
     let command_port = rt
         .config()
         .outputs
@@ -175,7 +186,8 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
     let mut last_stamp = 0u64;
     let mut aborted: Option<String> = None;
     let mut last_bars = None;
-    let listeners = [poses.listener(), lift.listener(), corners.listener()];
+    let mut listeners = vec![poses.listener(), lift.listener(), corners.listener()];
+    listeners.extend(solver.as_ref().map(|s| s.listener()));
     let write_report = |reports: &[Report], procedure: &Procedure, now: u64| {
         let tilt = Plan::tilt_span_deg(
             procedure
@@ -244,6 +256,13 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
                 let points = c.points();
                 let pts: Vec<Option<[f64; 2]>> =
                     points.iter().map(|p| p.map(|(x, y)| [x, y])).collect();
+                // A board seen in part: its labelled corners, or the corners
+                // of the unlabelled grid the detector could not label alone.
+                let partial_corners = match c.unlabelled_grid() {
+                    Some(g) => g.corners.iter().flatten().count() as u32,
+                    None if c.found == 0 => c.count,
+                    None => 0,
+                };
                 actions.extend(procedure.step(
                     now,
                     Input::Corners(Detection {
@@ -251,11 +270,39 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
                         stamp_ns: c.stamp_ns,
                         found: c.found != 0,
                         count: c.count,
+                        partial_corners,
                         edge_width_px: c.sharpness as f64,
                         corners: &pts,
                         image_size: [c.image_width, c.image_height],
                     }),
                 ));
+            }
+            while let Some(sample) = match &solver {
+                Some(s) => s.receive()?,
+                None => None,
+            } {
+                let h = *sample.user_header();
+                if !h.is_progress() || h.ok == 0 {
+                    continue;
+                }
+                match serde_json::from_slice::<RunningCalibration>(sample.payload()) {
+                    Ok(r) => {
+                        if let Some((fx_px, fx_sd_px)) = r.focal() {
+                            actions.extend(procedure.step(
+                                now,
+                                Input::Estimate(FocalEstimate {
+                                    camera: &r.camera,
+                                    views: r.views,
+                                    fx_px,
+                                    fx_sd_px,
+                                }),
+                            ));
+                        }
+                    }
+                    Err(e) => eprintln!(
+                        "warning: a running calibration from the solver does not parse: {e}"
+                    ),
+                }
             }
             actions.extend(procedure.step(now, Input::Tick));
         }
@@ -264,6 +311,7 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
             match a {
                 Action::Report(r) => {
                     log(&r);
+                    missed_targets(&r, target_tilt, target_fx_sd);
                     if let Report::Aborted { reason } = &r {
                         aborted = Some(reason.clone());
                     }
@@ -298,9 +346,15 @@ pub fn run(rt: Runtime) -> Result<(), SequencerError> {
             rt.report_bar("views", p.done as u64, p.planned as u64);
             last_bars = Some(bars);
         }
+        let focal = p.focal.map_or(String::new(), |f| {
+            format!(
+                " · fx sd {:.2} px (target {:.2})",
+                f.fx_sd_px, p.target_fx_sd_px
+            )
+        });
         rt.report_status(
             &format!(
-                "run {}/{} · {} accepted, {} rejected, {} skipped · {}",
+                "run {}/{} · {} accepted, {} rejected, {} skipped{focal} · {}",
                 p.run, p.runs, p.accepted, p.rejected, p.skipped, p.step
             ),
             journaled,
@@ -340,11 +394,40 @@ fn log(r: &Report) {
         Report::Fault { what, then, .. } => eprintln!("FAULT: {what}; {then}"),
         Report::Skipped { count, reason, .. } => eprintln!("skipped {count} view(s): {reason}"),
         Report::Aborted { reason } => eprintln!("ABORTED: {reason}"),
-        Report::Finished { accepted, planned, rejected, skipped, tilt_span_deg, coverage } => eprintln!(
-            "procedure finished: {accepted} of {planned} views accepted, {rejected} captures rejected, {skipped} skipped; tilt span {}; corners reached {:.0}% of the image",
+        Report::FocalTargetMet { accepted, focal, target_fx_sd_px } => eprintln!(
+            "focal length target met after {accepted} accepted views: fx {:.2} ± {:.3} px (target sd {target_fx_sd_px:.3} px, running calibration of {} views)",
+            focal.fx_px, focal.fx_sd_px, focal.views
+        ),
+        Report::Finished { accepted, planned, rejected, skipped, tilt_span_deg, coverage, focal } => eprintln!(
+            "procedure finished: {accepted} of {planned} views accepted, {rejected} captures rejected, {skipped} skipped; tilt span {}; fx {}; corners reached {:.0}% of the image",
             tilt_span_deg.map_or("unknown".into(), |t| format!("{t:.1} deg")),
+            focal.map_or("unknown (no running calibration from the solver)".into(), |f| format!("{:.2} ± {:.3} px", f.fx_px, f.fx_sd_px)),
             coverage * 100.0
         ),
+    }
+}
+
+/// At the end: a warning for each target the procedure did not reach.
+fn missed_targets(r: &Report, target_tilt_deg: f64, target_fx_sd_px: f64) {
+    let Report::Finished {
+        tilt_span_deg,
+        focal,
+        ..
+    } = r
+    else {
+        return;
+    };
+    if let Some(t) = tilt_span_deg.filter(|t| *t < target_tilt_deg) {
+        eprintln!(
+            "warning: the board's tilts span {t:.1} deg, short of the target {target_tilt_deg:.1} deg: turned views pin the focal length"
+        );
+    }
+    match focal {
+        Some(f) if f.fx_sd_px > target_fx_sd_px => eprintln!(
+            "warning: the focal length's running sd is {:.3} px, above the target {target_fx_sd_px:.3} px: add turned views (turns_deg) or runs",
+            f.fx_sd_px
+        ),
+        _ => {}
     }
 }
 

@@ -2,7 +2,10 @@
 //! journal, feeds every received message to [`SolverStep::accept`],
 //! journals what it returns *before* acknowledging, and publishes the
 //! results once the session is due, after the result's consumers are
-//! connected.
+//! connected. Meanwhile, with an output named `progress`, it publishes each
+//! camera's running calibration there whenever the coverage guidance
+//! re-solved it with new views (`FLAG_PROGRESS`,
+//! [`rigcal_report::progress::RunningCalibration`]).
 
 use std::time::{Duration, Instant};
 
@@ -45,10 +48,19 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
         .config()
         .outputs
         .iter()
-        .find(|p| p.ty == PortType::CalibrationResult)
+        .find(|p| p.ty == PortType::CalibrationResult && p.port != PROGRESS_PORT)
         .map(|p| p.port.clone())
         .unwrap_or_default();
     let results = rt.slice_output::<ResultHeader>(&result_port)?;
+    let progress = match rt
+        .config()
+        .outputs
+        .iter()
+        .any(|p| p.ty == PortType::CalibrationResult && p.port == PROGRESS_PORT)
+    {
+        true => Some(rt.slice_output::<ResultHeader>(PROGRESS_PORT)?),
+        false => None,
+    };
     let acks = match rt.config().outputs.iter().find(|p| p.ty == PortType::Ack) {
         Some(p) => Some(rt.output::<Ack>(&p.port.clone())?),
         None => None,
@@ -58,7 +70,10 @@ pub fn run(rt: Runtime) -> Result<(), SolverNodeError> {
     let listeners: Vec<_> = ports.iter().map(AnyInput::listener).collect();
     let mut published = 0u64;
     let mut similar = 0u64;
-    let mut guidance = Guidance::default();
+    let mut guidance = Guidance {
+        progress,
+        ..Guidance::default()
+    };
     loop {
         if step.due() {
             // Hashed now, when the recordings have been read: what the
@@ -150,20 +165,28 @@ fn state(solved: bool, similar: u64, unsolved: &str) -> String {
     }
 }
 
+/// The output that carries the running calibrations.
+pub const PROGRESS_PORT: &str = "progress";
+
 /// Live coverage guidance in the terminal of `rigcal run`: per camera, the
 /// X, Y, size and skew bars (percent of ROS's required range) and, when it
-/// changes, the verdict or the next step as a line of the solver's log.
+/// changes, the verdict or the next step as a line of the solver's log;
+/// and the running calibration on the `progress` output, if there is one.
 #[derive(Default)]
-struct Guidance {
+struct Guidance<'a> {
     last: Option<Instant>,
     /// How long the last update took: the next one waits at least 4x as
     /// long, so the running calibrations never take more than a fifth of
     /// the solver's time.
     cost: Duration,
     announcer: rigcal_guide::Announcer,
+    progress: Option<rigcal_runtime::SliceOutput<'a, ResultHeader>>,
+    /// Views of the last running calibration published, per camera.
+    published: std::collections::BTreeMap<String, usize>,
+    sent: u64,
 }
 
-impl Guidance {
+impl Guidance<'_> {
     fn show(&mut self, rt: &Runtime, step: &mut SolverStep) {
         let gap = (self.cost * 4).max(Duration::from_secs(2));
         if self.last.is_some_and(|t| t.elapsed() < gap) {
@@ -181,9 +204,55 @@ impl Guidance {
             if let Some(line) = self.announcer.announce(&camera, &s) {
                 eprintln!("{line}");
             }
+            self.publish(rt, &camera, &s);
         }
         self.cost = t0.elapsed();
         self.last = Some(Instant::now());
+    }
+}
+
+impl Guidance<'_> {
+    /// Sends the camera's running calibration when it has one with views
+    /// not published yet. A progress port that cannot take it is reported
+    /// once and not used again: the running estimate is never worth the
+    /// session.
+    fn publish(&mut self, rt: &Runtime, camera: &str, s: &rigcal_guide::GuideStatus) {
+        let Some(out) = &self.progress else {
+            return;
+        };
+        if s.std_dev.is_empty() || self.published.get(camera) == Some(&s.views) {
+            return;
+        }
+        let running = rigcal_report::progress::RunningCalibration {
+            camera: camera.to_string(),
+            views: s.views,
+            intrinsics: s.intrinsics.iter().cloned().collect(),
+            std_dev: s.std_dev.iter().cloned().collect(),
+            projection_uncertainty_p90_px: s.uncertainty.as_ref().map(|u| u.p90_px),
+            good_enough: s.good_enough,
+        };
+        let Ok(body) = serde_json::to_string(&running) else {
+            return;
+        };
+        let header = ResultHeader {
+            version: ResultHeader::VERSION,
+            encoding: ResultEncoding::Json.code(),
+            seq: self.sent,
+            stamp_ns: rt.now_ns(),
+            camera_id: CameraId::new(camera).unwrap_or_default(),
+            flags: FLAG_PROGRESS,
+            ok: 1,
+        };
+        match out.send_copy(header, body.as_bytes()) {
+            Ok(()) => {
+                self.sent += 1;
+                self.published.insert(camera.to_string(), s.views);
+            }
+            Err(e) => {
+                eprintln!("warning: the running calibration is not published any more: {e}");
+                self.progress = None;
+            }
+        }
     }
 }
 

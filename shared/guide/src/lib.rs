@@ -264,8 +264,11 @@ pub struct GuideStatus {
     /// The image's nine regions (3x3, row-major from the top-left) and how
     /// many corners landed in each.
     pub regions: [u32; 9],
-    /// Standard deviations of the running calibration by parameter name
-    /// (`fx`, `cy`, `k1`, ...); empty before it could be solved.
+    /// The running calibration's intrinsics by parameter name (`fx`, `cy`,
+    /// `k1`, ...); empty before it could be solved.
+    pub intrinsics: Vec<(String, f64)>,
+    /// Their standard deviations, by the same names; empty before it could
+    /// be solved.
     pub std_dev: Vec<(String, f64)>,
     /// The running calibration's projection uncertainty; `None` before it
     /// could be solved.
@@ -345,6 +348,7 @@ pub struct Guide {
 
 #[derive(Debug, Clone)]
 struct Solved {
+    intrinsics: Vec<(String, f64)>,
     std_dev: Vec<(String, f64)>,
     uncertainty: Option<Uncertainty>,
     error: Option<String>,
@@ -496,6 +500,7 @@ impl Guide {
             bars,
             coverage: self.coverage.clone(),
             regions: self.regions,
+            intrinsics: solved.intrinsics.clone(),
             std_dev: solved.std_dev.clone(),
             uncertainty: solved.uncertainty.clone(),
             calibration_error: solved.error.clone(),
@@ -508,6 +513,7 @@ impl Guide {
     fn solve(&self) -> Solved {
         if self.views.len() < 3 {
             return Solved {
+                intrinsics: Vec::new(),
                 std_dev: Vec::new(),
                 uncertainty: None,
                 error: Some(format!(
@@ -563,7 +569,13 @@ impl Guide {
                         _ => None,
                     })
                     .collect();
+                let intrinsics = names
+                    .iter()
+                    .zip(cal.camera.params())
+                    .map(|(n, v)| (n.to_string(), v))
+                    .collect();
                 Solved {
+                    intrinsics,
                     std_dev,
                     uncertainty,
                     error: None,
@@ -571,6 +583,7 @@ impl Guide {
                 }
             }
             Err(e) => Solved {
+                intrinsics: Vec::new(),
                 std_dev: Vec::new(),
                 uncertainty: None,
                 error: Some(e.to_string()),

@@ -45,6 +45,12 @@ pub const FLAG_END_OF_STREAM: u32 = 1;
 /// and every method that could not run) rather than one camera's result.
 pub const FLAG_SUMMARY: u32 = 2;
 
+/// Set on a `CalibrationResult` that is a running estimate while views
+/// come in (the solver's `progress` output, a
+/// `rigcal_report::progress::RunningCalibration`), not a result: consumers
+/// of results ignore it.
+pub const FLAG_PROGRESS: u32 = 8;
+
 /// Set on a [`Corners`] message that carries an *unlabelled grid*: a partial
 /// board the detector grew and verified but could not label alone (see
 /// [`Corners::unlabelled_grid`]). Its corners are then grid-local and marked
@@ -766,7 +772,8 @@ pub struct ResultHeader {
     /// The camera the result is for.
     pub camera_id: CameraId,
     /// Bit flags: [`FLAG_END_OF_STREAM`] (bit 0), [`FLAG_SUMMARY`] (bit 1,
-    /// the run's summary rather than one camera's result).
+    /// the run's summary rather than one camera's result), [`FLAG_PROGRESS`]
+    /// (bit 3, a running estimate).
     pub flags: u32,
     /// 1 when the solve succeeded; 0 when the payload holds the error text.
     pub ok: u32,
@@ -781,6 +788,10 @@ impl ResultHeader {
     /// Whether [`FLAG_END_OF_STREAM`] is set.
     pub fn is_end_of_stream(&self) -> bool {
         self.flags & FLAG_END_OF_STREAM != 0
+    }
+    /// Whether [`FLAG_PROGRESS`] is set: a running estimate, not a result.
+    pub fn is_progress(&self) -> bool {
+        self.flags & FLAG_PROGRESS != 0
     }
 }
 

@@ -3,7 +3,8 @@
 //! drive it from a clock they control.
 //!
 //! Contract: [`Procedure::step`] takes the run time (ns) and one
-//! [`Input`] (a pose, a lift state, a camera's detection, or a tick) and
+//! [`Input`] (a pose, a lift state, a camera's detection, the solver's
+//! running focal length, or a tick) and
 //! returns the [`Action`]s to carry out, in order: commands to send (goal,
 //! lift move, lift stop, capture, reject the last capture, finish) and
 //! [`Report`]s to log and journal. For each planned view it
@@ -16,7 +17,9 @@
 //!    of the target (a lift fault stops the rig and is handled by policy);
 //! 3. waits until the robot is still again, requests a capture, and waits
 //!    for every camera's detection stamped at or after the request;
-//! 4. accepts the view when the reference camera found the whole board,
+//! 4. accepts the view when the reference camera found the whole board
+//!    (or, with `partial_board_min_corners`, at least that many corners of
+//!    a board seen in part, which the solve labels from the pose prior),
 //!    the frame is sharp (edge width at most `max_edge_width_px`) and the
 //!    robot moved less than `max_drift_m` / `max_drift_deg` meanwhile;
 //!    otherwise it rejects the capture (the solver drops its frames) and
@@ -27,6 +30,11 @@
 //! `retries` times, then skip the waypoint), `skip-waypoint`, or `abort`
 //! (stop the lift and finish: the views accepted so far are solved).
 //! Nothing waits without a deadline, so the procedure always ends.
+//!
+//! The solver's running focal length of the reference camera is kept for
+//! the progress display and the final report, and its standard deviation
+//! reaching `target_fx_sd_px` is reported once ([`Report::FocalTargetMet`]);
+//! it does not change the plan.
 //!
 //! Key design decision: no I/O and no clock of its own. Time is an
 //! argument, so a test steps a simulated hour in milliseconds and a fault
@@ -74,6 +82,9 @@ pub struct Detection<'a> {
     pub found: bool,
     /// Corners found.
     pub count: u32,
+    /// Corners of a board seen only in part: labelled, or an unlabelled
+    /// grid (which the solve labels from the pose prior); 0 when none.
+    pub partial_corners: u32,
     /// Median edge width, pixels (lower is sharper; 0 = unknown).
     pub edge_width_px: f64,
     /// The corners' pixel positions (for coverage).
@@ -109,6 +120,33 @@ pub enum Input<'a> {
     },
     /// A camera's detection.
     Corners(Detection<'a>),
+    /// The solver's running estimate of a camera's focal length.
+    Estimate(FocalEstimate<'a>),
+}
+
+/// The solver's running intrinsics of one camera, as the procedure needs
+/// them: the focal length and its standard deviation after `views` views.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FocalEstimate<'a> {
+    /// The camera.
+    pub camera: &'a str,
+    /// Views the running calibration used.
+    pub views: usize,
+    /// fx, pixels.
+    pub fx_px: f64,
+    /// Its standard deviation (1 sigma), pixels.
+    pub fx_sd_px: f64,
+}
+
+/// The latest running focal length of the reference camera.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Focal {
+    /// Views the running calibration used.
+    pub views: usize,
+    /// fx, pixels.
+    pub fx_px: f64,
+    /// Its standard deviation (1 sigma), pixels.
+    pub fx_sd_px: f64,
 }
 
 /// What the procedure asks its node to do.
@@ -183,6 +221,16 @@ pub enum Report {
         /// Why.
         reason: String,
     },
+    /// The solver's focal-length uncertainty of the reference camera
+    /// reached `target_fx_sd_px` (reported once).
+    FocalTargetMet {
+        /// Views accepted when it did.
+        accepted: usize,
+        /// The running estimate.
+        focal: Focal,
+        /// The target, pixels.
+        target_fx_sd_px: f64,
+    },
     /// The procedure stopped early.
     Aborted {
         /// Why.
@@ -202,6 +250,10 @@ pub enum Report {
         tilt_span_deg: Option<f64>,
         /// Fraction of the reference image's cells the corners reached.
         coverage: f64,
+        /// The solver's last running focal length of the reference camera
+        /// (none when no solver reports one).
+        #[serde(default)]
+        focal: Option<Focal>,
     },
 }
 
@@ -235,6 +287,7 @@ enum Phase {
 struct Verdict {
     found: bool,
     count: u32,
+    partial: u32,
     edge_width_px: f64,
 }
 
@@ -264,6 +317,10 @@ pub struct Progress {
     pub skipped: usize,
     /// The current step, in words.
     pub step: String,
+    /// The solver's latest running focal length of the reference camera.
+    pub focal: Option<Focal>,
+    /// The target of its standard deviation, pixels.
+    pub target_fx_sd_px: f64,
 }
 
 /// The procedure (see the crate docs).
@@ -285,6 +342,8 @@ pub struct Procedure {
     rejected: usize,
     skipped: usize,
     coverage: Coverage,
+    focal: Option<Focal>,
+    focal_met: bool,
 }
 
 fn angle_diff(a: f64, b: f64) -> f64 {
@@ -329,6 +388,8 @@ impl Procedure {
             rejected: 0,
             skipped: 0,
             coverage: Coverage::new(8, 6),
+            focal: None,
+            focal_met: false,
         }
     }
 
@@ -344,6 +405,11 @@ impl Procedure {
             self.accepted = accepted.to_vec();
             self.current = (last + 1).min(self.plan.views.len());
         }
+    }
+
+    /// The solver's latest running focal length of the reference camera.
+    pub fn focal(&self) -> Option<Focal> {
+        self.focal
     }
 
     /// True once the procedure has finished (or aborted).
@@ -372,6 +438,8 @@ impl Procedure {
             accepted: self.accepted.len(),
             rejected: self.rejected,
             skipped: self.skipped,
+            focal: self.focal,
+            target_fx_sd_px: self.p.target_fx_sd_px,
             step: match (&self.phase, view) {
                 (Phase::Done, _) | (_, None) => "done".into(),
                 (Phase::Start, Some(v)) => format!("{}: starting", v.name()),
@@ -404,6 +472,9 @@ impl Procedure {
     /// One input at run time `now` (ns); see the crate docs.
     pub fn step(&mut self, now: u64, input: Input<'_>) -> Vec<Action> {
         let mut out = Vec::new();
+        if let Input::Estimate(e) = input {
+            self.estimate(e, &mut out);
+        }
         self.observe(input);
         // Each pass either changes the phase or waits; a handful of
         // transitions per input at most.
@@ -417,9 +488,35 @@ impl Procedure {
         out
     }
 
+    /// Keeps the reference camera's running focal length, and reports once
+    /// when its uncertainty reaches the target. Estimates that are not
+    /// finite and positive are not estimates.
+    fn estimate(&mut self, e: FocalEstimate<'_>, out: &mut Vec<Action>) {
+        if e.camera != self.reference
+            || !(e.fx_px.is_finite() && e.fx_px > 0.0)
+            || !(e.fx_sd_px.is_finite() && e.fx_sd_px >= 0.0)
+        {
+            return;
+        }
+        let focal = Focal {
+            views: e.views,
+            fx_px: e.fx_px,
+            fx_sd_px: e.fx_sd_px,
+        };
+        self.focal = Some(focal);
+        if !self.focal_met && focal.fx_sd_px <= self.p.target_fx_sd_px {
+            self.focal_met = true;
+            out.push(Action::Report(Report::FocalTargetMet {
+                accepted: self.accepted.len(),
+                focal,
+                target_fx_sd_px: self.p.target_fx_sd_px,
+            }));
+        }
+    }
+
     fn observe(&mut self, input: Input<'_>) {
         match input {
-            Input::Tick => {}
+            Input::Tick | Input::Estimate(_) => {}
             Input::Pose {
                 source,
                 stamp_ns,
@@ -460,6 +557,7 @@ impl Procedure {
                             Verdict {
                                 found: d.found,
                                 count: d.count,
+                                partial: d.partial_corners,
                                 edge_width_px: d.edge_width_px,
                             },
                         );
@@ -596,10 +694,20 @@ impl Procedure {
                         (Some(a), Some((_, b))) => Some(moved(&a, &b)),
                         _ => None,
                     };
-                    let why = if !r.found {
+                    let partial_ok = self
+                        .p
+                        .partial_board_min_corners
+                        .is_some_and(|n| r.partial >= n);
+                    let why = if !r.found && !partial_ok {
                         Some(format!(
-                            "the board was not found whole in `{}` ({} corners)",
-                            self.reference, r.count
+                            "the board was not found whole in `{}` ({} corners{})",
+                            self.reference,
+                            r.count,
+                            match (r.partial, self.p.partial_board_min_corners) {
+                                (0, _) => String::new(),
+                                (p, Some(n)) => format!(", {p} of a partial board, at least {n} kept"),
+                                (p, None) => format!(", {p} of a partial board"),
+                            }
                         ))
                     } else if r.edge_width_px > self.p.max_edge_width_px {
                         Some(format!(
@@ -791,6 +899,7 @@ impl Procedure {
             skipped: self.skipped,
             tilt_span_deg: Plan::tilt_span_deg(accepted_views),
             coverage: self.coverage.fraction(),
+            focal: self.focal,
         }));
         self.phase = Phase::Done;
     }

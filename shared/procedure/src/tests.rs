@@ -60,6 +60,9 @@ struct World {
     creep_captures: u32,
     creep_until: u64,
     blurred_captures: u32,
+    /// Captures that see only 20 corners of the board, as an unlabelled
+    /// grid (the board half out of view after a turn).
+    partial_captures: u32,
     capture_at: Option<u64>,
     commands: Vec<Action>,
     reports: Vec<Report>,
@@ -78,6 +81,7 @@ impl World {
             creep_captures: 0,
             creep_until: 0,
             blurred_captures: 0,
+            partial_captures: 0,
             capture_at: None,
             commands: Vec::new(),
             reports: Vec::new(),
@@ -191,11 +195,16 @@ impl World {
                 if blurred {
                     self.blurred_captures -= 1;
                 }
+                let partial = self.partial_captures > 0;
+                if partial {
+                    self.partial_captures -= 1;
+                }
                 let d = Detection {
                     camera: "rgb",
                     stamp_ns: at - 50 * MS,
-                    found: true,
-                    count: 54,
+                    found: !partial,
+                    count: if partial { 0 } else { 54 },
+                    partial_corners: if partial { 20 } else { 0 },
                     edge_width_px: if blurred { 7.5 } else { 1.4 },
                     corners: &corners,
                     image_size: [1280, 720],
@@ -405,4 +414,114 @@ fn a_goal_never_reached_skips_the_waypoint_within_the_timeouts() {
     // Per waypoint: two attempts of 5 s plus a 1 s wait (and the steps).
     let took_s = (w.t - start) as f64 * 1e-9;
     assert!(took_s < 5.0 * (2.0 * 5.0 + 1.0) + 5.0, "{took_s} s");
+}
+
+#[test]
+fn the_focal_target_is_reported_once_when_the_reference_camera_first_meets_it() {
+    let mut p = procedure(params());
+    let est = |camera, views, sd| {
+        Input::Estimate(FocalEstimate {
+            camera,
+            views,
+            fx_px: 900.0,
+            fx_sd_px: sd,
+        })
+    };
+    let met = |a: &[Action]| {
+        a.iter()
+            .filter(|a| matches!(a, Action::Report(Report::FocalTargetMet { .. })))
+            .count()
+    };
+    // Above the target, another camera, nonsense: nothing met.
+    assert_eq!(met(&p.step(MS, est("rgb", 5, 3.0))), 0);
+    assert_eq!(met(&p.step(2 * MS, est("other", 6, 0.1))), 0);
+    assert_eq!(met(&p.step(3 * MS, est("rgb", 6, f64::NAN))), 0);
+    assert_eq!(p.focal().map(|f| f.views), Some(5));
+    assert_eq!(p.progress().focal.map(|f| f.fx_sd_px), Some(3.0));
+    // Met once, and not again when it stays met or drifts back.
+    let a = p.step(4 * MS, est("rgb", 8, 0.9));
+    assert_eq!(met(&a), 1);
+    match &a[0] {
+        Action::Report(Report::FocalTargetMet {
+            focal,
+            target_fx_sd_px,
+            ..
+        }) => {
+            assert_eq!((focal.views, focal.fx_sd_px), (8, 0.9));
+            assert_eq!(*target_fx_sd_px, 1.0);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(met(&p.step(5 * MS, est("rgb", 9, 0.8))), 0);
+    assert_eq!(met(&p.step(6 * MS, est("rgb", 10, 1.2))), 0);
+    assert_eq!(p.focal().map(|f| f.fx_sd_px), Some(1.2));
+}
+
+#[test]
+fn the_finished_report_carries_the_last_focal_estimate() {
+    let mut w = World::new();
+    let mut p = procedure(params());
+    p.step(
+        w.t,
+        Input::Estimate(FocalEstimate {
+            camera: "rgb",
+            views: 3,
+            fx_px: 901.0,
+            fx_sd_px: 4.0,
+        }),
+    );
+    w.run(&mut p, 3_600);
+    assert!(p.is_done());
+    let focal = w.reports.iter().find_map(|r| match r {
+        Report::Finished { focal, .. } => Some(*focal),
+        _ => None,
+    });
+    assert_eq!(
+        focal,
+        Some(Some(Focal {
+            views: 3,
+            fx_px: 901.0,
+            fx_sd_px: 4.0
+        }))
+    );
+}
+
+#[test]
+fn a_partial_board_is_rejected_unless_the_procedure_keeps_partial_boards() {
+    // Whole boards only: the partial capture is rejected and taken again.
+    let mut w = World::new();
+    w.partial_captures = 1;
+    let mut p = procedure(params());
+    w.run(&mut p, 3_600);
+    assert!(p.is_done());
+    assert_eq!(p.accepted().len(), p.plan().views.len());
+    let rejected: Vec<&Report> = w
+        .reports
+        .iter()
+        .filter(|r| matches!(r, Report::Rejected { .. }))
+        .collect();
+    assert_eq!(rejected.len(), 1, "{rejected:?}");
+    assert!(
+        format!("{rejected:?}").contains("20 of a partial board"),
+        "{rejected:?}"
+    );
+    // Partial boards of at least 20 corners kept: no rejection.
+    let mut w = World::new();
+    w.partial_captures = 3;
+    let mut p = procedure(SequencerParams {
+        partial_board_min_corners: Some(20),
+        ..params()
+    });
+    w.run(&mut p, 3_600);
+    assert_eq!(p.accepted().len(), p.plan().views.len());
+    assert_eq!(w.count(|r| matches!(r, Report::Rejected { .. })), 0);
+    // ... but not of 21.
+    let mut w = World::new();
+    w.partial_captures = 1;
+    let mut p = procedure(SequencerParams {
+        partial_board_min_corners: Some(21),
+        ..params()
+    });
+    w.run(&mut p, 3_600);
+    assert_eq!(w.count(|r| matches!(r, Report::Rejected { .. })), 1);
 }

@@ -5,6 +5,8 @@
 //! * [`calibration`]: `calibration.json`, the result of a calibration.
 //! * [`extrinsics`]: the `extrinsics` entries of calibration.json,
 //!   summary.json and truth.json (a transform, its method and uncertainty).
+//! * [`progress`]: the solver's running calibration during a session (its
+//!   `progress` output), not a file.
 //! * [`write_atomic`]: every result file is written to a temporary file in
 //!   the same directory, synced and renamed over the target, so a crash never
 //!   leaves a half-written calibration.
@@ -12,6 +14,7 @@
 pub mod calibration;
 pub mod corners;
 pub mod extrinsics;
+pub mod progress;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -2,8 +2,10 @@
 //! lift heights, repeated for some runs): sends navigation goals, lift
 //! moves and capture requests as `Command`s, listens to the robot's poses,
 //! the lift's state and the detector's corners, and accepts or rejects each
-//! view. It finishes on its own when the procedure is done (or aborted).
-//! The state machine is `rigcal-procedure`; this is its configuration.
+//! view. An optional `solver` input (the solver's `progress` output) brings
+//! the running focal-length uncertainty, reported against
+//! `target_fx_sd_px`. It finishes on its own when the procedure is done (or
+//! aborted). The state machine is `rigcal-procedure`; this is its configuration.
 
 use serde::{Deserialize, Serialize};
 
@@ -135,6 +137,17 @@ pub struct SequencerParams {
     /// The spread of board tilts (max - min, degrees) the procedure should
     /// reach; reported, with a warning when missed.
     pub target_tilt_span_deg: f64,
+    /// The standard deviation of the reference camera's focal length (fx,
+    /// pixels) the procedure should reach, as the solver's running
+    /// calibration reports it on the sequencer's `solver` input; reported
+    /// (when it is first met, in progress and at the end), with a warning
+    /// when missed.
+    pub target_fx_sd_px: f64,
+    /// Also accept a view whose reference camera saw only part of the
+    /// board, with at least this many corners (labelled, or an unlabelled
+    /// grid the session solve labels from the pose prior); none: whole
+    /// boards only.
+    pub partial_board_min_corners: Option<u32>,
 }
 
 impl Default for SequencerParams {
@@ -165,6 +178,8 @@ impl Default for SequencerParams {
             on_fault: FaultPolicy::Retry,
             fault_retry_ms: 5_000,
             target_tilt_span_deg: 20.0,
+            target_fx_sd_px: 1.0,
+            partial_board_min_corners: None,
         }
     }
 }
@@ -208,6 +223,12 @@ impl SequencerParams {
                 }
             }
         }
+        if self.partial_board_min_corners.is_some_and(|n| n < 4) {
+            e.push((
+                "partial_board_min_corners",
+                "at least 4 (a board pose needs 4 corners)".to_string(),
+            ));
+        }
         if let Some(c) = &self.plan_camera {
             if c.image_size[0] == 0
                 || c.image_size[1] == 0
@@ -231,6 +252,7 @@ impl SequencerParams {
             ("max_drift_m", self.max_drift_m),
             ("max_drift_deg", self.max_drift_deg),
             ("max_turn_deg", self.max_turn_deg),
+            ("target_fx_sd_px", self.target_fx_sd_px),
         ];
         for (k, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -264,7 +286,8 @@ impl Kind for SequencerParams {
             "poses" => Ok(&[PortType::Pose]),
             "lift" => Ok(&[PortType::LiftState]),
             "corners" => Ok(&[PortType::Corners]),
-            _ => Err("accepts `poses` (Pose), `lift` (LiftState) and `corners` (Corners) inputs"),
+            "solver" => Ok(&[PortType::CalibrationResult]),
+            _ => Err("accepts `poses` (Pose), `lift` (LiftState), `corners` (Corners) and `solver` (CalibrationResult: the solver's `progress` output) inputs"),
         }
     }
 

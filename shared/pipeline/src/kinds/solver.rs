@@ -2,7 +2,9 @@
 //! from corners, robot poses, lift states, sequencer commands and registered
 //! depth; acknowledges every message it journaled (lockstep replay) and
 //! publishes one `CalibrationResult` per camera plus the session summary.
-//! A service.
+//! An output named `progress` (also `CalibrationResult`) carries each
+//! camera's running calibration while views come in (for the sequencer's
+//! `solver` input). A service.
 
 use rigcal_camera_model::CameraModel;
 use serde::{Deserialize, Serialize};
@@ -78,8 +80,26 @@ impl Kind for SolverParams {
         if !node.has_input(PortType::Corners) {
             findings.missing_port(node, "input", PortType::Corners);
         }
-        if !node.has_output(PortType::CalibrationResult) {
+        if !node
+            .outputs
+            .iter()
+            .any(|o| o.spec.ty == PortType::CalibrationResult && o.name != "progress")
+        {
             findings.missing_port(node, "output", PortType::CalibrationResult);
+        }
+        if let Some(o) = node
+            .outputs
+            .iter()
+            .find(|o| o.name == "progress" && o.spec.ty != PortType::CalibrationResult)
+        {
+            findings.bad_param(
+                format!("{id}.outputs.progress"),
+                o.line,
+                format!(
+                    "the `progress` output carries the running calibrations (CalibrationResult), not {}",
+                    o.spec.ty
+                ),
+            );
         }
         let robot = node.inputs.iter().find(|p| {
             matches!(
