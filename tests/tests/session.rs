@@ -200,7 +200,12 @@ fn true_corner(truth: &Value, seq: usize, index: usize) -> [f64; 2] {
         rig["lift_axis"][1].as_f64().unwrap(),
         rig["lift_axis"][2].as_f64().unwrap(),
     );
-    let view = &truth["views"][seq - 1];
+    let view = truth["views"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|v| v["frame_seq"] == seq as u64)
+        .unwrap_or_else(|| panic!("no view of frame {seq} in truth.json"));
     let p = &view["true_map_from_base"];
     let base = rigcal_math::extrinsics::Planar::new(
         p[0].as_f64().unwrap(),

@@ -21,9 +21,21 @@ pub enum RecorderError {
     /// Writing the recording failed.
     #[error(transparent)]
     Recording(#[from] RecordingError),
+    /// `replay_pipeline` cannot be read or is not a pipeline.
+    #[error("replay_pipeline {path}: {message}")]
+    ReplayPipeline {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        message: String,
+    },
 }
 
-impl rigcal_runtime::NodeError for RecorderError {}
+impl rigcal_runtime::NodeError for RecorderError {
+    fn is_final(&self) -> bool {
+        matches!(self, Self::ReplayPipeline { .. })
+    }
+}
 
 /// Writes one received message into the recording (a camera's result
 /// also as CameraInfo).
@@ -48,7 +60,7 @@ fn record(w: &mut RecordingWriter, m: Received<'_>) -> Result<(), RecorderError>
 /// A camera's successful result as CameraInfo (summaries, failures and
 /// documents that do not parse as calibration.json give none).
 fn camera_info(h: &ResultHeader, document: &[u8]) -> Option<rigcal_recording::CameraInfo> {
-    if h.ok == 0 || h.is_end_of_stream() || h.flags & FLAG_SUMMARY != 0 {
+    if h.ok == 0 || h.is_end_of_stream() || h.is_progress() || h.flags & FLAG_SUMMARY != 0 {
         return None;
     }
     let f: rigcal_report::calibration::CalibrationFile = serde_json::from_slice(document).ok()?;
@@ -66,20 +78,33 @@ fn camera_info(h: &ResultHeader, document: &[u8]) -> Option<rigcal_recording::Ca
 /// Records every input until SIGINT/SIGTERM, then finishes the file (its
 /// summary section) so it reads back whole.
 pub fn run(rt: Runtime) -> Result<(), RecorderError> {
-    let path = match &rt.config().params {
-        NodeParams::Recorder(p) => p.path.clone(),
-        _ => None,
-    }
-    .unwrap_or_else(|| rt.config().run.out_dir.join("recording.mcap"));
+    let (path, replay) = match &rt.config().params {
+        NodeParams::Recorder(p) => (p.path.clone(), p.replay_pipeline.clone()),
+        _ => (None, None),
+    };
+    let path = path.unwrap_or_else(|| rt.config().run.out_dir.join("recording.mcap"));
+    // The pipeline the recording carries: this run's, or the one that
+    // replays it.
+    let (pipeline_text, pipeline_name) = match replay {
+        None => (
+            rt.config().pipeline_text.clone(),
+            rt.config().pipeline_name.clone(),
+        ),
+        Some(p) => {
+            let err = |message: String| RecorderError::ReplayPipeline {
+                path: p.clone(),
+                message,
+            };
+            let text = std::fs::read_to_string(&p).map_err(|e| err(e.to_string()))?;
+            let parsed = rigcal_pipeline::parse(&text, &p).map_err(|e| err(e.to_string()))?;
+            (text, parsed.name)
+        }
+    };
     if let Some(dir) = path.parent() {
         let _ = std::fs::create_dir_all(dir);
     }
     let taps: Vec<AnyInput<'_>> = rt.any_inputs()?.into_iter().map(|(_, i)| i).collect();
-    let mut writer = RecordingWriter::create(
-        &path,
-        &rt.config().pipeline_text,
-        &rt.config().pipeline_name,
-    )?;
+    let mut writer = RecordingWriter::create(&path, &pipeline_text, &pipeline_name)?;
     rt.report_ready();
     let listeners: Vec<_> = taps.iter().map(|t| t.listener()).collect();
     loop {

@@ -8,7 +8,9 @@
 //!   intrinsics and mount (`rigcal_sim::render_frame`), and publishes one
 //!   frame per camera (and registered depth of the first on `depth`), all
 //!   numbered by the capture and stamped on the run's clock at or after the
-//!   request;
+//!   request; with `corner_noise_px` and a `corners` output, also every
+//!   camera's true corners plus that noise (`rigcal_sim::noisy_corners`),
+//!   with the frames' numbers and stamps;
 //! * a capture it cannot render (no true pose yet, the rig's truth not
 //!   answering) publishes nothing and says why: the sequencer's capture
 //!   timeout then applies, as with a real camera that drops a frame;
@@ -143,6 +145,11 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
             outputs.push((i, rt.slice_output::<FrameHeader>(&u.id)?));
         }
     }
+    let corners_out = match (cfg.output("corners"), p.corner_noise_px) {
+        (Some(_), Some(sigma)) => Some((rt.output::<Corners>("corners")?, sigma)),
+        _ => None,
+    };
+    let mut corner_rng = synth::rng(p.seed ^ 0x5eed);
     let depth = match cfg.output(rigcal_pipeline::DEPTH_STREAM) {
         Some(_) => Some(rt.slice_output::<FrameHeader>(rigcal_pipeline::DEPTH_STREAM)?),
         None => None,
@@ -221,7 +228,7 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                         let u = &units[*i];
                         let camera_from_board =
                             (base_iso * mount * u.first_from_this).inverse() * map_from_board;
-                        let (pixels, _) = rigcal_sim::render_frame(
+                        let (pixels, true_corners) = rigcal_sim::render_frame(
                             u,
                             &board,
                             &camera_from_board,
@@ -233,6 +240,18 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                         })?;
                         let [w, h] = u.image_size;
                         out.send_copy(FrameHeader::new(n, stamp, id, w, h, u.format), &pixels)?;
+                        if let Some((c, sigma)) = &corners_out {
+                            c.send(rigcal_sim::noisy_corners(
+                                &true_corners,
+                                (b.cols, b.rows),
+                                *sigma,
+                                &mut corner_rng,
+                                n,
+                                stamp,
+                                id,
+                                u.image_size,
+                            ))?;
+                        }
                         if *i == 0 {
                             if let Some(d) = &depth {
                                 let px = rigcal_sim::render_depth(
@@ -256,6 +275,7 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                     captures.push(Capture {
                         view: TruthView {
                             name: format!("capture{n:04}"),
+                            frame_seq: n,
                             station,
                             waypoint,
                             true_map_from_base: base,
@@ -275,7 +295,11 @@ pub fn run(rt: Runtime) -> Result<(), SimCameraError> {
                     for (i, out) in &outputs {
                         let id = CameraId::new(&units[*i].id)
                             .map_err(|_| SimCameraError::Config("camera id".into()))?;
-                        out.send_copy(FrameHeader::end_of_stream(n + 1, stamp, id), &[])?;
+                        let end = FrameHeader::end_of_stream(n + 1, stamp, id);
+                        out.send_copy(end, &[])?;
+                        if let Some((c, _)) = &corners_out {
+                            c.send(Corners::empty(&end, b.cols, b.rows))?;
+                        }
                     }
                     if let Some(d) = &depth {
                         let did = CameraId::new(rigcal_pipeline::DEPTH_STREAM)

@@ -6,6 +6,8 @@
 //!   place on the unit, pixel format);
 //! * [`render_frame`] and [`render_depth`]: a camera's frame and registered
 //!   depth of the board;
+//! * [`noisy_corners`]: a camera's true corners plus noise, for
+//!   corner-level simulations;
 //! * [`truth_json`]: `truth.json`, the simulation's ground truth in the
 //!   form `calibration.json` and the extrinsics entries use.
 
@@ -14,7 +16,9 @@ use rigcal_detect::render::{render_view, RenderParams};
 use rigcal_math::extrinsics::{Planar, Rig};
 use rigcal_math::synth;
 use rigcal_math::{Board, Camera};
-use rigcal_messages::{PixelFormat, Pose, PoseFrame, WireType};
+use rigcal_messages::{
+    CameraId, Corner, Corners, PixelFormat, Pose, PoseFrame, WireType, MAX_CORNERS,
+};
 use rigcal_report::extrinsics::ExtrinsicEntry;
 
 /// One simulated camera.
@@ -152,6 +156,8 @@ pub fn render_depth(
 pub struct TruthView {
     /// The view's name.
     pub name: String,
+    /// The sequence number of its frames (and corners).
+    pub frame_seq: u64,
     /// Its station.
     pub station: usize,
     /// Its waypoint number.
@@ -217,12 +223,64 @@ pub fn truth_json(
         },
         "views": views.iter().map(|v| serde_json::json!({
             "name": v.name,
+            "frame_seq": v.frame_seq,
             "station": v.station,
             "waypoint": v.waypoint,
             "true_map_from_base": [v.true_map_from_base.x, v.true_map_from_base.y, v.true_map_from_base.yaw],
             "true_lift_height_m": v.true_lift_height_m,
         })).collect::<Vec<_>>(),
     })
+}
+
+/// A camera's true corners (`None` = outside the image) plus Gaussian
+/// noise of `sigma` pixels as a `Corners` message of a 9x6-or-smaller
+/// `board`: labelled, `found` when every corner is in the image, `partial`
+/// when only some are.
+#[allow(clippy::too_many_arguments)]
+pub fn noisy_corners(
+    truth: &[Option<[f64; 2]>],
+    board: (u32, u32),
+    sigma: f64,
+    rng: &mut synth::SynthRng,
+    seq: u64,
+    stamp_ns: u64,
+    camera_id: CameraId,
+    image_size: [u32; 2],
+) -> Corners {
+    let mut corners = [Corner {
+        x: 0.0,
+        y: 0.0,
+        quality: 0.0,
+        valid: 0,
+    }; MAX_CORNERS];
+    let mut count = 0u32;
+    for (i, c) in truth.iter().enumerate().take(MAX_CORNERS) {
+        if let Some([x, y]) = c {
+            corners[i] = Corner {
+                x: x + sigma * synth::standard_normal(rng),
+                y: y + sigma * synth::standard_normal(rng),
+                quality: 1.0,
+                valid: 1,
+            };
+            count += 1;
+        }
+    }
+    Corners {
+        version: Corners::VERSION,
+        flags: 0,
+        frame_seq: seq,
+        stamp_ns,
+        camera_id,
+        image_width: image_size[0],
+        image_height: image_size[1],
+        board_cols: board.0,
+        board_rows: board.1,
+        found: u32::from(count as usize == truth.len()),
+        partial: u32::from(count > 0 && (count as usize) < truth.len()),
+        count,
+        sharpness: 0.0,
+        corners,
+    }
 }
 
 /// A unit quaternion (x, y, z, w) of a heading.

@@ -1,5 +1,6 @@
 //! `rigcal synth session`: a simulated on-robot calibration session with
-//! ground truth.
+//! ground truth, made by the simulator of `pipeline.sim.toml` plus the
+//! recorder: one simulator, not two.
 //!
 //! ```text
 //! rigcal synth session --out DIR --seed N [--camera-in-base "x y z roll pitch yaw"]
@@ -7,35 +8,41 @@
 //!     [--turns -35,35] [--corner-noise PX] [--depth-noise PERCENT] [--runs N]
 //! ```
 //!
-//! Writes `DIR/session.mcap` (the pipeline's recording format: rendered
-//! images per camera on `/rigcal/<camera>/image_raw`, registered depth of the
-//! first camera on `/rigcal/depth/image_raw`, localization (`map`) and wheel
-//! odometry (`odom`) poses on `/rigcal/odom`, lift states, and the
-//! sequencer's commands: go to waypoint, lift to height, capture now) and
-//! `DIR/truth.json` (true intrinsics in calibration.json's form, the true
-//! mount and camera-to-camera transforms as `extrinsics` entries, the rig
-//! and the true robot poses).
+//! It writes `DIR/simulation.toml` and runs it (`rigcal run`, on a clock 50x
+//! the wall): the sequencer drives the paper's procedure (5 map waypoints
+//! facing the board x 2 lift heights per run, `--turns` adding in-place
+//! turns at each waypoint, `--runs` repetitions) against the simulated rig
+//! (real HTTP on a free loopback port), base and cameras, and the recorder
+//! writes what a robot would record to `DIR/session.mcap`: rendered images
+//! per camera on `/rigcal/<camera>/image_raw`, registered depth of the first
+//! camera on `/rigcal/depth/image_raw`, localization (`map`) and wheel
+//! odometry (`odom`) poses on `/rigcal/odom`, lift states and the
+//! sequencer's commands (go to waypoint, lift to height, capture now,
+//! reject capture, finish). The simulated cameras write `DIR/truth.json`
+//! (true intrinsics in calibration.json's form, the true mount and
+//! camera-to-camera transforms as `extrinsics` entries, the rig and the true
+//! robot pose of every view kept, with its frame number), the sequencer
+//! `DIR/procedure.json`.
 //!
-//! The procedure is the paper's: 5 map waypoints x 2 lift heights per run;
-//! `--turns` adds in-place turns (degrees) at each waypoint. With
-//! `--corner-noise PX` the recording also carries the true corners plus
-//! Gaussian noise of PX on `/rigcal/<camera>/corners` (a corner-level
-//! session for solver-only pipelines); without it the pipeline's detector
-//! finds the corners in the rendered images.
+//! The recording carries `DIR/pipeline.toml`, the pipeline that replays it
+//! (`rigcal run --recording DIR`). The sequencer judges each view as on a
+//! robot, by the real detector's corners (or, with `--corner-noise PX`, by
+//! the true corners plus Gaussian noise of PX that the cameras then also
+//! publish, recorded on `/rigcal/<camera>/corners`: a corner-level session
+//! for solver-only pipelines). A board partly out of view is kept when at
+//! least 6 of its corners are seen (the solve labels it from the pose
+//! prior); a capture without the board is rejected and retried, then the
+//! view is skipped.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use rigcal_math::extrinsics::{NoiseModel, Planar};
+use rigcal_math::extrinsics::NoiseModel;
 use rigcal_math::synth::{self, SessionSpec};
 use rigcal_math::Board;
-use rigcal_messages::{
-    CameraId, Command, CommandKind, Corner, Corners, FrameHeader, LiftMotion, LiftState,
-    PixelFormat, PoseFrame, WireType, MAX_CORNERS, TEXT_CAPACITY,
-};
-use rigcal_recording::RecordingWriter;
+use rigcal_messages::PixelFormat;
 
 #[derive(clap::Args, Debug)]
 pub struct SynthArgs {
@@ -124,45 +131,17 @@ fn parse_mount(s: &str) -> anyhow::Result<Isometry3<f64>> {
     ))
 }
 
-fn command(
-    kind: CommandKind,
-    seq: u64,
-    stamp_ns: u64,
-    waypoint: u32,
-    height_mm: f64,
-    p: &Planar,
-) -> Command {
-    Command {
-        version: Command::VERSION,
-        kind: kind.code(),
-        seq,
-        stamp_ns,
-        lift_height_mm: height_mm,
-        waypoint,
-        _reserved: 0,
-        x: p.x,
-        y: p.y,
-        yaw: p.yaw,
-    }
-}
-
-fn lift_state(seq: u64, stamp_ns: u64, height_mm: f64) -> LiftState {
-    LiftState {
-        version: LiftState::VERSION,
-        motion: LiftMotion::Idle.code(),
-        seq,
-        stamp_ns,
-        height_mm,
-        last_error_len: 0,
-        last_error: [0; TEXT_CAPACITY],
-    }
-}
-
 pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
     match args.what {
         SynthCommand::Session(a) => session(a),
     }
 }
+
+/// The simulation pipeline a session folder keeps beside its recording.
+pub const SIMULATION_PIPELINE: &str = "simulation.toml";
+
+/// How much faster than the wall the simulation's clock runs.
+const CLOCK_RATE: f64 = 50.0;
 
 fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
     let (loc_xy, loc_yaw) = parse_noise(&a.loc_noise, "--loc-noise")?;
@@ -172,6 +151,17 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
     }
     if !(a.depth_noise.is_finite() && a.depth_noise >= 0.0) {
         bail!("--depth-noise must be a non-negative percentage");
+    }
+    if !(a.lift_noise.is_finite() && a.lift_noise >= 0.0) {
+        bail!("--lift-noise must be a non-negative number of millimetres");
+    }
+    if let Some(px) = a.corner_noise {
+        if !(px.is_finite() && px >= 0.0) {
+            bail!("--corner-noise must be a non-negative number of pixels");
+        }
+    }
+    if a.turns.iter().any(|t| !(t.is_finite() && t.abs() < 180.0)) {
+        bail!("--turns: every turn must be finite, within ±180 degrees");
     }
     if a.cameras.is_empty() {
         bail!("--cameras needs at least one camera");
@@ -184,18 +174,12 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("unknown camera '{id}': use rgb, ir_left, ir_right"))
         })
         .collect::<anyhow::Result<_>>()?;
-    let board = Board::new(9, 6, 0.03)?;
     let mut spec = SessionSpec::paper_like();
     spec.camera = units[0].camera;
     if let Some(m) = &a.camera_in_base {
         spec.base_from_camera = parse_mount(m)?;
     }
-    spec.turns_rad = a.turns.iter().map(|t| t.to_radians()).collect();
-    // A robot records every view of its procedure, whatever the board's
-    // share of the image: the detector and the solve decide what is usable.
-    spec.min_corners = 0;
     spec.runs = a.runs;
-    spec.depth_noise = Some(a.depth_noise / 100.0);
     spec.noise = NoiseModel {
         corner_px: a.corner_noise.unwrap_or(0.0),
         loc_xy_m: loc_xy,
@@ -204,213 +188,220 @@ fn session(a: SessionArgs) -> anyhow::Result<ExitCode> {
         odom_yaw_rad: odom_yaw,
         lift_m: a.lift_noise * 1e-3,
     };
-    let session = synth::session(&mut synth::rng(a.seed), &spec, &board);
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
-    let path = a.out.join("session.mcap");
-    let pipeline = session_pipeline(&spec, &a, &units);
+    let out = std::path::absolute(&a.out).unwrap_or_else(|_| a.out.clone());
     // The pipeline that replays this session is its metadata (what `rigcal
     // run --recording DIR` runs) and sits beside it for editing.
-    rigcal_pipeline::parse(&pipeline, &a.out.join(SESSION_PIPELINE))
+    let replay = session_pipeline(&spec, &a, &units);
+    rigcal_pipeline::parse(&replay, &out.join(SESSION_PIPELINE))
         .context("the generated session pipeline")?;
-    rigcal_report::write_atomic(&a.out.join(SESSION_PIPELINE), pipeline.as_bytes())?;
-    let mut w = RecordingWriter::create(&path, &pipeline, "synth-session")?;
-    let (width, height) = (spec.image_size[0], spec.image_size[1]);
-    let bar = indicatif::ProgressBar::new(session.views.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("rendering {bar:30} {pos}/{len}")
-            .expect("template"),
-    );
-    // Frames are numbered by view; every other stream counts its own
-    // messages, so a gap in any sequence is a real loss.
-    let mut seq = 0u64;
-    let (mut n_command, mut n_map, mut n_odom, mut n_lift) = (0u64, 0u64, 0u64, 0u64);
-    let next = |n: &mut u64| {
-        *n += 1;
-        *n
-    };
-    let mut t_ns = 1_000_000_000u64;
-    let mut last_station = usize::MAX;
-    let mut noise_rng = synth::rng(a.seed ^ 0x5eed);
-    for (vi, view) in session.views.iter().enumerate() {
-        seq += 1;
-        if view.station != last_station {
-            last_station = view.station;
-            t_ns += 5_000_000_000;
-            let truth = session.true_map_from_base[vi];
-            w.write_command(&command(
-                CommandKind::GoToWaypoint,
-                next(&mut n_command),
-                t_ns,
-                view.waypoint as u32,
-                0.0,
-                &truth,
-            ))?;
-            t_ns += 2_000_000_000;
-            w.write_pose(&rigcal_sim::pose_message(
-                PoseFrame::Map,
-                next(&mut n_map),
-                t_ns,
-                &view.map_from_base,
-                loc_xy,
-                loc_yaw,
-            ))?;
-            if let Some(o) = view.odom_from_base {
-                w.write_pose(&rigcal_sim::pose_message(
-                    PoseFrame::Odom,
-                    next(&mut n_odom),
-                    t_ns,
-                    &o,
-                    odom_xy,
-                    odom_yaw,
-                ))?;
-            }
-        }
-        t_ns += 1_000_000_000;
-        let h_mm = view.lift_height_m * 1e3;
-        w.write_command(&command(
-            CommandKind::LiftTo,
-            next(&mut n_command),
-            t_ns,
-            view.waypoint as u32,
-            h_mm,
-            &view.map_from_base,
-        ))?;
-        t_ns += 1_000_000_000;
-        w.write_lift(&lift_state(next(&mut n_lift), t_ns, h_mm))?;
-        t_ns += 100_000_000;
-        w.write_command(&command(
-            CommandKind::CaptureNow,
-            next(&mut n_command),
-            t_ns,
-            view.waypoint as u32,
-            h_mm,
-            &view.map_from_base,
-        ))?;
-        let true_base = session.true_map_from_base[vi].isometry();
-        let map_from_board = spec.rig.map_from_board(session.true_heights_m[vi]);
-        for (ci, u) in units.iter().enumerate() {
-            let base_from_this = spec.base_from_camera * u.first_from_this;
-            let camera_from_board = (true_base * base_from_this).inverse() * map_from_board;
-            let (pixels, true_corners) = rigcal_sim::render_frame(
-                u,
-                &board,
-                &camera_from_board,
-                &rigcal_sim::render_params(0.8, 2.0),
-                a.seed * 1000 + vi as u64 * 10 + ci as u64,
-            );
-            let cam_id = CameraId::new(&u.id).map_err(|e| anyhow::anyhow!("camera id: {e:?}"))?;
-            let header = FrameHeader::new(seq, t_ns, cam_id, width, height, u.format);
-            w.write_frame(&header, &pixels)?;
-            if let Some(px) = a.corner_noise {
-                w.write_corners(&noisy_corners(
-                    &true_corners,
-                    px,
-                    &mut noise_rng,
-                    seq,
-                    t_ns,
-                    cam_id,
-                    width,
-                    height,
-                ))?;
-            }
-            if ci == 0 {
-                let depth = rigcal_sim::render_depth(
-                    &u.camera,
-                    &board,
-                    &camera_from_board,
-                    width,
-                    height,
-                    a.depth_noise / 100.0,
-                    &mut noise_rng,
-                );
-                let dh = FrameHeader::new(
-                    seq,
-                    t_ns,
-                    CameraId::new("depth").expect("valid id"),
-                    width,
-                    height,
-                    PixelFormat::Depth16,
-                );
-                w.write_frame(&dh, &depth)?;
-            }
-        }
-        bar.inc(1);
+    rigcal_report::write_atomic(&out.join(SESSION_PIPELINE), replay.as_bytes())?;
+    // The session is the simulator's: the sequencer drives the simulated
+    // rig, base and cameras, and the recorder records what a robot would.
+    let simulation = simulation_pipeline(&spec, &a, &units, &out)?;
+    let sim_path = out.join(SIMULATION_PIPELINE);
+    rigcal_pipeline::parse(&simulation, &sim_path).context("the generated simulation pipeline")?;
+    rigcal_report::write_atomic(&sim_path, simulation.as_bytes())?;
+    let recording = out.join(rigcal_recording::SESSION_RECORDING);
+    let _ = std::fs::remove_file(&recording);
+    let status = crate::run::run(crate::run::RunArgs {
+        pipeline: Some(sim_path.clone()),
+        recording: None,
+        out: Some(out.clone()),
+        node: None,
+        config: None,
+    })?;
+    if status != ExitCode::SUCCESS {
+        bail!(
+            "the simulation ({}) failed; see its log above",
+            sim_path.display()
+        );
     }
-    w.finish()?;
-    bar.finish_and_clear();
-    let views: Vec<rigcal_sim::TruthView> = session
-        .views
-        .iter()
-        .enumerate()
-        .map(|(i, v)| rigcal_sim::TruthView {
-            name: v.name.clone(),
-            station: v.station,
-            waypoint: v.waypoint,
-            true_map_from_base: session.true_map_from_base[i],
-            true_lift_height_m: session.true_heights_m[i],
-        })
-        .collect();
-    let truth = rigcal_sim::truth_json(&units, &spec.base_from_camera, &spec.rig, &views, a.seed);
-    rigcal_report::write_atomic(
-        &a.out.join("truth.json"),
-        (serde_json::to_string_pretty(&truth)? + "\n").as_bytes(),
-    )?;
+    let truth_path = out.join("truth.json");
+    let truth: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(&truth_path)
+            .with_context(|| format!("the simulation wrote no {}", truth_path.display()))?,
+    )
+    .with_context(|| format!("{}", truth_path.display()))?;
+    let views = truth["views"].as_array().map_or(0, Vec::len);
     println!(
-        "{} views x {} cameras at {} stations -> {} and {}",
-        session.views.len(),
+        "{views} views x {} cameras -> {} and {} (the procedure: {})",
         units.len(),
-        session.views.last().map_or(0, |v| v.station + 1),
-        path.display(),
-        a.out.join("truth.json").display()
+        recording.display(),
+        truth_path.display(),
+        out.join("procedure.json").display()
     );
     Ok(ExitCode::SUCCESS)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn noisy_corners(
-    truth: &[Option<[f64; 2]>],
-    sigma: f64,
-    rng: &mut synth::SynthRng,
-    seq: u64,
-    stamp_ns: u64,
-    camera_id: CameraId,
-    width: u32,
-    height: u32,
-) -> Corners {
-    let mut corners = [Corner {
-        x: 0.0,
-        y: 0.0,
-        quality: 0.0,
-        valid: 0,
-    }; MAX_CORNERS];
-    let mut count = 0u32;
-    for (i, c) in truth.iter().enumerate().take(MAX_CORNERS) {
-        if let Some([x, y]) = c {
-            corners[i] = Corner {
-                x: x + sigma * synth::standard_normal(rng),
-                y: y + sigma * synth::standard_normal(rng),
-                quality: 1.0,
-                valid: 1,
-            };
-            count += 1;
-        }
+/// A free TCP port on 127.0.0.1 for the simulated rig.
+fn free_port() -> anyhow::Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
+    Ok(l.local_addr()?.port())
+}
+
+/// The closed loop that makes a session: the sequencer runs the paper's
+/// procedure (`spec`'s waypoints facing the board, its lift heights,
+/// `--turns`, `--runs`) against the simulated rig (real HTTP on a free
+/// loopback port), base and cameras, and the recorder writes what a robot
+/// would record to `DIR/session.mcap`, carrying the replay pipeline. With
+/// `--corner-noise` the cameras also publish their true corners plus noise
+/// and the sequencer judges views by them; otherwise the real detector
+/// does. Views whose board is partly out of view are kept (the solve labels
+/// them from the pose prior).
+fn simulation_pipeline(
+    spec: &SessionSpec,
+    a: &SessionArgs,
+    units: &[rigcal_sim::Unit],
+    out: &std::path::Path,
+) -> anyhow::Result<String> {
+    use serde_json::json;
+    let port = free_port()?;
+    let rig_url = format!("http://127.0.0.1:{port}");
+    let pid = std::process::id();
+    let ids: Vec<&str> = units.iter().map(|u| u.id.as_str()).collect();
+    let corner_level = a.corner_noise.is_some();
+    let judged_by = if corner_level {
+        "camera/corners"
+    } else {
+        "detector/corners"
+    };
+    let mut camera_outputs = serde_json::Map::new();
+    for u in units {
+        let bytes = u64::from(u.image_size[0])
+            * u64::from(u.image_size[1])
+            * if u.format == PixelFormat::Rgb8 { 3 } else { 1 };
+        let consumers = if corner_level { 1 } else { 2 };
+        camera_outputs.insert(
+            u.id.clone(),
+            json!({ "type": "Frame", "max_bytes": bytes, "queue_depth": 4, "subscribers": consumers }),
+        );
     }
-    Corners {
-        version: Corners::VERSION,
-        flags: 0,
-        frame_seq: seq,
-        stamp_ns,
-        camera_id,
-        image_width: width,
-        image_height: height,
-        board_cols: 9,
-        board_rows: 6,
-        found: u32::from(count as usize == truth.len()),
-        partial: u32::from(count > 0 && (count as usize) < truth.len()),
-        count,
-        sharpness: 0.0,
-        corners,
+    let [w, h] = units[0].image_size;
+    camera_outputs.insert(
+        "depth".into(),
+        json!({ "type": "Frame", "max_bytes": u64::from(w) * u64::from(h) * 2, "queue_depth": 4, "subscribers": 1 }),
+    );
+    if corner_level {
+        camera_outputs.insert(
+            "corners".into(),
+            json!({ "type": "Corners", "queue_depth": 16, "subscribers": 2 }),
+        );
+    }
+    let mount = rigcal_session::pose_config(&spec.base_from_camera);
+    let mut recorded: serde_json::Map<String, serde_json::Value> = ids
+        .iter()
+        .map(|id| (id.to_string(), json!(format!("camera/{id}"))))
+        .collect();
+    recorded.insert("depth".into(), json!("camera/depth"));
+    recorded.insert("poses".into(), json!("robot/poses"));
+    recorded.insert("lift".into(), json!("lift/state"));
+    recorded.insert("commands".into(), json!("sequencer/commands"));
+    if corner_level {
+        recorded.insert("corners".into(), json!("camera/corners"));
+    }
+    let (lo, hi) = spec.rig.height_range_m;
+    let range_mm = [lo * 1e3, hi * 1e3];
+    let mut nodes = json!({
+        "rig": {
+            "kind": "sim-rig",
+            "params": { "listen": format!("127.0.0.1:{port}"), "speed_mm_s": 50.0,
+                "height_range_mm": range_mm, "encoder_sigma_mm": a.lift_noise, "seed": a.seed },
+        },
+        "lift": {
+            "kind": "lift",
+            "params": { "base_url": rig_url, "height_range_mm": range_mm },
+            "inputs": { "commands": "sequencer/commands" },
+            "outputs": { "state": { "type": "LiftState", "queue_depth": 64, "subscribers": 2 } },
+        },
+        "robot": {
+            "kind": "sim-robot",
+            "params": { "start": [0.0, 0.0, 0.0], "odom_rate_hz": 5.0, "map_rate_hz": 1.0,
+                "loc_xy_m": spec.noise.loc_xy_m, "loc_yaw_deg": spec.noise.loc_yaw_rad.to_degrees(),
+                "odom_xy_m": spec.noise.odom_xy_m, "odom_yaw_deg": spec.noise.odom_yaw_rad.to_degrees(),
+                "seed": a.seed },
+            "inputs": { "commands": "sequencer/commands" },
+            "outputs": {
+                "poses": { "type": "Pose", "queue_depth": 1024, "subscribers": 2 },
+                "truth": { "type": "Pose", "queue_depth": 64, "subscribers": 1 },
+            },
+        },
+        "camera": {
+            "kind": "sim-camera",
+            "params": { "rig_url": rig_url, "seed": a.seed, "mount": mount,
+                "depth_noise": a.depth_noise / 100.0 },
+            "inputs": { "commands": "sequencer/commands", "truth": "robot/truth" },
+            "outputs": camera_outputs,
+        },
+        "sequencer": {
+            "kind": "sequencer",
+            "params": {
+                "waypoints": spec.waypoints.iter().map(|w| json!({ "x": w.x, "y": w.y })).collect::<Vec<_>>(),
+                "heights_mm": spec.heights_m.iter().map(|h| h * 1e3).collect::<Vec<_>>(),
+                "runs": a.runs,
+                "turns_deg": a.turns,
+                // Rendering a capture takes wall time the fast clock
+                // stretches: a minute of run time.
+                "capture_timeout_ms": 60_000,
+                "partial_board_min_corners": 6,
+            },
+            "inputs": { "poses": "robot/poses", "lift": "lift/state", "corners": judged_by },
+            "outputs": { "commands": { "type": "Command", "queue_depth": 64, "subscribers": 5 } },
+        },
+        "recorder": {
+            "kind": "recorder",
+            "params": {
+                "path": out.join(rigcal_recording::SESSION_RECORDING),
+                "replay_pipeline": out.join(SESSION_PIPELINE),
+            },
+            "inputs": recorded,
+        },
+    });
+    if corner_level {
+        nodes["camera"]["params"]["corner_noise_px"] = json!(a.corner_noise);
+    } else {
+        nodes["detector"] = json!({
+            "kind": "detector",
+            "restart": "on-failure",
+            "inputs": ids.iter().map(|id| (id.to_string(), json!(format!("camera/{id}")))).collect::<serde_json::Map<_, _>>(),
+            "outputs": { "corners": { "type": "Corners", "queue_depth": 8, "subscribers": 1 } },
+        });
+    }
+    let doc = json!({
+        "pipeline": { "name": "synth-simulation", "mode": "sim" },
+        "runtime": {
+            "iceoryx2_prefix": format!("rigcal_synth{pid}_"),
+            "iceoryx2_root": format!("/tmp/rigcal-iceoryx2/synth-{pid}"),
+            "out_dir": out,
+            "clock_rate": CLOCK_RATE,
+        },
+        "board": { "cols": 9, "rows": 6, "square_m": 0.03 },
+        "cameras": ids.iter().map(|id| json!({ "id": id })).collect::<Vec<_>>(),
+        "nodes": nodes,
+    });
+    let body = toml::to_string(&doc).context("writing the simulation pipeline")?;
+    Ok(format!(
+        "# The simulation that made this session (`rigcal synth session --seed {}`):\n\
+         # the sequencer against the simulated rig, base and cameras, recorded\n\
+         # to session.mcap. Run again with `rigcal run {SIMULATION_PIPELINE}`.\n\n{body}\n{}",
+        a.seed,
+        scene(spec, a).to_toml()
+    ))
+}
+
+/// The `[scene]` of the session: the simulated rig with the nominal mount
+/// the paper assumes; the corner noise is only a starting weight (the
+/// solver refits it).
+fn scene(spec: &SessionSpec, a: &SessionArgs) -> rigcal_session::Scene {
+    rigcal_session::Scene {
+        rig: spec.rig,
+        nominal_rotation: Some(synth::nominal_mount_rotation()),
+        noise: NoiseModel {
+            corner_px: a.corner_noise.unwrap_or(0.3),
+            ..spec.noise
+        },
+        board: Board::new(9, 6, 0.03).expect("the paper's board"),
     }
 }
 
@@ -422,16 +413,7 @@ pub const SESSION_PIPELINE: &str = "pipeline.toml";
 /// lockstep; the `[scene]` is the simulated rig with the nominal mount the
 /// paper assumes.
 fn session_pipeline(spec: &SessionSpec, a: &SessionArgs, units: &[rigcal_sim::Unit]) -> String {
-    let scene = rigcal_session::Scene {
-        rig: spec.rig,
-        nominal_rotation: Some(synth::nominal_mount_rotation()),
-        // The corner noise is only a starting weight: the solver refits it.
-        noise: NoiseModel {
-            corner_px: a.corner_noise.unwrap_or(0.3),
-            ..spec.noise
-        },
-        board: Board::new(9, 6, 0.03).expect("the paper's board"),
-    };
+    let scene = scene(spec, a);
     let (w, h) = (spec.image_size[0] as u64, spec.image_size[1] as u64);
     let ids: Vec<&str> = units.iter().map(|u| u.id.as_str()).collect();
     let mut t = format!(

@@ -1,5 +1,6 @@
-//! `rigcal synth session`: the recording holds what a live session would,
-//! the rendered images are detectable, and truth.json names the transforms.
+//! `rigcal synth session`: the simulator plus the recorder. The recording
+//! holds what a live session would, the rendered images are detectable,
+//! and truth.json names the transforms and the views kept.
 
 mod common;
 use common::*;
@@ -7,7 +8,7 @@ use common::*;
 use std::path::Path;
 
 use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig, GrayImage};
-use rigcal_messages::{PixelFormat, PoseFrame};
+use rigcal_messages::{CommandKind, PixelFormat, PoseFrame, FLAG_END_OF_STREAM};
 use rigcal_recording::{read_recording, ReplayItem};
 
 #[test]
@@ -38,10 +39,12 @@ fn a_session_recording_replays_with_truth() {
         .contains("[scene.rig]"));
     let mut frames = std::collections::BTreeMap::<String, usize>::new();
     let (mut map_poses, mut odom_poses, mut lifts, mut corners) = (0, 0, 0, 0);
+    let (mut goals, mut captures) = (0, 0);
     let mut detected = 0;
     let config = DetectorConfig::new(BoardSize::new(9, 6).unwrap());
     for item in &rec.items {
         match item {
+            ReplayItem::Frame { header, .. } if header.flags & FLAG_END_OF_STREAM != 0 => {}
             ReplayItem::Frame { header, pixels } => {
                 *frames.entry(header.camera_id.to_string()).or_default() += 1;
                 if header.camera_id.as_str() == "ir_left"
@@ -65,22 +68,40 @@ fn a_session_recording_replays_with_truth() {
                 PoseFrame::Truth => panic!("a session recording carries no truth poses"),
             },
             ReplayItem::Lift(_) => lifts += 1,
-            ReplayItem::Corners(_) => corners += 1,
+            ReplayItem::Corners(c) if !c.is_end_of_stream() => corners += 1,
+            ReplayItem::Command(c) => match c.kind().unwrap() {
+                CommandKind::GoToWaypoint => goals += 1,
+                CommandKind::CaptureNow => captures += 1,
+                _ => {}
+            },
             _ => {}
         }
     }
-    // 5 waypoints x 2 heights, one station per waypoint.
-    assert_eq!(frames.get("rgb"), Some(&10), "{frames:?}");
-    assert_eq!(frames.get("ir_left"), Some(&10));
-    assert_eq!(frames.get("depth"), Some(&10));
-    assert_eq!((map_poses, odom_poses, lifts, corners), (5, 5, 10, 20));
-    assert!(
-        detected >= 8,
-        "the detector found the board in {detected} of 10 IR frames"
-    );
+    // 5 waypoints x 2 heights, one station per waypoint; every capture
+    // renders every camera and depth, with both cameras' true corners.
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.path().join("truth.json")).unwrap())
             .unwrap();
+    let views = truth["views"].as_array().unwrap();
+    assert_eq!(views.len(), 10, "{truth}");
+    assert_eq!(goals, 5);
+    assert!(captures >= 10, "{captures} captures");
+    let n = frames.get("rgb").copied().unwrap_or(0);
+    assert_eq!(n, captures, "{frames:?}");
+    assert_eq!(frames.get("ir_left"), Some(&n), "{frames:?}");
+    assert_eq!(frames.get("depth"), Some(&n), "{frames:?}");
+    assert_eq!(corners, 2 * n);
+    // Poses stream on the run's clock; the lift reports as it moves.
+    assert!(map_poses >= 5 && odom_poses >= 5 && lifts >= 10, "{map_poses} {odom_poses} {lifts}");
+    assert!(
+        detected >= 8,
+        "the detector found the board in {detected} of {n} IR frames"
+    );
+    // Every view kept names the frames it was taken in.
+    for v in views {
+        let seq = v["frame_seq"].as_u64().unwrap();
+        assert!(seq >= 1 && seq as usize <= n, "{v}");
+    }
     let children: Vec<&str> = truth["extrinsics"]
         .as_array()
         .unwrap()
@@ -99,6 +120,8 @@ fn bad_arguments_are_named() {
         (vec!["--loc-noise", "10,0.5"], "--loc-noise"),
         (vec!["--camera-in-base", "1 2 3"], "--camera-in-base"),
         (vec!["--cameras", "thermal"], "thermal"),
+        (vec!["--turns=10,400"], "--turns"),
+        (vec!["--corner-noise=-1"], "--corner-noise"),
     ] {
         let o = rigcal()
             .args(["synth", "session", "--out"])

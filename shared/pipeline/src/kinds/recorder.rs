@@ -1,5 +1,6 @@
 //! `recorder`: taps any topics into an MCAP recording that carries the
-//! pipeline's text, so it replays on the same topics. A service.
+//! pipeline's text (or, with `replay_pipeline`, the pipeline that replays
+//! it), so it replays on the same topics. A service.
 
 use std::path::{Path, PathBuf};
 
@@ -14,6 +15,10 @@ use crate::model::PortType;
 pub struct RecorderParams {
     /// The MCAP file to write; default: `<out_dir>/recording.mcap`.
     pub path: Option<PathBuf>,
+    /// A pipeline file the recording carries as its pipeline instead of
+    /// this run's: the one that replays it (a simulated session's, as
+    /// `rigcal synth session` writes). It must parse as a pipeline.
+    pub replay_pipeline: Option<PathBuf>,
 }
 
 impl Kind for RecorderParams {
@@ -31,5 +36,6 @@ impl Kind for RecorderParams {
 
     fn resolve_paths(&mut self, abs: &dyn Fn(&Path) -> PathBuf) {
         self.path = self.path.as_deref().map(abs);
+        self.replay_pipeline = self.replay_pipeline.as_deref().map(abs);
     }
 }

@@ -3,8 +3,10 @@
 //! robot's `truth` output) and the lift's true height (asked of the
 //! simulated rig over HTTP) through the true intrinsics and mount, and
 //! publishes one `Frame` per camera on the ports the capture node will use
-//! (plus registered depth of the first camera on a `depth` port). On the
-//! procedure's finish it ends its streams and writes `truth.json`.
+//! (plus registered depth of the first camera on a `depth` port, and with
+//! `corner_noise_px` every camera's noisy true corners on a `corners`
+//! port). On the procedure's finish it ends its streams and writes
+//! `truth.json`.
 
 use serde::{Deserialize, Serialize};
 
@@ -66,6 +68,12 @@ pub struct SimCameraParams {
     pub blurred_captures: Vec<u32>,
     /// Seed of the render noise.
     pub seed: u64,
+    /// With a `corners` output: every camera's true corners plus Gaussian
+    /// noise of this many pixels (1 sigma) are published there with each
+    /// capture (a corner-level simulation, no detector needed); corners
+    /// outside the image are left out, so a board half out of view is a
+    /// partial, labelled one.
+    pub corner_noise_px: Option<f64>,
 }
 
 impl Default for SimCameraParams {
@@ -79,13 +87,14 @@ impl Default for SimCameraParams {
             depth_noise: 0.01,
             blurred_captures: Vec::new(),
             seed: 1,
+            corner_noise_px: None,
         }
     }
 }
 
 impl Kind for SimCameraParams {
     const MODES: &'static [Mode] = &[Mode::Sim];
-    const OUTPUTS: &'static [PortType] = &[PortType::Frame];
+    const OUTPUTS: &'static [PortType] = &[PortType::Frame, PortType::Corners];
 
     fn input_types(port: &str) -> Result<&'static [PortType], &'static str> {
         match port {
@@ -155,6 +164,23 @@ impl Kind for SimCameraParams {
                 "blur_sigma, noise_sigma and depth_noise must be >= 0",
             );
         }
+        let corners_out = node.outputs.iter().find(|o| o.spec.ty == PortType::Corners);
+        match (corners_out, self.corner_noise_px) {
+            (Some(o), None) => findings.bad_param(
+                p("corner_noise_px"),
+                o.line,
+                "a Corners output needs corner_noise_px (the noise of the true corners it publishes)",
+            ),
+            (Some(o), Some(_)) if o.name != "corners" => findings.bad_param(
+                format!("{}.outputs.{}", node.id, o.name),
+                o.line,
+                "the simulated corners go on an output named `corners`",
+            ),
+            (_, Some(s)) if !(s.is_finite() && s >= 0.0) => {
+                findings.bad_param(p("corner_noise_px"), node.line, "must be >= 0 pixels")
+            }
+            _ => {}
+        }
         if !(self.rig_url.starts_with("http://")) {
             findings.bad_param(
                 p("rig_url"),
@@ -180,7 +206,10 @@ impl Kind for SimCameraParams {
             }
         }
         for o in node.outputs {
-            if o.name != crate::DEPTH_STREAM && !node.cameras.contains(&o.name) {
+            if o.name != crate::DEPTH_STREAM
+                && o.spec.ty == PortType::Frame
+                && !node.cameras.contains(&o.name)
+            {
                 findings.unknown_camera(node, format!("{}.{}", node.id, o.name), o.line, &o.name);
             }
         }

@@ -66,8 +66,9 @@ struct Truth {
     camera: Camera,
     base_from_camera: Isometry3<f64>,
     rig: Rig,
-    /// Per view (frame seq - 1): true base pose and lift height.
-    views: Vec<(Planar, f64)>,
+    /// Per view, by the sequence number of its frames: true base pose and
+    /// lift height.
+    views: std::collections::BTreeMap<u64, (Planar, f64)>,
 }
 
 impl Truth {
@@ -113,13 +114,19 @@ impl Truth {
                 num(&r["height_range_m"][1], "height range")?,
             ),
         };
-        let mut views = Vec::new();
+        let mut views = std::collections::BTreeMap::new();
         for v in t["views"].as_array().context("truth.json: views")? {
             let p = &v["true_map_from_base"];
-            views.push((
-                Planar::new(num(&p[0], "x")?, num(&p[1], "y")?, num(&p[2], "yaw")?),
-                num(&v["true_lift_height_m"], "lift height")?,
-            ));
+            let seq = v["frame_seq"]
+                .as_u64()
+                .context("truth.json: a view without frame_seq")?;
+            views.insert(
+                seq,
+                (
+                    Planar::new(num(&p[0], "x")?, num(&p[1], "y")?, num(&p[2], "yaw")?),
+                    num(&v["true_lift_height_m"], "lift height")?,
+                ),
+            );
         }
         Ok(Self {
             camera,
@@ -129,9 +136,9 @@ impl Truth {
         })
     }
 
-    /// True pixel of board corner `index` in view `seq` (frames count from 1).
+    /// True pixel of board corner `index` in the view of frame `seq`.
     fn corner(&self, board: &Board, seq: usize, index: usize) -> Option<[f64; 2]> {
-        let (base, h) = self.views.get(seq.checked_sub(1)?)?;
+        let (base, h) = self.views.get(&(seq as u64))?;
         let camera_from_board =
             (base.isometry() * self.base_from_camera).inverse() * self.rig.map_from_board(*h);
         let p = board.object_point(index / board.cols(), index % board.cols());
