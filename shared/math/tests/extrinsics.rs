@@ -456,16 +456,8 @@ fn views_that_repeat_a_geometry_with_a_systematic_corner_error_widen_the_covaria
             .unwrap();
             let e = &b.extrinsic;
             let note = e.notes.iter().find(|n| n.contains("repeat the geometry"));
-            let (dt, dr) = transform_error(&e.parent_from_child, &spec.base_from_camera);
-            let sd = e.std_dev;
-            let ratios = [
-                dt.x * 1e3 / sd.x_mm.unwrap(),
-                dt.y * 1e3 / sd.y_mm.unwrap(),
-                dt.z * 1e3 / sd.z_mm.unwrap(),
-                dr.x.to_degrees() / sd.roll_deg.unwrap(),
-                dr.y.to_degrees() / sd.pitch_deg.unwrap(),
-                dr.z.to_degrees() / sd.yaw_deg.unwrap(),
-            ];
+            let ratios = e.error_over_sd(&spec.base_from_camera);
+            assert!(ratios.iter().all(|r| r.is_finite()), "{ratios:?}");
             println!("seed {seed} systematic {systematic}: error/sd {ratios:.2?}; {note:?}");
             worst[k] = ratios.iter().fold(worst[k], |w, r| w.max(r.abs()));
             // The repetition is seen where it is there, and only there.

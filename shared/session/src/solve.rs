@@ -6,8 +6,9 @@
 use std::collections::BTreeMap;
 
 use rigcal_math::calibrate::misfit::assess_fit;
-use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
+use rigcal_math::calibrate::{calibrate_with_repeats, CalibrationOptions, ViewObservation};
 use rigcal_math::extrinsics::{self, JointKind, Method};
+use rigcal_math::repeats::RepeatPairs;
 use rigcal_math::stereo::stereo_calibrate;
 use rigcal_math::{Board, Camera};
 use rigcal_report::calibration::CalibrationFile;
@@ -186,6 +187,28 @@ impl SessionResult {
     }
 }
 
+/// `pairs` (the search of `cv.all`) carried to `cv.views`, matched by frame
+/// sequence number; `None` when a view is not among `cv.all` with the same
+/// corners (then the bundle searches its views itself).
+fn extrinsic_view_pairs(pairs: &RepeatPairs, cv: &crate::CameraViews) -> Option<RepeatPairs> {
+    let index: BTreeMap<u64, usize> = cv
+        .all
+        .iter()
+        .enumerate()
+        .map(|(i, (seq, _))| (*seq, i))
+        .collect();
+    let keep: Vec<usize> = cv
+        .views
+        .iter()
+        .zip(&cv.frame_seq)
+        .map(|(v, seq)| {
+            let &i = index.get(seq)?;
+            (cv.all[i].1.corners == v.corners).then_some(i)
+        })
+        .collect::<Option<_>>()?;
+    (keep.len() == cv.views.len() && pairs.views() == cv.all.len()).then(|| pairs.subset(&keep))
+}
+
 fn frame_name(camera: &str) -> String {
     format!("camera_{camera}")
 }
@@ -236,13 +259,21 @@ pub fn solve(
         }
     }
     let mut cameras: BTreeMap<String, Camera> = BTreeMap::new();
+    // Which views repeat which, per camera: searched once from the corners
+    // (every pair of views), for the intrinsics and both bundles.
+    let mut repeat_pairs: BTreeMap<String, RepeatPairs> = BTreeMap::new();
     for (id, cv) in &assembled.cameras {
         if cv.all.is_empty() {
             // Only unlabelled grids came from it.
             continue;
         }
         let views: Vec<ViewObservation> = cv.all.iter().map(|(_, v)| v.clone()).collect();
-        match calibrate(board, cv.image_size, &views, options) {
+        let corners: Vec<&[Option<nalgebra::Vector2<f64>>]> =
+            views.iter().map(|v| v.corners.as_slice()).collect();
+        let pairs = RepeatPairs::find(&corners);
+        let result = calibrate_with_repeats(board, cv.image_size, &views, options, Some(&pairs));
+        repeat_pairs.insert(id.clone(), pairs);
+        match result {
             Ok(cal) => {
                 let mut f = CalibrationFile::new(&cal, &views, options);
                 f.set_model_fit(&assess_fit(board, &views, options, &cal, None));
@@ -303,11 +334,14 @@ pub fn solve(
         // carries the intrinsics' uncertainty.
         let mut joint_entries = Vec::new();
         let mut se3_rotation = None;
+        let pairs = repeat_pairs
+            .get(&reference)
+            .and_then(|p| extrinsic_view_pairs(p, cv));
         for (kind, method) in [
             (JointKind::Se3, Method::Se3),
             (JointKind::Fused, Method::Fused),
         ] {
-            match extrinsics::joint_bundle(
+            match extrinsics::joint_bundle_with_repeats(
                 kind,
                 camera,
                 &options.fix,
@@ -315,6 +349,7 @@ pub fn solve(
                 &scene.rig,
                 &cv.views,
                 &scene.noise,
+                pairs.as_ref(),
             ) {
                 Ok(b) => {
                     if kind == JointKind::Se3 {

@@ -139,17 +139,20 @@ pub(super) struct Normals {
     pub(super) v: Vec<Matrix6<f64>>,
     pub(super) w: Vec<ParamPoseMat>,
     pub(super) g_pose: Vec<Vector6<f64>>,
-    /// Sum of the weighted squared residual norms.
+    /// Sum of the squared residual norms weighted by the loss (not by the
+    /// views' weights: those rescale information, not the noise estimate).
     pub(super) weighted_sq: f64,
     /// Number of residual coordinates (2 per corner).
     pub(super) residual_count: usize,
 }
 
 /// The normal equations at the current camera and poses, IRLS-weighted by
-/// `loss`; `None` when a corner cannot be projected.
+/// `loss` and each view's information by its entry of `view_weights` (1
+/// when `None` or missing); `None` when a corner cannot be projected.
 pub(super) fn accumulate(
     camera: &Camera,
     views: &[SolverView],
+    view_weights: Option<&[f64]>,
     param: &Parameterization,
     loss: &RobustLoss,
 ) -> Option<Normals> {
@@ -167,9 +170,9 @@ pub(super) fn accumulate(
     // the free coordinates once per view (W) and once per call (U, g): the
     // per-corner loop dominates the solve time.
     match camera.model.param_len() {
-        8 => accumulate_sized::<8>(camera, views, param, loss, n),
-        9 => accumulate_sized::<9>(camera, views, param, loss, n),
-        12 => accumulate_sized::<12>(camera, views, param, loss, n),
+        8 => accumulate_sized::<8>(camera, views, view_weights, param, loss, n),
+        9 => accumulate_sized::<9>(camera, views, view_weights, param, loss, n),
+        12 => accumulate_sized::<12>(camera, views, view_weights, param, loss, n),
         p => unreachable!("no camera model has {p} parameters"),
     }
 }
@@ -177,6 +180,7 @@ pub(super) fn accumulate(
 fn accumulate_sized<const P: usize>(
     camera: &Camera,
     views: &[SolverView],
+    view_weights: Option<&[f64]>,
     param: &Parameterization,
     loss: &RobustLoss,
     mut n: Normals,
@@ -185,7 +189,8 @@ fn accumulate_sized<const P: usize>(
     let mt = m.transpose();
     let mut u_full = SMatrix::<f64, P, P>::zeros();
     let mut g_full = SVector::<f64, P>::zeros();
-    for view in views {
+    for (k, view) in views.iter().enumerate() {
+        let view_weight = view_weights.and_then(|w| w.get(k)).copied().unwrap_or(1.0);
         let mut v = Matrix6::zeros();
         let mut w = SMatrix::<f64, P, 6>::zeros();
         let mut g = Vector6::zeros();
@@ -193,7 +198,8 @@ fn accumulate_sized<const P: usize>(
             let pc = (view.pose * o).coords;
             let j = camera.project_with_jacobian(&pc)?;
             let r = px - j.pixel;
-            let wt = loss.weight(r.norm_squared());
+            let loss_weight = loss.weight(r.norm_squared());
+            let wt = loss_weight * view_weight;
             let mut jp = SMatrix::<f64, 2, 6>::zeros();
             jp.fixed_view_mut::<2, 3>(0, 0)
                 .copy_from(&(j.d_point * -skew(&pc)));
@@ -206,7 +212,7 @@ fn accumulate_sized<const P: usize>(
             let jp_t_w = jp.transpose() * wt;
             v += jp_t_w * jp;
             g += jp_t_w * r;
-            n.weighted_sq += wt * r.norm_squared();
+            n.weighted_sq += loss_weight * r.norm_squared();
             n.residual_count += 2;
         }
         n.v.push(v);
@@ -282,7 +288,7 @@ pub(super) fn levenberg_marquardt(
     let mut converged = false;
     while iterations < options.max_iterations {
         iterations += 1;
-        let Some(normals) = accumulate(camera, views, param, loss) else {
+        let Some(normals) = accumulate(camera, views, None, param, loss) else {
             return Err(CalibrationError::Diverged);
         };
         let mut accepted = false;

@@ -309,24 +309,16 @@ fn radial_structure(cal: &Calibration, views: &[ViewObservation]) -> Option<f64>
     Some(chi2_normal_score(t.chi2 / design_effect(cal), t.dof))
 }
 
-/// How much repeated views ([`super::CalibrationWarning::RepeatedViews`])
-/// inflate a bin mean's variance over independent corners: the used views
-/// over what they are worth as independent ones (1 without repeats). Views
-/// that repeat a geometry put their correlated residuals into the same
-/// bins, so their means scatter by that much more under a model that fits.
+/// How much repeated views ([`Calibration::repeats`]) inflate a bin mean's
+/// variance over independent corners: the used views over what they are
+/// worth as independent ones ([`crate::repeats::Repeats::design_effect`]; 1
+/// without repeats). Views that repeat a geometry put their correlated
+/// residuals into the same bins, so their means scatter by that much more
+/// under a model that fits.
 fn design_effect(cal: &Calibration) -> f64 {
-    cal.warnings
-        .iter()
-        .find_map(|w| match w {
-            super::CalibrationWarning::RepeatedViews {
-                used,
-                effective_views,
-                ..
-            } if *effective_views > 0.0 => Some(*used as f64 / effective_views),
-            _ => None,
-        })
-        .unwrap_or(1.0)
-        .max(1.0)
+    cal.repeats
+        .as_ref()
+        .map_or(1.0, crate::repeats::Repeats::design_effect)
 }
 
 /// The pixels of an `n x n` grid from `(0, 0)` to `(width - 1, height - 1)`

@@ -21,8 +21,10 @@
 //!    [`RobustLoss`] (the crate's one loss, [`crate::loss`]).
 //! 3. `outliers`: reject a view or outlier corners, solve again, up to
 //!    [`OutlierRejection::max_rounds`] times.
-//! 4. `uncertainty`: covariance `s^2 S^-1` of the parameters, standard
-//!    deviations, projection uncertainty, degeneracy warnings.
+//! 4. `uncertainty`: covariance `s^2 S^-1` of the parameters (each view's
+//!    information weighted by `1 /` its design effect when views repeat a
+//!    geometry, [`crate::repeats`], kept in [`Calibration::repeats`]),
+//!    standard deviations, projection uncertainty, degeneracy warnings.
 //!
 //! The key design decision: the bundle adjustment has its own solver with
 //! analytic Jacobians and the Schur complement rather than the generic
@@ -51,6 +53,7 @@ use nalgebra::{DMatrix, Isometry3, Vector2};
 
 use crate::camera::{Camera, CameraModel};
 use crate::homography;
+use crate::repeats::{RepeatPairs, Repeats};
 use crate::zhang::InitMethod;
 use crate::Board;
 
@@ -345,6 +348,13 @@ pub struct Calibration {
     pub removed: Vec<Removal>,
     /// What the caller should know about the result.
     pub warnings: Vec<CalibrationWarning>,
+    /// The used views that repeat another's geometry and how much their
+    /// residuals correlate ([`crate::repeats`]), per input view (scale 1
+    /// for views not used; [`Repeats::views`] counts the used ones): the
+    /// covariance weights each used view's information by `1 / scale^2`.
+    /// `None` when no used view repeats another or their residuals do not
+    /// correlate. [`CalibrationWarning::RepeatedViews`] says the same.
+    pub repeats: Option<Repeats>,
     /// Levenberg-Marquardt iterations over every round.
     pub iterations: usize,
     /// Where the initial intrinsics came from.
@@ -362,12 +372,28 @@ impl Calibration {
 }
 
 /// Calibrate one camera. `views` are the input views in order; each must
-/// have `board.corner_count()` entries.
+/// have `board.corner_count()` entries. Which views repeat which is
+/// searched from their corners ([`calibrate_with_repeats`] takes a search
+/// made once for several solves).
 pub fn calibrate(
     board: &Board,
     image_size: [u32; 2],
     views: &[ViewObservation],
     options: &CalibrationOptions,
+) -> Result<Calibration, CalibrationError> {
+    calibrate_with_repeats(board, image_size, views, options, None)
+}
+
+/// [`calibrate`] with `repeats`, the [`RepeatPairs::find`] of `views`'
+/// corners (a session solve searches once for the intrinsics and the
+/// bundles). A search of another number of views is not theirs: it is
+/// ignored and the views searched afresh.
+pub fn calibrate_with_repeats(
+    board: &Board,
+    image_size: [u32; 2],
+    views: &[ViewObservation],
+    options: &CalibrationOptions,
+    repeats: Option<&RepeatPairs>,
 ) -> Result<Calibration, CalibrationError> {
     if image_size[0] == 0 || image_size[1] == 0 {
         return Err(CalibrationError::InvalidImageSize(
@@ -487,6 +513,7 @@ pub fn calibrate(
         warnings,
         total_iterations,
         init,
+        repeats.filter(|r| r.views() == views.len()),
     ))
 }
 
@@ -504,6 +531,7 @@ fn finish(
     mut warnings: Vec<CalibrationWarning>,
     iterations: usize,
     init: InitMethod,
+    pairs: Option<&RepeatPairs>,
 ) -> Calibration {
     let mut camera_from_board = vec![None; inputs.len()];
     let mut view_rms_px = vec![None; inputs.len()];
@@ -527,34 +555,46 @@ fn finish(
     }
     let rms_px = (sq_total / corners_used.max(1) as f64).sqrt();
 
-    let (mut covariance, residual_sigma_px) =
-        uncertainty::parameter_covariance(&camera, &views, param, options, &mut warnings);
-    // Views that repeat a geometry repeat its systematic error: the
-    // information of the used views is theirs as effective views. It is
-    // scaled as a whole, exact when every geometry repeats alike (runs of
-    // one procedure) and otherwise the average design effect.
-    let used: Vec<&[Option<Vector2<f64>>]> = inputs
-        .iter()
-        .zip(&camera_from_board)
-        .map(|(v, pose)| match pose {
-            Some(_) => v.corners.as_slice(),
-            None => &[],
-        })
-        .collect();
-    if let Some(r) = crate::repeats::repeats(&used, &residuals, camera.fx) {
-        let n_used = camera_from_board.iter().flatten().count();
-        let effective = r.effective_views - (inputs.len() - n_used) as f64;
-        if effective > 0.0 {
-            covariance *= n_used as f64 / effective;
-            warnings.push(CalibrationWarning::RepeatedViews {
-                views: r.repeated_views,
-                stations: r.groups,
-                rho: r.rho,
-                effective_views: effective,
-                used: n_used,
-            });
+    // Views that repeat a geometry repeat its systematic error: each used
+    // view's information is weighted by its design effect, as the bundle
+    // weights it (exact when groups differ in size); the residual sigma
+    // stays the plain fitted one.
+    let used: Vec<usize> = views.iter().map(|v| v.input_index).collect();
+    let pairs = match pairs {
+        Some(p) => p.subset(&used),
+        None => {
+            let corners: Vec<&[Option<Vector2<f64>>]> =
+                used.iter().map(|&i| inputs[i].corners.as_slice()).collect();
+            RepeatPairs::find(&corners)
         }
-    }
+    };
+    let used_residuals: Vec<&[Option<Vector2<f64>>]> =
+        used.iter().map(|&i| residuals[i].as_slice()).collect();
+    let repeats = pairs.repeats(camera.fx, &used_residuals);
+    let weights = repeats.as_ref().map(Repeats::view_weights);
+    let (covariance, residual_sigma_px) = uncertainty::parameter_covariance(
+        &camera,
+        &views,
+        weights.as_deref(),
+        param,
+        options,
+        &mut warnings,
+    );
+    // Per input view from here on.
+    let repeats = repeats.map(|r| {
+        let mut view_scale = vec![1.0; inputs.len()];
+        for (&i, &s) in used.iter().zip(&r.view_scale) {
+            view_scale[i] = s;
+        }
+        warnings.push(CalibrationWarning::RepeatedViews {
+            views: r.repeated_views,
+            stations: r.groups,
+            rho: r.rho,
+            effective_views: r.effective_views,
+            used: r.views,
+        });
+        Repeats { view_scale, ..r }
+    });
     uncertainty::degeneracy_warnings(&camera, &views, param, options, &covariance, &mut warnings);
 
     Calibration {
@@ -570,6 +610,7 @@ fn finish(
         fixed: param.fixed.clone(),
         removed,
         warnings,
+        repeats,
         iterations,
         init,
     }

@@ -269,3 +269,105 @@ fn noise_free_corners_are_not_claimed_known_better_than_the_sigma_floor() {
         "ratio {ratio}"
     );
 }
+
+/// `views` searched for repeats and found none: the plain covariance.
+fn no_repeats(views: &[ViewObservation]) -> crate::repeats::RepeatPairs {
+    let none: Vec<&[Option<Vector2<f64>>]> = vec![&[]; views.len()];
+    crate::repeats::RepeatPairs::find(&none)
+}
+
+#[test]
+fn repeated_views_weigh_as_the_views_they_repeat() {
+    // Six board poses with one draw of noise each, seen 5, 1, 3, 1, 2 and 4
+    // times: the copies repeat their pose's error exactly (rho 1), so
+    // together they are worth one view of it, however many there are.
+    let (_, board, distinct) = dataset(21, 0.3, &synth::PoseSpec::default(), 6);
+    let copies = [5, 1, 3, 1, 2, 4];
+    let repeated: Vec<ViewObservation> = distinct
+        .iter()
+        .zip(copies)
+        .flat_map(|(v, k)| std::iter::repeat_n(v.clone(), k))
+        .collect();
+    let opts = CalibrationOptions::default();
+    let single = calibrate(&board, [1280, 720], &distinct, &opts).unwrap();
+    assert!(single.repeats.is_none());
+    let cal = calibrate(&board, [1280, 720], &repeated, &opts).unwrap();
+    let r = cal.repeats.as_ref().expect("the copies repeat");
+    assert_eq!((r.views, r.groups, r.repeated_views), (16, 4, 14));
+    assert!((r.rho - 1.0).abs() < 1e-9, "{}", r.rho);
+    assert!(
+        (r.effective_views - 6.0).abs() < 1e-6,
+        "{}",
+        r.effective_views
+    );
+    assert!(cal.warnings.iter().any(|w| matches!(
+        w,
+        CalibrationWarning::RepeatedViews {
+            views: 14,
+            stations: 4,
+            used: 16,
+            ..
+        }
+    )));
+    // Per view: the information of the copies of one pose adds up to one
+    // view's. The sigma is each data set's own (the copies' residual sum
+    // and degrees of freedom both grow), so compare the covariances per
+    // unit variance; the copies also pull the estimate toward the poses
+    // seen most, which moves the Jacobians a little.
+    let per_unit = |c: &Calibration| &c.covariance / c.residual_sigma_px.powi(2);
+    let (a, b) = (per_unit(&cal), per_unit(&single));
+    let plain = calibrate_with_repeats(
+        &board,
+        [1280, 720],
+        &repeated,
+        &opts,
+        Some(&no_repeats(&repeated)),
+    )
+    .unwrap();
+    assert!(plain.repeats.is_none());
+    let whole = per_unit(&plain) * (16.0 / r.effective_views);
+    let mut worst = [0.0f64; 2];
+    for i in 0..9 {
+        let rel = |x: &DMatrix<f64>| (x[(i, i)] / b[(i, i)] - 1.0).abs();
+        println!(
+            "{}: per-view weights {:+.4}, whole-covariance scaling {:+.4}",
+            cal.camera.model.param_names()[i],
+            a[(i, i)] / b[(i, i)] - 1.0,
+            whole[(i, i)] / b[(i, i)] - 1.0
+        );
+        worst = [worst[0].max(rel(&a)), worst[1].max(rel(&whole))];
+    }
+    assert!(worst[0] < 0.02, "per-view weights off by {}", worst[0]);
+    // Scaling the whole covariance by views / effective views (exact only
+    // when every pose repeats alike) misses by far more here.
+    assert!(worst[1] > 5.0 * worst[0], "{worst:?}");
+    // The residual sigma is the plain fitted one, weights or not.
+    assert_eq!(cal.residual_sigma_px, plain.residual_sigma_px);
+}
+
+#[test]
+fn uniformly_repeated_views_scale_the_covariance_by_their_design_effect() {
+    let (_, board, distinct) = dataset(22, 0.3, &synth::PoseSpec::default(), 6);
+    let repeated: Vec<ViewObservation> = distinct
+        .iter()
+        .flat_map(|v| std::iter::repeat_n(v.clone(), 3))
+        .collect();
+    let opts = CalibrationOptions::default();
+    let cal = calibrate(&board, [1280, 720], &repeated, &opts).unwrap();
+    let plain = calibrate_with_repeats(
+        &board,
+        [1280, 720],
+        &repeated,
+        &opts,
+        Some(&no_repeats(&repeated)),
+    )
+    .unwrap();
+    let r = cal.repeats.as_ref().expect("the copies repeat");
+    let d = r.design_effect();
+    assert!((d - 3.0).abs() < 1e-9, "{d}");
+    // Up to the inversion's rounding (2e-9 measured).
+    for i in 0..9 {
+        let ratio = cal.covariance[(i, i)] / plain.covariance[(i, i)];
+        assert!((ratio / d - 1.0).abs() < 1e-7, "{i}: {ratio} vs {d}");
+    }
+}

@@ -3,10 +3,13 @@
 //! they lead to.
 //!
 //! Contract: at the solution, the covariance of the free coordinates is
-//! `s^2 S^-1` (the intrinsics block of `s^2 (J^T J)^-1`, with the poses
-//! marginalized by the Schur complement), `s^2` the residual variance per
+//! `s^2 S^-1` (the intrinsics block of `s^2 (J^T D J)^-1`, with the poses
+//! marginalized by the Schur complement), `D` the views' weights (`1 /`
+//! the design effect of a view that repeats another's geometry,
+//! [`crate::repeats`]; 1 otherwise), `s^2` the plain residual variance per
 //! coordinate with the degrees of freedom removed (corners x 2 - free
-//! intrinsics - 6 per view), `s` floored at
+//! intrinsics - 6 per view; the weights rescale the information, not the
+//! noise estimate), `s` floored at
 //! [`CalibrationOptions::min_sigma_px`]. It is mapped back to the full parameter vector;
 //! fixed parameters have zero variance. A singular information matrix is a
 //! warning and an infinite covariance, never a failure.
@@ -153,8 +156,10 @@ pub fn projection_uncertainty_px(
 
 /// Covariance of the full parameter vector `[fx, fy, cx, cy, dist..]` and
 /// the residual sigma per coordinate (pixels, dof-corrected) at the solution:
-/// `s^2 M S^-1 M^T` with `S` the undamped Schur complement and `s` the
-/// residual sigma floored at `options.min_sigma_px` (the returned sigma is
+/// `s^2 M S^-1 M^T` with `S` the undamped Schur complement of the normal
+/// equations with each view's information times its entry of
+/// `view_weights` (all 1 when `None`) and `s` the unweighted residual sigma
+/// floored at `options.min_sigma_px` (the returned sigma is
 /// the measured one). Fixed parameters
 /// get zero rows and columns. A singular `S` gives an infinite covariance
 /// and [`CalibrationWarning::SingularCovariance`]; a corner that cannot be
@@ -162,6 +167,7 @@ pub fn projection_uncertainty_px(
 pub(super) fn parameter_covariance(
     camera: &Camera,
     views: &[SolverView],
+    view_weights: Option<&[f64]>,
     param: &Parameterization,
     options: &CalibrationOptions,
     warnings: &mut Vec<CalibrationWarning>,
@@ -170,7 +176,7 @@ pub(super) fn parameter_covariance(
     // Covariance of the free coordinates: s^2 S^-1 at the undamped solution.
     let mut covariance = DMatrix::zeros(n_params, n_params);
     let mut residual_sigma_px = f64::NAN;
-    if let Some(normals) = accumulate(camera, views, param, &options.loss) {
+    if let Some(normals) = accumulate(camera, views, view_weights, param, &options.loss) {
         let dof = normals.residual_count as f64 - param.free as f64 - 6.0 * views.len() as f64;
         let s2 = if dof > 0.0 {
             normals.weighted_sq / dof

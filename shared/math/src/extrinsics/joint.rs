@@ -21,13 +21,13 @@
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Point3, Translation3, Vector2, Vector6};
 
 use super::{
-    average_poses, board_pose, transform_error, usable, wrap_angle, AxisStdDev, Extrinsic,
+    average_poses, board_pose, transform_error, usable_indices, wrap_angle, AxisStdDev, Extrinsic,
     ExtrinsicError, ExtrinsicView, Method, NoiseModel, Planar, Rig,
 };
 use crate::calibrate::FixedParameters;
 use crate::loss::RobustLoss;
 use crate::lsq::{self, BlockProblem};
-use crate::repeats::{repeats, Repeats};
+use crate::repeats::{RepeatPairs, Repeats};
 use crate::so3::perturb_left;
 use crate::{Board, Camera};
 
@@ -299,7 +299,7 @@ pub fn joint(
     views: &[ExtrinsicView],
     noise: &NoiseModel,
 ) -> Result<Extrinsic, ExtrinsicError> {
-    joint_impl(kind, camera, None, board, rig, views, noise).map(|b| b.extrinsic)
+    joint_impl(kind, camera, None, board, rig, views, noise, None).map(|b| b.extrinsic)
 }
 
 /// What [`joint_bundle`] estimated: the mount and the intrinsics it was
@@ -326,7 +326,9 @@ pub struct JointBundle {
 /// lift height seen from the mount on the station's base, so the robot's
 /// views constrain the intrinsics too, and the mount's covariance (the
 /// marginal of the inverse information) carries the intrinsics'
-/// uncertainty instead of treating them as exact.
+/// uncertainty instead of treating them as exact. Which views repeat which
+/// is searched from their corners ([`joint_bundle_with_repeats`] takes a
+/// search made once for several solves).
 pub fn joint_bundle(
     kind: JointKind,
     camera: &Camera,
@@ -336,9 +338,29 @@ pub fn joint_bundle(
     views: &[ExtrinsicView],
     noise: &NoiseModel,
 ) -> Result<JointBundle, ExtrinsicError> {
-    joint_impl(kind, camera, Some(fix), board, rig, views, noise)
+    joint_impl(kind, camera, Some(fix), board, rig, views, noise, None)
 }
 
+/// [`joint_bundle`] with `repeats`, the [`RepeatPairs::find`] of `views`'
+/// corners (a session solve searches once for the intrinsics and both
+/// bundles). A search of another number of views is not theirs: it is
+/// ignored and the views searched afresh.
+#[allow(clippy::too_many_arguments)]
+pub fn joint_bundle_with_repeats(
+    kind: JointKind,
+    camera: &Camera,
+    fix: &FixedParameters,
+    board: &Board,
+    rig: &Rig,
+    views: &[ExtrinsicView],
+    noise: &NoiseModel,
+    repeats: Option<&RepeatPairs>,
+) -> Result<JointBundle, ExtrinsicError> {
+    let repeats = repeats.filter(|r| r.views() == views.len());
+    joint_impl(kind, camera, Some(fix), board, rig, views, noise, repeats)
+}
+
+#[allow(clippy::too_many_arguments)]
 fn joint_impl(
     kind: JointKind,
     camera: &Camera,
@@ -347,6 +369,7 @@ fn joint_impl(
     rig: &Rig,
     views: &[ExtrinsicView],
     noise: &NoiseModel,
+    repeats: Option<&RepeatPairs>,
 ) -> Result<JointBundle, ExtrinsicError> {
     let method = match kind {
         JointKind::Se3 => Method::Se3,
@@ -354,8 +377,11 @@ fn joint_impl(
     };
     let mut notes = Vec::new();
     let mut good = Vec::new();
+    // Index in `views` of each of `good`.
+    let mut good_index = Vec::new();
     let mut initial = Vec::new();
-    for v in usable(views, board, rig, &mut notes) {
+    for i in usable_indices(views, board, rig, &mut notes) {
+        let v = &views[i];
         match board_pose(camera, board, v) {
             Some(cb) => {
                 initial.push(
@@ -364,6 +390,7 @@ fn joint_impl(
                         * cb.inverse(),
                 );
                 good.push(v);
+                good_index.push(i);
             }
             None => notes.push(format!(
                 "view '{}' not used: too few corners for a board pose",
@@ -417,14 +444,23 @@ fn joint_impl(
                     good[k].name
                 ));
                 good.remove(k);
+                good_index.remove(k);
                 initial.remove(k);
             }
             _ => k += 1,
         }
     }
     let intrinsics = fix.map_or_else(Vec::new, |f| intrinsic_directions(camera, f));
+    let pairs = match repeats {
+        Some(r) => r.subset(&good_index),
+        None => {
+            let corners: Vec<&[Option<Vector2<f64>>]> =
+                good.iter().map(|v| v.corners.as_slice()).collect();
+            RepeatPairs::find(&corners)
+        }
+    };
     joint_once(
-        kind, method, camera, intrinsics, board, rig, &good, &initial, noise, notes,
+        kind, method, camera, intrinsics, board, rig, &good, &initial, noise, notes, &pairs,
     )
 }
 
@@ -460,6 +496,7 @@ fn joint_once(
     initial: &[Isometry3<f64>],
     noise: &NoiseModel,
     mut notes: Vec<String>,
+    pairs: &RepeatPairs,
 ) -> Result<JointBundle, ExtrinsicError> {
     let start = average_poses(initial).expect("non-empty");
 
@@ -637,7 +674,7 @@ fn joint_once(
         good.len(),
         n_stations
     ));
-    if let Some(effect) = repeat_design_effect(&problem, &sol.state) {
+    if let Some(effect) = repeat_design_effect(&problem, &sol.state, pairs) {
         notes.push(effect.note());
         problem.view_scale = effect.view_scale;
         sol = lsq::solve(&problem, sol.state, loss, 100)
@@ -712,8 +749,13 @@ fn joint_once(
     })
 }
 
-/// [`crate::repeats`] of the problem's views at a state.
-fn repeat_design_effect(p: &JointProblem<'_>, s: &JointState) -> Option<Repeats> {
+/// [`crate::repeats`] of the problem's views at a state, `pairs` the
+/// search of their corners.
+fn repeat_design_effect(
+    p: &JointProblem<'_>,
+    s: &JointState,
+    pairs: &RepeatPairs,
+) -> Option<Repeats> {
     let mut residual: Vec<Vec<Option<Vector2<f64>>>> =
         vec![vec![None; p.object.len()]; p.views.len()];
     let mut buf = Vec::new();
@@ -726,9 +768,8 @@ fn repeat_design_effect(p: &JointProblem<'_>, s: &JointState) -> Option<Repeats>
             }
         }
     }
-    let corners: Vec<&[Option<Vector2<f64>>]> =
-        p.views.iter().map(|v| v.corners.as_slice()).collect();
-    repeats(&corners, &residual, s.camera.fx)
+    let residual: Vec<&[Option<Vector2<f64>>]> = residual.iter().map(|r| r.as_slice()).collect();
+    pairs.repeats(s.camera.fx, &residual)
 }
 
 fn reprojection_sum_squares(p: &JointProblem<'_>, s: &JointState) -> f64 {

@@ -77,7 +77,7 @@ mod joint;
 mod paper;
 
 pub use hand_eye::hand_eye_from_odometry;
-pub use joint::{joint, joint_bundle, JointBundle, JointKind};
+pub use joint::{joint, joint_bundle, joint_bundle_with_repeats, JointBundle, JointKind};
 pub use paper::{paper, paper_corner_indices, paper_with_bias_bound};
 
 /// A planar pose on the map floor.
@@ -319,6 +319,36 @@ pub struct Extrinsic {
     pub notes: Vec<String>,
 }
 
+impl AxisStdDev {
+    /// `[x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg]`, NaN where `None`.
+    pub fn to_array(&self) -> [f64; 6] {
+        [
+            self.x_mm,
+            self.y_mm,
+            self.z_mm,
+            self.roll_deg,
+            self.pitch_deg,
+            self.yaw_deg,
+        ]
+        .map(|s| s.unwrap_or(f64::NAN))
+    }
+}
+
+impl Extrinsic {
+    /// The error against `truth` over the reported standard deviation on
+    /// the six axes of [`AxisStdDev`] (x, y, z, roll, pitch, yaw):
+    /// [`axis_error`] over [`Self::std_dev`], which parameterises them alike
+    /// (the translation's own error; the rotation `est * truth^-1` as a small
+    /// rotation about the parent's axes, the left tangent of
+    /// [`Self::covariance`]). NaN on an axis without a standard deviation;
+    /// infinite (or NaN) where it is 0.
+    pub fn error_over_sd(&self, truth: &Isometry3<f64>) -> [f64; 6] {
+        let e = axis_error(&self.parent_from_child, truth);
+        let sd = self.std_dev.to_array();
+        std::array::from_fn(|k| e[k] / sd[k])
+    }
+}
+
 /// Why an extrinsic method could not run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ExtrinsicError {
@@ -357,6 +387,20 @@ pub fn transform_error(
     let dt = est.translation.vector - truth.translation.vector;
     let dr = (est.rotation * truth.rotation.inverse()).scaled_axis();
     (dt, dr)
+}
+
+/// [`transform_error`] in the units and order of [`AxisStdDev`]:
+/// `[x, y, z]` in mm, `[roll, pitch, yaw]` in degrees.
+pub fn axis_error(est: &Isometry3<f64>, truth: &Isometry3<f64>) -> [f64; 6] {
+    let (dt, dr) = transform_error(est, truth);
+    [
+        dt.x * 1e3,
+        dt.y * 1e3,
+        dt.z * 1e3,
+        dr.x.to_degrees(),
+        dr.y.to_degrees(),
+        dr.z.to_degrees(),
+    ]
 }
 
 /// Why a view cannot be used (malformed corners, non-finite poses, a lift
@@ -417,12 +461,24 @@ fn usable<'a>(
     rig: &Rig,
     notes: &mut Vec<String>,
 ) -> Vec<&'a ExtrinsicView> {
-    views
-        .iter()
-        .filter(|v| match check_view(v, board, rig) {
+    usable_indices(views, board, rig, notes)
+        .into_iter()
+        .map(|i| &views[i])
+        .collect()
+}
+
+/// [`usable`] as indices into `views`.
+fn usable_indices(
+    views: &[ExtrinsicView],
+    board: &Board,
+    rig: &Rig,
+    notes: &mut Vec<String>,
+) -> Vec<usize> {
+    (0..views.len())
+        .filter(|&i| match check_view(&views[i], board, rig) {
             Ok(()) => true,
             Err(e) => {
-                notes.push(format!("view '{}' not used: {e}", v.name));
+                notes.push(format!("view '{}' not used: {e}", views[i].name));
                 false
             }
         })
@@ -452,4 +508,72 @@ pub fn average_poses(poses: &[Isometry3<f64>]) -> Option<Isometry3<f64>> {
         Translation3::from(t / poses.len() as f64),
         rot,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_over_sd_is_the_left_error_over_the_sd_per_axis() {
+        // The truth turned 90 degrees about z: a rotation error about the
+        // parent's x taken on the wrong side would read as one about y.
+        let truth = Isometry3::from_parts(
+            Translation3::new(0.3, -0.1, 0.8),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 90f64.to_radians()),
+        );
+        let est = Isometry3::from_parts(
+            Translation3::new(0.303, -0.1, 0.799),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (-0.2f64).to_radians())
+                * truth.rotation,
+        );
+        let e = Extrinsic {
+            parent: "base".into(),
+            child: "camera".into(),
+            method: Method::Se3,
+            parent_from_child: est,
+            covariance: None,
+            std_dev: AxisStdDev {
+                x_mm: Some(1.5),
+                y_mm: Some(2.0),
+                z_mm: Some(0.5),
+                roll_deg: Some(0.1),
+                pitch_deg: Some(0.1),
+                yaw_deg: None,
+            },
+            notes: Vec::new(),
+        };
+        let r = e.error_over_sd(&truth);
+        let want = [2.0, 0.0, -2.0, -2.0, 0.0];
+        for k in 0..5 {
+            assert!((r[k] - want[k]).abs() < 1e-9, "axis {k}: {r:?}");
+        }
+        assert!(r[5].is_nan(), "{r:?}");
+        // The covariance's standard deviations are in the same frame: an
+        // error drawn from it reads about 1 sd per axis.
+        let cov =
+            Matrix6::from_diagonal(&nalgebra::Vector6::new(1e-6, 4e-6, 9e-6, 1e-6, 1e-6, 1e-6));
+        let sd = AxisStdDev::from_covariance(&cov, &truth);
+        let est = crate::so3::perturb_left(
+            &truth,
+            &nalgebra::Vector6::new(1e-3, 0.0, 0.0, 0.0, 0.0, 0.0),
+        );
+        let e = Extrinsic {
+            parent_from_child: est,
+            covariance: Some(cov),
+            std_dev: sd,
+            ..e
+        };
+        let r = e.error_over_sd(&truth);
+        assert!((r[3] - 1.0).abs() < 1e-6, "{r:?}");
+        // The rotation moved the translation by w x t: (0, -0.8, -0.1) mm
+        // against sds that carry the same term.
+        let t = truth.translation.vector;
+        let moved = nalgebra::Vector3::new(1e-3, 0.0, 0.0).cross(&t) * 1e3;
+        let sd = sd.to_array();
+        for k in 0..3 {
+            // (to first order in the rotation: 4e-4 of an sd here)
+            assert!((r[k] - moved[k] / sd[k]).abs() < 1e-3, "axis {k}: {r:?}");
+        }
+    }
 }
