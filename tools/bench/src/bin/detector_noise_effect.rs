@@ -14,9 +14,7 @@ use nalgebra::Vector2;
 use rigcal_detect::render::{render_view, RenderParams};
 use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig, GrayImage};
 use rigcal_math::calibrate::{calibrate, CalibrationOptions};
-use rigcal_math::extrinsics::{
-    joint_bundle, transform_error, ExtrinsicView, JointKind, NoiseModel,
-};
+use rigcal_math::extrinsics::{joint_bundle, ExtrinsicView, JointKind, NoiseModel};
 use rigcal_math::synth::{self, SessionSpec};
 use rigcal_math::Board;
 
@@ -125,15 +123,14 @@ fn main() {
                 &start,
             )
             .unwrap();
-            let (dt, dr) = transform_error(&b.extrinsic.parent_from_child, &spec.base_from_camera);
-            let sd = b.extrinsic.std_dev;
+            let [x, y, z, roll, pitch, yaw] = b.extrinsic.error_over_sd(&spec.base_from_camera);
             let r = [
-                dt.x * 1e3 / sd.x_mm.unwrap(),
-                dt.y * 1e3 / sd.y_mm.unwrap(),
-                dt.z * 1e3 / sd.z_mm.unwrap(),
-                dr.x.to_degrees() / sd.roll_deg.unwrap(),
-                dr.y.to_degrees() / sd.pitch_deg.unwrap(),
-                dr.z.to_degrees() / sd.yaw_deg.unwrap(),
+                x,
+                y,
+                z,
+                roll,
+                pitch,
+                yaw,
                 (b.camera.fx - spec.camera.fx)
                     / b.intrinsics_covariance.as_ref().unwrap()[(0, 0)].sqrt(),
                 (cal.camera.fx - spec.camera.fx) / cal.std_dev("fx").unwrap(),

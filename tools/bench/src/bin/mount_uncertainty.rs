@@ -26,7 +26,7 @@ use clap::Parser;
 use rigcal_bench::{
     matrix_isometry, per_seed_session, read_json, rigcal_binary, run_command as run,
 };
-use rigcal_math::extrinsics::transform_error;
+use rigcal_math::extrinsics::axis_error;
 use serde_json::Value;
 
 #[derive(Parser)]
@@ -86,7 +86,7 @@ fn samples(out: &Path, truth: &Value) -> anyhow::Result<Vec<(String, Sample)>> {
         }
         let method = e["method"].as_str().unwrap_or("?").to_string();
         let est = matrix_isometry(&e["matrix"])?;
-        let (dt, dr) = transform_error(&est, &true_mount);
+        let [x, y, z, roll, pitch, yaw] = axis_error(&est, &true_mount);
         let s = &e["std_dev"];
         let sd = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
         let (fx, fx_sd) = match e.get("intrinsics") {
@@ -99,15 +99,7 @@ fn samples(out: &Path, truth: &Value) -> anyhow::Result<Vec<(String, Sample)>> {
         out_samples.push((
             method,
             Sample {
-                err: [
-                    dt.x * 1e3,
-                    dt.y * 1e3,
-                    dt.z * 1e3,
-                    dr.x.to_degrees(),
-                    dr.y.to_degrees(),
-                    dr.z.to_degrees(),
-                    fx - true_fx,
-                ],
+                err: [x, y, z, roll, pitch, yaw, fx - true_fx],
                 sd: [
                     sd("x_mm"),
                     sd("y_mm"),
