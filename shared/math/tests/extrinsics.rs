@@ -458,6 +458,36 @@ fn views_that_repeat_a_geometry_with_a_systematic_corner_error_widen_the_covaria
             let note = e.notes.iter().find(|n| n.contains("repeat the geometry"));
             let ratios = e.error_over_sd(&spec.base_from_camera);
             assert!(ratios.iter().all(|r| r.is_finite()), "{ratios:?}");
+            if seed == 0 {
+                // One search of the views' corners, made before and handed
+                // to both solves, gives what each solve's own search gives.
+                let corners: Vec<&[Option<nalgebra::Vector2<f64>>]> =
+                    views.iter().map(|v| v.corners.as_slice()).collect();
+                let pairs = rigcal_math::repeats::RepeatPairs::find(&corners);
+                let cal2 = rigcal_math::calibrate::calibrate_with_repeats(
+                    &board(),
+                    spec.image_size,
+                    &obs,
+                    &options,
+                    Some(&pairs),
+                )
+                .unwrap();
+                assert_eq!(cal2.covariance, cal.covariance);
+                assert_eq!(cal2.repeats, cal.repeats);
+                assert_eq!(cal.repeats.is_some(), systematic > 0.0);
+                let b2 = rigcal_math::extrinsics::joint_bundle_with_repeats(
+                    JointKind::Se3,
+                    &cal.camera,
+                    &options.fix,
+                    &board(),
+                    &spec.rig,
+                    &views,
+                    &start,
+                    Some(&pairs),
+                )
+                .unwrap();
+                assert_eq!(b2.extrinsic, b.extrinsic);
+            }
             println!("seed {seed} systematic {systematic}: error/sd {ratios:.2?}; {note:?}");
             worst[k] = ratios.iter().fold(worst[k], |w, r| w.max(r.abs()));
             // The repetition is seen where it is there, and only there.

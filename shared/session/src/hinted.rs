@@ -20,9 +20,10 @@
 //! remain.
 
 use nalgebra::Vector2;
-use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
+use rigcal_math::calibrate::{calibrate_with_repeats, CalibrationOptions, ViewObservation};
 use rigcal_math::extrinsics::{self, ExtrinsicView, JointKind};
 use rigcal_math::pnp::planar_pose;
+use rigcal_math::repeats::RepeatPairs;
 use rigcal_math::{Board, Camera};
 
 use crate::{CameraViews, Scene};
@@ -69,16 +70,21 @@ pub(crate) fn label_partial_views(
         return;
     };
     let views: Vec<ViewObservation> = cv.all.iter().map(|(_, v)| v.clone()).collect();
-    let intrinsics = match calibrate(board, cv.image_size, &views, options) {
-        Ok(c) => c.camera,
-        Err(e) => {
-            notes.push(not_labelled(format!(
-                "no intrinsics from the full views: {e}"
-            )));
-            return;
-        }
-    };
-    let bundle = match extrinsics::joint_bundle(
+    // One search of which full views repeat which, for both solves.
+    let corners: Vec<&[Option<Vector2<f64>>]> =
+        views.iter().map(|v| v.corners.as_slice()).collect();
+    let pairs = RepeatPairs::find(&corners);
+    let intrinsics =
+        match calibrate_with_repeats(board, cv.image_size, &views, options, Some(&pairs)) {
+            Ok(c) => c.camera,
+            Err(e) => {
+                notes.push(not_labelled(format!(
+                    "no intrinsics from the full views: {e}"
+                )));
+                return;
+            }
+        };
+    let bundle = match extrinsics::joint_bundle_with_repeats(
         JointKind::Se3,
         &intrinsics,
         &options.fix,
@@ -86,6 +92,7 @@ pub(crate) fn label_partial_views(
         &scene.rig,
         &cv.views,
         &scene.noise,
+        crate::solve::extrinsic_view_pairs(&pairs, cv).as_ref(),
     ) {
         Ok(b) => b,
         Err(e) => {

@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use rigcal_math::calibrate::misfit::assess_fit;
+use rigcal_math::calibrate::misfit::assess_fit_with_repeats;
 use rigcal_math::calibrate::{calibrate_with_repeats, CalibrationOptions, ViewObservation};
 use rigcal_math::extrinsics::{self, JointKind, Method};
 use rigcal_math::repeats::RepeatPairs;
@@ -190,7 +190,10 @@ impl SessionResult {
 /// `pairs` (the search of `cv.all`) carried to `cv.views`, matched by frame
 /// sequence number; `None` when a view is not among `cv.all` with the same
 /// corners (then the bundle searches its views itself).
-fn extrinsic_view_pairs(pairs: &RepeatPairs, cv: &crate::CameraViews) -> Option<RepeatPairs> {
+pub(crate) fn extrinsic_view_pairs(
+    pairs: &RepeatPairs,
+    cv: &crate::CameraViews,
+) -> Option<RepeatPairs> {
     let index: BTreeMap<u64, usize> = cv
         .all
         .iter()
@@ -271,12 +274,17 @@ pub fn solve(
         let corners: Vec<&[Option<nalgebra::Vector2<f64>>]> =
             views.iter().map(|v| v.corners.as_slice()).collect();
         let pairs = RepeatPairs::find(&corners);
-        let result = calibrate_with_repeats(board, cv.image_size, &views, options, Some(&pairs));
-        repeat_pairs.insert(id.clone(), pairs);
-        match result {
+        match calibrate_with_repeats(board, cv.image_size, &views, options, Some(&pairs)) {
             Ok(cal) => {
                 let mut f = CalibrationFile::new(&cal, &views, options);
-                f.set_model_fit(&assess_fit(board, &views, options, &cal, None));
+                f.set_model_fit(&assess_fit_with_repeats(
+                    board,
+                    &views,
+                    options,
+                    &cal,
+                    None,
+                    Some(&pairs),
+                ));
                 f.camera = Some(id.clone());
                 cameras.insert(id.clone(), cal.camera);
                 files.insert(id.clone(), f);
@@ -294,6 +302,7 @@ pub fn solve(
                 }
             }
         }
+        repeat_pairs.insert(id.clone(), pairs);
     }
     let Some(reference) = reference
         .map(str::to_string)
@@ -493,6 +502,39 @@ mod tests {
     use super::*;
     use crate::Event;
     use rigcal_math::extrinsics;
+
+    #[test]
+    fn the_search_of_all_views_carries_to_the_extrinsic_views_by_frame() {
+        let board = Board::new(9, 6, 0.03).unwrap();
+        let spec = rigcal_math::synth::SessionSpec {
+            runs: 2,
+            ..rigcal_math::synth::SessionSpec::paper_like()
+        };
+        let s = rigcal_math::synth::session(&mut rigcal_math::synth::rng(5), &spec, &board);
+        // Every view among all; every other one with robot context too.
+        let mut cv = crate::CameraViews::default();
+        for (i, v) in s.views.iter().enumerate() {
+            cv.all.push((10 + i as u64, v.observation()));
+            if i % 2 == 0 {
+                cv.views.push(v.clone());
+                cv.frame_seq.push(10 + i as u64);
+            }
+        }
+        let corners: Vec<&[Option<nalgebra::Vector2<f64>>]> =
+            cv.all.iter().map(|(_, v)| v.corners.as_slice()).collect();
+        let pairs = RepeatPairs::find(&corners);
+        let carried = extrinsic_view_pairs(&pairs, &cv).unwrap();
+        let kept: Vec<&[Option<nalgebra::Vector2<f64>>]> =
+            cv.views.iter().map(|v| v.corners.as_slice()).collect();
+        assert_eq!(carried, RepeatPairs::find(&kept));
+        // A view whose corners are not its frame's among all: no carrying.
+        cv.views[1].corners[0] = None;
+        assert!(extrinsic_view_pairs(&pairs, &cv).is_none());
+        // Nor a search of other views.
+        cv.views[1].corners = cv.all[2].1.corners.clone();
+        assert!(extrinsic_view_pairs(&pairs, &cv).is_some());
+        assert!(extrinsic_view_pairs(&RepeatPairs::find(&corners[1..]), &cv).is_none());
+    }
     #[test]
     fn a_simulated_session_solves_end_to_end() {
         let spec = rigcal_math::synth::SessionSpec::paper_like();

@@ -35,8 +35,9 @@
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
-use super::{calibrate, Calibration, CalibrationOptions, ViewObservation};
+use super::{calibrate_with_repeats, Calibration, CalibrationOptions, ViewObservation};
 use crate::camera::{Camera, CameraModel};
+use crate::repeats::RepeatPairs;
 use crate::Board;
 
 /// Bins of the residual-structure test, across and down the image.
@@ -434,6 +435,7 @@ pub fn cross_validate(
         options,
         cal,
         &covered_grid(cal, views, CV_GRID),
+        None,
     )
 }
 
@@ -444,13 +446,13 @@ fn cross_validate_over(
     options: &CalibrationOptions,
     cal: &Calibration,
     pixels: &[Vector2<f64>],
+    repeats: Option<&RepeatPairs>,
 ) -> Option<CrossValidation> {
-    let used: Vec<&ViewObservation> = views
-        .iter()
-        .zip(&cal.camera_from_board)
-        .filter(|(_, p)| p.is_some())
-        .map(|(v, _)| v)
+    // Input indices of the used views.
+    let used: Vec<usize> = (0..views.len())
+        .filter(|&i| cal.camera_from_board.get(i).is_some_and(|p| p.is_some()))
         .collect();
+    let repeats = repeats.filter(|r| r.views() == views.len());
     if used.len() < 6 {
         return None;
     }
@@ -464,13 +466,15 @@ fn cross_validate_over(
     // the spread of the figure.
     let n = used.len();
     let solve = |pick: &dyn Fn(usize) -> bool| {
-        let vs: Vec<ViewObservation> = used
+        let half: Vec<usize> = used
             .iter()
             .enumerate()
             .filter(|(i, _)| pick(*i))
-            .map(|(_, v)| (*v).clone())
+            .map(|(_, &v)| v)
             .collect();
-        calibrate(board, cal.image_size, &vs, &opts).ok()
+        let vs: Vec<ViewObservation> = half.iter().map(|&v| views[v].clone()).collect();
+        let pairs = repeats.map(|r| r.subset(&half));
+        calibrate_with_repeats(board, cal.image_size, &vs, &opts, pairs.as_ref()).ok()
     };
     let (a, b) = (solve(&|i| i % 2 == 0)?, solve(&|i| i % 2 == 1)?);
     let second = solve(&|i| i < n / 2).zip(solve(&|i| i >= n / 2));
@@ -532,12 +536,28 @@ pub fn assess_fit(
     cal: &Calibration,
     detector_noise_px: Option<f64>,
 ) -> FitAssessment {
+    assess_fit_with_repeats(board, views, options, cal, detector_noise_px, None)
+}
+
+/// [`assess_fit`] with `repeats`, the [`RepeatPairs::find`] of `views`'
+/// corners, for its solves (the halves, the other models) to carry
+/// instead of searching their views again; a search of another number of
+/// views is ignored.
+pub fn assess_fit_with_repeats(
+    board: &Board,
+    views: &[ViewObservation],
+    options: &CalibrationOptions,
+    cal: &Calibration,
+    detector_noise_px: Option<f64>,
+    repeats: Option<&RepeatPairs>,
+) -> FitAssessment {
+    let repeats = repeats.filter(|r| r.views() == views.len());
     let structure = residual_structure(cal, views);
     let noise_ratio = detector_noise_px
         .filter(|n| *n > 0.0)
         .map(|n| cal.residual_sigma_px / n);
     let pixels = covered_grid(cal, views, CV_GRID);
-    let cross_validation = cross_validate_over(board, views, options, cal, &pixels);
+    let cross_validation = cross_validate_over(board, views, options, cal, &pixels, repeats);
     let misfit = structure.as_ref().is_some_and(ResidualStructure::fires)
         || noise_ratio.is_some_and(|r| r > MISFIT_NOISE_RATIO)
         || cross_validation
@@ -553,7 +573,8 @@ pub fn assess_fit(
                     initial: None,
                     ..options.clone()
                 };
-                let other = calibrate(board, cal.image_size, views, &opts).ok()?;
+                let other =
+                    calibrate_with_repeats(board, cal.image_size, views, &opts, repeats).ok()?;
                 let s = residual_structure(&other, views)?;
                 (!s.fires()).then(|| {
                     let score = s.z.max(s.radial_z.unwrap_or(f64::NEG_INFINITY));
