@@ -5,9 +5,10 @@
 
 use std::collections::BTreeMap;
 
-use rigcal_math::calibrate::misfit::assess_fit;
-use rigcal_math::calibrate::{calibrate, CalibrationOptions, ViewObservation};
+use rigcal_math::calibrate::misfit::assess_fit_with_repeats;
+use rigcal_math::calibrate::{calibrate_with_repeats, CalibrationOptions, ViewObservation};
 use rigcal_math::extrinsics::{self, JointKind, Method};
+use rigcal_math::repeats::RepeatPairs;
 use rigcal_math::stereo::stereo_calibrate;
 use rigcal_math::{Board, Camera};
 use rigcal_report::calibration::CalibrationFile;
@@ -186,6 +187,31 @@ impl SessionResult {
     }
 }
 
+/// `pairs` (the search of `cv.all`) carried to `cv.views`, matched by frame
+/// sequence number; `None` when a view is not among `cv.all` with the same
+/// corners (then the bundle searches its views itself).
+pub(crate) fn extrinsic_view_pairs(
+    pairs: &RepeatPairs,
+    cv: &crate::CameraViews,
+) -> Option<RepeatPairs> {
+    let index: BTreeMap<u64, usize> = cv
+        .all
+        .iter()
+        .enumerate()
+        .map(|(i, (seq, _))| (*seq, i))
+        .collect();
+    let keep: Vec<usize> = cv
+        .views
+        .iter()
+        .zip(&cv.frame_seq)
+        .map(|(v, seq)| {
+            let &i = index.get(seq)?;
+            (cv.all[i].1.corners == v.corners).then_some(i)
+        })
+        .collect::<Option<_>>()?;
+    (keep.len() == cv.views.len() && pairs.views() == cv.all.len()).then(|| pairs.subset(&keep))
+}
+
 fn frame_name(camera: &str) -> String {
     format!("camera_{camera}")
 }
@@ -236,16 +262,29 @@ pub fn solve(
         }
     }
     let mut cameras: BTreeMap<String, Camera> = BTreeMap::new();
+    // Which views repeat which, per camera: searched once from the corners
+    // (every pair of views), for the intrinsics and both bundles.
+    let mut repeat_pairs: BTreeMap<String, RepeatPairs> = BTreeMap::new();
     for (id, cv) in &assembled.cameras {
         if cv.all.is_empty() {
             // Only unlabelled grids came from it.
             continue;
         }
         let views: Vec<ViewObservation> = cv.all.iter().map(|(_, v)| v.clone()).collect();
-        match calibrate(board, cv.image_size, &views, options) {
+        let corners: Vec<&[Option<nalgebra::Vector2<f64>>]> =
+            views.iter().map(|v| v.corners.as_slice()).collect();
+        let pairs = RepeatPairs::find(&corners);
+        match calibrate_with_repeats(board, cv.image_size, &views, options, Some(&pairs)) {
             Ok(cal) => {
                 let mut f = CalibrationFile::new(&cal, &views, options);
-                f.set_model_fit(&assess_fit(board, &views, options, &cal, None));
+                f.set_model_fit(&assess_fit_with_repeats(
+                    board,
+                    &views,
+                    options,
+                    &cal,
+                    None,
+                    Some(&pairs),
+                ));
                 f.camera = Some(id.clone());
                 cameras.insert(id.clone(), cal.camera);
                 files.insert(id.clone(), f);
@@ -263,6 +302,7 @@ pub fn solve(
                 }
             }
         }
+        repeat_pairs.insert(id.clone(), pairs);
     }
     let Some(reference) = reference
         .map(str::to_string)
@@ -303,11 +343,14 @@ pub fn solve(
         // carries the intrinsics' uncertainty.
         let mut joint_entries = Vec::new();
         let mut se3_rotation = None;
+        let pairs = repeat_pairs
+            .get(&reference)
+            .and_then(|p| extrinsic_view_pairs(p, cv));
         for (kind, method) in [
             (JointKind::Se3, Method::Se3),
             (JointKind::Fused, Method::Fused),
         ] {
-            match extrinsics::joint_bundle(
+            match extrinsics::joint_bundle_with_repeats(
                 kind,
                 camera,
                 &options.fix,
@@ -315,6 +358,7 @@ pub fn solve(
                 &scene.rig,
                 &cv.views,
                 &scene.noise,
+                pairs.as_ref(),
             ) {
                 Ok(b) => {
                     if kind == JointKind::Se3 {
@@ -458,6 +502,39 @@ mod tests {
     use super::*;
     use crate::Event;
     use rigcal_math::extrinsics;
+
+    #[test]
+    fn the_search_of_all_views_carries_to_the_extrinsic_views_by_frame() {
+        let board = Board::new(9, 6, 0.03).unwrap();
+        let spec = rigcal_math::synth::SessionSpec {
+            runs: 2,
+            ..rigcal_math::synth::SessionSpec::paper_like()
+        };
+        let s = rigcal_math::synth::session(&mut rigcal_math::synth::rng(5), &spec, &board);
+        // Every view among all; every other one with robot context too.
+        let mut cv = crate::CameraViews::default();
+        for (i, v) in s.views.iter().enumerate() {
+            cv.all.push((10 + i as u64, v.observation()));
+            if i % 2 == 0 {
+                cv.views.push(v.clone());
+                cv.frame_seq.push(10 + i as u64);
+            }
+        }
+        let corners: Vec<&[Option<nalgebra::Vector2<f64>>]> =
+            cv.all.iter().map(|(_, v)| v.corners.as_slice()).collect();
+        let pairs = RepeatPairs::find(&corners);
+        let carried = extrinsic_view_pairs(&pairs, &cv).unwrap();
+        let kept: Vec<&[Option<nalgebra::Vector2<f64>>]> =
+            cv.views.iter().map(|v| v.corners.as_slice()).collect();
+        assert_eq!(carried, RepeatPairs::find(&kept));
+        // A view whose corners are not its frame's among all: no carrying.
+        cv.views[1].corners[0] = None;
+        assert!(extrinsic_view_pairs(&pairs, &cv).is_none());
+        // Nor a search of other views.
+        cv.views[1].corners = cv.all[2].1.corners.clone();
+        assert!(extrinsic_view_pairs(&pairs, &cv).is_some());
+        assert!(extrinsic_view_pairs(&RepeatPairs::find(&corners[1..]), &cv).is_none());
+    }
     #[test]
     fn a_simulated_session_solves_end_to_end() {
         let spec = rigcal_math::synth::SessionSpec::paper_like();
