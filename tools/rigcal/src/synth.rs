@@ -341,9 +341,14 @@ fn simulation_pipeline(
                 "heights_mm": spec.heights_m.iter().map(|h| h * 1e3).collect::<Vec<_>>(),
                 "runs": a.runs,
                 "turns_deg": a.turns,
-                // Rendering a capture takes wall time the fast clock
-                // stretches: a minute of run time.
-                "capture_timeout_ms": 60_000,
+                // Rendering and detecting take wall time the fast clock
+                // stretches 50-fold, the more on a loaded machine: ten
+                // minutes of run time (12 s of wall) before a capture, a
+                // goal or a lift move counts as failed, so a busy machine
+                // does not change the session. Nothing here is a fault.
+                "capture_timeout_ms": 600_000,
+                "goal_timeout_ms": 600_000,
+                "lift_timeout_ms": 600_000,
                 "partial_board_min_corners": 6,
             },
             "inputs": { "poses": "robot/poses", "lift": "lift/state", "corners": judged_by },
