@@ -694,6 +694,44 @@ fn refine_cell(
         .min(config.max_refine_radius)
         .max(2.5);
     let max_shift = (0.5 * scale + 1.5).min(radius);
+    // Per board axis: its direction, the nearest neighbour along it, and
+    // how far the parallel edges through the neighbours along the other
+    // axis are (|u x v| / |u| for a line along u). An edge along a long
+    // side of a thin rhombus is then located from its whole stretch, up to
+    // the same fraction of the next corner (and of the far edges) as the
+    // disc above keeps from the nearest one.
+    let axis = |a: [Option<Vector2<f64>>; 2]| -> Option<(Vector2<f64>, f64)> {
+        let len = a
+            .iter()
+            .flatten()
+            .map(|u| u.norm())
+            .fold(f64::INFINITY, f64::min);
+        let dir = match a {
+            [Some(u), Some(w)] => u - w,
+            [Some(u), None] => u,
+            [None, Some(w)] => -w,
+            [None, None] => return None,
+        };
+        (dir.norm() > 0.0).then(|| (dir / dir.norm(), len))
+    };
+    let axes = match (axis([nb(0, 1), nb(0, -1)]), axis([nb(1, 0), nb(-1, 0)])) {
+        (Some((du, lu)), Some((dv, lv))) => {
+            let sin = (du.x * dv.y - du.y * dv.x).abs();
+            let along = |len: f64| {
+                (config.refine_blur_factor * blur_total)
+                    .max(6.0)
+                    .min(0.6 * len)
+                    .min(config.max_refine_radius)
+                    .max(2.5)
+            };
+            Some(refine::Axes {
+                dirs: [du, dv],
+                along: [along(lu), along(lv)],
+                across: [0.6 * lv * sin, 0.6 * lu * sin],
+            })
+        }
+        _ => None,
+    };
     refine::refine_corner(
         scratch,
         image,
@@ -702,6 +740,7 @@ fn refine_cell(
         max_shift,
         config.refine_smooth_sigma,
         blur_total,
+        axes.as_ref(),
     )
 }
 

@@ -638,6 +638,9 @@ pub enum SteepRecipe {
 pub struct SteepView {
     /// The render settings of this view.
     pub params: RenderParams,
+    /// The board's pose in the camera frame (re-render it with other
+    /// settings through [`render_view`] and `seed * 1000 + index`).
+    pub pose: Isometry3<f64>,
     /// The image and its truth.
     pub view: RenderedView,
     /// The shortest distance between edge-adjacent true corners, pixels
@@ -749,6 +752,7 @@ pub fn steep_set(recipe: SteepRecipe, seed: u64, n: usize) -> Vec<SteepView> {
             }
             out.push(SteepView {
                 params,
+                pose,
                 view,
                 min_square_px,
             });
