@@ -135,12 +135,16 @@ pub(crate) struct Scratch {
 /// (see [`refine_corner`]): per axis `a`, its unit direction in the image,
 /// how far along a line in that direction the band may reach (short of
 /// the next corner on it) and how wide the band may be (short of the
-/// parallel edges through the neighbours along the other axis).
+/// parallel edges through the neighbours along the other axis), and the
+/// distances along it to the neighbour corners forward and back (`INFINITY`
+/// for none): a band that reaches past a neighbour skips the edge that
+/// crosses its line there, as it skips the one through its own corner.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Axes {
     pub dirs: [Vector2<f64>; 2],
     pub along: [f64; 2],
     pub across: [f64; 2],
+    pub next: [[f64; 2]; 2],
 }
 
 /// Doubled-angle gradients of the fit's pixels, and the 2-means' selection.
@@ -172,6 +176,7 @@ pub(crate) fn refine_corner(
         return None;
     }
     let band = 3.0 * blur + 1.0;
+    let given = axes.is_some();
     let axes = match axes {
         Some(a)
             if a.along
@@ -185,12 +190,19 @@ pub(crate) fn refine_corner(
             dirs: [Vector2::new(1.0, 0.0), Vector2::new(0.0, 1.0)],
             along: [radius; 2],
             across: [radius; 2],
+            next: [[f64::INFINITY; 2]; 2],
         },
     };
-    // The farthest pixel any band can reach.
-    let extent = (0..2)
-        .map(|k| axes.along[k].hypot(axes.across[k].min(band)))
-        .fold(radius, f64::max);
+    // The farthest pixel any band can reach. (Without axes, the disc of
+    // `radius`: the window, and so which corners near the image's border
+    // are refined, as without bands.)
+    let extent = if given {
+        (0..2)
+            .map(|k| axes.along[k].hypot(axes.across[k].min(band)))
+            .fold(radius, f64::max)
+    } else {
+        radius
+    };
     let (w, h) = (img.width() as i64, img.height() as i64);
     let ri = (extent + max_shift).ceil() as i64 + 1;
     let (cx, cy) = (init.x.round() as i64, init.y.round() as i64);
@@ -229,7 +241,15 @@ pub(crate) fn refine_corner(
     // The line fit starts from the grid's estimate (good to a pixel or two,
     // well inside its capture range); stage 1 is the fallback when it fails.
     let q = match fit_lines(
-        pixels, reach, near, doubled, init_rel, radius, extent, &axes, blur,
+        pixels,
+        reach,
+        near,
+        doubled,
+        init_rel,
+        radius,
+        extent,
+        given.then_some(&axes),
+        blur,
     ) {
         // An L or T junction is no chessboard corner, however well it fits.
         Some((_, false)) => return None,
@@ -605,7 +625,7 @@ fn fit_lines(
     mut q: Vector2<f64>,
     radius: f64,
     extent: f64,
-    axes: &Axes,
+    axes: Option<&Axes>,
     blur: f64,
 ) -> Option<(Vector2<f64>, bool)> {
     let r2 = radius * radius;
@@ -669,14 +689,29 @@ fn fit_lines(
     // Each line's reach along it and its band across it, from the board
     // axis it runs along (the one closest to its direction).
     let limits = normals.map(|n| {
+        let Some(axes) = axes else {
+            // The disc alone (below).
+            return (r2, band, 1e6, 1e6);
+        };
         let t = Vector2::new(-n.y, n.x);
         let a = if t.dot(&axes.dirs[0]).abs() >= t.dot(&axes.dirs[1]).abs() {
             0
         } else {
             1
         };
-        (axes.along[a] * axes.along[a], band.min(axes.across[a]))
+        let fwd = t.dot(&axes.dirs[a]) >= 0.0;
+        let [f, b] = axes.next[a];
+        let (f, b) = if fwd { (f, b) } else { (b, f) };
+        // (Finite stand-ins for no neighbour: far beyond any window.)
+        (
+            axes.along[a] * axes.along[a],
+            band.min(axes.across[a]),
+            f.min(1e6),
+            b.min(1e6),
+        )
     });
+    // Without axes every band stays in the disc of `radius`.
+    let disc = if axes.is_some() { f64::INFINITY } else { r2 };
     let keep_out = blur + 1.0;
     let cos_tol = 30f64.to_radians().cos();
     let cos2 = cos_tol * cos_tol;
@@ -684,9 +719,28 @@ fn fit_lines(
     // all four half-edges, an L or T junction (the board's rim, clutter)
     // lacks one.
     let mut halves = [[0.0f64; 2]; 2];
+    let (mut q_halves, mut normals_halves) = (q, normals);
     for _ in 0..4 {
-        let sums = line_sums(near, q, normals, limits, keep_out, cos2);
+        // Where the edges through the neighbours cross each line, in the
+        // other line's offset (`s_other` of a point `t` along this line is
+        // `t (n_other . t_this)`).
+        let crossing = |k: usize| {
+            let t = Vector2::new(-normals[k].y, normals[k].x);
+            let c = normals[1 - k].dot(&t);
+            let (l2, b, f, bk) = limits[k];
+            (l2, b, f * c, -bk * c)
+        };
+        let sums = line_sums(
+            near,
+            q,
+            normals,
+            [crossing(0), crossing(1)],
+            disc,
+            keep_out,
+            cos2,
+        );
         halves = [[sums[0][6], sums[0][7]], [sums[1][6], sums[1][7]]];
+        (q_halves, normals_halves) = (q, normals);
         let mut centre = [Vector2::zeros(); 2];
         for k in 0..2 {
             let a = &sums[k];
@@ -713,6 +767,21 @@ fn fit_lines(
         if step < 2e-3 {
             break;
         }
+    }
+    if axes.is_some() {
+        // The X test on the disc alone, as without axes: a band reaching
+        // past a neighbour finds edges there, whether or not this corner
+        // has all four half-edges.
+        let sums = line_sums(
+            near,
+            q_halves,
+            normals_halves,
+            [(r2, band, 1e6, 1e6); 2],
+            r2,
+            keep_out,
+            cos2,
+        );
+        halves = [[sums[0][6], sums[0][7]], [sums[1][6], sums[1][7]]];
     }
     let balanced = |h: [f64; 2]| h[0].min(h[1]) >= MIN_HALF_EDGE_BALANCE * h[0].max(h[1]);
     Some((q, balanced(halves[0]) && balanced(halves[1])))
@@ -812,8 +881,9 @@ fn lane_sum(v: &[f32; LANES]) -> f64 {
 
 crate::filter::multiversion! {
 /// One pass of the two-line fit: per line `k`, the `|g|^2`-weighted sums
-/// over its edge band (`limits[k]`: the squared reach along the line and
-/// the band's half-width; `[sum w, sum w dx, sum w dy, sum w dx^2, sum w dx dy,
+/// over its edge band (`limits[k]`: the squared reach along the line, the
+/// band's half-width, and the other line's offsets where the edges through
+/// the neighbours cross this one; `[sum w, sum w dx, sum w dy, sum w dx^2, sum w dx dy,
 /// sum w dy^2, half-edge on the negative side, on the positive side]`,
 /// offsets from `q`). Branch-free over [`LANES`] lanes so it vectorizes.
 #[allow(clippy::too_many_arguments)]
@@ -821,14 +891,16 @@ fn line_sums(
     px: &Pixels,
     q: Vector2<f64>,
     normals: [Vector2<f64>; 2],
-    limits: [(f64, f64); 2],
+    limits: [(f64, f64, f64, f64); 2],
+    disc: f64,
     keep_out: f64,
     cos2: f64,
 ) -> [[f64; 8]; 2] {
     let (qx, qy) = (q.x as f32, q.y as f32);
     let (n0x, n0y, n1x, n1y) = (normals[0].x as f32, normals[0].y as f32, normals[1].x as f32, normals[1].y as f32);
-    let (keep_out, cos2) = (keep_out as f32, cos2 as f32);
+    let (keep_out, cos2, disc) = (keep_out as f32, cos2 as f32, disc as f32);
     let (l0, b0, l1, b1) = (limits[0].0 as f32, limits[0].1 as f32, limits[1].0 as f32, limits[1].1 as f32);
+    let (c0f, c0b, c1f, c1b) = (limits[0].2 as f32, limits[0].3 as f32, limits[1].2 as f32, limits[1].3 as f32);
     let mut out = [[0.0f64; 8]; 2];
     for block in 0..px.len().div_ceil(BLOCK) {
         let range = block * BLOCK..(block * BLOCK + BLOCK).min(px.len());
@@ -851,6 +923,7 @@ fn line_sums(
             for l in 0..LANES {
                 dx[l] = x[l] - qx;
                 dy[l] = y[l] - qy;
+                let inside = dx[l] * dx[l] + dy[l] * dy[l] < disc;
                 let s0 = n0x * dx[l] + n0y * dy[l];
                 let s1 = n1x * dx[l] + n1y * dy[l];
                 // Along each line (its normal turned by 90 degrees).
@@ -860,8 +933,10 @@ fn line_sums(
                 let g1 = gx[l] * n1x + gy[l] * n1y;
                 // |g . n| >= cos_tol |g|, squared.
                 let c = cos2 * m2[l];
-                let keep0 = (t0 * t0 < l0) & (s0.abs() <= b0) & (s1.abs() >= keep_out) & (g0 * g0 >= c);
-                let keep1 = (t1 * t1 < l1) & (s1.abs() <= b1) & (s0.abs() >= keep_out) & (g1 * g1 >= c);
+                let clear0 = (s1.abs() >= keep_out) & ((s1 - c0f).abs() >= keep_out) & ((s1 - c0b).abs() >= keep_out);
+                let clear1 = (s0.abs() >= keep_out) & ((s0 - c1f).abs() >= keep_out) & ((s0 - c1b).abs() >= keep_out);
+                let keep0 = inside & (t0 * t0 < l0) & (s0.abs() <= b0) & clear0 & (g0 * g0 >= c);
+                let keep1 = inside & (t1 * t1 < l1) & (s1.abs() <= b1) & clear1 & (g1 * g1 >= c);
                 w[0][l] = if keep0 { m2[l] } else { 0.0 };
                 w[1][l] = if keep1 { m2[l] } else { 0.0 };
                 pos[0][l] = if s1 > 0.0 { w[0][l] } else { 0.0 };
