@@ -694,64 +694,7 @@ fn refine_cell(
         .min(config.max_refine_radius)
         .max(2.5);
     let max_shift = (0.5 * scale + 1.5).min(radius);
-    // Per board axis: its direction, the nearest neighbour along it, and
-    // how far the parallel edges through the neighbours along the other
-    // axis are (|u x v| / |u| for a line along u). An edge along a long
-    // side of a thin rhombus is then located from its whole stretch, up to
-    // the same fraction of the next corner (and of the far edges) as the
-    // disc above keeps from the nearest one.
-    let axis = |a: [Option<Vector2<f64>>; 2]| -> Option<(Vector2<f64>, f64, [f64; 2])> {
-        let len = a
-            .iter()
-            .flatten()
-            .map(|u| u.norm())
-            .fold(f64::INFINITY, f64::min);
-        let dir = match a {
-            [Some(u), Some(w)] => u - w,
-            [Some(u), None] => u,
-            [None, Some(w)] => -w,
-            [None, None] => return None,
-        };
-        let next = a.map(|u| u.map_or(f64::INFINITY, |u| u.norm()));
-        (dir.norm() > 0.0).then(|| (dir / dir.norm(), len, next))
-    };
-    let axes = match (axis([nb(0, 1), nb(0, -1)]), axis([nb(1, 0), nb(-1, 0)])) {
-        (Some((du, lu, nu)), Some((dv, lv, nv))) => {
-            let sin = (du.x * dv.y - du.y * dv.x).abs();
-            // With neighbours on both sides the edge runs on through them
-            // (at least one square past the outermost corner): the band
-            // reaches past them, skipping their crossing edges.
-            let along = |len: f64, next: [f64; 2]| {
-                if next.iter().all(|n| n.is_finite()) {
-                    (EXTENDED_REACH * len).min(config.max_refine_radius)
-                } else {
-                    (config.refine_blur_factor * blur_total)
-                        .max(6.0)
-                        .min(0.6 * len)
-                        .min(config.max_refine_radius)
-                        .max(2.5)
-                }
-            };
-            let a = refine::Axes {
-                dirs: [du, dv],
-                along: [along(lu, nu), along(lv, nv)],
-                across: [0.6 * lv * sin, 0.6 * lu * sin],
-                next: [nu, nv],
-            };
-            // Only where the larger window fits in the image.
-            let ext = (0..2).map(|k| a.along[k] + a.across[k]).fold(0.0, f64::max)
-                + max_shift
-                + 4.0 * config.refine_smooth_sigma
-                + 4.0;
-            let fits = p.x - ext >= 0.0
-                && p.y - ext >= 0.0
-                && p.x + ext < image.width() as f64
-                && p.y + ext < image.height() as f64;
-            fits.then_some(a)
-        }
-        _ => None,
-    };
-    let res = refine::refine_corner(
+    refine::refine_corner(
         scratch,
         image,
         p,
@@ -759,15 +702,8 @@ fn refine_cell(
         max_shift,
         config.refine_smooth_sigma,
         blur_total,
-        axes.as_ref(),
-    );
-    res
+    )
 }
-
-/// How far along its line an edge's band reaches, in spacings to the
-/// nearest neighbour corner on that line, when there are neighbours on
-/// both sides (the band then passes them).
-const EXTENDED_REACH: f64 = 1.5;
 
 /// Complete a labelled board at full resolution: every board cell the grid
 /// left empty (a corner whose squares were too small at the detection

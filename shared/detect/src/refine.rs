@@ -131,22 +131,6 @@ pub(crate) struct Scratch {
     doubled: Doubled,
 }
 
-/// The board's two axes at a corner, which size the line fit's bands
-/// (see [`refine_corner`]): per axis `a`, its unit direction in the image,
-/// how far along a line in that direction the band may reach (short of
-/// the next corner on it) and how wide the band may be (short of the
-/// parallel edges through the neighbours along the other axis), and the
-/// distances along it to the neighbour corners forward and back (`INFINITY`
-/// for none): a band that reaches past a neighbour skips the edge that
-/// crosses its line there, as it skips the one through its own corner.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Axes {
-    pub dirs: [Vector2<f64>; 2],
-    pub along: [f64; 2],
-    pub across: [f64; 2],
-    pub next: [[f64; 2]; 2],
-}
-
 /// Doubled-angle gradients of the fit's pixels, and the 2-means' selection.
 type Doubled = (Vec<f32>, Vec<f32>, (Vec<f32>, Vec<f32>));
 
@@ -154,14 +138,9 @@ type Doubled = (Vec<f32>, Vec<f32>, (Vec<f32>, Vec<f32>));
 ///
 /// `radius` is the line-fit window radius, `max_shift` how far the result
 /// may be from `init`, `smooth_sigma` the patch blur before gradients and
-/// `blur` the total edge blur (image blur and smoothing) in pixels. With
-/// `axes`, each edge's band reaches along its line and across it as far as
-/// the board's axis it runs along allows (on the thin rhombi of a steep
-/// view the long sides' edges are then located from their whole stretch,
-/// not from a disc as small as the thinnest square), else as far as
-/// `radius` both ways. `None` when the window does not fit in the image,
-/// the structure is not a corner or the estimate wanders off.
-#[allow(clippy::too_many_arguments)]
+/// `blur` the total edge blur (image blur and smoothing) in pixels. `None`
+/// when the window does not fit in the image, the structure is not a corner
+/// or the estimate wanders off.
 pub(crate) fn refine_corner(
     scratch: &mut Scratch,
     img: &GrayImage<'_>,
@@ -170,41 +149,12 @@ pub(crate) fn refine_corner(
     max_shift: f64,
     smooth_sigma: f64,
     blur: f64,
-    axes: Option<&Axes>,
 ) -> Option<Refined> {
     if !(init.x.is_finite() && init.y.is_finite() && radius.is_finite() && radius > 1.0) {
         return None;
     }
-    let band = 3.0 * blur + 1.0;
-    let given = axes.is_some();
-    let axes = match axes {
-        Some(a)
-            if a.along
-                .iter()
-                .chain(&a.across)
-                .all(|v| v.is_finite() && *v > 1.0) =>
-        {
-            *a
-        }
-        _ => Axes {
-            dirs: [Vector2::new(1.0, 0.0), Vector2::new(0.0, 1.0)],
-            along: [radius; 2],
-            across: [radius; 2],
-            next: [[f64::INFINITY; 2]; 2],
-        },
-    };
-    // The farthest pixel any band can reach. (Without axes, the disc of
-    // `radius`: the window, and so which corners near the image's border
-    // are refined, as without bands.)
-    let extent = if given {
-        (0..2)
-            .map(|k| axes.along[k].hypot(axes.across[k].min(band)))
-            .fold(radius, f64::max)
-    } else {
-        radius
-    };
     let (w, h) = (img.width() as i64, img.height() as i64);
-    let ri = (extent + max_shift).ceil() as i64 + 1;
+    let ri = (radius + max_shift).ceil() as i64 + 1;
     let (cx, cy) = (init.x.round() as i64, init.y.round() as i64);
     let kr = (2.0 * smooth_sigma).ceil().max(1.0) as i64;
     let pad = kr + 1;
@@ -220,7 +170,7 @@ pub(crate) fn refine_corner(
     // around an estimate at most `max_shift` away. (The window test above
     // keeps the larger box, so which corners are refined does not depend
     // on this.)
-    let reach = (extent + 1.5).max(ro + max_shift);
+    let reach = (radius + 1.5).max(ro + max_shift);
     let ri = reach.ceil() as i64 + 1;
     window_gradients(scratch, img, cx, cy, ri, kr, smooth_sigma, init_rel, reach);
     let Scratch {
@@ -240,17 +190,7 @@ pub(crate) fn refine_corner(
     };
     // The line fit starts from the grid's estimate (good to a pixel or two,
     // well inside its capture range); stage 1 is the fallback when it fails.
-    let q = match fit_lines(
-        pixels,
-        reach,
-        near,
-        doubled,
-        init_rel,
-        radius,
-        extent,
-        given.then_some(&axes),
-        blur,
-    ) {
+    let q = match fit_lines(pixels, reach, near, doubled, init_rel, radius, blur) {
         // An L or T junction is no chessboard corner, however well it fits.
         Some((_, false)) => return None,
         Some((lines, true)) if (lines - init_rel).norm() <= max_shift => lines,
@@ -613,10 +553,7 @@ const MIN_HALF_EDGE_BALANCE: f64 = 0.3;
 
 /// Iterated two-line fit starting at `q` (see the module docs): the corner
 /// and whether all four half-edges are there (an X-junction). `None` when
-/// it fails. `near` is scratch space. The edge directions are found within
-/// `radius`; each edge's band then reaches as far as the axis it runs along
-/// allows (`axes`, at most `extent` from the corner).
-#[allow(clippy::too_many_arguments)]
+/// it fails. `near` is scratch space.
 fn fit_lines(
     pixels: &Pixels,
     pixels_reach: f64,
@@ -624,8 +561,6 @@ fn fit_lines(
     doubled: &mut Doubled,
     mut q: Vector2<f64>,
     radius: f64,
-    extent: f64,
-    axes: Option<&Axes>,
     blur: f64,
 ) -> Option<(Vector2<f64>, bool)> {
     let r2 = radius * radius;
@@ -633,7 +568,7 @@ fn fit_lines(
     // largest move allowed) bounds every iteration's pixels. `pixels` are
     // those within `pixels_reach` of the start: when that is no more, they
     // are the disc already.
-    let reach = extent + 1.5;
+    let reach = radius + 1.5;
     let near = if pixels_reach <= reach {
         pixels
     } else {
@@ -686,32 +621,6 @@ fn fit_lines(
         return None;
     }
     let band = 3.0 * blur + 1.0;
-    // Each line's reach along it and its band across it, from the board
-    // axis it runs along (the one closest to its direction).
-    let limits = normals.map(|n| {
-        let Some(axes) = axes else {
-            // The disc alone (below).
-            return (r2, band, 1e6, 1e6);
-        };
-        let t = Vector2::new(-n.y, n.x);
-        let a = if t.dot(&axes.dirs[0]).abs() >= t.dot(&axes.dirs[1]).abs() {
-            0
-        } else {
-            1
-        };
-        let fwd = t.dot(&axes.dirs[a]) >= 0.0;
-        let [f, b] = axes.next[a];
-        let (f, b) = if fwd { (f, b) } else { (b, f) };
-        // (Finite stand-ins for no neighbour: far beyond any window.)
-        (
-            axes.along[a] * axes.along[a],
-            band.min(axes.across[a]),
-            f.min(1e6),
-            b.min(1e6),
-        )
-    });
-    // Without axes every band stays in the disc of `radius`.
-    let disc = if axes.is_some() { f64::INFINITY } else { r2 };
     let keep_out = blur + 1.0;
     let cos_tol = 30f64.to_radians().cos();
     let cos2 = cos_tol * cos_tol;
@@ -719,28 +628,9 @@ fn fit_lines(
     // all four half-edges, an L or T junction (the board's rim, clutter)
     // lacks one.
     let mut halves = [[0.0f64; 2]; 2];
-    let (mut q_halves, mut normals_halves) = (q, normals);
     for _ in 0..4 {
-        // Where the edges through the neighbours cross each line, in the
-        // other line's offset (`s_other` of a point `t` along this line is
-        // `t (n_other . t_this)`).
-        let crossing = |k: usize| {
-            let t = Vector2::new(-normals[k].y, normals[k].x);
-            let c = normals[1 - k].dot(&t);
-            let (l2, b, f, bk) = limits[k];
-            (l2, b, f * c, -bk * c)
-        };
-        let sums = line_sums(
-            near,
-            q,
-            normals,
-            [crossing(0), crossing(1)],
-            disc,
-            keep_out,
-            cos2,
-        );
+        let sums = line_sums(near, q, normals, r2, band, keep_out, cos2);
         halves = [[sums[0][6], sums[0][7]], [sums[1][6], sums[1][7]]];
-        (q_halves, normals_halves) = (q, normals);
         let mut centre = [Vector2::zeros(); 2];
         for k in 0..2 {
             let a = &sums[k];
@@ -767,21 +657,6 @@ fn fit_lines(
         if step < 2e-3 {
             break;
         }
-    }
-    if axes.is_some() {
-        // The X test on the disc alone, as without axes: a band reaching
-        // past a neighbour finds edges there, whether or not this corner
-        // has all four half-edges.
-        let sums = line_sums(
-            near,
-            q_halves,
-            normals_halves,
-            [(r2, band, 1e6, 1e6); 2],
-            r2,
-            keep_out,
-            cos2,
-        );
-        halves = [[sums[0][6], sums[0][7]], [sums[1][6], sums[1][7]]];
     }
     let balanced = |h: [f64; 2]| h[0].min(h[1]) >= MIN_HALF_EDGE_BALANCE * h[0].max(h[1]);
     Some((q, balanced(halves[0]) && balanced(halves[1])))
@@ -881,9 +756,7 @@ fn lane_sum(v: &[f32; LANES]) -> f64 {
 
 crate::filter::multiversion! {
 /// One pass of the two-line fit: per line `k`, the `|g|^2`-weighted sums
-/// over its edge band (`limits[k]`: the squared reach along the line, the
-/// band's half-width, and the other line's offsets where the edges through
-/// the neighbours cross this one; `[sum w, sum w dx, sum w dy, sum w dx^2, sum w dx dy,
+/// over its edge band (`[sum w, sum w dx, sum w dy, sum w dx^2, sum w dx dy,
 /// sum w dy^2, half-edge on the negative side, on the positive side]`,
 /// offsets from `q`). Branch-free over [`LANES`] lanes so it vectorizes.
 #[allow(clippy::too_many_arguments)]
@@ -891,16 +764,14 @@ fn line_sums(
     px: &Pixels,
     q: Vector2<f64>,
     normals: [Vector2<f64>; 2],
-    limits: [(f64, f64, f64, f64); 2],
-    disc: f64,
+    r2: f64,
+    band: f64,
     keep_out: f64,
     cos2: f64,
 ) -> [[f64; 8]; 2] {
     let (qx, qy) = (q.x as f32, q.y as f32);
     let (n0x, n0y, n1x, n1y) = (normals[0].x as f32, normals[0].y as f32, normals[1].x as f32, normals[1].y as f32);
-    let (keep_out, cos2, disc) = (keep_out as f32, cos2 as f32, disc as f32);
-    let (l0, b0, l1, b1) = (limits[0].0 as f32, limits[0].1 as f32, limits[1].0 as f32, limits[1].1 as f32);
-    let (c0f, c0b, c1f, c1b) = (limits[0].2 as f32, limits[0].3 as f32, limits[1].2 as f32, limits[1].3 as f32);
+    let (r2, band, keep_out, cos2) = (r2 as f32, band as f32, keep_out as f32, cos2 as f32);
     let mut out = [[0.0f64; 8]; 2];
     for block in 0..px.len().div_ceil(BLOCK) {
         let range = block * BLOCK..(block * BLOCK + BLOCK).min(px.len());
@@ -923,20 +794,15 @@ fn line_sums(
             for l in 0..LANES {
                 dx[l] = x[l] - qx;
                 dy[l] = y[l] - qy;
-                let inside = dx[l] * dx[l] + dy[l] * dy[l] < disc;
+                let inside = dx[l] * dx[l] + dy[l] * dy[l] < r2;
                 let s0 = n0x * dx[l] + n0y * dy[l];
                 let s1 = n1x * dx[l] + n1y * dy[l];
-                // Along each line (its normal turned by 90 degrees).
-                let t0 = n0x * dy[l] - n0y * dx[l];
-                let t1 = n1x * dy[l] - n1y * dx[l];
                 let g0 = gx[l] * n0x + gy[l] * n0y;
                 let g1 = gx[l] * n1x + gy[l] * n1y;
                 // |g . n| >= cos_tol |g|, squared.
                 let c = cos2 * m2[l];
-                let clear0 = (s1.abs() >= keep_out) & ((s1 - c0f).abs() >= keep_out) & ((s1 - c0b).abs() >= keep_out);
-                let clear1 = (s0.abs() >= keep_out) & ((s0 - c1f).abs() >= keep_out) & ((s0 - c1b).abs() >= keep_out);
-                let keep0 = inside & (t0 * t0 < l0) & (s0.abs() <= b0) & clear0 & (g0 * g0 >= c);
-                let keep1 = inside & (t1 * t1 < l1) & (s1.abs() <= b1) & clear1 & (g1 * g1 >= c);
+                let keep0 = inside & (s0.abs() <= band) & (s1.abs() >= keep_out) & (g0 * g0 >= c);
+                let keep1 = inside & (s1.abs() <= band) & (s0.abs() >= keep_out) & (g1 * g1 >= c);
                 w[0][l] = if keep0 { m2[l] } else { 0.0 };
                 w[1][l] = if keep1 { m2[l] } else { 0.0 };
                 pos[0][l] = if s1 > 0.0 { w[0][l] } else { 0.0 };
@@ -1099,7 +965,6 @@ mod tests {
                 3.0,
                 1.0,
                 blur,
-                None,
             )
             .expect("refined");
             e2 += (r.pos - Vector2::new(t[0], t[1])).norm_squared();
@@ -1114,21 +979,9 @@ mod tests {
         let data = vec![0u8; 32 * 32];
         let img = GrayImage::new(&data, 32, 32, 32).unwrap();
         let s = &mut Scratch::default();
-        assert!(refine_corner(s, &img, Vector2::new(2.0, 2.0), 6.0, 2.0, 1.0, 1.5, None).is_none());
-        assert!(refine_corner(
-            s,
-            &img,
-            Vector2::new(f64::NAN, 2.0),
-            6.0,
-            2.0,
-            1.0,
-            1.5,
-            None
-        )
-        .is_none());
-        assert!(
-            refine_corner(s, &img, Vector2::new(16.0, 16.0), 6.0, 2.0, 1.0, 1.5, None).is_none()
-        );
+        assert!(refine_corner(s, &img, Vector2::new(2.0, 2.0), 6.0, 2.0, 1.0, 1.5).is_none());
+        assert!(refine_corner(s, &img, Vector2::new(f64::NAN, 2.0), 6.0, 2.0, 1.0, 1.5).is_none());
+        assert!(refine_corner(s, &img, Vector2::new(16.0, 16.0), 6.0, 2.0, 1.0, 1.5).is_none());
     }
 
     #[test]
