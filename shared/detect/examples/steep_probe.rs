@@ -6,9 +6,11 @@
 //! settings (JPEG, motion blur and its direction), and every corner whose
 //! error exceeds THRESHOLD_PX (default 0.3): label, error vector, the
 //! directions and lengths of its board axes in the image and its
-//! `sigma_px`. Then the same pose re-rendered with one setting removed at a
-//! time (no JPEG, no motion blur, no noise, no clutter) tells which one the
-//! errors follow. A developer tool: a malformed argument panics.
+//! `sigma_px`. With `VARIANTS=1` in the environment, each view's pose is
+//! also re-rendered with one setting removed at a time (no JPEG, no motion
+//! blur, no noise, no clutter, none of them) and its RMS and worst error
+//! printed: which setting the errors follow. A developer tool: a malformed
+//! argument panics.
 use rigcal_detect::render::{render_view, steep_set, steep_spec, RenderParams, SteepRecipe};
 use rigcal_detect::{detect_chessboard, BoardSize, DetectorConfig};
 
@@ -77,9 +79,10 @@ fn main() {
                 ));
             }
         }
-        all2 += e2.iter().sum::<f64>();
+        // Set figures over full boards only, as `detect_vs_opencv.py`'s.
         if d.found {
             found += 1;
+            all2 += e2.iter().sum::<f64>();
             alln += e2.len();
         }
         let n = e2.len();
@@ -155,7 +158,7 @@ fn main() {
         }
     }
     println!(
-        "found {found}/15 corners(all) rms {:.4} worst {worst:.3} (found-board corners {alln})",
+        "found {found}/15 full boards: rms {:.4} over their {alln} corners; worst corner reported {worst:.3}",
         (all2 / alln.max(1) as f64).sqrt()
     );
 }
