@@ -102,7 +102,10 @@ fn one_run_of_the_procedure_calibrates_the_camera_against_the_truth() {
     );
     assert!(running_sd > 0.0 && running_sd < 20.0, "{procedure}");
     assert!(focal["views"].as_u64().unwrap() >= planned / 2, "{focal}");
-    assert!((running_fx - fx).abs() / fx < 0.01, "running fx {running_fx} vs {fx}");
+    assert!(
+        (running_fx - fx).abs() / fx < 0.01,
+        "running fx {running_fx} vs {fx}"
+    );
     assert_eq!(procedure["progress"]["focal"], *focal);
     let target = procedure["progress"]["target_fx_sd_px"].as_f64().unwrap();
     let met = reports(&procedure, "focal_target_met");

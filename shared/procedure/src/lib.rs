@@ -705,7 +705,8 @@ impl Procedure {
                             r.count,
                             match (r.partial, self.p.partial_board_min_corners) {
                                 (0, _) => String::new(),
-                                (p, Some(n)) => format!(", {p} of a partial board, at least {n} kept"),
+                                (p, Some(n)) =>
+                                    format!(", {p} of a partial board, at least {n} kept"),
                                 (p, None) => format!(", {p} of a partial board"),
                             }
                         ))

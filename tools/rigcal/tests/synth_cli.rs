@@ -92,7 +92,10 @@ fn a_session_recording_replays_with_truth() {
     assert_eq!(frames.get("depth"), Some(&n), "{frames:?}");
     assert_eq!(corners, 2 * n);
     // Poses stream on the run's clock; the lift reports as it moves.
-    assert!(map_poses >= 5 && odom_poses >= 5 && lifts >= 10, "{map_poses} {odom_poses} {lifts}");
+    assert!(
+        map_poses >= 5 && odom_poses >= 5 && lifts >= 10,
+        "{map_poses} {odom_poses} {lifts}"
+    );
     assert!(
         detected >= 8,
         "the detector found the board in {detected} of {n} IR frames"
