@@ -157,3 +157,28 @@ pub fn refine_pose(
     let rms = (cost / object.len().max(1) as f64).sqrt();
     (pose, rms)
 }
+
+/// The information matrix `J^T J` of a board pose for unit pixel noise:
+/// the Jacobian of every corner's reprojection with respect to a left
+/// perturbation `[omega, v]` of `pose` (rotation, then translation, in the
+/// camera frame, as [`refine_pose`] steps). `sigma^2 * inverse` is the
+/// pose's covariance for corners of noise `sigma` per coordinate.
+pub fn pose_information(
+    camera: &Camera,
+    object: &[Point3<f64>],
+    pose: &Isometry3<f64>,
+) -> Matrix6<f64> {
+    let mut jtj = Matrix6::<f64>::zeros();
+    for p in object {
+        let pc = (pose * p).coords;
+        let Some(j) = camera.project_with_jacobian(&pc) else {
+            continue;
+        };
+        let mut jp = nalgebra::Matrix2x6::<f64>::zeros();
+        jp.fixed_view_mut::<2, 3>(0, 0)
+            .copy_from(&(j.d_point * -skew(&pc)));
+        jp.fixed_view_mut::<2, 3>(0, 3).copy_from(&j.d_point);
+        jtj += jp.transpose() * jp;
+    }
+    jtj
+}

@@ -503,3 +503,66 @@ fn views_that_repeat_a_geometry_with_a_systematic_corner_error_widen_the_covaria
     assert!(worst[0] < 3.0, "white: {}", worst[0]);
     assert!(worst[1] < 3.0, "systematic: {}", worst[1]);
 }
+
+/// A sound view with noisy corners is not an outlier: one view's PnP pins
+/// its board's tilt to about a degree at 0.25 px (centimetres of implied
+/// height), so the rig-consistency test allows for what the view alone can
+/// tell; a view whose lift height is 5 cm off, or whose board is labelled
+/// one row off, is still removed.
+#[test]
+fn noisy_corners_are_not_outliers_but_a_wrong_height_is() {
+    use rigcal_math::calibrate::{calibrate, CalibrationOptions};
+    use rigcal_math::extrinsics::joint_bundle;
+    let spec = SessionSpec {
+        turns_rad: vec![(-15f64).to_radians(), 15f64.to_radians()],
+        noise: NoiseModel {
+            corner_px: 0.25,
+            ..NoiseModel::default()
+        },
+        ..SessionSpec::paper_like()
+    };
+    let options = CalibrationOptions::default();
+    let cols = board().cols() as usize;
+    for seed in 0..6 {
+        let mut s = synth::session(&mut synth::rng(900 + seed), &spec, &board());
+        let views: Vec<_> = s.views.iter().map(ExtrinsicView::observation).collect();
+        let cal = calibrate(&board(), spec.image_size, &views, &options).unwrap();
+        let solve = |views: &[ExtrinsicView]| {
+            joint_bundle(
+                JointKind::Se3,
+                &cal.camera,
+                &options.fix,
+                &board(),
+                &spec.rig,
+                views,
+                &spec.noise,
+            )
+            .unwrap()
+            .extrinsic
+            .notes
+        };
+        let notes = solve(&s.views);
+        assert!(
+            !notes.iter().any(|n| n.contains("removed")),
+            "seed {seed}: {notes:#?}"
+        );
+        let high = 3 + seed as usize;
+        s.views[high].lift_height_m += 0.05;
+        // One row off (3 cm up or down the lift axis): every corner takes
+        // the label of the one below it. (One column off moves the mount
+        // sideways, which the localization's noise hides.)
+        let shifted = 12 + seed as usize;
+        let c = &mut s.views[shifted].corners;
+        let moved: Vec<_> = (0..c.len())
+            .map(|i| c.get(i + cols).copied().flatten())
+            .collect();
+        *c = moved;
+        let notes = solve(&s.views).join("\n");
+        for v in [high, shifted] {
+            assert!(
+                notes.contains(&format!("view '{}' removed", s.views[v].name)),
+                "seed {seed}, view {v}: {notes}"
+            );
+        }
+    }
+}

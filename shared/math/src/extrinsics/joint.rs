@@ -18,11 +18,13 @@
 //! the fit shows and the problem solved again, so priors and reprojections
 //! are balanced by what the data say.
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Point3, Translation3, Vector2, Vector6};
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix6, Point3, Translation3, Vector2, Vector3, Vector6,
+};
 
 use super::{
-    average_poses, board_pose, transform_error, usable_indices, wrap_angle, AxisStdDev, Extrinsic,
-    ExtrinsicError, ExtrinsicView, Method, NoiseModel, Planar, Rig,
+    average_poses, board_pose_fit, transform_error, usable_indices, wrap_angle, AxisStdDev,
+    Extrinsic, ExtrinsicError, ExtrinsicView, Method, NoiseModel, Planar, Rig,
 };
 use crate::calibrate::FixedParameters;
 use crate::loss::RobustLoss;
@@ -101,10 +103,13 @@ enum Block {
     Localization {
         station: usize,
     },
+    /// The relative odometry from station `from` to station `to`, whose
+    /// error is `turns` independent turns' worth.
     Odometry {
-        anchor: usize,
-        station: usize,
+        from: usize,
+        to: usize,
         measured: Planar,
+        turns: f64,
     },
     Lift {
         view: usize,
@@ -189,14 +194,16 @@ impl BlockProblem for JointProblem<'_> {
                 out.push(wrap_angle(e.yaw - m.yaw) / self.noise.loc_yaw_rad);
             }
             Block::Odometry {
-                anchor,
-                station,
+                from,
+                to,
                 measured,
+                turns,
             } => {
-                let rel = s.stations[anchor].between(&s.stations[station]);
-                out.push((rel.x - measured.x) / self.noise.odom_xy_m);
-                out.push((rel.y - measured.y) / self.noise.odom_xy_m);
-                out.push(wrap_angle(rel.yaw - measured.yaw) / self.noise.odom_yaw_rad);
+                let rel = s.stations[from].between(&s.stations[to]);
+                let k = turns.sqrt();
+                out.push((rel.x - measured.x) / (k * self.noise.odom_xy_m));
+                out.push((rel.y - measured.y) / (k * self.noise.odom_xy_m));
+                out.push(wrap_angle(rel.yaw - measured.yaw) / (k * self.noise.odom_yaw_rad));
             }
             Block::Lift { view } => {
                 out.push((s.heights[view] - self.views[view].lift_height_m) / self.noise.lift_m);
@@ -380,15 +387,18 @@ fn joint_impl(
     // Index in `views` of each of `good`.
     let mut good_index = Vec::new();
     let mut initial = Vec::new();
+    // Per view: PnP's RMS (px), its corners and its pose information.
+    let mut fits = Vec::new();
     for i in usable_indices(views, board, rig, &mut notes) {
         let v = &views[i];
-        match board_pose(camera, board, v) {
-            Some(cb) => {
+        match board_pose_fit(camera, board, v) {
+            Some((cb, rms, n, info)) => {
                 initial.push(
                     v.map_from_base.isometry().inverse()
                         * rig.map_from_board(v.lift_height_m)
                         * cb.inverse(),
                 );
+                fits.push((rms, n, info));
                 good.push(v);
                 good_index.push(i);
             }
@@ -408,23 +418,52 @@ fn joint_impl(
     }
     // Views whose board is not where the rig geometry says (a wrong lift
     // height, a moved rig, a mislabelled board): each view alone implies a
-    // mount; one far from the consensus of the others (more than the
-    // localization noise allows in x, y and yaw, more than 1 cm or 1 degree
-    // in the directions the rig fixes) is dropped before the joint solve,
-    // where it would spread its error over every other view.
+    // mount; one far from the consensus of the others is dropped before the
+    // joint solve, where it would spread its error over every other view.
+    // Far means more than the localization noise allows in x, y and yaw,
+    // and, in the directions the rig fixes (z, roll, pitch, tested together
+    // as a 5-sigma ellipsoid), more than 1 cm / 1 degree combined with what
+    // the view alone can tell: one view's PnP pins its board's tilt loosely
+    // (a 0.25 px corner noise leaves about a degree on a small board at a
+    // metre, i.e. centimetres of implied height, though tilt and height err
+    // together), and a sound view is not an outlier. The noise is the
+    // session's (the median PnP fit), not the view's own, so a view that
+    // fits badly cannot widen its own tolerance.
     let consensus = median_pose(&initial);
     let tol_xy = 5.0 * noise.loc_xy_m + 0.01;
     let tol_yaw = 5.0 * noise.loc_yaw_rad + 1f64.to_radians();
+    let sigma_px = {
+        let mut s: Vec<f64> = fits
+            .iter()
+            .map(|&(rms, n, _)| rms / 2f64.sqrt() * (n as f64 / (n as f64 - 3.0)).sqrt())
+            .filter(|s| s.is_finite())
+            .collect();
+        s.sort_by(f64::total_cmp);
+        s.get(s.len() / 2).copied().unwrap_or(0.0)
+    };
     let mut k = 0;
     while k < good.len() {
         let (dt, dr) = transform_error(&initial[k], &consensus);
-        let reason = if dt.z.abs() > 0.01 {
-            Some(format!("height differs by {:.1} mm", dt.z * 1e3))
-        } else if dr.x.abs().max(dr.y.abs()) > 1f64.to_radians() {
+        // (z, roll, pitch) against the view's own PnP covariance plus the
+        // fixed tolerance as a 5-sigma ellipsoid (1 cm, 1 deg, 1 deg).
+        let d = Vector3::new(dt.z, dr.x, dr.y);
+        let floor = Matrix3::from_diagonal(&Vector3::new(
+            (0.01f64 / 5.0).powi(2),
+            (1f64.to_radians() / 5.0).powi(2),
+            (1f64.to_radians() / 5.0).powi(2),
+        ));
+        let cov = implied_mount_covariance(&initial[k], &fits[k].2, sigma_px) + floor;
+        let mahalanobis = cov
+            .try_inverse()
+            .map(|inv| (d.transpose() * inv * d)[(0, 0)].sqrt())
+            .unwrap_or(0.0);
+        let reason = if mahalanobis > 5.0 {
             Some(format!(
-                "roll/pitch differ by {:.2}/{:.2} deg",
+                "height differs by {:.1} mm, roll/pitch by {:.2}/{:.2} deg: {:.1} sd beyond what its corners and the rig's tolerance allow",
+                dt.z * 1e3,
                 dr.x.to_degrees(),
-                dr.y.to_degrees()
+                dr.y.to_degrees(),
+                mahalanobis
             ))
         } else if dt.x.abs().max(dt.y.abs()) > tol_xy {
             Some(format!(
@@ -446,6 +485,7 @@ fn joint_impl(
                 good.remove(k);
                 good_index.remove(k);
                 initial.remove(k);
+                fits.remove(k);
             }
             _ => k += 1,
         }
@@ -462,6 +502,37 @@ fn joint_impl(
     joint_once(
         kind, method, camera, intrinsics, board, rig, &good, &initial, noise, notes, &pairs,
     )
+}
+
+/// The covariance of (z, roll, pitch) (base frame; m, rad) of the mount
+/// one view implies,
+/// `base_from_camera = map_from_base^-1 * map_from_board * camera_from_board^-1`,
+/// from its PnP alone: a left perturbation `[omega, v]` of the board pose
+/// (`info`, its information for unit noise, times `sigma_px`) moves the
+/// mount's rotation by `-R omega` and its translation by `-R v` (`R` its
+/// rotation). Height and tilt are strongly correlated (a tilted board and a
+/// shifted one look alike), so they are tested together. Zero when the
+/// information is singular.
+fn implied_mount_covariance(
+    mount: &Isometry3<f64>,
+    info: &Matrix6<f64>,
+    sigma_px: f64,
+) -> Matrix3<f64> {
+    let Some(inv) = info.try_inverse() else {
+        return Matrix3::zeros();
+    };
+    let r = mount.rotation.to_rotation_matrix().into_inner();
+    let mut big = Matrix6::<f64>::zeros();
+    big.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    big.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
+    let c = big * inv * big.transpose() * sigma_px.powi(2);
+    let idx = [5, 0, 1];
+    let m = Matrix3::from_fn(|i, j| c[(idx[i], idx[j])]);
+    if m.iter().all(|v| v.is_finite()) {
+        m
+    } else {
+        Matrix3::zeros()
+    }
 }
 
 /// A robust reference pose: the per-component median translation and the
@@ -544,21 +615,25 @@ fn joint_once(
             let stations: Vec<usize> = (0..n_stations)
                 .filter(|&s| good[station_views[s][0]].waypoint == wp)
                 .collect();
-            let Some(&anchor) = stations.first() else {
-                continue;
-            };
-            let Some(odom_anchor) = good[station_views[anchor][0]].odom_from_base else {
-                continue;
-            };
-            for &s in &stations[1..] {
-                if let Some(odom_s) = good[station_views[s][0]].odom_from_base {
-                    blocks.push(Block::Odometry {
-                        anchor,
-                        station: s,
-                        measured: odom_anchor.between(&odom_s),
-                    });
-                    linked += 1;
-                }
+            // Odometry errs per motion (it integrates the wheels): each
+            // in-place turn adds an independent error, so each station is
+            // linked to the one visited before it, not all to the first. A
+            // station between them without views leaves a link over two
+            // turns (station ids count the goals), with its larger error.
+            let with_odometry: Vec<(usize, Planar)> = stations
+                .iter()
+                .filter_map(|&s| good[station_views[s][0]].odom_from_base.map(|o| (s, o)))
+                .collect();
+            for pair in with_odometry.windows(2) {
+                let ((from, odom_from), (to, odom_to)) = (pair[0], pair[1]);
+                let gap = station_ids[to].saturating_sub(station_ids[from]).max(1);
+                blocks.push(Block::Odometry {
+                    from,
+                    to,
+                    measured: odom_from.between(&odom_to),
+                    turns: gap as f64,
+                });
+                linked += 1;
             }
         }
         if linked == 0 {
@@ -620,11 +695,9 @@ fn joint_once(
                 let so = problem.station_offset(station);
                 vec![so, so + 1, so + 2]
             }
-            Block::Odometry {
-                anchor, station, ..
-            } => {
-                let a = problem.station_offset(anchor);
-                let b = problem.station_offset(station);
+            Block::Odometry { from, to, .. } => {
+                let a = problem.station_offset(from);
+                let b = problem.station_offset(to);
                 vec![a, a + 1, a + 2, b, b + 1, b + 2]
             }
             Block::Lift { view } => vec![problem.height_offset(view)],

@@ -45,7 +45,9 @@
 //!   is in it (x, y and yaw can only be known to about
 //!   `sigma_loc / sqrt(stations)`), not hidden as a bias.
 //! * [`JointKind::Fused`]: the same plus relative-odometry factors between the
-//!   stations of one waypoint. In-place turns then fix the camera's lever arm
+//!   stations of one waypoint, each station linked to the one visited before
+//!   it (odometry integrates the wheels, so every turn adds an independent
+//!   error: a random walk, not errors about the first station). In-place turns then fix the camera's lever arm
 //!   (x, y in the base frame) far better than localization; the yaw of the
 //!   mount about the base's vertical axis stays as well known as the
 //!   localization's heading allows (an in-place turn is invariant under a
@@ -197,9 +199,11 @@ pub struct NoiseModel {
     pub loc_xy_m: f64,
     /// Localization heading, radians.
     pub loc_yaw_rad: f64,
-    /// Relative wheel odometry between stations, metres per axis.
+    /// Relative wheel odometry, metres per axis, per in-place turn: the
+    /// error one turn adds (odometry integrates, so the error between two
+    /// stations of a waypoint grows with the turns between them).
     pub odom_xy_m: f64,
-    /// Relative wheel odometry heading, radians.
+    /// Relative wheel odometry heading, radians per in-place turn.
     pub odom_yaw_rad: f64,
     /// Lift height reading, metres.
     pub lift_m: f64,
@@ -435,6 +439,29 @@ fn check_view(view: &ExtrinsicView, board: &Board, rig: &Rig) -> Result<(), Stri
         ));
     }
     Ok(())
+}
+
+/// Board pose in the camera from PnP on the visible corners, with its fit:
+/// the RMS reprojection error (px), the number of corners and the pose's
+/// information for unit pixel noise ([`pnp::pose_information`]).
+fn board_pose_fit(
+    camera: &Camera,
+    board: &Board,
+    view: &ExtrinsicView,
+) -> Option<(Isometry3<f64>, f64, usize, Matrix6<f64>)> {
+    let obj = board.object_points();
+    let (o, p): (Vec<Point3<f64>>, Vec<Vector2<f64>>) = view
+        .corners
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.map(|c| (obj[i], c)))
+        .unzip();
+    if o.len() < 6 {
+        return None;
+    }
+    let fit = pnp::planar_pose(camera, &o, &p).ok()?;
+    let info = pnp::pose_information(camera, &o, &fit.camera_from_board);
+    Some((fit.camera_from_board, fit.rms_px, o.len(), info))
 }
 
 /// Board pose in the camera from PnP on the visible corners.
