@@ -14,7 +14,10 @@
 //! one-square quiet zone projects inside the image, less `margin_px`, at
 //! every lift height, through the plan's pinhole camera and nominal mount.
 //! Turned views see the board obliquely, which is what pins the focal
-//! length down; turns the board cannot survive are never planned.
+//! length down; turns the board cannot survive are never planned. With
+//! `turn_min_corners` the limit is that many inner corners in view instead
+//! of the whole board (partial views, for a solve that labels them from the
+//! pose prior).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rigcal_pipeline::{PlanCamera, SequencerParams, TurnsConfig};
@@ -129,6 +132,27 @@ impl Geometry<'_> {
         inside(0.0, self.camera.margin_px) && inside(s, 0.0)
     }
 
+    /// How many of the board's inner corners project inside the image less
+    /// the margin.
+    fn corners_in_view(&self, goal: [f64; 3], height_m: f64) -> usize {
+        let t = self.camera_from_board(goal, height_m);
+        let (w, h) = (
+            self.camera.image_size[0] as f64,
+            self.camera.image_size[1] as f64,
+        );
+        let (f, m) = (self.camera.focal_px, self.camera.margin_px);
+        self.scene
+            .board
+            .object_points()
+            .iter()
+            .filter(|c| {
+                let p = t * **c;
+                let (u, v) = (f * p.x / p.z + w / 2.0, f * p.y / p.z + h / 2.0);
+                p.z > 0.05 && u >= m && v >= m && u <= w - 1.0 - m && v <= h - 1.0 - m
+            })
+            .count()
+    }
+
     fn tilt_deg(&self, goal: [f64; 3], height_m: f64) -> f64 {
         let t = self.camera_from_board(goal, height_m);
         let n = t.rotation * Vector3::z();
@@ -185,7 +209,11 @@ impl Plan {
                         let mut t = 1.0;
                         while t <= p.max_turn_deg + 1e-9 {
                             let turned = [goal[0], goal[1], goal[2] + sign * t.to_radians()];
-                            if !heights_m.iter().all(|&h| g.board_in_view(turned, h)) {
+                            let seen = |h: f64| match p.turn_min_corners {
+                                Some(n) => g.corners_in_view(turned, h) >= n as usize,
+                                None => g.board_in_view(turned, h),
+                            };
+                            if !heights_m.iter().all(|&h| seen(h)) {
                                 break;
                             }
                             best = t;

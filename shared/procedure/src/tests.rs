@@ -272,6 +272,59 @@ fn the_auto_turn_plan_keeps_the_board_in_view_and_turns_both_ways() {
     }
 }
 
+/// `turn_min_corners`: the auto plan turns until only that many inner
+/// corners stay in view, wider than the whole-board plan at every waypoint,
+/// and every such view keeps about that many corners in the true camera.
+/// The partial views must be acceptable: the param needs
+/// `partial_board_min_corners` at most itself.
+#[test]
+fn the_auto_turn_plan_can_turn_until_part_of_the_board_is_in_view() {
+    let whole = Plan::new(&params(), &scene()).unwrap();
+    let mut p = params();
+    p.turn_min_corners = Some(36);
+    p.partial_board_min_corners = Some(24);
+    let partial = Plan::new(&p, &scene()).unwrap();
+    let span = |t: &Vec<f64>, sign: f64| t.iter().fold(0.0f64, |m, x| m.max(sign * x));
+    let mut wider = 0;
+    for (a, b) in partial.turns_deg.iter().zip(&whole.turns_deg) {
+        for sign in [-1.0, 1.0] {
+            assert!(span(a, sign) >= span(b, sign), "{a:?} vs {b:?}");
+            wider += usize::from(span(a, sign) > span(b, sign) + 2.0);
+        }
+    }
+    assert!(
+        wider >= 6,
+        "{:?} vs {:?}",
+        partial.turns_deg,
+        whole.turns_deg
+    );
+    let spec = SessionSpec::paper_like();
+    let board = rigcal_math::Board::new(9, 6, 0.03).unwrap();
+    for v in &partial.views {
+        let base = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(v.goal[0], v.goal[1], 0.0),
+            nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), v.goal[2]),
+        );
+        let t =
+            (base * spec.base_from_camera).inverse() * spec.rig.map_from_board(v.height_mm * 1e-3);
+        let seen = board
+            .object_points()
+            .iter()
+            .filter_map(|p| spec.camera.project(&(t * p).coords))
+            .filter(|u| u.x > 0.0 && u.y > 0.0 && u.x < 1279.0 && u.y < 719.0)
+            .count();
+        assert!(seen >= 30, "{}: {seen} corners in view", v.name());
+    }
+    for (partial_min, ok) in [(None, false), (Some(40), false), (Some(36), true)] {
+        p.partial_board_min_corners = partial_min;
+        let r = p.validate();
+        assert_eq!(r.is_ok(), ok, "{partial_min:?}: {r:?}");
+        if let Err(e) = r {
+            assert!(e.iter().any(|(k, _)| *k == "turn_min_corners"), "{e:?}");
+        }
+    }
+}
+
 #[test]
 fn explicit_turns_and_serpentine_heights() {
     let mut p = params();

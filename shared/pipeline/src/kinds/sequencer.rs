@@ -148,6 +148,14 @@ pub struct SequencerParams {
     /// grid the session solve labels from the pose prior); none: whole
     /// boards only.
     pub partial_board_min_corners: Option<u32>,
+    /// With `turns_deg = "auto"`: turn as far as keeps at least this many of
+    /// the board's inner corners inside the image (less `margin_px`) at
+    /// every lift height, instead of the whole board. Wider turns see the
+    /// board more obliquely and swing the camera further, which pins the
+    /// focal length and (with odometry) the camera's lever arm better; the
+    /// partial views need `partial_board_min_corners` (at most this) to be
+    /// accepted. None: the whole board stays in view.
+    pub turn_min_corners: Option<u32>,
 }
 
 impl Default for SequencerParams {
@@ -180,6 +188,7 @@ impl Default for SequencerParams {
             target_tilt_span_deg: 20.0,
             target_fx_sd_px: 1.0,
             partial_board_min_corners: None,
+            turn_min_corners: None,
         }
     }
 }
@@ -228,6 +237,23 @@ impl SequencerParams {
                 "partial_board_min_corners",
                 "at least 4 (a board pose needs 4 corners)".to_string(),
             ));
+        }
+        if let Some(n) = self.turn_min_corners {
+            match self.partial_board_min_corners {
+                _ if n < 4 => e.push((
+                    "turn_min_corners",
+                    "at least 4 (a board pose needs 4 corners)".to_string(),
+                )),
+                Some(p) if p <= n => {}
+                Some(p) => e.push((
+                    "turn_min_corners",
+                    format!("{n} is below partial_board_min_corners ({p}): the widest turns' views would be rejected"),
+                )),
+                None => e.push((
+                    "turn_min_corners",
+                    "needs partial_board_min_corners (at most this), or the partial views of the widest turns are rejected".to_string(),
+                )),
+            }
         }
         if let Some(c) = &self.plan_camera {
             if c.image_size[0] == 0
