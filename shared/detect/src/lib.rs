@@ -103,6 +103,7 @@ mod filter;
 mod grid;
 mod hint;
 pub mod image;
+mod lines;
 mod refine;
 pub mod render;
 
@@ -693,6 +694,11 @@ fn refine_cell(
         .min(0.6 * spacing)
         .min(config.max_refine_radius)
         .max(2.5);
+    // A window the squares cut shorter than the blur asks for places the
+    // corner from fewer pixels than its edges need: a noisier position,
+    // which the board-line fit may improve on (see `lines`).
+    let short =
+        0.6 * spacing < (config.refine_blur_factor * blur_total).min(config.max_refine_radius);
     let max_shift = (0.5 * scale + 1.5).min(radius);
     refine::refine_corner(
         scratch,
@@ -703,6 +709,7 @@ fn refine_cell(
         config.refine_smooth_sigma,
         blur_total,
     )
+    .map(|f| refine::Refined { thin: short, ..f })
 }
 
 /// Complete a labelled board at full resolution: every board cell the grid
@@ -806,16 +813,30 @@ fn refine_and_check(
             }
         }
     }
+    // The kept corners; those whose window was cut short by a thin
+    // rhombus relocated at the crossings of their fitted rows and columns
+    // where those hold (see `lines`).
+    let mut kept: Vec<Option<Vector2<f64>>> = pos
+        .iter()
+        .zip(&keep)
+        .map(|(p, &k)| if k { *p } else { None })
+        .collect();
+    let sigma: Vec<f64> = refined
+        .iter()
+        .map(|f| f.map_or(f64::INFINITY, |f| f.sigma_px))
+        .collect();
+    let thin: Vec<bool> = refined.iter().map(|f| f.is_some_and(|f| f.thin)).collect();
+    lines::relocate(&mut kept, &sigma, &thin, board.rows, board.cols);
     let mut corners = Vec::new();
     for r in 0..board.rows {
         for c in 0..board.cols {
             let k = r * board.cols + c;
-            if let (true, Some(f)) = (keep[k], refined[k]) {
+            if let (Some(p), Some(f)) = (kept[k], refined[k]) {
                 corners.push(Corner {
                     row: r,
                     col: c,
-                    x: f.pos.x,
-                    y: f.pos.y,
+                    x: p.x,
+                    y: p.y,
                     sigma_px: f.sigma_px,
                     quality: (-f.sigma_px / 0.1).exp(),
                 });

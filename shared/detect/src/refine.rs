@@ -35,6 +35,10 @@ pub(crate) struct Refined {
     /// Standard deviation of the position estimated from the residuals
     /// (sandwich estimator), in pixels.
     pub sigma_px: f64,
+    /// The window was cut to the height of a thin rhombus around the corner
+    /// (set by the caller that sized it): a noisier position, which the
+    /// board-line fit may relocate (see `lines`).
+    pub thin: bool,
 }
 
 /// The pixels of one refinement window with a usable gradient, as
@@ -266,6 +270,7 @@ pub(crate) fn refine_corner(
     Some(Refined {
         pos: q + centre,
         sigma_px,
+        thin: false,
     })
 }
 
