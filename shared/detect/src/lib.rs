@@ -80,6 +80,11 @@
 //!    board cell with two independent predictions from its refined
 //!    neighbours is refined and verified there like any other cell; the
 //!    labels stay the grid's. Then rows and columns must be smooth.
+//! 6. Corners whose window the squares cut shorter than the blur asks for
+//!    (the thin rhombi of a steep view: few, noisy pixels) are relocated
+//!    at the crossing of their row and column, each a low-order curve
+//!    fitted robustly through all its corners, where both fits hold against
+//!    the corners' noise (see `lines`); the labels are untouched.
 //!
 //! # Example
 //!

@@ -1,32 +1,40 @@
-//! Board lines: each labelled corner relocated as the crossing of its row
-//! and its column, each fitted through all of that line's corners.
+//! Board lines: a labelled corner whose own refinement was starved of
+//! pixels is relocated at the crossing of its row and its column, each
+//! fitted through all of that line's corners.
 //!
 //! A corner's own refinement sees only the four squares around it; on the
-//! thin rhombi of a steep view that is a few hundred noisy pixels, and the
-//! two edges it intersects are nearly parallel, so the noise across them is
+//! thin rhombi of a steep view its window is cut shorter than the blur
+//! asks for (see `refine_cell`), a few hundred noisy pixels, and the two
+//! edges it intersects are nearly parallel, so the noise across them is
 //! amplified along the corner's bisector. A board line, though, is one
 //! straight line on the board: in the image it is a straight line under
 //! perspective, bent into a low-curvature curve by the lens. Fitted through
 //! all corners of the row (a polynomial offset from the chord through its
-//! ends), it averages their noise; where a row's curve and a column's
-//! curve cross is the corner, located from every corner on both lines.
+//! ends: a cubic from 7 corners, else a parabola), it averages their
+//! noise; where a row's curve and a column's curve cross is the corner,
+//! located from every corner on both lines.
 //!
-//! The fit never makes a corner worse than its own refinement where the
-//! model does not hold: each line is fitted robustly (a corner whose
-//! leave-one-out residual is far above the line's robust scale takes no
-//! part), and it is used only when enough corners remain and their
-//! residuals are as small as the corners' own estimated noise allows
-//! (the line *holds*). A corner keeps its own position unless both its row
-//! and its column hold, and whenever the crossing lies further from it than
-//! the line fit's own reach allows (a fraction of the spacing). The labels
-//! are never touched: this runs after labelling, on labelled corners.
+//! Only corners whose window was cut short are relocated (the caller's
+//! `thin` mask): on exact corners the curves are off by up to about 0.03
+//! px where the lens bends lines strongly (unit test below), which is
+//! nothing against a starved corner's noise but as much as a well-refined
+//! corner's whole error (relocating every corner made the clean and real
+//! images worse). Where the model does not hold the corner keeps its own
+//! position: each line is fitted robustly (a corner whose studentized
+//! residual is far above the line's robust scale takes no part in it, and
+//! is relocated from the others), and it is used only when at least 5
+//! corners remain and their residual RMS is within twice the corners'
+//! median estimated noise (the line *holds*). A corner moves only when both
+//! its row and its column hold, and never further than a fraction of the
+//! spacing to its nearest neighbour. The labels are never touched: this
+//! runs after labelling, on labelled corners.
 
 use nalgebra::{DMatrix, DVector, Vector2};
 
 /// Fewest corners a line is fitted through (the curve has up to four
 /// parameters; a fit that cannot see its own misfit is never used).
 const MIN_LINE_CORNERS: usize = 5;
-/// Leave-one-out residuals beyond this many robust scales drop a corner
+/// Studentized residuals beyond this many robust scales drop a corner
 /// from its line's fit (a corner this far off is what the fit is for: it
 /// is relocated from the others).
 const OUTLIER_SCALES: f64 = 3.5;
@@ -285,6 +293,9 @@ mod tests {
         out
     }
 
+    /// On exact corners of strongly distorted boards (the fuzz tests'
+    /// cameras: k1 down to -0.3 on 480x360), lines that hold against a
+    /// noise of 0.01 px move no corner by more than three times that.
     #[test]
     fn model_error_on_true_corners() {
         let mut worst = 0.0f64;
@@ -325,7 +336,7 @@ mod tests {
                 }
             }
         }
-        eprintln!("moved {moved} worst {worst:.4}");
+        assert!(moved > 1000, "the lines held for only {moved} corners");
         assert!(worst < 3.0 * 0.01, "worst {worst}");
     }
 }

@@ -35,9 +35,10 @@ pub(crate) struct Refined {
     /// Standard deviation of the position estimated from the residuals
     /// (sandwich estimator), in pixels.
     pub sigma_px: f64,
-    /// The window was cut to the height of a thin rhombus around the corner
-    /// (set by the caller that sized it): a noisier position, which the
-    /// board-line fit may relocate (see `lines`).
+    /// The squares around the corner cut its window shorter than the blur
+    /// asks for (set by the caller that sized it; on a steep view, a thin
+    /// rhombus): a noisier position, which the board-line fit may relocate
+    /// (see `lines`).
     pub thin: bool,
 }
 
