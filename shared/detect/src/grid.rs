@@ -53,6 +53,10 @@ use crate::{BoardSize, NotFoundReason};
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Grid {
     pub cells: HashMap<(i32, i32), usize>,
+    /// Cells that grew but were removed afterwards (their corner did not
+    /// refine to a verified X at full resolution): growth found a corner
+    /// there, so a side next to one is no evidence of the board's border.
+    pub dropped: Vec<(i32, i32)>,
 }
 
 impl Grid {
@@ -532,6 +536,18 @@ pub(crate) fn sides(grower: &Grower<'_>, g: &Grid) -> [Side; 4] {
     let side_border = |fixed_is_row: bool, at: i32, inward: i32| {
         let (mut testable, mut beyond, mut strip) = (0, 0, 0);
         let range = if fixed_is_row { c0..=c1 } else { r0..=r1 };
+        // A corner grew on the next line and was dropped after refinement:
+        // the board goes on past this side, whatever the image shows there.
+        let next = |k: i32| {
+            if fixed_is_row {
+                (at - inward, k)
+            } else {
+                (k, at - inward)
+            }
+        };
+        if range.clone().any(|k| g.dropped.contains(&next(k))) {
+            return Side::Unknown;
+        }
         for k in range {
             let (a, b) = if fixed_is_row {
                 (pos(at, k), pos(at + inward, k))
@@ -941,4 +957,62 @@ fn grid_axes(lookup: &HashMap<(usize, usize), Vector2<f64>>) -> (Vector2<f64>, V
         }
     }
     (u, v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid of `rows x cols` lattice points 20 px apart from (40, 40) in
+    /// a 300x300 plane (room for further lines on every side).
+    fn lattice(rows: i32, cols: i32) -> (Plane, Vec<Candidate>, Grid) {
+        let plane = Plane::new(300, 300);
+        let mut cands = Vec::new();
+        let mut g = Grid::default();
+        for r in 0..rows {
+            for c in 0..cols {
+                let even = (r + c) % 2 == 0;
+                cands.push(Candidate {
+                    pos: Vector2::new(40.0 + 20.0 * c as f64, 40.0 + 20.0 * r as f64),
+                    edges: [Vector2::x(), Vector2::y()],
+                    polarity: if even { Vector2::x() } else { -Vector2::x() },
+                    strength: 1.0,
+                    contrast: 100.0,
+                    centre_offset: 0.0,
+                });
+                g.cells.insert((r, c), cands.len() - 1);
+            }
+        }
+        (plane, cands, g)
+    }
+
+    fn params() -> GrowParams {
+        GrowParams {
+            max_dim: 9,
+            min_dim: 6,
+            ring_radius: 3.5,
+            min_contrast: 10.0,
+        }
+    }
+
+    /// A line removed after refinement is no border: with the bottom row
+    /// of a 6x9 grid dropped, the 5x9 rest would otherwise look bordered
+    /// below (its next line is inside the image, with nothing in the grid).
+    #[test]
+    fn a_dropped_line_is_no_border() {
+        let (plane, cands, mut g) = lattice(6, 9);
+        let grower = Grower::new(cands, &plane, params());
+        g.dropped = (0..9).map(|c| (5, c)).collect();
+        g.cells.retain(|&(r, _), _| r < 5);
+        let [top, bottom, left, right] = sides(&grower, &g);
+        assert_eq!(top, Side::Border);
+        assert_eq!(bottom, Side::Unknown);
+        assert_eq!((left, right), (Side::Border, Side::Border));
+        // The same grid as grown, without the dropped row: bordered below.
+        g.dropped.clear();
+        assert_eq!(sides(&grower, &g)[1], Side::Border);
+        // One dropped corner on the next line is enough.
+        g.dropped = vec![(5, 4)];
+        assert_eq!(sides(&grower, &g)[1], Side::Unknown);
+    }
 }

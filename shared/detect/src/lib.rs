@@ -535,6 +535,12 @@ fn find_grid(
                     .filter(|(k, _)| !refined.contains_key(*k))
                     .map(|(_, &i)| i)
                     .collect();
+                g.dropped = g
+                    .cells
+                    .keys()
+                    .filter(|k| !refined.contains_key(*k))
+                    .copied()
+                    .collect();
                 g.cells.retain(|k, _| refined.contains_key(k));
                 for i in removed {
                     grower.used[i] = false;
