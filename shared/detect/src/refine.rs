@@ -35,6 +35,11 @@ pub(crate) struct Refined {
     /// Standard deviation of the position estimated from the residuals
     /// (sandwich estimator), in pixels.
     pub sigma_px: f64,
+    /// The squares around the corner cut its window shorter than the blur
+    /// asks for (set by the caller that sized it; on a steep view, a thin
+    /// rhombus): a noisier position, which the board-line fit may relocate
+    /// (see `lines`).
+    pub thin: bool,
 }
 
 /// The pixels of one refinement window with a usable gradient, as
@@ -266,6 +271,7 @@ pub(crate) fn refine_corner(
     Some(Refined {
         pos: q + centre,
         sigma_px,
+        thin: false,
     })
 }
 
