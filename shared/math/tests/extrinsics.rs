@@ -24,6 +24,19 @@ fn run_paper(spec: &SessionSpec, views: &[ExtrinsicView]) -> Result<Extrinsic, E
     )
 }
 
+/// Issue 14's sessions: the paper's procedure with +-15 deg turns and
+/// 0.25 px corner noise.
+fn turned_noisy_spec() -> SessionSpec {
+    SessionSpec {
+        turns_rad: vec![(-15f64).to_radians(), 15f64.to_radians()],
+        noise: NoiseModel {
+            corner_px: 0.25,
+            ..NoiseModel::default()
+        },
+        ..SessionSpec::paper_like()
+    }
+}
+
 /// A joint estimator on a session of `spec`, with the spec's noise model.
 fn run_joint(
     kind: JointKind,
@@ -283,14 +296,7 @@ fn rig_views_alone_are_flagged_and_turns_fix_the_focal_length() {
 fn the_bundle_over_intrinsics_and_mount_reports_an_uncertainty_that_covers_its_error() {
     use rigcal_math::calibrate::{calibrate, CalibrationOptions};
     use rigcal_math::extrinsics::joint_bundle;
-    let spec = SessionSpec {
-        turns_rad: vec![(-15f64).to_radians(), 15f64.to_radians()],
-        noise: NoiseModel {
-            corner_px: 0.25,
-            ..NoiseModel::default()
-        },
-        ..SessionSpec::paper_like()
-    };
+    let spec = turned_noisy_spec();
     let options = CalibrationOptions::default();
     for seed in [3, 4] {
         let s = synth::session(&mut synth::rng(900 + seed), &spec, &board());
@@ -513,14 +519,7 @@ fn views_that_repeat_a_geometry_with_a_systematic_corner_error_widen_the_covaria
 fn noisy_corners_are_not_outliers_but_a_wrong_height_is() {
     use rigcal_math::calibrate::{calibrate, CalibrationOptions};
     use rigcal_math::extrinsics::joint_bundle;
-    let spec = SessionSpec {
-        turns_rad: vec![(-15f64).to_radians(), 15f64.to_radians()],
-        noise: NoiseModel {
-            corner_px: 0.25,
-            ..NoiseModel::default()
-        },
-        ..SessionSpec::paper_like()
-    };
+    let spec = turned_noisy_spec();
     let options = CalibrationOptions::default();
     let cols = board().cols() as usize;
     for seed in 0..6 {

@@ -466,19 +466,7 @@ fn board_pose_fit(
 
 /// Board pose in the camera from PnP on the visible corners.
 fn board_pose(camera: &Camera, board: &Board, view: &ExtrinsicView) -> Option<Isometry3<f64>> {
-    let obj = board.object_points();
-    let (o, p): (Vec<Point3<f64>>, Vec<Vector2<f64>>) = view
-        .corners
-        .iter()
-        .enumerate()
-        .filter_map(|(i, c)| c.map(|c| (obj[i], c)))
-        .unzip();
-    if o.len() < 6 {
-        return None;
-    }
-    pnp::planar_pose(camera, &o, &p)
-        .ok()
-        .map(|r| r.camera_from_board)
+    board_pose_fit(camera, board, view).map(|(pose, ..)| pose)
 }
 
 /// Views that passed the checks, and notes on those that did not.
