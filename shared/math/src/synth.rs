@@ -346,7 +346,7 @@ pub fn session(rng: &mut SynthRng, spec: &SessionSpec, board: &Board) -> Session
             // The odometry frame drifts arbitrarily between waypoints; only
             // relative motion within a waypoint is meaningful.
             let drift = Planar::new(gauss(rng, 0.5), gauss(rng, 0.5), gauss(rng, 0.3));
-            let mut previous: Option<(Planar, Planar)> = None;
+            let mut anchor: Option<(Planar, Planar)> = None;
             let mut turns = vec![0.0];
             turns.extend(spec.turns_rad.iter().copied().filter(|t| *t != 0.0));
             for turn in turns {
@@ -356,21 +356,22 @@ pub fn session(rng: &mut SynthRng, spec: &SessionSpec, board: &Board) -> Session
                     true_pose.y + gauss(rng, n.loc_xy_m),
                     true_pose.yaw + gauss(rng, n.loc_yaw_rad),
                 );
-                // Odometry integrates the wheels: each in-place turn adds
-                // an independent error to the pose before it.
-                let odom = match previous {
-                    None => compose_planar(&drift, &true_pose),
-                    Some((true_before, odom_before)) => {
-                        let rel = true_before.between(&true_pose);
+                let odom = match anchor {
+                    None => {
+                        let o = compose_planar(&drift, &true_pose);
+                        anchor = Some((true_pose, o));
+                        o
+                    }
+                    Some((true_anchor, odom_anchor)) => {
+                        let rel = true_anchor.between(&true_pose);
                         let noisy = Planar::new(
                             rel.x + gauss(rng, n.odom_xy_m),
                             rel.y + gauss(rng, n.odom_xy_m),
                             rel.yaw + gauss(rng, n.odom_yaw_rad),
                         );
-                        compose_planar(&odom_before, &noisy)
+                        compose_planar(&odom_anchor, &noisy)
                     }
                 };
-                previous = Some((true_pose, odom));
                 for &height in &spec.heights_m {
                     let true_h = height;
                     let reported_h = height + gauss(rng, n.lift_m);

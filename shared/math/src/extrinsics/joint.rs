@@ -615,25 +615,22 @@ fn joint_once(
             let stations: Vec<usize> = (0..n_stations)
                 .filter(|&s| good[station_views[s][0]].waypoint == wp)
                 .collect();
-            // Odometry errs per motion (it integrates the wheels): each
-            // in-place turn adds an independent error, so each station is
-            // linked to the one visited before it, not all to the first. A
-            // station between them without views leaves a link over two
-            // turns (station ids count the goals), with its larger error.
-            let with_odometry: Vec<(usize, Planar)> = stations
-                .iter()
-                .filter_map(|&s| good[station_views[s][0]].odom_from_base.map(|o| (s, o)))
-                .collect();
-            for pair in with_odometry.windows(2) {
-                let ((from, odom_from), (to, odom_to)) = (pair[0], pair[1]);
-                let gap = station_ids[to].saturating_sub(station_ids[from]).max(1);
-                blocks.push(Block::Odometry {
-                    from,
-                    to,
-                    measured: odom_from.between(&odom_to),
-                    turns: gap as f64,
-                });
-                linked += 1;
+            let Some(&anchor) = stations.first() else {
+                continue;
+            };
+            let Some(odom_anchor) = good[station_views[anchor][0]].odom_from_base else {
+                continue;
+            };
+            for &s in &stations[1..] {
+                if let Some(odom_s) = good[station_views[s][0]].odom_from_base {
+                    blocks.push(Block::Odometry {
+                        from: anchor,
+                        to: s,
+                        measured: odom_anchor.between(&odom_s),
+                        turns: 1.0,
+                    });
+                    linked += 1;
+                }
             }
         }
         if linked == 0 {

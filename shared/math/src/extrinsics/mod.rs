@@ -45,9 +45,7 @@
 //!   is in it (x, y and yaw can only be known to about
 //!   `sigma_loc / sqrt(stations)`), not hidden as a bias.
 //! * [`JointKind::Fused`]: the same plus relative-odometry factors between the
-//!   stations of one waypoint, each station linked to the one visited before
-//!   it (odometry integrates the wheels, so every turn adds an independent
-//!   error: a random walk, not errors about the first station). In-place turns then fix the camera's lever arm
+//!   stations of one waypoint. In-place turns then fix the camera's lever arm
 //!   (x, y in the base frame) far better than localization; the yaw of the
 //!   mount about the base's vertical axis stays as well known as the
 //!   localization's heading allows (an in-place turn is invariant under a
@@ -199,11 +197,9 @@ pub struct NoiseModel {
     pub loc_xy_m: f64,
     /// Localization heading, radians.
     pub loc_yaw_rad: f64,
-    /// Relative wheel odometry, metres per axis, per in-place turn: the
-    /// error one turn adds (odometry integrates, so the error between two
-    /// stations of a waypoint grows with the turns between them).
+    /// Relative wheel odometry between stations, metres per axis.
     pub odom_xy_m: f64,
-    /// Relative wheel odometry heading, radians per in-place turn.
+    /// Relative wheel odometry heading, radians.
     pub odom_yaw_rad: f64,
     /// Lift height reading, metres.
     pub lift_m: f64,
