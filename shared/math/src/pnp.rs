@@ -116,17 +116,11 @@ pub fn refine_pose(
         let mut jtj = Matrix6::<f64>::zeros();
         let mut jtr = Vector6::<f64>::zeros();
         for (p, q) in object.iter().zip(pixels) {
-            let pc = (pose * p).coords;
-            let Some(j) = camera.project_with_jacobian(&pc) else {
+            let Some((pixel, jp)) = reprojection_jacobian(camera, &pose, p) else {
                 continue;
             };
-            let r = q - j.pixel;
-            let mut jp = nalgebra::Matrix2x6::<f64>::zeros();
-            jp.fixed_view_mut::<2, 3>(0, 0)
-                .copy_from(&(j.d_point * -skew(&pc)));
-            jp.fixed_view_mut::<2, 3>(0, 3).copy_from(&j.d_point);
             jtj += jp.transpose() * jp;
-            jtr += jp.transpose() * r;
+            jtr += jp.transpose() * (q - pixel);
         }
         let mut improved = false;
         for _ in 0..12 {
@@ -168,17 +162,25 @@ pub fn pose_information(
     object: &[Point3<f64>],
     pose: &Isometry3<f64>,
 ) -> Matrix6<f64> {
-    let mut jtj = Matrix6::<f64>::zeros();
-    for p in object {
-        let pc = (pose * p).coords;
-        let Some(j) = camera.project_with_jacobian(&pc) else {
-            continue;
-        };
-        let mut jp = nalgebra::Matrix2x6::<f64>::zeros();
-        jp.fixed_view_mut::<2, 3>(0, 0)
-            .copy_from(&(j.d_point * -skew(&pc)));
-        jp.fixed_view_mut::<2, 3>(0, 3).copy_from(&j.d_point);
-        jtj += jp.transpose() * jp;
-    }
-    jtj
+    object
+        .iter()
+        .filter_map(|p| reprojection_jacobian(camera, pose, p))
+        .fold(Matrix6::zeros(), |jtj, (_, jp)| jtj + jp.transpose() * jp)
+}
+
+/// A board point's pixel under `pose` and the pixel's Jacobian with respect
+/// to a left perturbation `[omega, v]` of the pose; `None` when the point
+/// does not project.
+fn reprojection_jacobian(
+    camera: &Camera,
+    pose: &Isometry3<f64>,
+    p: &Point3<f64>,
+) -> Option<(Vector2<f64>, nalgebra::Matrix2x6<f64>)> {
+    let pc = (pose * p).coords;
+    let j = camera.project_with_jacobian(&pc)?;
+    let mut jp = nalgebra::Matrix2x6::<f64>::zeros();
+    jp.fixed_view_mut::<2, 3>(0, 0)
+        .copy_from(&(j.d_point * -skew(&pc)));
+    jp.fixed_view_mut::<2, 3>(0, 3).copy_from(&j.d_point);
+    Some((j.pixel, jp))
 }

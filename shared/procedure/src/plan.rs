@@ -102,11 +102,6 @@ impl Geometry<'_> {
         let t = self.camera_from_board(goal, height_m);
         let b = &self.scene.board;
         let s = b.square_m();
-        let (w, h) = (
-            self.camera.image_size[0] as f64,
-            self.camera.image_size[1] as f64,
-        );
-        let f = self.camera.focal_px;
         // The outlines, sampled along their edges (a pinhole keeps lines
         // straight, but sampling costs nothing and stays right if the plan
         // camera ever gets distortion).
@@ -122,11 +117,7 @@ impl Geometry<'_> {
                     (x1, y0 + a * (y1 - y0)),
                 ]
                 .iter()
-                .all(|&(px, py)| {
-                    let p = t * Point3::new(px, py, 0.0);
-                    let (u, v) = (f * p.x / p.z + w / 2.0, f * p.y / p.z + h / 2.0);
-                    p.z > 0.05 && u >= m && v >= m && u <= w - 1.0 - m && v <= h - 1.0 - m
-                })
+                .all(|&(px, py)| self.in_image(&(t * Point3::new(px, py, 0.0)), m))
             })
         };
         inside(0.0, self.camera.margin_px) && inside(s, 0.0)
@@ -136,21 +127,24 @@ impl Geometry<'_> {
     /// the margin.
     fn corners_in_view(&self, goal: [f64; 3], height_m: f64) -> usize {
         let t = self.camera_from_board(goal, height_m);
-        let (w, h) = (
-            self.camera.image_size[0] as f64,
-            self.camera.image_size[1] as f64,
-        );
-        let (f, m) = (self.camera.focal_px, self.camera.margin_px);
         self.scene
             .board
             .object_points()
             .iter()
-            .filter(|c| {
-                let p = t * **c;
-                let (u, v) = (f * p.x / p.z + w / 2.0, f * p.y / p.z + h / 2.0);
-                p.z > 0.05 && u >= m && v >= m && u <= w - 1.0 - m && v <= h - 1.0 - m
-            })
+            .filter(|c| self.in_image(&(t * **c), self.camera.margin_px))
             .count()
+    }
+
+    /// Whether a point in the camera frame projects through the plan's
+    /// pinhole at least `margin` px inside the image.
+    fn in_image(&self, p: &Point3<f64>, margin: f64) -> bool {
+        let (w, h) = (
+            self.camera.image_size[0] as f64,
+            self.camera.image_size[1] as f64,
+        );
+        let f = self.camera.focal_px;
+        let (u, v) = (f * p.x / p.z + w / 2.0, f * p.y / p.z + h / 2.0);
+        p.z > 0.05 && u >= margin && v >= margin && u <= w - 1.0 - margin && v <= h - 1.0 - margin
     }
 
     fn tilt_deg(&self, goal: [f64; 3], height_m: f64) -> f64 {

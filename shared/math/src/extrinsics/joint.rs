@@ -103,13 +103,11 @@ enum Block {
     Localization {
         station: usize,
     },
-    /// The relative odometry from station `from` to station `to`, whose
-    /// error is `turns` independent turns' worth.
+    /// The relative odometry from station `from` to station `to`.
     Odometry {
         from: usize,
         to: usize,
         measured: Planar,
-        turns: f64,
     },
     Lift {
         view: usize,
@@ -193,17 +191,11 @@ impl BlockProblem for JointProblem<'_> {
                 out.push((e.y - m.y) / self.noise.loc_xy_m);
                 out.push(wrap_angle(e.yaw - m.yaw) / self.noise.loc_yaw_rad);
             }
-            Block::Odometry {
-                from,
-                to,
-                measured,
-                turns,
-            } => {
+            Block::Odometry { from, to, measured } => {
                 let rel = s.stations[from].between(&s.stations[to]);
-                let k = turns.sqrt();
-                out.push((rel.x - measured.x) / (k * self.noise.odom_xy_m));
-                out.push((rel.y - measured.y) / (k * self.noise.odom_xy_m));
-                out.push(wrap_angle(rel.yaw - measured.yaw) / (k * self.noise.odom_yaw_rad));
+                out.push((rel.x - measured.x) / self.noise.odom_xy_m);
+                out.push((rel.y - measured.y) / self.noise.odom_xy_m);
+                out.push(wrap_angle(rel.yaw - measured.yaw) / self.noise.odom_yaw_rad);
             }
             Block::Lift { view } => {
                 out.push((s.heights[view] - self.views[view].lift_height_m) / self.noise.lift_m);
@@ -627,7 +619,6 @@ fn joint_once(
                         from: anchor,
                         to: s,
                         measured: odom_anchor.between(&odom_s),
-                        turns: 1.0,
                     });
                     linked += 1;
                 }
